@@ -1,0 +1,207 @@
+"""Headless rendering of scenes into float32 framebuffers.
+
+Images come back as float32 arrays with row 0 at the top, so NaN, Inf and values outside [0, 1] that a
+shader writes stay visible. Coverage (which pixels some geometry reached) is read from the depth buffer, so
+it does not depend on the alpha a shader writes. 8-bit only happens when a PNG is written.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass
+
+import moderngl
+import numpy as np
+
+from .gl import create_context
+from .geometry import ObjectGeometry, object_geometry
+from .scene import LightingModel, Scene, SceneObject, active_light_count
+from .shaders import ProgramCache
+
+CLEAR_COLOUR = (0.0, 0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One rendered image: `colour` (H, W, 4) float32 and `coverage` (H, W) bool, row 0 at the top."""
+
+    colour: np.ndarray
+    coverage: np.ndarray
+
+    @property
+    def rgb(self) -> np.ndarray:
+        return self.colour[..., :3]
+
+
+def scene_matrices(scene: Scene, size: tuple[int, int] | None = None) -> dict[str, np.ndarray]:
+    """View, projection and their product (world -> clip), float64."""
+    w, h = size or (scene.image.width, scene.image.height)
+    view = scene.camera.view_matrix()
+    projection = scene.camera.projection_matrix(w / h)
+    return {"view": view, "projection": projection, "view_projection": projection @ view}
+
+
+def _gl(m: np.ndarray) -> np.ndarray:
+    """A matrix in GL's column-major float32 layout."""
+    return np.ascontiguousarray(np.asarray(m, dtype=np.float64).T, dtype=np.float32)
+
+
+def set_uniform(program: moderngl.Program, name: str, value) -> bool:
+    """Write a uniform if the program has it (the compiler drops unused ones); True if written."""
+    member = program.get(name, None)
+    if member is None:
+        return False
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.ndim == 2:
+        member.write(_gl(arr).tobytes())
+    elif isinstance(value, (int, np.integer)) and not isinstance(value, bool):
+        member.value = int(value)
+    else:
+        member.value = tuple(float(x) for x in arr.ravel()) if arr.ndim else float(arr)
+    return True
+
+
+class Renderer:
+    """Draws scenes with any program into offscreen float framebuffers; owns GPU buffers and programs.
+
+    GL objects are released by `release()` (or by leaving the `with` block), never by the garbage collector.
+    """
+
+    def __init__(self, ctx: moderngl.Context | None = None, *, samples: int = 0) -> None:
+        self._owns_ctx = ctx is None
+        self.ctx = ctx or create_context()
+        self.samples = samples
+        self.programs = ProgramCache(self.ctx)
+        self._buffers: dict[str, tuple[moderngl.Buffer, moderngl.Buffer, moderngl.Buffer, int]] = {}
+
+    def __enter__(self) -> "Renderer":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.release()
+
+    def release(self) -> None:
+        self.programs.release()
+        for vbo_p, vbo_n, ibo, _ in self._buffers.values():
+            vbo_p.release(), vbo_n.release(), ibo.release()
+        self._buffers.clear()
+        if self._owns_ctx:
+            self.ctx.release()
+
+    # --- framebuffers ----------------------------------------------------------------------------------
+
+    @contextmanager
+    def target(self, size: tuple[int, int], *, samples: int = 0, outputs: int = 1
+               ) -> Iterator[Callable[[], list[np.ndarray] | tuple]]:
+        """A float32 framebuffer with `outputs` RGBA attachments and depth; yields a read-back function
+        returning ([colour arrays], coverage) with row 0 at the top. Multisampled targets are resolved."""
+        ctx = self.ctx
+        samples = min(samples, ctx.max_samples) if samples > 1 else 0
+        made: list = []
+
+        def new(kind, *args, **kw):
+            obj = kind(*args, **kw)
+            made.append(obj)
+            return obj
+
+        try:
+            colours = [new(ctx.renderbuffer, size, 4, samples=samples, dtype="f4") for _ in range(outputs)]
+            depth = new(ctx.depth_renderbuffer, size, samples=samples)
+            fbo = new(ctx.framebuffer, colours, depth)
+            fbo.use()
+            fbo.clear(*CLEAR_COLOUR, depth=1.0)
+            ctx.enable(moderngl.DEPTH_TEST)
+            ctx.disable(moderngl.CULL_FACE | moderngl.BLEND)
+
+            def read() -> tuple[list[np.ndarray], np.ndarray]:
+                src = fbo
+                if samples:
+                    res_c = [new(ctx.renderbuffer, size, 4, dtype="f4") for _ in range(outputs)]
+                    src = new(ctx.framebuffer, res_c, new(ctx.depth_renderbuffer, size))
+                    ctx.copy_framebuffer(src, fbo)
+                w, h = size
+                images = [np.frombuffer(src.read(components=4, attachment=i, dtype="f4"), np.float32)
+                          .reshape(h, w, 4)[::-1].copy() for i in range(outputs)]
+                depth_px = np.frombuffer(src.read(components=1, attachment=-1, dtype="f4"), np.float32).reshape(h, w)[::-1]
+                return images, depth_px < 1.0
+
+            yield read
+        finally:
+            for obj in reversed(made):
+                obj.release()
+
+    # --- drawing -------------------------------------------------------------------------------------------
+
+    def _mesh_buffers(self, geometry: ObjectGeometry):
+        key = geometry.key
+        if key not in self._buffers:
+            mesh = geometry.mesh
+            self._buffers[key] = (self.ctx.buffer(mesh.positions.astype("f4").tobytes()),
+                                  self.ctx.buffer(mesh.normals.astype("f4").tobytes()),
+                                  self.ctx.buffer(mesh.indices.astype("u4").tobytes()),
+                                  mesh.indices.size)
+        return self._buffers[key]
+
+    def draw_objects(self, scene: Scene, program: moderngl.Program,
+                     bind: Callable[[moderngl.Program, SceneObject, ObjectGeometry], None], *,
+                     attributes: Sequence[str] = ("position", "normal"),
+                     extra_buffers: Callable[[ObjectGeometry], Sequence[tuple]] | None = None) -> None:
+        """Draw every object of `scene` with `program`; `bind` writes the per-object uniforms.
+
+        `attributes` names the program's position and normal inputs (a profile may call them otherwise);
+        positions are fed as vec3, so a `vec4` input gets w = 1.
+        """
+        for obj in scene.objects:
+            geometry = object_geometry(obj)
+            vbo_p, vbo_n, ibo, count = self._mesh_buffers(geometry)
+            content = [(vbo_p, "3f", attributes[0]), (vbo_n, "3f", attributes[1])]
+            content = [c for c in content if c[2] in program]
+            extras = list(extra_buffers(geometry)) if extra_buffers else []
+            vao = self.ctx.vertex_array(program, content + extras, ibo)
+            try:
+                bind(program, obj, geometry)
+                vao.render(moderngl.TRIANGLES, vertices=count)
+            finally:
+                vao.release()
+                for buf, *_ in extras:
+                    buf.release()
+
+    def render_reference(self, scene: Scene, model: LightingModel | None = None, *,
+                         size: tuple[int, int] | None = None, samples: int | None = None) -> Frame:
+        """Render `scene` with the reference program specialised to its effects."""
+        model = model or scene.default_model
+        size = size or (scene.image.width, scene.image.height)
+        program = self.programs.reference(scene, model)
+        bind_scene_uniforms(program, scene, size)
+        with self.target(size, samples=self.samples if samples is None else samples) as read:
+            self.draw_objects(scene, program, bind_reference_object)
+            (colour,), coverage = read()
+        return Frame(colour, coverage)
+
+
+def bind_scene_uniforms(program: moderngl.Program, scene: Scene, size: tuple[int, int]) -> None:
+    """Camera, global ambient and lights, in the reference's world-space uniform interface."""
+    set_uniform(program, "u_view_projection", scene_matrices(scene, size)["view_projection"])
+    set_uniform(program, "u_eye_position", scene.camera.eye)
+    set_uniform(program, "u_global_ambient", scene.global_ambient)
+    for i, light in enumerate(scene.lights[: active_light_count(scene)]):
+        p = f"u_lights[{i}]."
+        set_uniform(program, p + "position", light.position_w)
+        set_uniform(program, p + "ambient", light.ambient)
+        set_uniform(program, p + "diffuse", light.diffuse)
+        set_uniform(program, p + "specular", light.specular)
+        set_uniform(program, p + "spot_direction", light.spot_direction or (0.0, 0.0, -1.0))
+        set_uniform(program, p + "spot_exponent", light.spot_exponent)
+        set_uniform(program, p + "spot_cos_cutoff", light.spot_cos_cutoff)
+        set_uniform(program, p + "attenuation", light.attenuation)
+
+
+def bind_reference_object(program: moderngl.Program, obj: SceneObject, geometry: ObjectGeometry) -> None:
+    set_uniform(program, "u_model", geometry.model)
+    set_uniform(program, "u_model_it", geometry.model_it)
+    m = obj.material
+    set_uniform(program, "u_material.ambient", m.ambient)
+    set_uniform(program, "u_material.diffuse", m.diffuse)
+    set_uniform(program, "u_material.specular", m.specular)
+    set_uniform(program, "u_material.shininess", m.shininess)

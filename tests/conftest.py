@@ -1,0 +1,33 @@
+"""Shared fixtures. GL is always present on the machines this runs on: a missing context fails, never skips."""
+
+from __future__ import annotations
+
+import moderngl
+import pytest
+
+from grader.gl import create_context
+from grader.render import Renderer
+
+
+@pytest.fixture(scope="session")
+def ctx() -> moderngl.Context:
+    """The session's GL context (made by grader.gl.create_context, the only place contexts are made)."""
+    context = create_context()
+    yield context
+    context.release()
+
+
+@pytest.fixture()
+def gl(ctx: moderngl.Context) -> moderngl.Context:
+    """The session context, checked for GL errors before and after the test."""
+    assert ctx.error == "GL_NO_ERROR", "a previous test left a GL error"
+    yield ctx
+    assert ctx.error == "GL_NO_ERROR"
+
+
+@pytest.fixture(scope="session")
+def renderer(ctx: moderngl.Context) -> Renderer:
+    """A renderer on the session context; its programs and buffers are cached across tests."""
+    r = Renderer(ctx)
+    yield r
+    r.release()

@@ -11,6 +11,7 @@ Conventions (units and spaces are in the field names):
 from __future__ import annotations
 
 import math
+import re
 import tomllib
 from enum import Enum
 from functools import cached_property
@@ -390,8 +391,9 @@ def load_scene(path: str | Path) -> Scene:
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
+        m = re.search(r"\(at line (\d+), column \d+\)", str(err))
         raise SceneError(f"invalid TOML: {err}", file=str(path),
-                         line=getattr(err, "lineno", None)) from None
+                         line=int(m.group(1)) if m else None) from None
     data.setdefault("name", path.stem)
     return parse_scene(data, source=str(path))
 

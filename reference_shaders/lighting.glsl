@@ -5,22 +5,35 @@
 // Nothing here relies on what GLSL leaves undefined: pow(0, 0), pow(x < 0, y), normalize(0),
 // normalize of an overflowing vector, inversesqrt(0).
 
+// Only the members an effect needs are declared, so a program compiles (and binds) nothing it does not use.
 struct Light {
     vec4 position;        // w = 0: directional, xyz points towards the light; w = 1: point/spot position
     vec3 ambient;
+#ifdef HAS_DIFFUSE
     vec3 diffuse;
+#endif
+#ifdef HAS_SPECULAR
     vec3 specular;
-    vec3 spot_direction;  // where the cone points (spots only)
+#endif
+#ifdef HAS_SPOT
+    vec3 spot_direction;  // where the cone points
     float spot_exponent;
     float spot_cos_cutoff; // cos(half-angle); -1 for lights that are not spots
+#endif
+#ifdef HAS_ATTENUATION
     vec3 attenuation;     // (constant, linear, quadratic)
+#endif
 };
 
 struct Material {
     vec3 ambient;
+#ifdef HAS_DIFFUSE
     vec3 diffuse;
+#endif
+#ifdef HAS_SPECULAR
     vec3 specular;
     float shininess;
+#endif
 };
 
 uniform vec3 u_eye_position;   // world space
@@ -59,31 +72,33 @@ vec3 shade(vec3 P, vec3 N) {
 #if LIGHT_COUNT > 0
     vec3 V = safe_normalize(u_eye_position - P);
     for (int i = 0; i < LIGHT_COUNT; ++i) {
-        Light light = u_lights[i];
 #ifdef HAS_POSITIONAL
-        vec3 to_light = light.position.xyz - P * light.position.w;
+        vec3 to_light = u_lights[i].position.xyz - P * u_lights[i].position.w;
 #else
-        vec3 to_light = light.position.xyz;
+        vec3 to_light = u_lights[i].position.xyz;
 #endif
         vec3 L = safe_normalize(to_light);
         float factor = 1.0;  // attenuation: ambient, diffuse, specular
 #ifdef HAS_ATTENUATION
-        if (light.position.w != 0.0) {
+        if (u_lights[i].position.w != 0.0) {
             float d = safe_length(to_light);
-            float denom = light.attenuation.x + light.attenuation.y * d + light.attenuation.z * d * d;
+            vec3 k = u_lights[i].attenuation;
+            float denom = k.x + k.y * d + k.z * d * d;
             factor = 1.0 / max(denom, 1e-30);
         }
 #endif
-        ambient += factor * light.ambient;
+#ifdef HAS_AMBIENT
+        ambient += factor * u_lights[i].ambient;
+#endif
 #ifdef HAS_SPOT
-        if (light.spot_cos_cutoff > -1.0) {  // spot: scales diffuse and specular, not ambient
-            float c = dot(-L, safe_normalize(light.spot_direction));
-            factor *= c > light.spot_cos_cutoff ? safe_pow(c, light.spot_exponent) : 0.0;
+        if (u_lights[i].spot_cos_cutoff > -1.0) {  // spot: scales diffuse and specular, not ambient
+            float c = dot(-L, safe_normalize(u_lights[i].spot_direction));
+            factor *= c > u_lights[i].spot_cos_cutoff ? safe_pow(c, u_lights[i].spot_exponent) : 0.0;
         }
 #endif
         float NdotL = dot(N, L);
 #ifdef HAS_DIFFUSE
-        diffuse += factor * light.diffuse * max(NdotL, 0.0);
+        diffuse += factor * u_lights[i].diffuse * max(NdotL, 0.0);
 #endif
 #ifdef HAS_SPECULAR
         if (NdotL > 0.0) {
@@ -94,7 +109,7 @@ vec3 shade(vec3 P, vec3 N) {
             vec3 H = safe_normalize(L + V);
             float cos_beta = dot(N, H);
 #endif
-            specular += factor * light.specular * safe_pow(max(cos_beta, 0.0), u_material.shininess);
+            specular += factor * u_lights[i].specular * safe_pow(max(cos_beta, 0.0), u_material.shininess);
         }
 #endif
     }

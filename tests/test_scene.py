@@ -1,0 +1,105 @@
+"""Scene files: validation errors name the file and field; effects are derived from contents or declared."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from grader.errors import SceneError
+from grader.scene import (Effect, LightingModel, all_models, builtin_scene_paths, load_scene, parse_scene,
+                          resolve_scene)
+
+SPHERE = {"mesh": {"kind": "sphere"}}
+SUN = {"type": "directional", "to_light": [0, 0, 1]}
+
+
+def scene(**kw):
+    return parse_scene({"name": "t", "objects": [SPHERE], **kw}, source="t.toml")
+
+
+def test_every_builtin_scene_loads():
+    paths = builtin_scene_paths()
+    assert len([n for n in paths if not n.startswith("hard/")]) >= 13
+    for name, path in paths.items():
+        s = load_scene(path)
+        assert s.objects and s.description, name
+
+
+@pytest.mark.parametrize("data, field, words", [
+    ({"objects": [{"mesh": {"kind": "sphere", "stakcs": 3}}]}, "objects[0].mesh.stakcs", "Extra inputs"),
+    ({"objects": [{"mesh": {"kind": "sphere"}, "material": {"shininess": -1}}]}, "objects[0].material.shininess",
+     "greater than or equal to 0"),
+    ({"objects": [SPHERE], "lights": [{"type": "spot", "position": [0, 0, 1]}]}, "lights[0]", "spot_direction"),
+    ({"objects": [SPHERE], "lights": [{"type": "directional"}]}, "lights[0]", "to_light"),
+    ({"objects": [SPHERE], "camera": {"near": 2, "far": 1}}, "camera", "far"),
+    ({"objects": [{"mesh": {"kind": "cone"}}]}, "objects[0].mesh", "kind"),
+    ({"objects": [{"mesh": {"kind": "sphere"}, "transform": {"scale": [1, 0, 1]}}]}, "objects[0].transform.scale",
+     "non-zero"),
+    ({"objects": [SPHERE], "lights": [{**SUN, "spot_cutoff_deg": 120}]}, "lights[0].spot_cutoff_deg", "90"),
+    ({"objects": [SPHERE], "colour": 1}, "colour", "Extra inputs"),
+    ({"objects": []}, "objects", "at least 1"),
+])
+def test_bad_scene_names_file_and_field(data, field, words):
+    with pytest.raises(SceneError) as err:
+        parse_scene({"name": "t", **data}, source="bad.toml")
+    assert err.value.file == "bad.toml"
+    assert err.value.field == field
+    assert words in str(err.value)
+    assert str(err.value).startswith(f"bad.toml: {field}: ")
+
+
+def test_bad_toml_reports_line(tmp_path):
+    path = tmp_path / "broken.toml"
+    path.write_text('name = "x"\n[camera\n')
+    with pytest.raises(SceneError) as err:
+        load_scene(path)
+    assert err.value.file == str(path) and err.value.line == 2
+
+
+def test_unknown_scene_lists_builtins():
+    with pytest.raises(SceneError, match="ambient-spheres"):
+        resolve_scene("no-such-scene")
+
+
+def test_effects_derived_from_contents():
+    assert scene(lights=[SUN]).effects == {Effect.DIFFUSE}
+    lit = scene(lights=[{**SUN, "ambient": [0.1] * 3}], objects=[
+        {**SPHERE, "material": {"specular": [1, 1, 1]}}])
+    assert lit.effects == {Effect.AMBIENT, Effect.DIFFUSE, Effect.SPECULAR}
+    spot = scene(lights=[{"type": "spot", "position": [0, 0, 3], "spot_direction": [0, 0, -1],
+                          "spot_cutoff_deg": 30, "attenuation": [1, 0.1, 0]}, SUN])
+    assert {Effect.SPOT, Effect.POSITIONAL, Effect.ATTENUATION, Effect.MULTIPLE_LIGHTS} <= spot.effects
+    assert scene(lights=[SUN], effects=["ambient"]).effects == {Effect.AMBIENT}
+
+
+def test_light_conventions():
+    spot = scene(lights=[{"type": "spot", "position": [1, 2, 3], "spot_direction": [0, 0, -1],
+                          "spot_cutoff_deg": 60}]).lights[0]
+    assert spot.position_w == (1, 2, 3, 1.0)
+    assert math.isclose(spot.spot_cos_cutoff, 0.5)
+    sun = scene(lights=[SUN]).lights[0]
+    assert sun.position_w == (0, 0, 1, 0.0) and sun.spot_cos_cutoff == -1.0
+
+
+def test_transform_order_scale_then_rotate_then_translate():
+    s = scene(objects=[{**SPHERE, "transform": {"translate": [1, 0, 0], "rotate_deg": [0, 0, 90],
+                                                  "scale": [2, 1, 1]}}])
+    m = s.objects[0].transform.matrix()
+    np.testing.assert_allclose(m @ [1, 0, 0, 1], [1, 2, 0, 1], atol=1e-12)
+
+
+def test_camera_matrices_map_target_to_centre():
+    s = scene()
+    clip = s.camera.projection_matrix(1.0) @ s.camera.view_matrix() @ [0, 0, 0, 1]
+    np.testing.assert_allclose(clip[:2] / clip[3], [0, 0], atol=1e-12)
+
+
+def test_models():
+    assert str(LightingModel.parse("gouraud/phong")) == "gouraud/phong"
+    assert str(LightingModel.parse("flat")) == "flat/blinn-phong"
+    with pytest.raises(SceneError, match="unknown lighting model"):
+        LightingModel.parse("toon")
+    assert len(all_models(frozenset())) == 3
+    assert len(all_models(frozenset({Effect.SPECULAR}))) == 6

@@ -26,6 +26,9 @@ def create_context(*, require: int = REQUIRED_GL_VERSION) -> moderngl.Context:
     The backend is EGL unless GRADER_GL_BACKEND names another glcontext backend (e.g. "x11" for a display).
     """
     backend = os.environ.get("GRADER_GL_BACKEND", "egl")
+    # Mesa's on-disk shader cache skips compiling sources it has seen, and with it their warnings: a grader
+    # must report the same diagnostics every time. Set MESA_SHADER_CACHE_DISABLE=false to opt back in.
+    os.environ.setdefault("MESA_SHADER_CACHE_DISABLE", "true")
     try:
         ctx = moderngl.create_standalone_context(backend=backend, require=require)
     except Exception as exc:  # glcontext raises plain Exceptions with driver text

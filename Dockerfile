@@ -1,5 +1,5 @@
 # The grading service, headless: Debian Python + Mesa's EGL/llvmpipe (a GPU driver is used where present).
-# Same steps as the README: scripts/setup installs, `grader serve` runs.
+# Same steps as the README: scripts/setup installs, then the main job runs.
 FROM python:3.11-slim-bookworm
 RUN apt-get update \
  && DEBIAN_FRONTEND=noninteractive apt-get install -y --no-install-recommends libegl1 libegl-mesa0 libgl1-mesa-dri \
@@ -7,5 +7,4 @@ RUN apt-get update \
 WORKDIR /app
 COPY . /app
 RUN ./scripts/setup
-EXPOSE 8000
-CMD ["./scripts/serve", "--host", "0.0.0.0"]
+CMD [".venv/bin/grader", "gallery", "--out", "/app/out"]

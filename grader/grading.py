@@ -1,0 +1,263 @@
+"""Grade one submission: compile the student's program, render it on the assignment's scenes next to the
+reference, compare, score and diagnose.
+
+The GL part (`grade_job`) runs inside a sandboxed worker (grader.sandbox) when a pool is given; it keeps a
+warm Renderer and caches reference and mistake renders per worker. Everything crossing the process boundary
+is plain data (pydantic models, strings, numbers, PNG bytes).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import __version__
+from .assignments import Assignment
+from .compare import Comparison, compare, score_scene
+from .compiler import Diagnostic, check_source, compile_program
+from .errors import InputError, ShaderError
+from .images import error_heatmap, flip_heatmap, png_bytes, to_uint8
+from .profiles import Profile
+from .render import Frame, Renderer
+from .scene import LightingModel, Scene, all_models
+
+STATUSES = ("graded", "compile_error", "timeout", "crashed", "invalid")
+IMAGE_KINDS = ("reference", "student", "diff", "flip")
+
+
+@dataclass(frozen=True)
+class Submission:
+    vertex_source: str | bytes
+    fragment_source: str | bytes
+    vertex_name: str = "vertex shader"
+    fragment_name: str = "fragment shader"
+
+    def digest(self) -> str:
+        h = hashlib.sha256()
+        for part in (self.vertex_source, self.fragment_source):
+            h.update(part.encode() if isinstance(part, str) else part)
+            h.update(b"\0")
+        return h.hexdigest()
+
+
+@dataclass(frozen=True)
+class GradeOptions:
+    images: bool = True  # encode PNGs (reference, student, diff, flip) per scene
+    diagnose: bool = True  # render the known-mistake variants and name the best explanation
+    match_model: bool = True  # which reference lighting model the student's image matches best
+    flip: bool = True
+
+
+@dataclass
+class GradeResult:
+    """The result object; `to_dict()` is what `grader grade --json` prints and the API returns."""
+
+    status: str
+    assignment: str
+    profile: str
+    score: float = 0.0
+    message: str = ""
+    compile_ok: bool = False
+    errors: list[dict] = field(default_factory=list)
+    warnings: list[dict] = field(default_factory=list)
+    scenes: list[dict] = field(default_factory=list)
+    matched_model: str | None = None
+    duration_s: float = 0.0
+    images: dict[str, dict[str, bytes]] = field(default_factory=dict, repr=False)  # scene -> kind -> PNG
+
+    def to_dict(self, image_paths: dict[str, dict[str, str]] | None = None) -> dict:
+        scenes = [{**s, "images": (image_paths or {}).get(s["name"], {})} for s in self.scenes]
+        return {
+            "status": self.status, "assignment": self.assignment, "profile": self.profile,
+            "score": self.score, "message": self.message,
+            "compile": {"ok": self.compile_ok, "errors": self.errors, "warnings": self.warnings},
+            "scenes": scenes, "matched_model": self.matched_model,
+            "grader_version": __version__, "duration_s": round(self.duration_s, 3),
+        }
+
+
+@dataclass(frozen=True)
+class GradeJob:
+    assignment: Assignment
+    profile: Profile
+    vertex_source: str
+    fragment_source: str
+    vertex_name: str
+    fragment_name: str
+    options: GradeOptions
+
+
+# --- parent side -----------------------------------------------------------------------------------------
+
+def prepare(submission: Submission, assignment: Assignment, profile: Profile,
+            options: GradeOptions = GradeOptions()) -> GradeJob | GradeResult:
+    """Check the sources' limits at the edge; a violation is an `invalid` result, not an exception."""
+    try:
+        vs = check_source(submission.vertex_source, stage="vertex", filename=submission.vertex_name)
+        fs = check_source(submission.fragment_source, stage="fragment", filename=submission.fragment_name)
+    except InputError as err:
+        return GradeResult("invalid", assignment.name, profile.name, message=str(err),
+                           errors=[{"stage": "source", "file": err.file, "line": err.line, "column": None,
+                                    "message": err.detail, "source_line": None}])
+    return GradeJob(assignment, profile, vs, fs, submission.vertex_name, submission.fragment_name, options)
+
+
+def grade(submission: Submission, assignment: Assignment, profile: Profile, *, pool=None,
+          options: GradeOptions = GradeOptions(), timeout_s: float | None = None) -> GradeResult:
+    """Grade a submission; in a sandboxed worker of `pool` (grader.sandbox.WorkerPool) when given."""
+    job = prepare(submission, assignment, profile, options)
+    if isinstance(job, GradeResult):
+        return job
+    if pool is None:
+        return grade_job(job)
+    outcome = pool.run(grade_job, job, timeout_s=timeout_s)
+    if outcome.status == "ok":
+        return outcome.value
+    status = outcome.status if outcome.status in ("timeout", "crashed") else "crashed"
+    return GradeResult(status, assignment.name, profile.name, message=outcome.message, compile_ok=True,
+                       duration_s=outcome.duration_s)
+
+
+# --- worker side -----------------------------------------------------------------------------------------
+
+class _WorkerCache:
+    """Per-process warm state: the renderer and reference / mistake renders keyed by what determines them."""
+
+    def __init__(self, renderer: Renderer) -> None:
+        self.renderer = renderer
+        self.frames: dict[tuple, Frame] = {}
+
+    def reference(self, scene: Scene, model: LightingModel, extra: tuple = ()) -> Frame:
+        key = (scene.model_dump_json(), str(model), extra)
+        frame = self.frames.get(key)
+        if frame is None:
+            if len(self.frames) > 512:
+                self.frames.clear()
+            frame = self.renderer.render_reference(scene, model, extra_defines=extra) if extra else \
+                self.renderer.render_reference(scene, model)
+            self.frames[key] = frame
+        return frame
+
+
+_local_cache: _WorkerCache | None = None
+
+
+def _cache() -> _WorkerCache:
+    """The worker's cache (inside a sandbox worker) or a process-local one."""
+    global _local_cache
+    try:
+        from .sandbox import worker_state
+        state = worker_state()
+    except (ImportError, RuntimeError):
+        state = None
+    if state is not None:
+        if "grading" not in state:
+            state["grading"] = _WorkerCache(Renderer(state.get("ctx")))
+        return state["grading"]
+    if _local_cache is None:
+        _local_cache = _WorkerCache(Renderer())
+    return _local_cache
+
+
+def render_student(renderer: Renderer, program, binder, scene: Scene, profile: Profile) -> Frame:
+    size = (scene.image.width, scene.image.height)
+    binder.bind_scene(scene, size)
+    with renderer.target(size) as read:
+        renderer.draw_objects(scene, program, lambda p, obj, geometry: binder.bind_object(obj, geometry),
+                              attributes=profile.attribute_names)
+        (colour,), coverage = read()
+    return Frame(colour, coverage)
+
+
+def _notes(metrics) -> list[str]:
+    notes = []
+    if metrics.nan_pixels:
+        notes.append(f"{metrics.nan_pixels} pixels are NaN (shown magenta): look for normalize() of a zero "
+                     f"vector, pow() of a negative base, or division by zero.")
+    if metrics.inf_pixels:
+        notes.append(f"{metrics.inf_pixels} pixels are infinite: look for a division by zero.")
+    if metrics.out_of_range_pixels:
+        penalty = "penalised: this assignment asks you to clamp" if metrics.out_of_range_penalised else \
+            "not penalised: the framebuffer clamps them"
+        notes.append(f"{metrics.out_of_range_pixels} pixels are outside [0, 1] ({penalty}).")
+    if metrics.tolerant_coverage_mismatch_pixels:
+        notes.append(f"{metrics.tolerant_coverage_mismatch_pixels} pixels are covered in one image but not the "
+                     f"other: check the vertex transformation (gl_Position).")
+    return notes
+
+
+def _scene_images(ref: Frame, stu: Frame, cmp: Comparison, threshold: float) -> dict[str, bytes]:
+    images = {"reference": png_bytes(to_uint8(ref.rgb)), "student": png_bytes(to_uint8(stu.rgb)),
+              "diff": png_bytes(error_heatmap(cmp.tolerant_error_map, max_error=max(0.25, 4 * threshold)))}
+    if cmp.flip_map is not None:
+        images["flip"] = png_bytes(flip_heatmap(cmp.flip_map))
+    return images
+
+
+def grade_job(job: GradeJob) -> GradeResult:
+    """Compile, render, compare, score and diagnose; runs where the GL context is (a sandbox worker)."""
+    started = time.perf_counter()
+    cache = _cache()
+    renderer = cache.renderer
+    a, tol, model = job.assignment, job.assignment.tolerances, job.assignment.lighting_model
+    result = GradeResult("graded", a.name, job.profile.name)
+    try:
+        program, warnings = compile_program(renderer.ctx, job.vertex_source, job.fragment_source,
+                                            vertex_name=job.vertex_name, fragment_name=job.fragment_name)
+    except ShaderError as err:
+        result.status, result.message = "compile_error", str(err)
+        result.errors = [d.to_dict() for d in err.diagnostics]
+        result.duration_s = time.perf_counter() - started
+        return result
+    result.compile_ok = True
+    result.warnings = [d.to_dict() for d in warnings]
+    binder = None
+    try:
+        try:
+            binder = job.profile.binder(renderer.ctx, program, fragment_source=job.fragment_source,
+                                        vertex_source=job.vertex_source)
+        except InputError as err:
+            result.status, result.compile_ok, result.message = "compile_error", False, str(err)
+            result.errors = [Diagnostic("link", None, None, "error", err.detail, None).to_dict()]
+            return result
+        model_errors: dict[str, float] = {}
+        total_weight = sum(entry.weight for entry, _ in a.loaded_scenes)
+        for entry, scene in a.loaded_scenes:
+            ref = cache.reference(scene, model)
+            stu = render_student(renderer, program, binder, scene, job.profile)
+            cmp = compare(ref.rgb, ref.coverage, stu.rgb, stu.coverage, threshold=tol.threshold,
+                          penalise_out_of_range=tol.penalise_out_of_range, with_flip=job.options.flip)
+            score = score_scene(cmp.metrics, pass_fraction=tol.pass_fraction, fail_fraction=tol.fail_fraction)
+            diagnosis = None
+            if job.options.diagnose and score < 100:
+                from .diagnosis import diagnose
+                found = diagnose(renderer, scene, model, stu, threshold=tol.threshold, reference_frame=ref,
+                                 render=cache.reference)
+                diagnosis = found.to_dict() if found else None
+            if job.options.match_model:
+                for m in all_models(scene.effects):
+                    c = compare(*_pair(cache.reference(scene, m), stu), threshold=tol.threshold, with_flip=False)
+                    model_errors[str(m)] = model_errors.get(str(m), 0.0) + c.metrics.tolerant_mean_error
+            result.scenes.append({
+                "name": scene.name, "score": score, "weight": entry.weight, "visibility": entry.visibility,
+                "metrics": cmp.metrics.to_dict(), "diagnosis": diagnosis, "notes": _notes(cmp.metrics),
+            })
+            if job.options.images:
+                result.images[scene.name] = _scene_images(ref, stu, cmp, tol.threshold)
+            result.score += score * entry.weight / total_weight
+        result.score = round(result.score, 2)
+        if model_errors:
+            result.matched_model = min(model_errors, key=model_errors.get)
+        return result
+    finally:
+        if binder is not None:
+            binder.release()
+        program.release()
+        result.duration_s = time.perf_counter() - started
+
+
+def _pair(ref: Frame, stu: Frame) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    return ref.rgb, ref.coverage, stu.rgb, stu.coverage

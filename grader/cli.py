@@ -87,5 +87,104 @@ def gallery(
             console.print(f"{name:28} {str(scene.default_model):20} -> {target}")
 
 
+def _write_images(result, out: Path) -> dict[str, dict[str, str]]:
+    paths: dict[str, dict[str, str]] = {}
+    for scene, images in result.images.items():
+        (out / scene).mkdir(parents=True, exist_ok=True)
+        for kind, data in images.items():
+            (out / scene / f"{kind}.png").write_bytes(data)
+            paths.setdefault(scene, {})[kind] = f"{scene}/{kind}.png"
+    return paths
+
+
+@app.command()
+@_reports_errors
+def grade(
+    path: Annotated[Path, typer.Argument(help="folder with a vertex and a fragment shader")],
+    assignment: Annotated[str, typer.Option("--assignment", "-a", help="built-in name or .toml file")],
+    profile: Annotated[str, typer.Option("--profile", "-p", help="built-in name or .toml file")] = "pv227",
+    out: Annotated[Optional[Path], typer.Option("--out", "-o", help="folder for per-scene PNGs")] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="print the result object as JSON")] = False,
+    timeout: Annotated[float, typer.Option(help="seconds one submission may take")] = 60.0,
+) -> None:
+    """Grade one submission against an assignment (sandboxed), print a table or the JSON result."""
+    import json
+
+    from .assignments import resolve_assignment
+    from .grading import GradeOptions, grade as grade_submission
+    from .profiles import load_profile
+    from .sandbox import WorkerPool
+    from .submissions import load_submission
+
+    a = resolve_assignment(assignment)
+    prof = load_profile(profile)
+    submission = load_submission(path)
+    with WorkerPool(1, timeout_s=timeout) as pool:
+        result = grade_submission(submission, a, prof, pool=pool, options=GradeOptions(images=out is not None))
+    paths = {}
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        paths = _write_images(result, out)
+        (out / "result.json").write_text(json.dumps(result.to_dict(paths), indent=2))
+    if as_json:
+        typer.echo(json.dumps(result.to_dict(paths), indent=2))
+    else:
+        _print_result(result)
+    raise typer.Exit(0 if result.status == "graded" else 1)
+
+
+def _print_result(result) -> None:
+    console.print(f"[bold]{result.assignment}[/] ({result.profile}): {result.status}, "
+                  f"score [bold]{result.score:.2f}[/] / 100", highlight=False)
+    if result.message:
+        console.print(result.message, highlight=False)
+    for e in result.errors:
+        where = ":".join(str(x) for x in (e.get("stage"), e.get("line"), e.get("column")) if x is not None)
+        console.print(f"  {where}: {e['message']}", highlight=False)
+        if e.get("source_line"):
+            console.print(f"      {e['source_line'].strip()}", highlight=False)
+    if result.scenes:
+        table = Table("scene", "visibility", "weight", "score", "diagnosis")
+        for s in result.scenes:
+            d = s["diagnosis"]
+            table.add_row(s["name"], s["visibility"], f"{s['weight']:g}", f"{s['score']:.2f}",
+                          d["hint"] if d else "")
+        console.print(table)
+    if result.matched_model:
+        console.print(f"best matching reference model: {result.matched_model}")
+
+
+@app.command("compare")
+@_reports_errors
+def compare_images(
+    reference: Annotated[Path, typer.Argument(help="reference PNG")],
+    student: Annotated[Path, typer.Argument(help="student PNG")],
+    threshold: Annotated[float, typer.Option(help="per-pixel tolerance, display units 0..1")] = 4 / 255,
+    as_json: Annotated[bool, typer.Option("--json")] = False,
+) -> None:
+    """Per-pixel, edge-tolerant and FLIP metrics of two images (coverage from alpha)."""
+    import json
+
+    from .compare import compare, score_scene
+    from .errors import InputError
+    from .images import load_png
+
+    ref_rgb, ref_cov = load_png(reference)
+    stu_rgb, stu_cov = load_png(student)
+    if ref_rgb.shape != stu_rgb.shape:
+        raise InputError(f"image is {stu_rgb.shape[1]}x{stu_rgb.shape[0]} but the reference is "
+                         f"{ref_rgb.shape[1]}x{ref_rgb.shape[0]}", file=str(student))
+    metrics = compare(ref_rgb, ref_cov, stu_rgb, stu_cov, threshold=threshold).metrics
+    data = {"score": score_scene(metrics), "metrics": metrics.to_dict()}
+    if as_json:
+        typer.echo(json.dumps(data, indent=2))
+        return
+    table = Table("metric", "value")
+    for k, v in data["metrics"].items():
+        table.add_row(k, f"{v:.6g}" if isinstance(v, float) else str(v))
+    table.add_row("score", f"{data['score']:.2f}")
+    console.print(table)
+
+
 def main() -> None:  # pragma: no cover - console entry point
     app()

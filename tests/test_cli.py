@@ -1,0 +1,47 @@
+"""The command line: commands work on built-in data and turn library errors into one-line messages."""
+
+from __future__ import annotations
+
+import numpy as np
+from PIL import Image
+from typer.testing import CliRunner
+
+from grader.cli import app
+
+runner = CliRunner()
+
+
+def test_scenes_lists_builtins_with_effects():
+    result = runner.invoke(app, ["scenes"])
+    assert result.exit_code == 0, result.output
+    assert "spot-light-pawns" in result.output and "spot" in result.output
+
+
+def test_render_writes_a_png_a_person_can_look_at(tmp_path):
+    out = tmp_path / "spheres.png"
+    result = runner.invoke(app, ["render", "specular-spheres", "--model", "phong/phong", "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    with Image.open(out) as png:
+        image = np.asarray(png)
+    assert image.shape[:2] == (160, 360)
+    assert image.max() == 255 and image[0, 0].max() == 0  # a highlight, and a black background
+
+
+def test_render_accepts_a_path(tmp_path):
+    scene = tmp_path / "mine.toml"
+    scene.write_text('image = { width = 32, height = 24 }\n[[objects]]\nmesh = { kind = "cube" }\n'
+                     '[[lights]]\ntype = "directional"\nto_light = [0, 0, 1]\n')
+    result = runner.invoke(app, ["render", str(scene), "--out", str(tmp_path / "m.png")])
+    assert result.exit_code == 0, result.output
+    with Image.open(tmp_path / "m.png") as png:
+        assert png.size == (32, 24)
+
+
+def test_bad_input_is_a_message_not_a_traceback(tmp_path):
+    scene = tmp_path / "bad.toml"
+    scene.write_text('[[objects]]\nmesh = { kind = "sphere", stacks = 1 }\n')
+    result = runner.invoke(app, ["render", str(scene), "--out", str(tmp_path / "x.png")])
+    assert result.exit_code == 2
+    assert "objects[0].mesh.stacks" in result.output and "Traceback" not in result.output
+    result = runner.invoke(app, ["render", "no-such-scene", "--out", str(tmp_path / "x.png")])
+    assert result.exit_code == 2 and "unknown scene" in result.output

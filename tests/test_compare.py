@@ -1,0 +1,489 @@
+"""Image comparison, scoring and report images (pure numpy; no GL needed)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+
+import numpy as np
+import pytest
+
+from grader.compare import (DEFAULT_THRESHOLD, Metrics, compare, coverage_mismatch, score_scene,
+                            tolerant_coverage_mismatch, tolerant_error)
+from grader.errors import InputError
+from grader.images import (error_heatmap, flip_heatmap, load_png, png_bytes, save_png, to_uint8)
+
+SIZE = 64
+
+
+def disk(centre_x: float = 32.0, centre_y: float = 32.0, radius: float = 20.0,
+         colour=(0.8, 0.5, 0.2)) -> tuple[np.ndarray, np.ndarray]:
+    """Sharp-edged flat-coloured disk on black, with its coverage."""
+    yy, xx = np.mgrid[:SIZE, :SIZE]
+    coverage = (yy - centre_y) ** 2 + (xx - centre_x) ** 2 < radius ** 2
+    rgb = np.zeros((SIZE, SIZE, 3), dtype=np.float32)
+    rgb[coverage] = colour
+    return rgb, coverage
+
+
+def shaded_disk() -> tuple[np.ndarray, np.ndarray]:
+    """Smoothly shaded disk (gradient well under the threshold per pixel)."""
+    rgb, coverage = disk()
+    yy, xx = np.mgrid[:SIZE, :SIZE]
+    shade = (0.3 + 0.4 * xx / SIZE + 0.2 * yy / SIZE).astype(np.float32)
+    return rgb * shade[..., None], coverage
+
+
+def brute_force_tolerant(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    height, width, _ = a.shape
+    out = np.zeros((height, width), dtype=np.float64)
+    for y in range(height):
+        for x in range(width):
+            ys = range(max(0, y - 1), min(height, y + 2))
+            xs = range(max(0, x - 1), min(width, x + 2))
+            a_to_b = min(np.abs(a[y, x] - b[v, u]).max() for v in ys for u in xs)
+            b_to_a = min(np.abs(b[y, x] - a[v, u]).max() for v in ys for u in xs)
+            out[y, x] = max(a_to_b, b_to_a)
+    return out
+
+
+def assert_all_finite(metrics: Metrics) -> None:
+    for name, value in metrics.to_dict().items():
+        if isinstance(value, float):
+            assert math.isfinite(value), name
+
+
+# --- basic behaviour --------------------------------------------------------------------------
+
+def test_identical_images_score_100_with_zero_error():
+    rgb, coverage = shaded_disk()
+    result = compare(rgb, coverage, rgb.copy(), coverage.copy())
+    m = result.metrics
+    assert m.mean_abs_error == m.max_abs_error == 0.0
+    assert m.tolerant_mean_error == m.tolerant_max_error == 0.0
+    assert m.fraction_over_threshold == 0.0
+    assert m.pixels_compared == int(coverage.sum())
+    assert m.coverage_mismatch_pixels == m.tolerant_coverage_mismatch_pixels == 0
+    assert m.nan_pixels == m.inf_pixels == m.out_of_range_pixels == 0
+    assert m.flip_mean == 0.0
+    assert m.threshold == pytest.approx(4 / 255)
+    assert score_scene(m) == 100.0
+
+
+@pytest.mark.parametrize("covered", [True, False])
+def test_all_black_pair_is_finite_and_scores_100(covered):
+    black = np.zeros((SIZE, SIZE, 3), dtype=np.float32)
+    coverage = np.full((SIZE, SIZE), covered)
+    result = compare(black, coverage, black, coverage)
+    assert_all_finite(result.metrics)
+    assert result.metrics.pixels_compared == (SIZE * SIZE if covered else 0)
+    assert result.metrics.fraction_over_threshold == 0.0
+    assert result.metrics.coverage_mismatch_fraction == 0.0
+    assert result.metrics.flip_mean == 0.0
+    assert score_scene(result.metrics) == 100.0
+
+
+def test_empty_coverage_with_different_colours_compares_nothing():
+    reference = np.zeros((8, 8, 3), dtype=np.float32)
+    student = np.ones((8, 8, 3), dtype=np.float32)    # never drawn: it is background
+    none = np.zeros((8, 8), dtype=bool)
+    m = compare(reference, none, student, none).metrics
+    assert m.pixels_compared == 0 and m.fraction_over_threshold == 0.0
+    assert m.max_abs_error == 0.0
+    assert_all_finite(m)
+
+
+def test_one_pixel_shift_of_sharp_disk_is_tolerated_but_visible_without_tolerance():
+    reference, reference_coverage = disk()
+    student, student_coverage = disk(centre_x=33.0)
+    result = compare(reference, reference_coverage, student, student_coverage)
+    m = result.metrics
+    plain_failing = int(np.count_nonzero(result.error_map > DEFAULT_THRESHOLD))
+    assert plain_failing > 20                      # the edge columns differ fully
+    assert m.max_abs_error == pytest.approx(0.8)
+    assert m.tolerant_max_error == 0.0
+    assert m.fraction_over_threshold == 0.0
+    assert score_scene(m) == 100.0
+    assert m.coverage_mismatch_pixels == plain_failing
+    assert m.tolerant_coverage_mismatch_pixels == 0
+
+
+def test_two_pixel_shift_is_not_tolerated():
+    reference, reference_coverage = disk()
+    student, student_coverage = disk(centre_x=34.0)
+    m = compare(reference, reference_coverage, student, student_coverage).metrics
+    assert m.fraction_over_threshold > 0.05
+    assert m.tolerant_coverage_mismatch_pixels > 0
+
+
+def test_uniform_error_fails_everywhere():
+    reference, coverage = shaded_disk()
+    student = reference + np.float32(0.1)
+    m = compare(reference, coverage, student, coverage).metrics
+    assert m.fraction_over_threshold == 1.0
+    assert m.mean_abs_error == pytest.approx(0.1, abs=1e-6)
+    assert 0.09 < m.tolerant_mean_error <= m.mean_abs_error    # the shading gradient helps a bit
+    assert score_scene(m) == 0.0
+    flat, flat_coverage = disk()
+    flat_m = compare(flat, flat_coverage, flat + np.float32(0.1), flat_coverage).metrics
+    assert flat_m.tolerant_mean_error == pytest.approx(0.1, abs=1e-6)
+
+
+def test_small_error_within_threshold_passes():
+    reference, coverage = shaded_disk()
+    student = reference + np.float32(2 / 255)
+    m = compare(reference, coverage, student, coverage).metrics
+    assert m.fraction_over_threshold == 0.0
+    assert m.mean_abs_error == pytest.approx(2 / 255, abs=1e-6)
+
+
+# --- NaN, Inf and out-of-range student output ---------------------------------------------------
+
+def test_nan_pixels_are_counted_and_maximal_error():
+    reference, coverage = shaded_disk()
+    student = reference.copy()
+    student[30, 30, 1] = np.nan
+    student[31, 30, :] = np.nan                    # vertical neighbour: cannot rescue each other
+    student[0, 0, :] = np.nan                      # outside coverage: background, not counted
+    result = compare(reference, coverage, student, coverage)
+    m = result.metrics
+    assert m.nan_pixels == 2
+    assert result.error_map[30, 30] == 1.0 and result.tolerant_error_map[30, 30] == 1.0
+    assert result.tolerant_error_map[31, 30] == 1.0
+    assert result.error_map[0, 0] == 0.0
+    assert m.pixels_over_threshold >= 2 and m.max_abs_error == 1.0
+    assert_all_finite(m)
+    assert np.isfinite(result.flip_map).all() and result.flip_map[30, 30] > 0.0
+
+
+def test_nan_everywhere_scores_zero_and_stays_finite():
+    reference, coverage = shaded_disk()
+    student = np.full_like(reference, np.nan)
+    result = compare(reference, coverage, student, coverage)
+    assert result.metrics.nan_pixels == int(coverage.sum())
+    assert result.metrics.fraction_over_threshold == 1.0
+    assert score_scene(result.metrics) == 0.0
+    assert_all_finite(result.metrics)
+    assert result.metrics.flip_mean > 0.0
+
+
+@pytest.mark.parametrize("value", [np.inf, -np.inf])
+def test_inf_pixels_are_counted_and_maximal_even_where_clamping_would_match(value):
+    reference, coverage = disk(colour=(1.0, 1.0, 1.0) if value > 0 else (0.0, 0.0, 0.0))
+    student = reference.copy()
+    student[32, 32, 0] = value
+    result = compare(reference, coverage, student, coverage)
+    assert result.metrics.inf_pixels == 1 and result.metrics.nan_pixels == 0
+    assert result.tolerant_error_map[32, 32] == 1.0
+    assert result.metrics.pixels_over_threshold == 1
+    assert_all_finite(result.metrics)
+
+
+def test_out_of_range_is_counted_but_not_penalised_by_default():
+    reference, coverage = disk(colour=(1.0, 0.0, 0.5))
+    student = reference.copy()
+    student[coverage] = (1.7, -0.3, 0.5)           # clamps to what the reference shows
+    result = compare(reference, coverage, student, coverage)
+    m = result.metrics
+    assert m.out_of_range_pixels == int(coverage.sum())
+    assert m.nan_pixels == m.inf_pixels == 0
+    assert m.max_abs_error == 0.0 and m.fraction_over_threshold == 0.0
+    assert m.out_of_range_penalised is False
+    assert score_scene(m) == 100.0
+
+
+def test_out_of_range_fails_when_penalised():
+    reference, coverage = disk(colour=(1.0, 0.0, 0.5))
+    student = reference.copy()
+    student[32, 32] = (1.2, 0.0, 0.5)
+    m = compare(reference, coverage, student, coverage, penalise_out_of_range=True).metrics
+    assert m.out_of_range_pixels == 1 and m.pixels_over_threshold == 1
+    assert m.out_of_range_penalised is True
+    assert m.max_abs_error == 1.0
+
+
+def test_inputs_are_not_modified():
+    reference, coverage = shaded_disk()
+    student = reference.copy()
+    student[10:20, 10:20] = np.nan
+    before = student.copy()
+    compare(reference, coverage, student, coverage, penalise_out_of_range=True)
+    np.testing.assert_array_equal(student, before)
+
+
+# --- coverage -------------------------------------------------------------------------------------
+
+def test_coverage_mismatch_is_reported_separately():
+    reference, reference_coverage = disk()
+    student, student_coverage = reference.copy(), reference_coverage.copy()
+    student_coverage[0:4, 0:5] = True              # extra black geometry: invisible on screen
+    m = compare(reference, reference_coverage, student, student_coverage).metrics
+    assert m.coverage_mismatch_pixels == 20
+    assert m.tolerant_coverage_mismatch_pixels == 20   # no covered reference pixel nearby
+    assert m.pixels_compared == int(reference_coverage.sum()) + 20
+    assert m.coverage_mismatch_fraction == pytest.approx(20 / m.pixels_compared)
+    assert m.fraction_over_threshold == 0.0            # same colours on screen
+
+
+def test_tolerant_coverage_mismatch_ignores_one_pixel_growth():
+    a = np.zeros((9, 9), dtype=bool)
+    a[3:6, 3:6] = True
+    b = np.zeros((9, 9), dtype=bool)
+    b[2:7, 2:7] = True
+    assert int(coverage_mismatch(a, b).sum()) == 16
+    assert not tolerant_coverage_mismatch(a, b).any()
+    b[0, 8] = True
+    assert tolerant_coverage_mismatch(a, b).sum() == 1
+
+
+# --- tolerant error definition ------------------------------------------------------------------
+
+@pytest.mark.parametrize("shape", [(1, 1), (1, 6), (6, 1), (2, 3), (9, 7)])
+def test_tolerant_error_matches_brute_force_definition(shape):
+    rng = np.random.default_rng(sum(shape))
+    a = rng.random((*shape, 3), dtype=np.float32)
+    b = rng.random((*shape, 3), dtype=np.float32)
+    np.testing.assert_allclose(tolerant_error(a, b), brute_force_tolerant(a, b), atol=0, rtol=0)
+
+
+def numpy_reference_tolerant(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Straightforward 9-shift numpy version of the definition, both directions."""
+    height, width, _ = a.shape
+
+    def one_way(x, y):
+        y_pad = np.pad(y, ((1, 1), (1, 1), (0, 0)), mode="edge")
+        return np.min([np.abs(x - y_pad[1 + dy:1 + dy + height, 1 + dx:1 + dx + width]).max(-1)
+                       for dy in (-1, 0, 1) for dx in (-1, 0, 1)], axis=0)
+
+    return np.maximum(one_way(a, b), one_way(b, a))
+
+
+@pytest.mark.parametrize("shape", [(137, 211), (1, 300), (300, 1), (65, 64), (64, 65), (129, 3)])
+def test_compare_maps_match_numpy_reference_across_strip_boundaries(shape):
+    rng = np.random.default_rng(shape[0] * 1000 + shape[1])
+    a = rng.random((*shape, 3), dtype=np.float32)
+    b = rng.random((*shape, 3), dtype=np.float32)
+    np.testing.assert_array_equal(tolerant_error(a, b), numpy_reference_tolerant(a, b))
+    ca, cb = rng.random(shape) < 0.8, rng.random(shape) < 0.8
+    shown_a, shown_b = a * ca[..., None], b * cb[..., None]
+    result = compare(a, ca, b, cb, with_flip=False)
+    np.testing.assert_array_equal(result.tolerant_error_map,
+                                  numpy_reference_tolerant(shown_a, shown_b))
+    np.testing.assert_array_equal(result.error_map, np.abs(shown_a - shown_b).max(-1))
+
+
+def test_tolerant_error_rejects_values_compare_must_sanitise():
+    a = np.zeros((4, 4, 3), dtype=np.float32)
+    with pytest.raises(ValueError):
+        tolerant_error(a, np.full_like(a, np.nan))
+    with pytest.raises(ValueError):
+        tolerant_error(a, a[:3])
+
+
+def test_tolerant_error_is_symmetric():
+    rng = np.random.default_rng(7)
+    a = rng.random((40, 50, 3), dtype=np.float32)
+    b = rng.random((40, 50, 3), dtype=np.float32)
+    np.testing.assert_array_equal(tolerant_error(a, b), tolerant_error(b, a))
+    ca, cb = rng.random((40, 50)) < 0.7, rng.random((40, 50)) < 0.7
+    ab, ba = compare(a, ca, b, cb, with_flip=False), compare(b, cb, a, ca, with_flip=False)
+    np.testing.assert_array_equal(ab.tolerant_error_map, ba.tolerant_error_map)
+    np.testing.assert_array_equal(ab.error_map, ba.error_map)
+    assert ab.metrics == ba.metrics
+
+
+# --- FLIP -----------------------------------------------------------------------------------------
+
+def test_flip_zero_for_identical_and_positive_for_different():
+    reference, coverage = shaded_disk()
+    same = compare(reference, coverage, reference.copy(), coverage)
+    assert same.metrics.flip_mean == 0.0 and same.metrics.flip_mean_covered == 0.0
+    assert same.flip_map.shape == (SIZE, SIZE) and same.flip_map.dtype == np.float32
+    different = compare(reference, coverage, np.clip(reference + 0.2, 0, 1), coverage)
+    assert different.metrics.flip_mean > 0.0
+    assert different.metrics.flip_mean_covered > different.metrics.flip_mean
+
+
+def test_flip_map_keeps_orientation_of_non_square_images():
+    reference = np.zeros((40, 70, 3), dtype=np.float32)
+    coverage = np.ones((40, 70), dtype=bool)
+    student = reference.copy()
+    student[5:8, 60:63] = 1.0
+    flip_map = compare(reference, coverage, student, coverage).flip_map
+    assert flip_map.shape == (40, 70)
+    assert np.unravel_index(int(flip_map.argmax()), flip_map.shape) == (6, 61)
+
+
+def test_without_flip_the_flip_fields_are_none():
+    reference, coverage = shaded_disk()
+    result = compare(reference, coverage, reference, coverage, with_flip=False)
+    assert result.flip_map is None
+    assert result.metrics.flip_mean is None and result.metrics.flip_mean_covered is None
+
+
+def test_float64_and_non_contiguous_inputs_are_accepted():
+    reference, coverage = shaded_disk()
+    flipped = reference[:, ::-1].astype(np.float64)
+    result = compare(flipped, coverage[:, ::-1], flipped, coverage[:, ::-1])
+    assert result.metrics.flip_mean == 0.0
+
+
+# --- metrics, validation and scoring -----------------------------------------------------------
+
+def test_metrics_to_dict_is_json_ready_plain_values():
+    reference, coverage = shaded_disk()
+    student = reference.copy()
+    student[20, 20] = np.nan
+    data = compare(reference, coverage, student, coverage).metrics.to_dict()
+    assert all(type(v) in (int, float, bool, type(None)) for v in data.values())
+    json.dumps(data, allow_nan=False)
+    for key in ("mean_abs_error", "max_abs_error", "tolerant_mean_error", "tolerant_max_error",
+                "fraction_over_threshold", "pixels_compared", "coverage_mismatch_pixels",
+                "coverage_mismatch_fraction", "tolerant_coverage_mismatch_pixels", "nan_pixels",
+                "inf_pixels", "out_of_range_pixels", "flip_mean", "threshold"):
+        assert key in data
+
+
+def test_metrics_are_frozen():
+    m = compare(*shaded_disk(), *shaded_disk(), with_flip=False).metrics
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        m.threshold = 0.5
+
+
+@pytest.mark.parametrize("student_shape", [(SIZE, SIZE - 1, 3), (SIZE, SIZE, 4), (SIZE, SIZE)])
+def test_mismatched_or_malformed_images_raise_input_error(student_shape):
+    reference, coverage = shaded_disk()
+    student = np.zeros(student_shape, dtype=np.float32)
+    with pytest.raises(InputError):
+        compare(reference, coverage, student, np.ones(student_shape[:2], dtype=bool))
+
+
+def test_coverage_shape_must_match_image():
+    reference, coverage = shaded_disk()
+    with pytest.raises(InputError) as info:
+        compare(reference, coverage, reference, coverage[:-1])
+    assert info.value.field == "student_coverage"
+
+
+@pytest.mark.parametrize("threshold", [-0.1, 1.5, float("nan")])
+def test_bad_threshold_is_rejected(threshold):
+    reference, coverage = shaded_disk()
+    with pytest.raises(ValueError):
+        compare(reference, coverage, reference, coverage, threshold=threshold, with_flip=False)
+
+
+def _metrics_with_fraction(fraction: float) -> Metrics:
+    base = compare(*shaded_disk(), *shaded_disk(), with_flip=False).metrics
+    return dataclasses.replace(base, fraction_over_threshold=fraction)
+
+
+def test_score_partial_credit_is_linear_and_monotone():
+    fractions = np.linspace(0.0, 0.4, 81)
+    scores = [score_scene(_metrics_with_fraction(float(f))) for f in fractions]
+    assert all(0.0 <= s <= 100.0 for s in scores)
+    assert all(later <= earlier for earlier, later in zip(scores, scores[1:]))
+    assert score_scene(_metrics_with_fraction(0.002)) == 100.0
+    assert score_scene(_metrics_with_fraction(0.30)) == 0.0
+    assert score_scene(_metrics_with_fraction(0.151)) == 50.0
+    assert score_scene(_metrics_with_fraction(0.1)) == round(100 * 0.2 / 0.298, 2)
+    assert score_scene(_metrics_with_fraction(0.1), pass_fraction=0.0, fail_fraction=0.2) == 50.0
+
+
+def test_score_rejects_inverted_fractions():
+    with pytest.raises(ValueError):
+        score_scene(_metrics_with_fraction(0.1), pass_fraction=0.3, fail_fraction=0.1)
+
+
+def test_score_is_deterministic():
+    reference, coverage = shaded_disk()
+    rng = np.random.default_rng(3)
+    student = reference + rng.normal(0, 0.01, reference.shape).astype(np.float32)
+    scores = {score_scene(compare(reference, coverage, student.copy(), coverage).metrics)
+              for _ in range(3)}
+    assert len(scores) == 1
+    (score,) = scores
+    assert 0.0 < score < 100.0 and score == round(score, 2)
+
+
+# --- report images --------------------------------------------------------------------------------
+
+def test_error_heatmap_shape_dtype_and_ramp_ends():
+    error = np.array([[0.0, 0.125, 0.25, 5.0, np.nan]], dtype=np.float32)
+    image = error_heatmap(error, max_error=0.25)
+    assert image.shape == (1, 5, 3) and image.dtype == np.uint8
+    assert image[0, 0].tolist() == [0, 0, 0]
+    assert image[0, 2].tolist() == [255, 255, 255] == image[0, 3].tolist() == image[0, 4].tolist()
+    luminance = image[0, :3].astype(int) @ np.array([2, 7, 1])
+    assert luminance[0] < luminance[1] < luminance[2]
+
+
+def test_flip_heatmap_shape_dtype_and_monotone_brightness():
+    flip = np.linspace(0.0, 1.0, 32, dtype=np.float32).reshape(4, 8)
+    image = flip_heatmap(flip)
+    assert image.shape == (4, 8, 3) and image.dtype == np.uint8
+    luminance = image.reshape(-1, 3).astype(int) @ np.array([2, 7, 1])
+    assert all(b >= a for a, b in zip(luminance, luminance[1:]))
+
+
+def test_heatmaps_of_compare_maps():
+    reference, coverage = shaded_disk()
+    result = compare(reference, coverage, np.clip(reference + 0.05, 0, 1), coverage)
+    for image in (error_heatmap(result.error_map), error_heatmap(result.tolerant_error_map),
+                  flip_heatmap(result.flip_map)):
+        assert image.shape == (SIZE, SIZE, 3) and image.dtype == np.uint8
+
+
+def test_to_uint8_clips_rounds_and_marks_nan_magenta():
+    rgb = np.array([[[0.5, 1.5, -1.0], [np.nan, 0.0, 0.0], [np.inf, -np.inf, 1 / 255 * 0.6]]],
+                   dtype=np.float32)
+    image = to_uint8(rgb)
+    assert image.dtype == np.uint8 and image.shape == (1, 3, 3)
+    assert image[0, 0].tolist() == [128, 255, 0]
+    assert image[0, 1].tolist() == [255, 0, 255]
+    assert image[0, 2].tolist() == [255, 0, 1]
+
+
+def test_png_round_trip_with_alpha_gives_coverage(tmp_path):
+    rgba = np.zeros((5, 6, 4), dtype=np.uint8)
+    rgba[..., 0] = 200
+    rgba[1:3, 2:4, 3] = 255
+    path = tmp_path / "student.png"
+    save_png(path, rgba)
+    rgb, coverage = load_png(path)
+    assert rgb.shape == (5, 6, 3) and rgb.dtype == np.float32
+    assert coverage.dtype == bool and int(coverage.sum()) == 4
+    np.testing.assert_allclose(rgb[..., 0], 200 / 255)
+
+
+def test_png_without_alpha_is_fully_covered(tmp_path):
+    image = to_uint8(shaded_disk()[0])
+    path = tmp_path / "reference.png"
+    save_png(path, image)
+    rgb, coverage = load_png(path)
+    assert coverage.all()
+    np.testing.assert_array_equal(to_uint8(rgb), image)
+    assert png_bytes(image) == png_bytes(image)
+
+
+def test_png_bytes_rejects_float_images():
+    with pytest.raises(ValueError):
+        png_bytes(np.zeros((2, 2, 3), dtype=np.float32))
+
+
+@pytest.mark.parametrize("content", [b"not a png at all", None])
+def test_unreadable_png_raises_input_error_naming_the_file(tmp_path, content):
+    path = tmp_path / "broken.png"
+    if content is not None:
+        path.write_bytes(content)
+    with pytest.raises(InputError) as info:
+        load_png(path)
+    assert info.value.file == str(path)
+
+
+def test_non_png_image_is_rejected(tmp_path):
+    from PIL import Image
+    path = tmp_path / "image.png"
+    Image.new("RGB", (3, 3)).save(path, format="BMP")
+    with pytest.raises(InputError, match="not a PNG"):
+        load_png(path)

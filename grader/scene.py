@@ -309,9 +309,12 @@ class Scene(_Strict):
 
     @cached_property
     def effects(self) -> frozenset[Effect]:
-        """The declared effects, or those the scene's contents call for."""
+        """The declared effects, or those the scene's contents call for.
+
+        `positional` is never dropped by a declaration: it says what a light's position means.
+        """
         if self.declared_effects is not None:
-            return self.declared_effects
+            return self.declared_effects | (derive_effects(self) & {Effect.POSITIONAL})
         return derive_effects(self)
 
     @property

@@ -579,11 +579,17 @@ def test_missing_attribute(gl):
 
 
 def test_attribute_of_the_wrong_type_or_location(gl):
-    vs = PV227_VS.replace("layout(location = 0) in vec4 position;", "layout(location = 2) in vec3 position;") \
-        .replace("model_data.model * position", "model_data.model * vec4(position, 1.0)")
+    vs = PV227_VS.replace("layout(location = 0) in vec4 position;", "layout(location = 2) in vec2 position;") \
+        .replace("model_data.model * position", "model_data.model * vec4(position, 0.0, 1.0)")
     text, problems = _problems(gl, "pv227", vs, PV227_FS)
-    assert any("'position' is vec3" in p and "vec4" in p for p in problems)
+    assert any("'position' is vec2" in p and "vec4" in p for p in problems)
     assert any("location 2" in p and "location 0" in p for p in problems)
+    # a vec3 position is fed as well (GL supplies w = 1)
+    vec3 = PV227_VS.replace("in vec4 position;", "in vec3 position;") \
+        .replace("model_data.model * position", "model_data.model * vec4(position, 1.0)")
+    program = _program(gl, vec3, PV227_FS)
+    load_profile("pv227").binder(gl, program, vertex_source=vec3, fragment_source=PV227_FS).release()
+    program.release()
 
 
 def test_missing_output(gl):

@@ -474,12 +474,6 @@ def _degenerate(renderer: Renderer, frame: Frame, model: LightingModel) -> None:
     them; an interpolated normal (0, 0, w) renormalises to (0, 0, 1)."""
     s = scene("degenerate-mesh")
 
-    def no_degenerate(d: dict) -> None:
-        d["objects"][0]["mesh"]["indices"] = d["objects"][0]["mesh"]["indices"][:6]
-    clean = reference(renderer, variant("degenerate-mesh", no_degenerate, same_effects=True), model)
-    np.testing.assert_array_equal(frame.coverage, clean.coverage)
-    assert_close(frame.rgb, clean.rgb, 0.0, "image without the zero-area triangles")
-
     def unit_normals(d: dict) -> None:
         normals = d["objects"][0]["mesh"]["normals"]
         for k in range(4, 8):
@@ -506,6 +500,12 @@ def _degenerate(renderer: Renderer, frame: Frame, model: LightingModel) -> None:
         is_amb = np.abs(value - amb).max(-1) < 1e-6
         is_lit = np.abs(value - lit).max(-1) < 1e-6
         assert (is_amb | is_lit).all() and is_amb.sum() > 100 and is_lit.sum() > 100
+
+    def no_degenerate(d: dict) -> None:
+        d["objects"][0]["mesh"]["indices"] = d["objects"][0]["mesh"]["indices"][:6]
+    clean = reference(renderer, variant("degenerate-mesh", no_degenerate, same_effects=True), model)
+    np.testing.assert_array_equal(frame.coverage, clean.coverage)
+    assert_close(frame.rgb, clean.rgb, 0.0, "image without the zero-area triangles")
 
 
 @check("lights-exceed-one")

@@ -458,6 +458,11 @@ class Profile:
     uniforms: tuple[UniformSpec, ...]
     blocks: tuple[BlockSpec, ...]
     structs: dict[str, tuple[MemberSpec, ...]]
+    raw: dict = field(default_factory=dict, compare=False, repr=False)  # the parsed file, for pickling
+
+    def __reduce__(self):
+        """Pickled as its file's data (quantities hold functions), re-validated on load: sandbox workers get it."""
+        return _unpickle_profile, (self.raw, self.name, self.path)
 
     @property
     def attribute_names(self) -> tuple[str, str]:
@@ -583,7 +588,12 @@ def parse_profile(data: dict, *, source: str = "<profile>", default_name: str = 
     if len({b.name for b in blocks}) != len(blocks):
         raise _err("two blocks share a name", f, "blocks")
     return Profile(name, description, glsl_version, None, attributes, output, tuple(uniforms), tuple(blocks),
-                   structs)
+                   structs, data)
+
+
+def _unpickle_profile(raw: dict, name: str, path: Path | None) -> "Profile":
+    profile = parse_profile(raw, source=str(path or name), default_name=name)
+    return Profile(**{**profile.__dict__, "path": path})
 
 
 def load_profile_file(path: str | Path) -> Profile:

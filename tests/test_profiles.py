@@ -837,3 +837,13 @@ def test_arrays_of_plain_uniforms_and_vec3_positions(gl, tmp_path):
             assert np.all(np.asarray(program["lightCol"].value)[8:] == 0)  # past the scene's lights: dark
     finally:
         program.release()
+
+
+def test_profiles_pickle_for_sandbox_workers():
+    import pickle
+
+    for name in ("pv227", "uniforms", "examples/cookbook", "examples/learnopengl"):
+        profile = load_profile(name)
+        again = pickle.loads(pickle.dumps(profile))
+        assert again == profile and again.path == profile.path
+        assert again.resolve_uniform("u_lights[3].position") == profile.resolve_uniform("u_lights[3].position")

@@ -129,6 +129,7 @@ class _WorkerCache:
     def __init__(self, renderer: Renderer) -> None:
         self.renderer = renderer
         self.frames: dict[tuple, Frame] = {}
+        self.variants: dict[tuple, Frame] = {}  # grader.diagnosis's cache, keyed by mistakes.variant_key
 
     def reference(self, scene: Scene, model: LightingModel, extra: tuple = ()) -> Frame:
         key = (scene.model_dump_json(), str(model), extra)
@@ -153,10 +154,10 @@ def _cache() -> _WorkerCache:
         state = worker_state()
     except (ImportError, RuntimeError):
         state = None
-    if state is not None:
-        if "grading" not in state:
-            state["grading"] = _WorkerCache(Renderer(state.get("ctx")))
-        return state["grading"]
+    if state is not None:  # a sandbox.WorkerState: its renderer lives on the worker's context
+        if "grading" not in state.cache:
+            state.cache["grading"] = _WorkerCache(state.renderer)
+        return state.cache["grading"]
     if _local_cache is None:
         _local_cache = _WorkerCache(Renderer())
     return _local_cache
@@ -234,8 +235,10 @@ def grade_job(job: GradeJob) -> GradeResult:
             diagnosis = None
             if job.options.diagnose and score < 100:
                 from .diagnosis import diagnose
+                if len(cache.variants) > 256:  # ~1 MB per frame: keep a long-lived worker's memory bounded
+                    cache.variants.clear()
                 found = diagnose(renderer, scene, model, stu, threshold=tol.threshold, reference_frame=ref,
-                                 render=cache.reference)
+                                 cache=cache.variants)
                 diagnosis = found.to_dict() if found else None
             if job.options.match_model:
                 for m in all_models(scene.effects):

@@ -1,0 +1,10 @@
+#version 430 core
+
+in vec3 vertex_color;
+
+layout(location = 0) out vec4 out_color;
+
+void main()
+{
+    out_color = vec4(vertex_color, 1.0);
+}

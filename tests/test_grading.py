@@ -1,0 +1,258 @@
+"""End-to-end grading of the student corpus in tests/students/ (issue 3, "Tests that must exist").
+
+The corpus is written as students write: from the lecture's formulas, against the `pv227` (GLSL 4.30, std140
+blocks, world space) and `uniforms` (GLSL 3.30, plain uniforms, eye space) profiles, not from the reference
+shaders. Layout: `tests/students/<assignment>/<case>/{vertex,fragment}.glsl`, where <case> is
+`correct-pv227`, `correct-uniforms`, a mistake id of grader/mistakes.py, or one of the broken programs
+(`compile-error`, `infinite-loop`, `writes-nan`, `missing-output`, `missing-input`).
+
+Everything grades in-process (pool=None) except what needs the sandbox: the infinite loop and the killed
+worker, which go through one module-scoped `WorkerPool`.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from grader.assignments import Assignment, builtin_assignments, resolve_assignment
+from grader.grading import GradeOptions, GradeResult, grade
+from grader.mistakes import MISTAKES_BY_ID
+from grader.profiles import load_profile
+from grader.submissions import load_submission
+
+STUDENTS = Path(__file__).resolve().parent / "students"
+
+ASSIGNMENTS = ("ambient", "diffuse", "flat", "ambient-diffuse", "specular-phong", "specular-blinn-phong",
+               "phong-shading", "point-light", "spot-light", "normal-matrix", "multiple-lights")
+PROFILES = ("pv227", "uniforms")
+
+#: No PNGs, FLIP or model matching: they do not change scores or diagnoses and cost time.
+FAST = GradeOptions(images=False, match_model=False, flip=False)
+
+#: Each mistake as a student wrote it: (assignment, case folder = mistake id, profile, the scene that targets
+#: it). The target is the assignment scene where the mistake shows most (lowest score, then most pixels over
+#: the threshold) among those whose diagnosis names it, found by grading the whole assignment; the test grades
+#: only the target scene (scenes are scored and diagnosed independently, and diagnosing the others would
+#: double the file's runtime). Measured (Mesa llvmpipe 22.3): score on the target scene (a correct
+#: submission scores 100 there) and whether the diagnosis names the mistake.
+MISTAKE_CASES = [
+    # assignment,          mistake id,                     profile,    target scene         score  diagnosis
+    ("phong-shading",        "no-fragment-renormalize",      "pv227",    "coarse-sphere"),    # 0.00  ok
+    ("diffuse",              "no-vertex-renormalize",        "pv227",    "diffuse-ellipsoids"),  # 0.00 ok
+    ("normal-matrix",        "model-matrix-normals",         "pv227",    "normal-matrix-pawns"),  # 0.00 ok
+    ("diffuse",              "model-matrix-normals",         "uniforms", "diffuse-ellipsoids"),  # 0.00 ok (model-view)
+    ("specular-blinn-phong", "phong-instead-of-blinn-phong", "pv227",    "specular-torus"),   # 0.00  ok
+    ("specular-phong",       "blinn-phong-instead-of-phong", "uniforms", "specular-torus"),   # 0.00  ok
+    ("phong-shading",        "gouraud-instead-of-phong",     "uniforms", "coarse-sphere"),    # 0.00  ok
+    ("ambient-diffuse",      "flat-instead-of-gouraud",      "uniforms", "ambient-diffuse-pawns"),  # 0.00 ok
+    ("specular-phong",       "specular-not-gated",           "uniforms", "backlit-spheres"),  # 56.86 ok (hidden scene added)
+    ("ambient-diffuse",      "no-clamp-diffuse",             "pv227",    "ambient-diffuse-spheres"),  # 43.22 ok
+    ("specular-phong",       "no-clamp-specular",            "uniforms", "ads-pawns"),        # 0.00  ok
+    ("point-light",          "light-in-eye-space",           "pv227",    "point-light-pawns"),  # 0.00 ok
+    ("diffuse",              "light-direction-reversed",     "uniforms", "diffuse-spheres"),  # 0.00  ok
+    ("specular-phong",       "reflect-wrong-sign",           "pv227",    "specular-spheres"),  # 54.59 ok
+    ("specular-blinn-phong", "eye-vector-reversed",          "uniforms", "specular-torus"),   # 0.00  ok
+    ("phong-shading",        "eye-at-origin",                "pv227",    "specular-torus"),   # 0.00  ok
+    ("multiple-lights",      "directional-as-point",         "pv227",    "multiple-lights-spheres"),  # 0.00 ok
+    ("spot-light",           "spot-angle-vs-cosine",         "pv227",    "spot-light-pawns"),  # 0.00 ok
+    ("spot-light",           "spot-inverted",                "uniforms", "spot-light-pawns"),  # 0.00 ok
+    ("spot-light",           "spot-on-ambient",              "pv227",    "spot-light-pawns"),  # 0.00 ok
+    ("point-light",          "no-attenuation",               "uniforms", "attenuation"),      # 0.00  ok
+    ("point-light",          "attenuation-linear-d",         "pv227",    "attenuation"),      # 0.00  ok
+    ("specular-blinn-phong", "half-vector-not-normalized",   "uniforms", "specular-torus"),   # 0.00  ok
+    ("specular-phong",       "shininess-ignored",            "pv227",    "specular-spheres"),  # 0.00 ok
+    ("specular-blinn-phong", "specular-diffuse-colour",      "pv227",    "specular-torus"),   # 0.00  ok
+    ("multiple-lights",      "global-ambient-missing",       "pv227",    "multiple-lights"),  # 0.00  ok
+    ("multiple-lights",      "first-light-only",             "uniforms", "multiple-lights"),  # 0.00  ok
+]
+
+#: The broken programs: where the compile error is (fragment.glsl, this line) and what it names.
+COMPILE_ERROR = ("phong-shading", "compile-error", "uniforms")
+COMPILE_ERROR_LINE = 35
+INFINITE_LOOP = ("phong-shading", "infinite-loop", "pv227")
+WRITES_NAN = ("specular-phong", "writes-nan", "pv227")  # pow() of a negative cosine, colour left unclamped
+
+#: The sandbox's wall-clock limit for the tests that go through it, seconds, and the slack allowed on top of
+#: it for killing the worker and noticing (the pool polls; the parent measures).
+SANDBOX_TIMEOUT_S = 5.0
+SANDBOX_SLACK_S = 2.0
+
+
+# --- helpers ---------------------------------------------------------------------------------------------------
+
+def _grade(assignment: str | Assignment, case: str, profile: str, *, pool=None, options: GradeOptions = FAST,
+           timeout_s: float | None = None) -> GradeResult:
+    a = assignment if isinstance(assignment, Assignment) else resolve_assignment(assignment)
+    return grade(load_submission(STUDENTS / a.name / case), a, load_profile(profile), pool=pool,
+                 options=options, timeout_s=timeout_s)
+
+
+def _only(assignment: str, scene: str) -> Assignment:
+    """The built-in assignment reduced to one of its scenes (same model, tolerances, weight, visibility)."""
+    full = resolve_assignment(assignment)
+    entries = [entry.model_dump() for entry, s in full.loaded_scenes if s.name == scene]
+    assert entries, f"{scene} is not a scene of {assignment}"
+    return Assignment.model_validate({**full.model_dump(), "scenes": entries, "base_dir": full.base_dir})
+
+
+def _scene(result: GradeResult, name: str) -> dict:
+    by_name = {s["name"]: s for s in result.scenes}
+    assert name in by_name, f"scene {name!r} is not graded; the assignment has {sorted(by_name)}"
+    return by_name[name]
+
+
+def _summary(result: GradeResult) -> str:
+    lines = [f"{result.assignment} [{result.profile}]: {result.status} {result.score} {result.message[:400]}"]
+    for s in result.scenes:
+        d = s["diagnosis"]
+        lines.append(f"  {s['name']}: {s['score']} (over threshold {s['metrics']['fraction_over_threshold']:.4f}, "
+                     f"diagnosis {d and d['mistake_id']}, alternatives {d and d['alternatives']})")
+    return "\n".join(lines)
+
+
+@pytest.fixture(scope="module")
+def pool():
+    """One sandbox worker with a short wall-clock limit, shared by the tests that need the sandbox."""
+    from grader.sandbox import WorkerPool
+
+    with WorkerPool(workers=1, timeout_s=SANDBOX_TIMEOUT_S) as p:
+        yield p
+
+
+# --- the corpus itself --------------------------------------------------------------------------------------
+
+def test_the_corpus_covers_every_assignment_and_every_known_mistake():
+    assert set(builtin_assignments()) == set(ASSIGNMENTS)
+    for assignment in ASSIGNMENTS:
+        for profile in PROFILES:
+            folder = STUDENTS / assignment / f"correct-{profile}"
+            assert (folder / "vertex.glsl").is_file() and (folder / "fragment.glsl").is_file(), folder
+    assert {case for _, case, _, _ in MISTAKE_CASES} == set(MISTAKES_BY_ID)
+    for assignment, case, _, scene in MISTAKE_CASES:
+        assert (STUDENTS / assignment / case / "fragment.glsl").is_file()
+        names = [s.name for _, s in resolve_assignment(assignment).loaded_scenes]
+        assert scene in names, f"{scene} is not a scene of {assignment}: {names}"
+
+
+def test_the_corpus_is_not_the_reference():
+    """Students write their own code: nothing of the reference's helpers or hooks appears in the corpus."""
+    for path in STUDENTS.rglob("*.glsl"):
+        text = path.read_text()
+        for marker in ("safe_normalize", "safe_pow", "MISTAKE_", "#include", "u_lights[LIGHT_COUNT]"):
+            assert marker not in text, f"{path.relative_to(STUDENTS)} contains {marker!r}"
+
+
+# --- correct implementations ----------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("profile", PROFILES)
+@pytest.mark.parametrize("assignment", ASSIGNMENTS)
+def test_correct_implementation_scores_at_least_99(assignment: str, profile: str):
+    result = _grade(assignment, f"correct-{profile}", profile)
+    assert result.status == "graded", _summary(result)
+    assert result.profile == profile and result.assignment == assignment
+    assert result.score >= 99.0, _summary(result)
+    assert len(result.scenes) == len(resolve_assignment(assignment).scenes)
+
+
+# --- known mistakes ----------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("assignment, mistake, profile, target", MISTAKE_CASES,
+                         ids=[f"{a}/{m}" for a, m, _, _ in MISTAKE_CASES])
+def test_mistake_loses_points_and_is_diagnosed(assignment: str, mistake: str, profile: str, target: str):
+    result = _grade(_only(assignment, target), mistake, profile,
+                    options=GradeOptions(images=False, match_model=False, flip=False, diagnose=True))
+    assert result.status == "graded", _summary(result)
+    scene = _scene(result, target)
+    assert 100.0 - scene["score"] >= 10.0, _summary(result)
+    assert scene["diagnosis"] is not None, _summary(result)
+    assert scene["diagnosis"]["mistake_id"] == mistake, _summary(result)
+    assert scene["diagnosis"]["hint"], "the diagnosis must tell the student what to look at"
+
+
+# --- broken programs ------------------------------------------------------------------------------------------
+
+def test_compile_error_reports_the_line_and_its_source():
+    assignment, case, profile = COMPILE_ERROR
+    result = _grade(assignment, case, profile)
+    assert result.status == "compile_error" and result.score == 0 and not result.compile_ok
+    assert result.scenes == []
+    source_line = (STUDENTS / assignment / case / "fragment.glsl").read_text().splitlines()[COMPILE_ERROR_LINE - 1]
+    first = result.errors[0]
+    assert first["stage"] == "fragment"
+    assert first["line"] == COMPILE_ERROR_LINE
+    assert first["source_line"] == source_line
+    assert "eye_dir" in source_line and "eye_dir" in first["message"] and "undeclared" in first["message"]
+    assert first["column"] == source_line.index("eye_dir") + 1
+    as_json = result.to_dict()["compile"]
+    assert as_json["ok"] is False and as_json["errors"][0]["line"] == COMPILE_ERROR_LINE
+    assert f"fragment.glsl:{COMPILE_ERROR_LINE}:" in result.message
+
+
+@pytest.mark.parametrize("assignment, case, profile, missing", [
+    ("diffuse", "missing-output", "pv227", "final_color"),  # the output named out_color
+    ("diffuse", "missing-input", "uniforms", "normal"),     # the normal input named in_normal
+])
+def test_interface_error_names_what_is_missing(assignment: str, case: str, profile: str, missing: str):
+    result = _grade(assignment, case, profile)
+    assert result.status == "compile_error" and not result.compile_ok and result.score == 0
+    assert result.scenes == []
+    assert f"'{missing}'" in result.message and f"interface profile '{profile}'" in result.message, result.message
+    assert result.errors and f"'{missing}'" in result.errors[0]["message"]
+
+
+def test_nan_output_is_scored_not_fatal():
+    assignment, case, profile = WRITES_NAN
+    result = _grade(assignment, case, profile, options=GradeOptions(images=True, flip=True))
+    assert result.status == "graded", _summary(result)
+    assert math.isfinite(result.score) and 0.0 <= result.score < 99.0
+    assert sum(s["metrics"]["nan_pixels"] for s in result.scenes) > 0
+    for s in result.scenes:
+        assert math.isfinite(s["score"])
+        if s["metrics"]["nan_pixels"]:
+            assert any("NaN" in note for note in s["notes"])
+    json.dumps(result.to_dict(), allow_nan=False)  # the result object stays valid JSON
+    assert set(result.images) == {s["name"] for s in result.scenes}
+
+
+# --- the sandbox --------------------------------------------------------------------------------------------
+
+def test_infinite_loop_times_out_and_the_next_submission_grades(pool):
+    warm = _grade(*COMPILE_ERROR, pool=pool)  # a started worker, and compile errors come back through the pool
+    assert warm.status == "compile_error" and warm.errors[0]["line"] == COMPILE_ERROR_LINE
+    started = time.perf_counter()
+    result = _grade(*INFINITE_LOOP, pool=pool)
+    elapsed = time.perf_counter() - started
+    assert result.status == "timeout", _summary(result)
+    assert f"{SANDBOX_TIMEOUT_S} s" in result.message, result.message  # the message states the limit
+    assert SANDBOX_TIMEOUT_S <= result.duration_s <= SANDBOX_TIMEOUT_S + SANDBOX_SLACK_S, result.duration_s
+    assert elapsed <= SANDBOX_TIMEOUT_S + SANDBOX_SLACK_S, f"took {elapsed:.1f} s"
+
+    # the same pool, its replaced worker, the pool's own limit
+    after = _grade("phong-shading", "correct-pv227", "pv227", pool=pool)
+    assert after.status == "graded", _summary(after)
+    assert after.score >= 99.0, _summary(after)
+
+
+def test_worker_killed_mid_render_is_crashed_and_the_pool_carries_on(pool):
+    warm = _grade(*COMPILE_ERROR, pool=pool)  # a started worker, and compile errors come back through the pool
+    assert warm.status == "compile_error" and warm.errors[0]["line"] == COMPILE_ERROR_LINE
+    (pid,) = pool.pids()
+    killer = threading.Timer(1.0, os.kill, (pid, signal.SIGKILL))
+    killer.start()
+    try:
+        result = _grade(*INFINITE_LOOP, pool=pool)
+    finally:
+        killer.cancel()
+    assert result.status == "crashed", _summary(result)
+    assert result.message
+
+    after = _grade("ambient", "correct-uniforms", "uniforms", pool=pool)
+    assert after.status == "graded" and after.score >= 99.0, _summary(after)

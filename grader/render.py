@@ -7,7 +7,7 @@ it does not depend on the alpha a shader writes. 8-bit only happens when a PNG i
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 
@@ -17,7 +17,7 @@ import numpy as np
 from .gl import create_context
 from .geometry import ObjectGeometry, object_geometry
 from .scene import LightingModel, Scene, SceneObject, active_light_count
-from .shaders import ProgramCache
+from .shaders import REFERENCE_DIR, Defines, ProgramCache, reference_defines
 
 CLEAR_COLOUR = (0.0, 0.0, 0.0, 0.0)
 
@@ -73,6 +73,8 @@ class Renderer:
         self.ctx = ctx or create_context()
         self.samples = samples
         self.programs = ProgramCache(self.ctx)
+        # GL's framebuffer 0: bound before a target is released, so that moderngl never rebinds a deleted one
+        self._idle_fbo = self.ctx.detect_framebuffer(0)
         self._buffers: dict[str, tuple[moderngl.Buffer, moderngl.Buffer, moderngl.Buffer, int]] = {}
 
     def __enter__(self) -> "Renderer":
@@ -128,6 +130,7 @@ class Renderer:
 
             yield read
         finally:
+            self._idle_fbo.use()
             for obj in reversed(made):
                 obj.release()
 
@@ -168,11 +171,21 @@ class Renderer:
                     buf.release()
 
     def render_reference(self, scene: Scene, model: LightingModel | None = None, *,
-                         size: tuple[int, int] | None = None, samples: int | None = None) -> Frame:
-        """Render `scene` with the reference program specialised to its effects."""
+                         size: tuple[int, int] | None = None, samples: int | None = None,
+                         extra_defines: Defines | Mapping[str, object] = ()) -> Frame:
+        """Render `scene` with the reference program specialised to its effects.
+
+        `extra_defines` are added to the reference's defines (e.g. a MISTAKE_ define: grader/mistakes.py);
+        the program is `self.programs.get(REFERENCE files, reference_defines + extra_defines)`, so a caller
+        may fetch the same program first to bind uniforms the variant adds.
+        """
         model = model or scene.default_model
         size = size or (scene.image.width, scene.image.height)
-        program = self.programs.reference(scene, model)
+        if extra_defines:
+            program = self.programs.get(REFERENCE_DIR / "reference.vert", REFERENCE_DIR / "reference.frag",
+                                        {**dict(reference_defines(scene, model)), **dict(extra_defines)})
+        else:
+            program = self.programs.reference(scene, model)
         bind_scene_uniforms(program, scene, size)
         with self.target(size, samples=self.samples if samples is None else samples) as read:
             self.draw_objects(scene, program, bind_reference_object)

@@ -1,5 +1,6 @@
 #version 430 core
 // Reference vertex stage. SHADING_FLAT / SHADING_GOURAUD light here; SHADING_PHONG passes P and N on.
+// Mistake hooks (see lighting.glsl): MISTAKE_MODEL_MATRIX_NORMALS, MISTAKE_NO_VERTEX_RENORMALIZE.
 #include "lighting.glsl"
 
 layout(location = 0) in vec4 position;  // object space
@@ -20,7 +21,13 @@ out vec3 v_normal_world;
 
 void main() {
     vec4 P = u_model * position;
+#if defined(MISTAKE_MODEL_MATRIX_NORMALS)
+    vec3 N = safe_normalize(mat3(u_model) * normal);
+#elif defined(MISTAKE_NO_VERTEX_RENORMALIZE)
+    vec3 N = u_model_it * normal;
+#else
     vec3 N = safe_normalize(u_model_it * normal);  // renormalised after the normal matrix
+#endif
     gl_Position = u_view_projection * P;
 #if defined(SHADING_FLAT) || defined(SHADING_GOURAUD)
     v_colour = shade(P.xyz / P.w, N);

@@ -1,0 +1,183 @@
+"""Diagnosis: which known mistake (grader/mistakes.py) explains a student's image, and which reference
+lighting model it matches best.
+
+Rule (per scene). Every error below is grader.compare's edge-tolerant mean error ``e`` and fraction of
+pixels over the threshold ``f``, of the student's image against a candidate image:
+
+* ``e_ref``, ``f_ref``: the student against the correct reference. If ``f_ref <= PASS_FRACTION`` (the
+  fraction that still scores 100) nothing is wrong and there is nothing to explain: no diagnosis.
+* For every mistake that applies to the scene and model, ``e_var``, ``f_var``: the student against that
+  mistake's variant of the reference. The mistake *explains the image clearly better* than the reference
+  when all three hold:
+
+  - ``e_var <= ERROR_RATIO * e_ref``       (at most half the reference's mean error),
+  - ``f_var <= ERROR_RATIO * f_ref``       (at most half the reference's failing pixels), and
+  - ``f_var <= MAX_VARIANT_FRACTION``      (the variant reproduces the image: at most 5 % of pixels off).
+
+* Of the mistakes that explain it, the one with the smallest ``e_var`` is reported (ties: registry order).
+  Others within ``ALTERNATIVE_SLACK`` of its error are listed as alternatives -- some mistakes render the
+  same image (in Phong specular ``reflect(L, N)`` and a reversed eye vector are both ``-R.V``).
+
+Images are compared as the student sees them on an 8-bit framebuffer: NaN shows as 0 there (GL's
+float-to-normalised conversion), so a NaN pixel may be explained by a variant that renders black (e.g. an
+unclamped ``pow`` of a negative cosine). Scoring (grader.compare) keeps penalising NaN; only the diagnosis
+maps it.
+
+Variant frames are reference code (trusted, deterministic), so callers may cache them: pass a mutable
+mapping as ``cache``; keys are :func:`grader.mistakes.variant_key` (scene digest, model, mistake id or
+"reference", size).
+"""
+
+from __future__ import annotations
+
+import inspect
+from collections.abc import Iterable, MutableMapping, Sequence
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from .compare import DEFAULT_THRESHOLD, compare
+from .mistakes import MISTAKES, Mistake, render_mistake, variant_key
+from .render import Frame, Renderer
+from .scene import LightingModel, Scene, all_models
+
+PASS_FRACTION = 0.002
+"""Student images with at most this fraction of pixels over the threshold need no diagnosis."""
+ERROR_RATIO = 0.5
+"""A variant must halve both the mean error and the failing fraction of the reference."""
+MAX_VARIANT_FRACTION = 0.05
+"""...and leave at most this fraction of pixels over the threshold."""
+ALTERNATIVE_SLACK = 1.10
+"""Mistakes whose variant error is within this factor of the best one's are reported as alternatives."""
+
+FrameCache = MutableMapping[tuple, Frame]
+
+_NO_FLIP = {"with_flip": False} if "with_flip" in inspect.signature(compare).parameters else {}
+
+
+@dataclass(frozen=True)
+class Diagnosis:
+    """The mistake that best explains a student's image, with the numbers that support it."""
+
+    mistake_id: str
+    title: str
+    hint: str
+    error_vs_reference: float
+    """Edge-tolerant mean error of the student's image against the correct reference."""
+    error_vs_variant: float
+    """The same against the mistake's variant: clearly smaller (see the module's rule)."""
+    fraction_over_threshold_vs_reference: float
+    fraction_over_threshold_vs_variant: float
+    alternatives: tuple[str, ...] = ()
+    """Ids of other mistakes that explain the image about as well."""
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["alternatives"] = list(self.alternatives)
+        return d
+
+
+@dataclass(frozen=True)
+class _Fit:
+    error: float
+    fraction: float
+
+
+def _screen_rgb(frame: Frame) -> np.ndarray:
+    """What an 8-bit framebuffer shows: NaN -> 0, +-Inf -> 1 / 0 (compare clamps the rest)."""
+    rgb = frame.rgb
+    if np.isfinite(rgb).all():
+        return rgb
+    return np.nan_to_num(rgb, nan=0.0, posinf=1.0, neginf=0.0)
+
+
+def _fit(candidate: Frame, student: Frame, threshold: float) -> _Fit:
+    m = compare(_screen_rgb(candidate), candidate.coverage, _screen_rgb(student), student.coverage,
+                threshold=threshold, **_NO_FLIP).metrics
+    return _Fit(m.tolerant_mean_error, m.fraction_over_threshold)
+
+
+def _size(frame: Frame) -> tuple[int, int]:
+    h, w = frame.colour.shape[:2]
+    return w, h
+
+
+def _cached(cache: FrameCache | None, key: tuple, render) -> Frame:
+    if cache is None:
+        return render()
+    frame = cache.get(key)
+    if frame is None:
+        frame = cache[key] = render()
+    return frame
+
+
+def variant_frame(renderer: Renderer, scene: Scene, model: LightingModel, mistake: Mistake | None,
+                  size: tuple[int, int], cache: FrameCache | None = None) -> Frame:
+    """The reference (mistake None) or a mistake's variant at `size`, through `cache` when given."""
+    key = variant_key(scene, model, mistake, size)
+    if mistake is None:
+        return _cached(cache, key, lambda: renderer.render_reference(scene, model, size=size))
+    return _cached(cache, key, lambda: render_mistake(renderer, scene, model, mistake, size=size))
+
+
+def diagnose(renderer: Renderer, scene: Scene, model: LightingModel | None, student_frame: Frame, *,
+             threshold: float, reference_frame: Frame | None = None, cache: FrameCache | None = None,
+             mistakes: Iterable[Mistake] = MISTAKES) -> Diagnosis | None:
+    """The known mistake that explains `student_frame` clearly better than the reference, or None.
+
+    Renders every mistake of `mistakes` that applies to (scene, model) at the student image's size and
+    applies the rule of this module's docstring. `reference_frame` (same size) saves a render.
+    """
+    model = model or scene.default_model
+    size = _size(student_frame)
+    reference = reference_frame or variant_frame(renderer, scene, model, None, size, cache)
+    if _size(reference) != size:
+        raise ValueError(f"reference frame is {_size(reference)} but the student's is {size} (W, H)")
+    ref_fit = _fit(reference, student_frame, threshold)
+    if ref_fit.fraction <= PASS_FRACTION:
+        return None
+    explaining: list[tuple[Mistake, _Fit]] = []
+    for mistake in mistakes:
+        if not mistake.applies(scene, model):
+            continue
+        fit = _fit(variant_frame(renderer, scene, model, mistake, size, cache), student_frame, threshold)
+        if (fit.error <= ERROR_RATIO * ref_fit.error and fit.fraction <= ERROR_RATIO * ref_fit.fraction
+                and fit.fraction <= MAX_VARIANT_FRACTION):
+            explaining.append((mistake, fit))
+    if not explaining:
+        return None
+    best, best_fit = min(explaining, key=lambda item: item[1].error)  # min keeps the first of equal errors
+    alternatives = tuple(m.id for m, fit in explaining
+                         if m is not best and fit.error <= ALTERNATIVE_SLACK * best_fit.error + 1e-9)
+    return Diagnosis(best.id, best.title, best.hint,
+                     error_vs_reference=ref_fit.error, error_vs_variant=best_fit.error,
+                     fraction_over_threshold_vs_reference=ref_fit.fraction,
+                     fraction_over_threshold_vs_variant=best_fit.fraction,
+                     alternatives=alternatives)
+
+
+def match_model(renderer: Renderer, scene: Scene, student_frame: Frame,
+                models: Sequence[LightingModel | str] | None = None, *, threshold: float | None = None,
+                cache: FrameCache | None = None) -> tuple[str, dict[str, float]]:
+    """The reference lighting model whose image `student_frame` matches best.
+
+    Returns (best model as "shading/specular", {model: edge-tolerant mean error}). `models` defaults to every
+    model that makes a difference for the scene (grader.scene.all_models); ties go to the first listed.
+    """
+    if models is None:
+        models = all_models(scene.effects)
+    parsed = [m if isinstance(m, LightingModel) else LightingModel.parse(m) for m in models]
+    if not parsed:
+        raise ValueError("match_model needs at least one lighting model")
+    size = _size(student_frame)
+    threshold = DEFAULT_THRESHOLD if threshold is None else threshold
+    errors: dict[str, float] = {}
+    for model in parsed:
+        frame = variant_frame(renderer, scene, model, None, size, cache)
+        errors.setdefault(str(model), _fit(frame, student_frame, threshold).error)
+    best = min(errors, key=errors.get)
+    return best, errors
+
+
+__all__ = ["Diagnosis", "diagnose", "match_model", "variant_frame", "PASS_FRACTION", "ERROR_RATIO",
+           "MAX_VARIANT_FRACTION", "ALTERNATIVE_SLACK"]

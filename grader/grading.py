@@ -22,7 +22,7 @@ from .errors import InputError, ShaderError
 from .images import error_heatmap, flip_heatmap, png_bytes, to_uint8
 from .profiles import Profile
 from .render import Frame, Renderer
-from .scene import LightingModel, Scene, all_models
+from .scene import LightingModel, Scene, Shading, all_models
 
 STATUSES = ("graded", "compile_error", "timeout", "crashed", "invalid")
 IMAGE_KINDS = ("reference", "student", "diff", "flip")
@@ -227,10 +227,8 @@ def grade_job(job: GradeJob) -> GradeResult:
         model_errors: dict[str, float] = {}
         total_weight = sum(entry.weight for entry, _ in a.loaded_scenes)
         for entry, scene in a.loaded_scenes:
-            ref = cache.reference(scene, model)
             stu = render_student(renderer, program, binder, scene, job.profile)
-            cmp = compare(ref.rgb, ref.coverage, stu.rgb, stu.coverage, threshold=tol.threshold,
-                          penalise_out_of_range=tol.penalise_out_of_range, with_flip=job.options.flip)
+            ref, cmp = _closest_reference(cache, scene, model, stu, tol, with_flip=job.options.flip)
             score = score_scene(cmp.metrics, pass_fraction=tol.pass_fraction, fail_fraction=tol.fail_fraction)
             diagnosis = None
             if job.options.diagnose and score < 100:
@@ -260,6 +258,32 @@ def grade_job(job: GradeJob) -> GradeResult:
             binder.release()
         program.release()
         result.duration_s = time.perf_counter() - started
+
+
+CLAMP_AFTER_INTERPOLATION = (("CLAMP_AFTER_INTERPOLATION", ""),)
+
+
+def _closest_reference(cache: _WorkerCache, scene: Scene, model: LightingModel, stu: Frame, tol,
+                       *, with_flip: bool) -> tuple[Frame, Comparison]:
+    """The reference to grade against, and the comparison with it.
+
+    Gouraud shading has two correct readings of "clamped to [0, 1]": clamp each vertex colour, or
+    interpolate and let the fragment stage (or the 8-bit framebuffer) clamp. They differ where vertex
+    colours exceed 1, so the student is compared with the reading their image is closer to.
+    """
+    candidates = [cache.reference(scene, model)]
+    if model.shading is Shading.GOURAUD:
+        candidates.append(cache.reference(scene, model, CLAMP_AFTER_INTERPOLATION))
+    best = None
+    for ref in candidates:
+        cmp = compare(ref.rgb, ref.coverage, stu.rgb, stu.coverage, threshold=tol.threshold,
+                      penalise_out_of_range=tol.penalise_out_of_range, with_flip=False)
+        key = (cmp.metrics.fraction_over_threshold, cmp.metrics.tolerant_mean_error)
+        if best is None or key < best[0]:
+            best = (key, ref)
+    ref = best[1]
+    return ref, compare(ref.rgb, ref.coverage, stu.rgb, stu.coverage, threshold=tol.threshold,
+                        penalise_out_of_range=tol.penalise_out_of_range, with_flip=with_flip)
 
 
 def _pair(ref: Frame, stu: Frame) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

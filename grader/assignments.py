@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import re
-import tomllib
 from functools import cached_property
 from pathlib import Path
 from typing import Literal
@@ -11,7 +9,8 @@ from typing import Literal
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from .compare import DEFAULT_THRESHOLD
-from .errors import InputError
+from .errors import InputError, SceneError
+from .tomlfile import read_toml
 from .scene import LightingModel, Scene, _messages, builtin_scene_paths, load_scene
 
 ASSIGNMENTS_DIR = Path(__file__).resolve().parent.parent / "assignments"
@@ -53,7 +52,10 @@ class Assignment(BaseModel):
     @field_validator("model")
     @classmethod
     def _model(cls, v: str) -> str:
-        LightingModel.parse(v)
+        try:
+            LightingModel.parse(v)
+        except SceneError as err:
+            raise ValueError(err.detail) from None
         return v
 
     @property
@@ -79,15 +81,7 @@ class Assignment(BaseModel):
 
 def load_assignment(path: str | Path) -> Assignment:
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise AssignmentError("no such assignment file", file=str(path)) from None
-    except UnicodeDecodeError as err:
-        raise AssignmentError(f"not UTF-8 text (byte {err.start})", file=str(path)) from None
-    except tomllib.TOMLDecodeError as err:
-        m = re.search(r"\(at line (\d+), column \d+\)", str(err))
-        raise AssignmentError(f"invalid TOML: {err}", file=str(path), line=int(m.group(1)) if m else None) from None
+    data = read_toml(path, AssignmentError, "assignment")
     data.setdefault("name", path.stem)
     try:
         assignment = Assignment.model_validate({**data, "base_dir": path.resolve().parent})

@@ -27,7 +27,6 @@ from __future__ import annotations
 import ctypes
 import difflib
 import re
-import tomllib
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -40,6 +39,7 @@ from .errors import GraderError, InputError
 from .geometry import ObjectGeometry
 from .render import scene_matrices
 from .scene import Material, Scene, SceneObject, active_light_count
+from .tomlfile import read_toml
 
 PROFILES_DIR = Path(__file__).resolve().parent.parent / "profiles"
 DEFAULT_PROFILE = "pv227"
@@ -598,19 +598,7 @@ def _unpickle_profile(raw: dict, name: str, path: Path | None) -> "Profile":
 
 def load_profile_file(path: str | Path) -> Profile:
     path = Path(path)
-    try:
-        text = path.read_bytes().decode("utf-8")
-    except FileNotFoundError:
-        raise ProfileError("no such profile file", file=str(path)) from None
-    except IsADirectoryError:
-        raise ProfileError("is a directory, not a profile file", file=str(path)) from None
-    except UnicodeDecodeError as err:
-        raise ProfileError(f"not UTF-8 text (byte {err.start})", file=str(path)) from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as err:
-        m = re.search(r"\(at line (\d+), column \d+\)", str(err))
-        raise ProfileError(f"invalid TOML: {err}", file=str(path), line=int(m.group(1)) if m else None) from None
+    data = read_toml(path, ProfileError, "profile")
     profile = parse_profile(data, source=str(path), default_name=path.stem)
     return Profile(**{**profile.__dict__, "path": path})
 

@@ -11,8 +11,6 @@ Conventions (units and spaces are in the field names):
 from __future__ import annotations
 
 import math
-import re
-import tomllib
 from enum import Enum
 from functools import cached_property
 from pathlib import Path
@@ -22,6 +20,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from .errors import SceneError
+from .tomlfile import read_toml
 
 SCENES_DIR = Path(__file__).resolve().parent.parent / "scenes"
 
@@ -300,7 +299,10 @@ class Scene(_Strict):
     @field_validator("model")
     @classmethod
     def _model(cls, v: str) -> str:
-        LightingModel.parse(v)
+        try:
+            LightingModel.parse(v)
+        except SceneError as err:
+            raise ValueError(err.detail) from None
         return v
 
     @property
@@ -385,18 +387,7 @@ def parse_scene(data: dict, *, source: str = "<scene>") -> Scene:
 def load_scene(path: str | Path) -> Scene:
     """Load a scene from a TOML file."""
     path = Path(path)
-    try:
-        text = path.read_bytes().decode("utf-8")
-    except FileNotFoundError:
-        raise SceneError("no such scene file", file=str(path)) from None
-    except UnicodeDecodeError as err:
-        raise SceneError(f"not UTF-8 text (byte {err.start})", file=str(path)) from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as err:
-        m = re.search(r"\(at line (\d+), column \d+\)", str(err))
-        raise SceneError(f"invalid TOML: {err}", file=str(path),
-                         line=int(m.group(1)) if m else None) from None
+    data = read_toml(path, SceneError, "scene")
     data.setdefault("name", path.stem)
     return parse_scene(data, source=str(path))
 

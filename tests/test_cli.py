@@ -45,3 +45,25 @@ def test_bad_input_is_a_message_not_a_traceback(tmp_path):
     assert "objects[0].mesh.stacks" in result.output and "Traceback" not in result.output
     result = runner.invoke(app, ["render", "no-such-scene", "--out", str(tmp_path / "x.png")])
     assert result.exit_code == 2 and "unknown scene" in result.output
+
+
+def test_grade_prints_the_json_result_and_writes_images(tmp_path):
+    import json
+
+    result = runner.invoke(app, ["grade", "tests/students/phong-shading/no-fragment-renormalize",
+                                 "--assignment", "phong-shading", "--json", "--out", str(tmp_path)])
+    assert result.exit_code == 0, result.output
+    data = json.loads(result.output)
+    assert data["status"] == "graded" and data["score"] < 90
+    assert {"compile", "scenes", "matched_model", "assignment"} <= set(data)
+    coarse = next(s for s in data["scenes"] if s["name"] == "coarse-sphere")
+    assert coarse["diagnosis"]["mistake_id"] == "no-fragment-renormalize"
+    for kind, rel in coarse["images"].items():
+        assert (tmp_path / rel).stat().st_size > 0, kind
+    assert json.loads((tmp_path / "result.json").read_text())["score"] == data["score"]
+
+
+def test_grade_reports_a_missing_shader_folder_clearly(tmp_path):
+    (tmp_path / "a.vert").write_text("#version 430 core\nvoid main() {}\n")
+    result = runner.invoke(app, ["grade", str(tmp_path), "--assignment", "ambient"])
+    assert result.exit_code == 2 and "no fragment shader" in result.output

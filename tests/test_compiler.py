@@ -132,6 +132,15 @@ def test_warnings_of_successful_compiles_are_returned(gl):
     assert "uninitialized" in d.message
 
 
+def test_the_same_source_warns_every_time(gl):
+    # grader.gl.create_context disables Mesa's shader cache, so a resubmitted shader gets its warnings again
+    fs = FS.replace("void main() {\n", "void main() {\n    float unset;\n    color.a = unset;\n")
+    for _ in range(2):
+        program, diagnostics = compile_program(gl, VS, fs)
+        program.release()
+        assert [d.severity for d in diagnostics] == ["warning"]
+
+
 # ----------------------------------------------------------------------------------------- injected lines
 
 USER_FS = FS_UNDECLARED  # error on user line 6

@@ -186,5 +186,22 @@ def compare_images(
     console.print(table)
 
 
+@app.command()
+@_reports_errors
+def serve(
+    host: Annotated[Optional[str], typer.Option(help="interface to listen on (default: GRADER_HOST, 127.0.0.1)")] = None,
+    port: Annotated[Optional[int], typer.Option(help="TCP port (default: GRADER_PORT, 8000)")] = None,
+) -> None:
+    """Run the HTTP grading service (settings: GRADER_* environment variables, docs/service.md)."""
+    from .service.cli import serve as run_service
+
+    run_service(host=host, port=port)
+
+
+from .service.cli import students_app  # noqa: E402 - light: imports what it needs when a command runs
+
+app.add_typer(students_app, name="students")
+
+
 def main() -> None:  # pragma: no cover - console entry point
     app()

@@ -1,0 +1,121 @@
+"""`grader serve` and `grader students ...`: the service's commands (added to grader.cli's app)."""
+
+from __future__ import annotations
+
+import copy
+import functools
+from typing import Annotated, Optional
+
+import typer
+
+from ..errors import GraderError
+
+students_app = typer.Typer(no_args_is_help=True, help="Manage the service's students and their tokens "
+                                                       "(in the database GRADER_DATABASE_URL names).")
+
+
+def _reports_errors(fn):
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        try:
+            return fn(*args, **kwargs)
+        except GraderError as exc:
+            typer.echo(f"error: {exc}", err=True)
+            raise typer.Exit(2) from None
+    return wrapper
+
+
+def _database():
+    from .config import load_settings
+    from .db import Database
+
+    db = Database(load_settings().resolved_database_url)
+    db.create_all()
+    return db
+
+
+def _valid_name(name: str) -> str:
+    from pydantic import ValidationError
+
+    from ..errors import InputError
+    from .schemas import StudentCreate
+
+    try:
+        return StudentCreate(name=name).name
+    except ValidationError as err:
+        raise InputError(err.errors()[0]["msg"], field="NAME") from None
+
+
+@students_app.command("add")
+@_reports_errors
+def add_student(name: Annotated[str, typer.Argument(help="the student's name (unique)")]) -> None:
+    """Create a student and print their token (shown only this once)."""
+    from . import crud
+
+    db = _database()
+    try:
+        with db.write() as session:
+            student, token = crud.create_student(session, _valid_name(name))
+            typer.echo(f"student '{student.name}' (id {student.id}) created; their token (shown only now):")
+            typer.echo(token)
+    finally:
+        db.dispose()
+
+
+@students_app.command("token")
+@_reports_errors
+def replace_token(name: Annotated[str, typer.Argument(help="the student's name")]) -> None:
+    """Give a student a new token (the old one stops working) and print it."""
+    from ..errors import InputError
+    from . import crud
+
+    db = _database()
+    try:
+        with db.write() as session:
+            student = crud.student_by_name(session, name)
+            if student is None:
+                raise InputError(f"no student named '{name}'", field="NAME")
+            token = crud.new_student_token(session, student)
+            typer.echo(f"new token for '{student.name}' (shown only now):")
+            typer.echo(token)
+    finally:
+        db.dispose()
+
+
+@students_app.command("list")
+@_reports_errors
+def list_students() -> None:
+    """List the students (names, ids, when created)."""
+    from sqlalchemy import select
+
+    from .models import Student
+
+    db = _database()
+    try:
+        with db.session() as session:
+            for s in session.scalars(select(Student).order_by(Student.name)):
+                typer.echo(f"{s.id}\t{s.name}\t{s.created_at:%Y-%m-%d %H:%M}")
+    finally:
+        db.dispose()
+
+
+def log_config() -> dict:
+    """uvicorn's logging setup, with the service's own loggers (`grader.*`) on its default handler."""
+    from uvicorn.config import LOGGING_CONFIG
+
+    config = copy.deepcopy(LOGGING_CONFIG)
+    config["loggers"]["grader"] = {"handlers": ["default"], "level": "INFO", "propagate": False}
+    return config
+
+
+def serve(host: Optional[str] = None, port: Optional[int] = None) -> None:
+    """Run the service with uvicorn until SIGINT/SIGTERM (settings: GRADER_* environment variables)."""
+    import uvicorn
+
+    from .app import create_app
+    from .config import load_settings
+
+    settings = load_settings()
+    app = create_app(settings)
+    uvicorn.run(app, host=host or settings.host, port=port or settings.port, log_config=log_config(),
+                timeout_graceful_shutdown=10)

@@ -133,6 +133,25 @@ def grade(
     raise typer.Exit(0 if result.status == "graded" else 1)
 
 
+@app.command()
+@_reports_errors
+def batch(
+    source: Annotated[Path, typer.Argument(help="folder with one folder per student (name = id), or a .zip")],
+    assignment: Annotated[str, typer.Option("--assignment", "-a", help="built-in name or .toml file")],
+    out: Annotated[Path, typer.Option("--out", "-o", help="folder for results, exports and report.html")],
+    profile: Annotated[str, typer.Option("--profile", "-p", help="built-in name or .toml file")] = "pv227",
+    workers: Annotated[Optional[int], typer.Option(min=1, help="sandboxed workers (default: CPUs)")] = None,
+    force: Annotated[bool, typer.Option(help="regrade submissions unchanged since the last run")] = False,
+    timeout: Annotated[float, typer.Option(min=0.1, help="seconds one submission may take")] = 60.0,
+) -> None:
+    """Grade a class (resumable), write per-student results, exports and an HTML report (docs/batch.md)."""
+    from .batch import RichProgress, print_summary, run_batch
+
+    summary = run_batch(source, assignment, out, profile_ref=profile, workers=workers, timeout_s=timeout,
+                        force=force, progress=RichProgress(err_console))
+    print_summary(summary, console)
+
+
 def _print_result(result) -> None:
     console.print(f"[bold]{result.assignment}[/] ({result.profile}): {result.status}, "
                   f"score [bold]{result.score:.2f}[/] / 100", highlight=False)

@@ -1,0 +1,504 @@
+"""`grader batch` (issue 5): a generated class graded in one run, every output checked against the per-student
+result JSON, resumption, --force, zip input, and the exports' formats.
+
+The class (31 students) is built in a temporary folder from tests/students/diffuse/correct-pv227 and the
+corpus: correct copies (byte-identical, re-commented, differently named files), known mistakes (from the
+corpus and as small edits of the correct shader), a program that does not match the profile, a syntax error,
+a shader writing NaN, two infinite loops, an ambiguous folder and one with a shader missing. `diffuse` is a
+cheap assignment (three small scenes) and SANDBOX_TIMEOUT_S is short, so the loops cost little.
+"""
+
+from __future__ import annotations
+
+import base64
+import csv
+import io
+import json
+import shutil
+import time
+import xml.etree.ElementTree as ET
+import zipfile
+from pathlib import Path
+
+import pytest
+from PIL import Image
+from typer.testing import CliRunner
+
+from grader import batch, exports
+from grader.assignments import resolve_assignment
+from grader.cli import app
+from grader.insights import normalise_glsl, source_fingerprint
+from grader.profiles import load_profile
+
+STUDENTS = Path(__file__).resolve().parent / "students"
+CORRECT = STUDENTS / "diffuse" / "correct-pv227"
+ASSIGNMENT = "diffuse"
+SANDBOX_TIMEOUT_S = 6.0  # a diffuse submission takes ~1 s on a cold worker (llvmpipe, 2 CPUs)
+
+#: Mistakes written as small edits of the correct shader (vertex.glsl): (old, new).
+EDITS = {
+    "light-direction-reversed": ("normalize(lights[0].position.xyz)", "normalize(-lights[0].position.xyz)"),
+    "model-matrix-normals": ("normalize(u_model.model_it * normal)", "normalize(mat3(u_model.model) * normal)"),
+    "no-clamp-diffuse": ("max(dot(N, L), 0.0)", "dot(N, L)"),
+    "syntax-error": ("float NdotL = max(dot(N, L), 0.0);", "float NdotL = max(dot(N, L), 0.0)"),
+}
+SYNTAX_ERROR_LINE = 61  # the line after the missing semicolon, where Mesa reports it
+
+#: GitHub-style documented fields (https://gradescope-autograders.readthedocs.io/en/latest/specs/).
+GRADESCOPE_TOP = {"score", "execution_time", "output", "visibility", "stdout_visibility", "extra_data", "tests",
+                  "leaderboard"}
+GRADESCOPE_TEST = {"score", "max_score", "name", "number", "output", "tags", "visibility", "extra_data"}
+
+runner = CliRunner()
+
+
+def _put(folder: Path, vertex: str, fragment: str, names=("vertex.glsl", "fragment.glsl")) -> None:
+    folder.mkdir(parents=True)
+    (folder / names[0]).write_text(vertex)
+    (folder / names[1]).write_text(fragment)
+
+
+def _copy(case: Path, folder: Path) -> None:
+    shutil.copytree(case, folder)
+
+
+def build_class(root: Path) -> dict[str, str]:
+    """Write the class below `root`; returns student id -> what the student handed in."""
+    vs, fs = (CORRECT / "vertex.glsl").read_text(), (CORRECT / "fragment.glsl").read_text()
+    kinds: dict[str, str] = {}
+    for i in range(10):
+        student = f"correct-{i:02d}"
+        kinds[student] = "correct"
+        if i < 4:  # byte-identical
+            _put(root / student, vs, fs)
+        elif i < 7:  # re-indented and re-commented: the same source once normalised
+            _put(root / student, vs.replace("\n", f"\n// student {i} wrote this\n", 1).replace("    ", "\t"),
+                 fs + "\n\n/* the end */\n")
+        else:  # other naming conventions
+            _put(root / student, vs, fs, names=("lab.vert", "lab.frag") if i < 9 else
+                 ("lab_vertex.glsl", "lab_fragment.glsl"))
+    for i in range(4):
+        _copy(STUDENTS / "diffuse" / "no-vertex-renormalize", root / f"renorm-{i}")
+        kinds[f"renorm-{i}"] = "no-vertex-renormalize"
+    for mistake, count in (("light-direction-reversed", 3), ("model-matrix-normals", 3), ("no-clamp-diffuse", 2),
+                           ("syntax-error", 2)):
+        old, new = EDITS[mistake]
+        assert old in vs, mistake
+        for i in range(count):
+            _put(root / f"{mistake}-{i}", vs.replace(old, new), fs)
+            kinds[f"{mistake}-{i}"] = mistake
+    _copy(STUDENTS / "specular-phong" / "writes-nan", root / "nan-0")
+    kinds["nan-0"] = "writes-nan"
+    for i in range(2):
+        _copy(STUDENTS / "diffuse" / "missing-output", root / f"missing-output-{i}")
+        kinds[f"missing-output-{i}"] = "missing-output"
+        _copy(STUDENTS / "phong-shading" / "infinite-loop", root / f"loop-{i}")
+        kinds[f"loop-{i}"] = "infinite-loop"
+    _put(root / "ambiguous-0", vs, fs)
+    (root / "ambiguous-0" / "old.vert").write_text(vs)
+    kinds["ambiguous-0"] = "ambiguous"
+    (root / "missing-0").mkdir()
+    (root / "missing-0" / "vertex.glsl").write_text(vs)
+    kinds["missing-0"] = "missing"
+    return kinds
+
+
+def _run(*args: str):
+    started = time.perf_counter()
+    result = runner.invoke(app, ["batch", *args, "--assignment", ASSIGNMENT, "--workers", "2",
+                                 "--timeout", str(SANDBOX_TIMEOUT_S)])
+    return result, time.perf_counter() - started
+
+
+@pytest.fixture(scope="module")
+def graded(tmp_path_factory):
+    """The class, graded once: (class folder, OUT, kinds, CLI result, seconds)."""
+    root = tmp_path_factory.mktemp("class")
+    kinds = build_class(root)
+    assert len(kinds) >= 30
+    out = tmp_path_factory.mktemp("out")
+    result, seconds = _run(str(root), "--out", str(out))
+    assert result.exit_code == 0, result.output
+    print(f"\n[test_batch] {len(kinds)} students graded in {seconds:.1f} s")
+    return root, out, kinds, result, seconds
+
+
+def _result(out: Path, student: str) -> dict:
+    return json.loads((out / "students" / student / "result.json").read_text())
+
+
+def _specs():
+    return exports.scene_specs(resolve_assignment(ASSIGNMENT))
+
+
+# --- one run: everything present and consistent -----------------------------------------------------------
+
+EXPECTED_STATUS = {"correct": "graded", "no-vertex-renormalize": "graded", "light-direction-reversed": "graded",
+                   "model-matrix-normals": "graded", "no-clamp-diffuse": "graded", "writes-nan": "graded",
+                   "syntax-error": "compile_error", "missing-output": "compile_error", "infinite-loop": "timeout",
+                   "ambiguous": "invalid", "missing": "invalid"}
+
+
+def test_every_student_gets_the_status_their_submission_deserves(graded):
+    _, out, kinds, _, _ = graded
+    for student, kind in kinds.items():
+        r = _result(out, student)
+        assert r["status"] == EXPECTED_STATUS[kind], (student, r["status"], r["message"])
+        assert r["assignment"] == ASSIGNMENT and r["profile"] == "pv227"
+        if kind == "correct":
+            assert r["score"] == 100.0, student
+        elif r["status"] == "graded":
+            assert r["score"] < 100.0, student
+        if kind in ("no-vertex-renormalize", "light-direction-reversed", "model-matrix-normals"):
+            assert kind in {s["diagnosis"]["mistake_id"] for s in r["scenes"] if s["diagnosis"]}, student
+        if kind == "syntax-error":
+            assert r["compile"]["errors"][0]["line"] == SYNTAX_ERROR_LINE
+        if kind == "infinite-loop":
+            assert "did not finish" in r["message"]
+
+
+def test_a_broken_folder_is_reported_for_that_student_only(graded):
+    _, out, kinds, cli, _ = graded
+    ambiguous, missing = _result(out, "ambiguous-0"), _result(out, "missing-0")
+    assert "ambiguous vertex shader" in ambiguous["message"] and "old.vert" in ambiguous["message"]
+    assert ambiguous["message"].startswith("ambiguous-0: ")  # names the folder, not a temporary path
+    assert "no fragment shader" in missing["message"]
+    assert ambiguous["compile"]["errors"][0]["stage"] == "source"
+    gs = json.loads((out / "students" / "ambiguous-0" / "gradescope" / "results.json").read_text())
+    assert gs["score"] == 0 and "ambiguous vertex shader" in gs["output"]
+    # the students next to it graded normally
+    assert _result(out, "correct-00")["score"] == 100.0
+
+
+def test_per_student_files_follow_the_grade_json_schema(graded):
+    _, out, kinds, _, _ = graded
+    keys = {"status", "assignment", "profile", "score", "message", "compile", "scenes", "matched_model",
+            "grader_version", "duration_s"}
+    for student in kinds:
+        folder = out / "students" / student
+        r = _result(out, student)
+        assert set(r) == keys
+        for scene in r["scenes"]:
+            assert set(scene["images"]) == {"reference", "student", "diff", "flip"}
+            for rel in scene["images"].values():
+                with Image.open(folder / rel) as png:
+                    assert png.format == "PNG"
+        for name in ("report.html", "gradescope/results.json", "prairielearn/results.json"):
+            assert (folder / name).stat().st_size > 0, (student, name)
+
+
+def test_summary_csv_matches_the_results(graded):
+    _, out, kinds, _, _ = graded
+    rows = list(csv.reader(io.StringIO((out / "summary.csv").read_text())))
+    scenes = [s.name for s in _specs()]
+    assert rows[0] == ["student", "status", "total", *scenes]
+    assert sorted(r[0] for r in rows[1:]) == sorted(kinds)
+    for student, status, total, *per_scene in rows[1:]:
+        r = _result(out, student)
+        assert status == r["status"] and float(total) == pytest.approx(r["score"], abs=0.005)
+        by_name = {s["name"]: s["score"] for s in r["scenes"]}
+        for name, cell in zip(scenes, per_scene):
+            assert (cell == "") if name not in by_name else float(cell) == pytest.approx(by_name[name], abs=0.005)
+
+
+def test_gradescope_results_carry_exactly_the_documented_fields(graded):
+    _, out, kinds, _, _ = graded
+    specs = _specs()
+    for student in kinds:
+        r = _result(out, student)
+        gs = json.loads((out / "students" / student / "gradescope" / "results.json").read_text())
+        assert set(gs) == {"score", "execution_time", "output", "tests"} and set(gs) <= GRADESCOPE_TOP
+        assert gs["score"] == r["score"]
+        assert isinstance(gs["execution_time"], (int, float)) and isinstance(gs["output"], str)
+        assert [t["name"] for t in gs["tests"]] == [s.name for s in specs]
+        for test, spec in zip(gs["tests"], specs):
+            assert set(test) == {"name", "score", "max_score", "output", "visibility"}
+            assert set(test) <= GRADESCOPE_TEST
+            assert test["visibility"] == {"visible": "visible", "hidden": "after_published"}[spec.visibility]
+            assert 0 <= test["score"] <= test["max_score"] and isinstance(test["output"], str)
+        assert sum(t["max_score"] for t in gs["tests"]) == pytest.approx(100, abs=0.01)
+        assert sum(t["score"] for t in gs["tests"]) == pytest.approx(r["score"], abs=0.01)
+        for test, scene in zip(gs["tests"], r["scenes"]):
+            if scene["diagnosis"]:
+                assert scene["diagnosis"]["hint"] in test["output"]
+
+
+def test_prairielearn_results_are_well_formed_and_under_1_mb(graded):
+    _, out, kinds, _, _ = graded
+    for student in kinds:
+        path = out / "students" / student / "prairielearn" / "results.json"
+        assert path.stat().st_size <= exports.PRAIRIELEARN_MAX_BYTES
+        r, pl = _result(out, student), json.loads(path.read_text())
+        assert pl["gradable"] is (r["status"] not in ("compile_error", "invalid"))
+        assert pl["score"] == pytest.approx(r["score"] / 100)
+        assert isinstance(pl["message"], str)
+        if not pl["gradable"]:
+            assert pl["format_errors"]
+        for test in pl["tests"]:
+            assert {"name", "points", "max_points", "message"} <= set(test) <= {"name", "points", "max_points",
+                                                                                   "message", "images"}
+            for image in test.get("images", []):
+                assert image["url"].startswith("data:image/png;base64,")
+                Image.open(io.BytesIO(base64.b64decode(image["url"].split(",", 1)[1]))).verify()
+    failing = json.loads((out / "students" / "renorm-0" / "prairielearn" / "results.json").read_text())
+    assert any(i["label"].startswith("difference") for t in failing["tests"] for i in t.get("images", []))
+    assert not any(t.get("images") for t in failing["tests"] if "hidden" in t["name"])
+
+
+def test_junit_has_a_suite_per_student_and_a_case_per_scene(graded):
+    _, out, kinds, _, _ = graded
+    root = ET.parse(out / "junit.xml").getroot()
+    suites = {s.get("name"): s for s in root.iter("testsuite")}
+    assert set(suites) == set(kinds)
+    n_scenes = len(_specs())
+    assert int(root.get("tests")) == n_scenes * len(kinds)
+    for student, suite in suites.items():
+        r = _result(out, student)
+        cases = suite.findall("testcase")
+        assert len(cases) == n_scenes == int(suite.get("tests"))
+        if r["status"] != "graded":
+            assert int(suite.get("errors")) == n_scenes
+            assert all(c.find("error").get("type") == r["status"] for c in cases)
+        else:
+            assert int(suite.get("failures")) == sum(s["score"] < 100 for s in r["scenes"])
+
+
+def test_report_html_is_one_offline_page_with_every_student(graded):
+    _, out, kinds, _, _ = graded
+    page = (out / "report.html").read_text()
+    assert "<svg" in page and "sortable" in page
+    for student in kinds:
+        assert f'href="students/{student}/report.html"' in page
+        student_page = (out / "students" / student / "report.html").read_text()
+        for forbidden in ('src="http', "src='http", "<link", 'href="http', "url(http"):
+            assert forbidden not in page and forbidden not in student_page
+    renorm = (out / "students" / "renorm-0" / "report.html").read_text()
+    assert renorm.count("data:image/png;base64,") == 3 * len(_specs())  # reference, student, difference
+    assert "normalize the normal" in renorm  # the diagnosis sentence
+
+
+def test_insights_count_mistakes_and_find_identical_work(graded):
+    _, out, kinds, _, _ = graded
+    ins = json.loads((out / "insights.json").read_text())
+    counted: dict[str, set] = {}
+    for student in kinds:
+        for scene in _result(out, student)["scenes"]:
+            if scene["diagnosis"]:
+                counted.setdefault(scene["diagnosis"]["mistake_id"], set()).add(student)
+    assert {m["mistake_id"]: set(m["students"]) for m in ins["mistakes"]} == counted
+    assert counted["no-vertex-renormalize"] == {f"renorm-{i}" for i in range(4)}
+    assert {"no-clamp-diffuse-0", "no-clamp-diffuse-1"} <= set(ins["lost_points_undiagnosed"])
+
+    sources = {tuple(c["students"]): c for c in ins["identical_sources"]}
+    correct = tuple(sorted(s for s, k in kinds.items() if k == "correct") + ["ambiguous-0"])
+    assert correct not in sources  # the ambiguous folder has no submission to compare
+    correct = tuple(sorted(s for s, k in kinds.items() if k == "correct"))
+    assert correct in sources and not sources[correct]["byte_identical"]  # re-commented copies are found
+    renorm = tuple(f"renorm-{i}" for i in range(4))
+    assert sources[renorm]["byte_identical"]
+
+    renders = {tuple(c["students"]): c for c in ins["identical_renders"]}
+    assert renders[correct]["matches_reference"] and renders[correct]["distinct_sources"] == 1
+    assert not renders[renorm]["matches_reference"]
+
+
+def test_the_summary_table_and_progress_are_printed(graded):
+    _, _, kinds, cli, _ = graded
+    assert "graded" in cli.stdout and "timeout" in cli.stdout and "invalid" in cli.stdout
+    assert f"graded {len(kinds)}, unchanged 0" in cli.stdout
+    assert f"{len(kinds)}/{len(kinds)}" in cli.stderr  # the progress bar: done/total, rate, ETA, per status
+    assert "/min" in cli.stderr and "ETA" in cli.stderr and "2 timeout" in cli.stderr
+
+
+# --- resumption --------------------------------------------------------------------------------------------
+
+def test_a_second_run_skips_everything_and_a_changed_submission_regrades_alone(graded):
+    root, out, kinds, _, first_seconds = graded
+    manifest = json.loads((out / "manifest.json").read_text())
+    mtimes = {s: (out / "students" / s / "result.json").stat().st_mtime_ns for s in kinds}
+
+    again, seconds = _run(str(root), "--out", str(out))
+    assert again.exit_code == 0, again.output
+    assert f"graded 0, unchanged {len(kinds)}" in again.stdout
+    assert json.loads((out / "manifest.json").read_text()) == manifest
+    assert {s: (out / "students" / s / "result.json").stat().st_mtime_ns for s in kinds} == mtimes
+    assert seconds < min(10.0, first_seconds / 2)
+
+    with (root / "correct-05" / "fragment.glsl").open("a") as f:
+        f.write("// one more comment\n")
+    third, _ = _run(str(root), "--out", str(out))
+    assert third.exit_code == 0, third.output
+    assert f"graded 1, unchanged {len(kinds) - 1}" in third.stdout
+    assert _result(out, "correct-05")["score"] == 100.0
+
+
+def test_resumption_keys_follow_assignment_profile_version_and_reference(tmp_path, monkeypatch):
+    a, p = resolve_assignment(ASSIGNMENT), load_profile("pv227")
+    base = batch.context_digests(ASSIGNMENT, a, p)
+    assert batch.context_digests(ASSIGNMENT, a, p) == base
+
+    copy = tmp_path / "diffuse.toml"
+    text = (Path(batch.builtin_assignments()[ASSIGNMENT])).read_text()
+    copy.write_text(text)
+    assert batch.context_digests(copy, resolve_assignment(copy), p)["assignment"] == base["assignment"]
+    copy.write_text(text + "\n[tolerances]\npass_fraction = 0.01\n")
+    assert batch.context_digests(copy, resolve_assignment(copy), p)["assignment"] != base["assignment"]
+
+    assert batch.context_digests(ASSIGNMENT, a, load_profile("uniforms"))["profile"] != base["profile"]
+    monkeypatch.setattr(batch, "__version__", "99.0")
+    assert batch.context_digests(ASSIGNMENT, a, p)["grader_version"] != base["grader_version"]
+    reference = tmp_path / "reference_shaders"
+    shutil.copytree(batch.REFERENCE_DIR, reference)
+    monkeypatch.setattr(batch, "REFERENCE_DIR", reference)
+    unchanged = batch.context_digests(ASSIGNMENT, a, p)["reference_shaders"]
+    assert unchanged == base["reference_shaders"]
+    with (reference / "lighting.glsl").open("a") as f:
+        f.write("\n// changed\n")
+    assert batch.context_digests(ASSIGNMENT, a, p)["reference_shaders"] != unchanged
+
+
+def test_a_timeout_is_kept_only_while_the_limit_is_not_raised(tmp_path):
+    (tmp_path / "result.json").write_text("{}")
+    entry = {"key": "k", "status": "timeout", "timeout_s": 5.0}
+    assert batch._is_fresh(entry, "k", 5.0, tmp_path)
+    assert not batch._is_fresh(entry, "k", 10.0, tmp_path)
+    assert not batch._is_fresh(entry, "other", 5.0, tmp_path)
+    assert batch._is_fresh({**entry, "status": "graded"}, "k", 10.0, tmp_path)
+    assert not batch._is_fresh({**entry, "status": "graded"}, "k", 10.0, tmp_path / "missing")
+
+
+# --- zip input ---------------------------------------------------------------------------------------------
+
+def _zip(path: Path, files: dict[str, bytes | str]) -> Path:
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as zf:
+        for name, data in files.items():
+            zf.writestr(name, data)
+    return path
+
+
+def test_a_zip_of_student_folders_grades_and_force_regrades(tmp_path):
+    vs, fs = (CORRECT / "vertex.glsl").read_text(), (CORRECT / "fragment.glsl").read_text()
+    old, new = EDITS["light-direction-reversed"]
+    archive = _zip(tmp_path / "class.zip", {
+        "class/anna/vertex.glsl": vs, "class/anna/fragment.glsl": fs, "class/anna/screenshot.png": b"\x89PNG...",
+        "class/ben/ben.vert": vs.replace(old, new), "class/ben/ben.frag": fs,
+        "class/cleo/a.vert": vs, "class/cleo/b.vert": vs, "class/cleo/fragment.glsl": fs,
+        "__MACOSX/class/anna/._vertex.glsl": b"junk", "class/.DS_Store": b"junk",
+    })
+    out = tmp_path / "out"
+    first, _ = _run(str(archive), "--out", str(out))
+    assert first.exit_code == 0, first.output
+    assert "graded 3, unchanged 0" in first.stdout
+    assert sorted(p.name for p in (out / "students").iterdir()) == ["anna", "ben", "cleo"]
+    assert _result(out, "anna")["score"] == 100.0
+    assert _result(out, "ben")["scenes"][0]["diagnosis"]["mistake_id"] == "light-direction-reversed"
+    cleo = _result(out, "cleo")
+    assert cleo["status"] == "invalid" and cleo["message"].startswith("cleo: ambiguous vertex shader")
+
+    second, _ = _run(str(archive), "--out", str(out))
+    assert "graded 0, unchanged 3" in second.stdout
+    before = json.loads((out / "manifest.json").read_text())["students"]["anna"]["graded_at"]
+    forced, _ = _run(str(archive), "--out", str(out), "--force")
+    assert forced.exit_code == 0, forced.output
+    assert "graded 3, unchanged 0" in forced.stdout
+    assert _result(out, "anna")["score"] == 100.0
+    assert json.loads((out / "manifest.json").read_text())["students"]["anna"]["graded_at"] >= before
+
+
+@pytest.mark.parametrize("member", ["../evil.vert", "class/../../evil.vert", "/tmp/evil.vert", "C:/evil.vert",
+                                    "class\\..\\..\\evil.vert"])
+def test_a_zip_that_points_outside_is_refused_whole(tmp_path, member):
+    archive = _zip(tmp_path / "class.zip", {"class/anna/vertex.glsl": "x", member: "x"})
+    result = runner.invoke(app, ["batch", str(archive), "--assignment", ASSIGNMENT, "--out", str(tmp_path / "o")])
+    assert result.exit_code == 2, result.output
+    assert "unsafe archive" in result.output and "Traceback" not in result.output
+    assert not (tmp_path / "evil.vert").exists() and not (tmp_path / "o" / "students" / "anna").exists()
+
+
+def test_an_oversized_shader_in_a_zip_is_left_out_and_reported_for_its_student(tmp_path):
+    vs, fs = (CORRECT / "vertex.glsl").read_text(), (CORRECT / "fragment.glsl").read_text()
+    huge = vs + "//" + " " * (batch.MAX_SHADER_FILE_BYTES + 10) + "\n"
+    archive = _zip(tmp_path / "class.zip", {"anna/vertex.glsl": vs, "anna/fragment.glsl": fs,
+                                            "bob/vertex.glsl": huge, "bob/fragment.glsl": fs})
+    assert archive.stat().st_size < 100_000  # compresses well: the declared size is what is checked
+    with batch.open_class(archive) as students:
+        by_id = {s.id: s for s in students}
+        assert by_id["anna"].submission is not None
+        assert by_id["bob"].submission is None
+        assert "over the 1048576-byte limit" in str(by_id["bob"].problem)
+        assert not any(p.stat().st_size > batch.MAX_SHADER_FILE_BYTES for p in by_id["bob"].folder.iterdir())
+
+
+def test_a_zip_too_large_in_total_is_refused(tmp_path):
+    archive = _zip(tmp_path / "class.zip", {f"s{i}/vertex.glsl": " " * 1000 for i in range(5)})
+    with pytest.raises(batch.BatchError, match="add up to 5000 bytes"):
+        batch.safe_extract(archive, tmp_path / "x", max_total_bytes=4000)
+
+
+def test_a_folder_without_student_folders_is_an_error(tmp_path):
+    (tmp_path / "vertex.glsl").write_text("x")
+    result = runner.invoke(app, ["batch", str(tmp_path), "--assignment", ASSIGNMENT, "--out", str(tmp_path / "o")])
+    assert result.exit_code == 2 and "no student folders" in result.output
+
+
+# --- exports and insights without GL -----------------------------------------------------------------------
+
+def _noise_png(width: int, height: int, seed: int) -> bytes:
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+    buffer = io.BytesIO()
+    Image.fromarray(rng.integers(0, 256, (height, width, 3), dtype=np.uint8)).save(buffer, format="PNG")
+    return buffer.getvalue()
+
+
+def _fake_result(names: list[str], score: float) -> dict:
+    metrics = {"fraction_over_threshold": 0.5}
+    return {"status": "graded", "assignment": "x", "profile": "pv227", "score": score, "message": "",
+            "compile": {"ok": True, "errors": [], "warnings": []}, "matched_model": None, "duration_s": 1.0,
+            "scenes": [{"name": n, "score": score, "weight": 1.0, "visibility": "visible", "metrics": metrics,
+                        "diagnosis": None, "notes": [], "images": {}} for n in names]}
+
+
+def test_prairielearn_images_are_downscaled_or_dropped_to_fit_the_limit():
+    names = ["a", "b", "c"]
+    specs = [exports.SceneSpec(n, 1.0, "visible") for n in names]
+    # incompressible 400x400 images: ~480 KB each, ~5.8 MB for all nine
+    images = {n: {k: _noise_png(400, 400, i * 3 + j) for j, k in enumerate(("reference", "student", "diff"))}
+              for i, n in enumerate(names)}
+    result = _fake_result(names, 50.0)
+    data = exports.prairielearn_results(result, specs, images)
+    size = len(json.dumps(data).encode())
+    assert size <= exports.PRAIRIELEARN_MAX_BYTES
+    shown = [i for t in data["tests"] for i in t.get("images", [])]
+    assert shown and "1 MB limit" in data["message"]
+    assert all(t["images"][0]["label"].startswith("difference") for t in data["tests"])  # most useful first
+    assert any("1/" in i["label"] for i in shown)  # some downscaled...
+    widths = [Image.open(io.BytesIO(base64.b64decode(i["url"].split(",", 1)[1]))).width for i in shown]
+    assert min(widths) >= exports.MIN_IMAGE_WIDTH_PX
+    # ...and with a tiny budget, images go but the file stays valid and under it
+    text_only = len(json.dumps(exports.prairielearn_results(result, specs, {})).encode())
+    small = exports.prairielearn_results(result, specs, images, max_bytes=text_only + 300)
+    assert len(json.dumps(small).encode()) <= text_only + 300
+    assert not any(t.get("images") for t in small["tests"]) and "1 MB limit" in small["message"]
+    # nothing to reduce: no note
+    tiny = {n: {"diff": _noise_png(8, 8, 0)} for n in names}
+    assert "1 MB" not in exports.prairielearn_results(result, specs, tiny)["message"]
+
+
+def test_gradescope_maps_hidden_scenes_to_after_published_and_ungraded_results_to_zero():
+    specs = [exports.SceneSpec("a", 1.0, "visible"), exports.SceneSpec("b", 3.0, "hidden")]
+    result = {**_fake_result([], 0.0), "status": "timeout", "message": "the render did not finish", "scenes": []}
+    gs = exports.gradescope_results(result, specs)
+    assert [t["visibility"] for t in gs["tests"]] == ["visible", "after_published"]
+    assert [t["max_score"] for t in gs["tests"]] == [25.0, 75.0]
+    assert all(t["score"] == 0 for t in gs["tests"]) and "did not finish" in gs["output"]
+
+
+def test_normalised_sources_ignore_comments_and_whitespace_only():
+    a = "#version 430 core\nvoid main() {\n    gl_Position = vec4(0.0); // origin\n}\n"
+    b = "#version 430 core\n/* mine */\nvoid main(){\n\tgl_Position=vec4( 0.0 );\n}"
+    c = a.replace("0.0", "1.0")
+    assert normalise_glsl(a) == normalise_glsl(b) != normalise_glsl(c)
+    assert source_fingerprint(a, "x") == source_fingerprint(b, "x") != source_fingerprint(c, "x")
+    assert normalise_glsl("vec3 a;int b;") != normalise_glsl("vec3a;intb;")

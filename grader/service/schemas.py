@@ -21,7 +21,8 @@ Name = Annotated[str, StringConstraints(strip_whitespace=True, min_length=1, max
 # --- submissions ----------------------------------------------------------------------------------------
 
 class SubmissionCreate(BaseModel):
-    """A submission as JSON (multipart/form-data with the same field names, shaders as files, also works)."""
+    """A submission as JSON; a form with the same fields also works (multipart/form-data with the shaders as
+    files or text, or application/x-www-form-urlencoded)."""
 
     model_config = ConfigDict(extra="forbid")
 

@@ -143,10 +143,10 @@ async def read_submission(request: Request, settings: SettingsDep) -> Submission
     media_type = request.headers.get("content-type", "").split(";")[0].strip().lower()
     if media_type == "application/json":
         return await _from_json(request, settings.max_source_bytes)
-    if media_type == "multipart/form-data":
+    if media_type in ("multipart/form-data", "application/x-www-form-urlencoded"):
         return await _from_form(request, settings.max_source_bytes)
-    raise APIError(415, f"unsupported content type '{shown(media_type)}': send application/json or "
-                        f"multipart/form-data")
+    raise APIError(415, f"unsupported content type '{shown(media_type)}': send application/json, "
+                        f"multipart/form-data or application/x-www-form-urlencoded")
 
 
 _MULTIPART_SCHEMA = {
@@ -159,12 +159,17 @@ _MULTIPART_SCHEMA = {
         "fragment_shader": {"type": "string", "format": "binary", "description": "the fragment shader file"},
     },
 }
+_FORM_SCHEMA = {**_MULTIPART_SCHEMA, "properties": {
+    **_MULTIPART_SCHEMA["properties"],
+    "vertex_shader": {"type": "string", "description": "GLSL source of the vertex shader"},
+    "fragment_shader": {"type": "string", "description": "GLSL source of the fragment shader"},
+}}
 _ERRORS = {
     400: {"description": "malformed body"},
     401: {"description": "missing or unknown token"},
     404: {"description": "no such submission (or not yours)"},
     413: {"description": "a source or the body is too large"},
-    415: {"description": "neither JSON nor multipart/form-data"},
+    415: {"description": "neither JSON nor a form"},
     422: {"description": "unknown assignment or profile, not UTF-8, missing field"},
     429: {"description": "too many submissions per minute, or too many pending"},
 }
@@ -179,6 +184,7 @@ def _pick(*codes: int) -> dict:
              openapi_extra={"requestBody": {"required": True, "content": {
                  "application/json": {"schema": SubmissionCreate.model_json_schema()},
                  "multipart/form-data": {"schema": _MULTIPART_SCHEMA},
+                 "application/x-www-form-urlencoded": {"schema": _FORM_SCHEMA},
              }}})
 def create_submission(principal: Annotated[Principal, Depends(_rate_limited)],
                       body: Annotated[SubmissionInput, Depends(read_submission)],

@@ -1,0 +1,185 @@
+"""POST /api/submissions and what comes back: status, result object, images; bad input is a 4xx naming what
+is wrong, never a 500. Against a real server, on SQLite and on PostgreSQL."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from grader.grading import GradeResult
+
+from .._server import STUDENTS, new_student, shaders, submit, wait_done
+
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+def test_correct_submission_is_graded_with_result_object_and_images(any_server, unique):
+    student = any_server.client(new_student(any_server, unique()))
+    r = student.post("/api/submissions", json={"assignment": "ambient", **shaders("ambient", "correct-pv227")})
+    assert r.status_code == 202
+    accepted = r.json()
+    assert accepted["status"] == "queued" and r.headers["location"] == accepted["poll"]
+    assert accepted["poll"] == f"/api/submissions/{accepted['id']}"
+
+    detail = wait_done(student, accepted["id"])
+    assert detail["status"] == "graded" and detail["score"] == 100.0 and detail["attempts"] == 1
+    result = detail["result"]
+    # the same object `grader grade --json` prints (docs/results.md)
+    assert set(result) == set(GradeResult("graded", "ambient", "pv227").to_dict())
+    assert result["status"] == "graded" and result["score"] == 100.0 and result["compile"]["ok"] is True
+    visible = [s for s in result["scenes"] if s["visibility"] == "visible"]
+    assert [s["name"] for s in visible] == ["ambient-spheres"]
+    scene = visible[0]
+    assert scene["score"] == 100.0 and scene["metrics"]["pixels_compared"] > 0
+    assert set(scene["images"]) == {"reference", "student", "diff", "flip"}
+    for kind, url in scene["images"].items():
+        assert url == f"/api/submissions/{accepted['id']}/scenes/ambient-spheres/{kind}.png"
+        image = student.get(url)
+        assert image.status_code == 200 and image.headers["content-type"] == "image/png"
+        assert image.content.startswith(PNG)
+
+
+def test_multipart_upload_with_profile_and_file_names(server, unique):
+    student = server.client(new_student(server, unique()))
+    folder = STUDENTS / "ambient" / "correct-uniforms"
+    with open(folder / "vertex.glsl", "rb") as vs, open(folder / "fragment.glsl", "rb") as fs:
+        r = student.post("/api/submissions", data={"assignment": "ambient", "profile": "uniforms"},
+                         files={"vertex_shader": ("ambient.vert", vs), "fragment_shader": ("ambient.frag", fs)})
+    assert r.status_code == 202, r.text
+    detail = wait_done(student, r.json()["id"])
+    assert detail["status"] == "graded" and detail["score"] == 100.0
+    assert detail["profile"] == "uniforms" and detail["result"]["profile"] == "uniforms"
+    assert (detail["vertex_name"], detail["fragment_name"]) == ("ambient.vert", "ambient.frag")
+
+
+def test_compile_error_reports_the_line(any_server, unique):
+    student = any_server.client(new_student(any_server, unique()))
+    sid = submit(student, "phong-shading", "compile-error", profile="uniforms")
+    detail = wait_done(student, sid)
+    assert detail["status"] == "compile_error" and detail["score"] == 0
+    errors = detail["result"]["compile"]["errors"]
+    assert errors and errors[0]["stage"] == "fragment" and errors[0]["line"] == 35
+    assert errors[0]["source_line"] == shaders("phong-shading", "compile-error")["fragment_shader"].splitlines()[34]
+
+
+def test_pasted_form_and_missing_version_is_graded_invalid_not_refused(server, unique):
+    """A plain HTML form (url-encoded, sources pasted) works; no #version is the grade's verdict, not a 4xx."""
+    student = server.client(new_student(server, unique()))
+    r = student.post("/api/submissions", data={"assignment": "ambient", "vertex_shader": "void main() {}",
+                                                "fragment_shader": "void main() {}"})
+    assert r.status_code == 202
+    detail = wait_done(student, r.json()["id"])
+    assert detail["status"] == "invalid" and "#version" in detail["result"]["message"]
+
+
+def test_instructor_may_submit_too(server):
+    sid = submit(server.instructor, "ambient", "correct-pv227")
+    detail = wait_done(server.instructor, sid)
+    assert detail["status"] == "graded" and detail["student"] is None
+
+
+def _bad(client, expected_status, **kwargs):
+    r = client.post("/api/submissions", **kwargs)
+    assert r.status_code == expected_status, r.text
+    body = r.json()
+    assert isinstance(body["detail"], str) and body["detail"]
+    return body
+
+
+def test_bad_input_is_a_4xx_that_names_the_problem(server, unique):
+    student = server.client(new_student(server, unique()))
+    good = {"assignment": "ambient", **shaders("ambient", "correct-pv227")}
+
+    body = _bad(student, 413, json={**good, "vertex_shader": "x" * (64 * 1024 + 1)})
+    assert body["field"] == "vertex_shader" and "65537 bytes" in body["detail"] and "65536" in body["detail"]
+
+    body = _bad(student, 422, json={**good, "assignment": "ambiant"})
+    assert body["field"] == "assignment" and "unknown assignment 'ambiant'" in body["detail"]
+    assert "ambient" in body["detail"].split(":", 1)[1]  # says which ones exist
+
+    body = _bad(student, 422, json={**good, "profile": "/etc/passwd"})  # never a path on the server
+    assert body["field"] == "profile" and "unknown profile" in body["detail"]
+
+    body = _bad(student, 422, json={"assignment": "ambient", "vertex_shader": good["vertex_shader"]})
+    assert body["field"] == "fragment_shader" and "required" in body["detail"].lower()
+
+    body = _bad(student, 422, json={**good, "extra": 1})
+    assert body["field"] == "extra"
+
+    bad_utf8 = good["fragment_shader"].encode()[:40] + b"\xff\xfe" + b"\nvoid main() {}\n"
+    body = _bad(student, 422, data={"assignment": "ambient"},
+                files={"vertex_shader": ("v.glsl", good["vertex_shader"].encode()),
+                       "fragment_shader": ("f.glsl", bad_utf8)})
+    assert body["field"] == "fragment_shader" and "not UTF-8" in body["detail"] and "0xff" in body["detail"]
+
+    lone_surrogate = json.dumps({**good, "vertex_shader": "#version 430 core\n\ud800"})  # valid JSON text
+    body = _bad(student, 422, content=lone_surrogate, headers={"content-type": "application/json"})
+    assert body["field"] == "vertex_shader" and "not UTF-8" in body["detail"]
+
+    body = _bad(student, 422, json={**good, "vertex_shader": "#version 430 core\nvoid main() {}\0"})
+    assert body["field"] == "vertex_shader" and "NUL" in body["detail"] and "line 2" in body["detail"]
+
+    body = _bad(student, 422, data={"assignment": "ambient"}, files={"vertex_shader": ("v.glsl", b"x")})
+    assert body["field"] == "fragment_shader" and "missing" in body["detail"]
+
+    _bad(student, 400, content=b"{not json", headers={"content-type": "application/json"})
+    _bad(student, 415, content=b"assignment=ambient", headers={"content-type": "text/plain"})
+    body = _bad(student, 413, content=b"x" * (2 * 2**20), headers={"content-type": "application/json"})
+    assert "request body" in body["detail"]
+
+    body = _bad(server.client(), 401, json=good)
+    assert "bearer token" in body["detail"]
+    _bad(server.client("not-a-token"), 401, json=good)
+
+
+@pytest.mark.parametrize("path", ["/api/submissions/nope", "/api/submissions/" + "0" * 32,
+                                  "/api/submissions/%00", "/api/submissions/" + "0" * 32 + "/scenes/x/diff.png"])
+def test_unknown_submission_is_404(server, path):
+    r = server.instructor.get(path)
+    assert r.status_code == 404 and "no submission" in r.json()["detail"]
+
+
+def test_list_filters(server, unique):
+    name = unique()
+    student = server.client(new_student(server, name))
+    graded = submit(student, "ambient", "correct-pv227")
+    broken = submit(student, "phong-shading", "compile-error", profile="uniforms")
+    for sid in (graded, broken):
+        wait_done(student, sid)
+
+    def ids(client, **params):
+        r = client.get("/api/submissions", params=params)
+        assert r.status_code == 200, r.text
+        return [item["id"] for item in r.json()["items"]]
+
+    assert ids(student) == [broken, graded]  # newest first
+    assert ids(server.instructor, student=name) == [broken, graded]
+    assert ids(server.instructor, student=name, status="graded") == [graded]
+    assert ids(server.instructor, student=name, assignment="phong-shading") == [broken]
+    assert ids(server.instructor, student=name, limit=1, offset=1) == [graded]
+    page = server.instructor.get("/api/submissions", params={"student": name}).json()
+    assert page["total"] == 2 and page["items"][0]["student"] == name
+    assert server.instructor.get("/api/submissions", params={"status": "nope"}).status_code == 422
+
+
+def test_queue_position_while_waiting(server, unique):
+    student = server.client(new_student(server, unique()))
+    ids = [submit(student, "ambient", "correct-pv227") for _ in range(4)]
+    positions = [student.get(f"/api/submissions/{sid}").json() for sid in ids]
+    queued = [d["queue_position"] for d in positions if d["status"] == "queued"]
+    assert queued == sorted(queued) and all(p >= 0 for p in queued)
+    assert all(d["queue_position"] is None for d in positions if d["status"] != "queued")
+    for sid in ids:
+        assert wait_done(student, sid)["status"] == "graded"
+
+
+def test_result_json_is_plain_json(server, unique):
+    """NaN output is scored, and its result is valid JSON (no NaN literals) through the API."""
+    student = server.client(new_student(server, unique()))
+    sid = submit(student, "ambient", "writes-nan", source_assignment="specular-phong")
+    detail = wait_done(student, sid)
+    assert detail["status"] == "graded" and detail["score"] < 100
+    assert detail["result"]["scenes"][0]["metrics"]["nan_pixels"] > 0
+    text = student.get(f"/api/submissions/{sid}").text
+    json.loads(text, parse_constant=lambda c: pytest.fail(f"{c} in the JSON"))

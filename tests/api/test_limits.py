@@ -1,0 +1,46 @@
+"""Limits: submissions per minute and pending submissions per student are 429s that say which limit."""
+
+from __future__ import annotations
+
+import pytest
+
+from ._server import Server, new_student, shaders, wait_done
+
+
+@pytest.fixture(scope="module")
+def strict(tmp_path_factory):
+    with Server(tmp_path_factory.mktemp("limits") / "data", GRADER_WORKERS="1", GRADER_TIMEOUT_S="3",
+                GRADER_MAX_PENDING_PER_STUDENT="2", GRADER_SUBMISSIONS_PER_MINUTE="4") as s:
+        yield s
+
+
+def _post(client, **source):
+    body = {"assignment": "ambient", "vertex_shader": "void main() {}", "fragment_shader": "void main() {}"}
+    return client.post("/api/submissions", json={**body, **source})
+
+
+def test_rate_limit(strict, unique):
+    student = strict.client(new_student(strict, unique()))
+    for _ in range(4):  # each one done before the next, so only the rate counts
+        r = _post(student)
+        assert r.status_code == 202
+        wait_done(student, r.json()["id"])
+    r = _post(student)
+    assert r.status_code == 429
+    assert "at most 4 per minute" in r.json()["detail"] and int(r.headers["retry-after"]) >= 1
+    other = strict.client(new_student(strict, unique()))  # per student
+    assert _post(other).status_code == 202
+    assert _post(student, assignment="nope").status_code == 429  # refused before the body is read
+
+
+def test_pending_limit(strict, unique):
+    student = strict.client(new_student(strict, unique()))
+    loop = shaders("phong-shading", "infinite-loop")  # runs until the 3 s timeout: stays pending
+    first, second = _post(student, **loop), _post(student, **loop)
+    assert first.status_code == second.status_code == 202
+    r = _post(student)
+    assert r.status_code == 429
+    assert "2 submissions waiting" in r.json()["detail"] and "at most 2" in r.json()["detail"]
+    assert strict.instructor.post("/api/submissions", json={"assignment": "ambient", **loop}).status_code == 202
+    detail = wait_done(student, first.json()["id"], timeout_s=60)
+    assert detail["status"] == "timeout" and "3.0 s" in detail["result"]["message"]

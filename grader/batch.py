@@ -325,7 +325,8 @@ class RichProgress:
 
         class Rate(ProgressColumn):
             def render(self, task) -> Text:
-                speed = task.finished_speed or task.speed
+                speed = task.finished_speed or task.speed or (
+                    task.completed / task.elapsed if task.completed and task.elapsed else None)
                 if not speed:
                     return Text("-- /min", style="progress.data.speed")
                 return Text(f"{speed * 60:.1f} /min", style="progress.data.speed")

@@ -502,3 +502,16 @@ def test_normalised_sources_ignore_comments_and_whitespace_only():
     assert normalise_glsl(a) == normalise_glsl(b) != normalise_glsl(c)
     assert source_fingerprint(a, "x") == source_fingerprint(b, "x") != source_fingerprint(c, "x")
     assert normalise_glsl("vec3 a;int b;") != normalise_glsl("vec3a;intb;")
+
+
+def test_the_examples_class_is_what_the_readme_shows():
+    examples = Path(__file__).resolve().parent.parent / "examples" / "diffuse-class"
+    with batch.open_class(examples) as students:
+        by_id = {s.id: s for s in students}
+    assert list(by_id) == ["alice", "bob", "carol", "dave", "erin", "frank", "grace", "heidi"]
+    assert "ambiguous vertex shader" in str(by_id["heidi"].problem)
+    assert all(s.submission is not None for k, s in by_id.items() if k != "heidi")
+    alice, bob = by_id["alice"].submission, by_id["bob"].submission
+    assert alice.digest() != bob.digest()
+    assert source_fingerprint(alice.vertex_source, alice.fragment_source) == \
+        source_fingerprint(bob.vertex_source, bob.fragment_source)

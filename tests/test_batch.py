@@ -44,7 +44,7 @@ EDITS = {
 }
 SYNTAX_ERROR_LINE = 61  # the line after the missing semicolon, where Mesa reports it
 
-#: GitHub-style documented fields (https://gradescope-autograders.readthedocs.io/en/latest/specs/).
+#: The fields Gradescope documents (https://gradescope-autograders.readthedocs.io/en/latest/specs/).
 GRADESCOPE_TOP = {"score", "execution_time", "output", "visibility", "stdout_visibility", "extra_data", "tests",
                   "leaderboard"}
 GRADESCOPE_TEST = {"score", "max_score", "name", "number", "output", "tags", "visibility", "extra_data"}

@@ -210,7 +210,8 @@ def grade_job(job: GradeJob) -> GradeResult:
                                             vertex_name=job.vertex_name, fragment_name=job.fragment_name)
     except ShaderError as err:
         result.status, result.message = "compile_error", str(err)
-        result.errors = [d.to_dict() for d in err.diagnostics]
+        result.errors = [d.to_dict() for d in err.diagnostics if d.severity != "warning"]
+        result.warnings = [d.to_dict() for d in err.diagnostics if d.severity == "warning"]
         result.duration_s = time.perf_counter() - started
         return result
     result.compile_ok = True

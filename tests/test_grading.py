@@ -194,6 +194,8 @@ def test_compile_error_reports_the_line_and_its_source():
     as_json = result.to_dict()["compile"]
     assert as_json["ok"] is False and as_json["errors"][0]["line"] == COMPILE_ERROR_LINE
     assert f"fragment.glsl:{COMPILE_ERROR_LINE}:" in result.message
+    assert all(e["severity"] == "error" for e in result.errors)
+    assert all(w["severity"] == "warning" for w in result.warnings)
 
 
 @pytest.mark.parametrize("assignment, case, profile, missing", [

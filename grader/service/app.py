@@ -71,4 +71,23 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     install_handlers(app)
     for module in (submissions, assignments, profiles, students, me, health, pages):
         app.include_router(module.router)
+    _name_choices_in_schema(app)
     return app
+
+
+def _name_choices_in_schema(app: FastAPI) -> None:
+    """OpenAPI lists the assignments and profiles a submission may name (they are fixed while it runs)."""
+    default_openapi = app.openapi
+
+    def openapi() -> dict:
+        if app.openapi_schema is None:
+            schema = default_openapi()
+            body = schema["paths"]["/api/submissions"]["post"]["requestBody"]["content"]
+            for content in body.values():
+                properties = content["schema"]["properties"]
+                properties["assignment"]["enum"] = catalog.assignment_names()
+                properties["profile"]["enum"] = catalog.profile_names()
+            app.openapi_schema = schema
+        return app.openapi_schema
+
+    app.openapi = openapi

@@ -19,6 +19,9 @@ from sqlalchemy.orm import Session, sessionmaker
 from .models import Base
 
 SQLITE_BUSY_TIMEOUT_MS = 30_000
+#: Connections: enough for every request thread (anyio's 40 by default) plus the grading threads; each
+#: request holds at most one at a time.
+POOL_SIZE, POOL_OVERFLOW = 10, 40
 _WRITE = "grader_write"
 
 
@@ -32,11 +35,13 @@ class Database:
             if self.url.database and self.url.database != ":memory:":
                 from pathlib import Path
                 Path(self.url.database).parent.mkdir(parents=True, exist_ok=True)
-            self.engine = create_engine(self.url, connect_args={"check_same_thread": False,
-                                                                "timeout": SQLITE_BUSY_TIMEOUT_MS / 1000})
+            self.engine = create_engine(self.url, pool_size=POOL_SIZE, max_overflow=POOL_OVERFLOW,
+                                        connect_args={"check_same_thread": False,
+                                                      "timeout": SQLITE_BUSY_TIMEOUT_MS / 1000})
             _sqlite_transactions(self.engine)
         else:
-            self.engine = create_engine(self.url, pool_pre_ping=True, pool_size=10, max_overflow=20)
+            self.engine = create_engine(self.url, pool_pre_ping=True, pool_size=POOL_SIZE,
+                                        max_overflow=POOL_OVERFLOW)
         self._read = sessionmaker(self.engine, expire_on_commit=False)
         self._write = sessionmaker(self.engine.execution_options(**{_WRITE: True}), expire_on_commit=False)
 

@@ -56,23 +56,26 @@ _bearer = HTTPBearer(auto_error=False, description="the instructor token, or a s
 _BEARER_CHALLENGE = {"WWW-Authenticate": "Bearer"}
 
 
-def get_principal(services: ServicesDep, session: SessionDep,
+def get_principal(services: ServicesDep,
                   credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)]) -> Principal:
     if credentials is None:
         raise APIError(401, "missing bearer token: send 'Authorization: Bearer <token>'", headers=_BEARER_CHALLENGE)
     token = credentials.credentials
     if same_token(token, services.instructor_token):
         return Principal("instructor")
-    student = session.scalar(select(Student).where(Student.token_hash == hash_token(token)))
+    # Its own short session, so the connection goes back to the pool at once: a request never holds one
+    # connection while waiting for a second (a deadlock once the pool is exhausted by concurrent requests).
+    with services.db.session() as session:
+        student = session.scalar(select(Student).where(Student.token_hash == hash_token(token)))
     if student is None:
         raise APIError(401, "unknown token", headers=_BEARER_CHALLENGE)
     return Principal("student", student.id, student.name)
 
 
-def get_optional_principal(services: ServicesDep, session: SessionDep,
+def get_optional_principal(services: ServicesDep,
                            credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)]
                            ) -> Principal | None:
-    return None if credentials is None else get_principal(services, session, credentials)
+    return None if credentials is None else get_principal(services, credentials)
 
 
 def require_instructor(principal: Annotated[Principal, Depends(get_principal)]) -> Principal:

@@ -4,6 +4,7 @@ is wrong, never a 500. Against a real server, on SQLite and on PostgreSQL."""
 from __future__ import annotations
 
 import json
+from concurrent.futures import ThreadPoolExecutor
 
 import pytest
 
@@ -183,3 +184,14 @@ def test_result_json_is_plain_json(server, unique):
     assert detail["result"]["scenes"][0]["metrics"]["nan_pixels"] > 0
     text = student.get(f"/api/submissions/{sid}").text
     json.loads(text, parse_constant=lambda c: pytest.fail(f"{c} in the JSON"))
+
+
+def test_concurrent_posts_are_all_accepted_and_finished(any_server):
+    """More simultaneous requests than the database has pooled connections: none waits on a second one."""
+    body = {"assignment": "ambient", "vertex_shader": "void main() {}", "fragment_shader": "void main() {}"}
+    client = any_server.instructor
+    with ThreadPoolExecutor(40) as pool:
+        answers = list(pool.map(lambda _: client.post("/api/submissions", json=body), range(60)))
+    assert [r.status_code for r in answers] == [202] * 60
+    for r in answers:
+        assert wait_done(client, r.json()["id"])["status"] == "invalid"

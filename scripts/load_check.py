@@ -1,0 +1,228 @@
+#!/usr/bin/env python3
+"""Load check for the grading service: N submissions posted at once, from this separate process, to a running
+server; every one must be graded (none lost, each with its result), and /healthz must keep answering.
+Prints POST latency, time-to-result p50/p95 and /healthz latency. Exit code 0 when all is well, 1 otherwise.
+
+    scripts/load_check.py                                  # starts `grader serve` itself (temp data folder)
+    scripts/load_check.py --url http://127.0.0.1:8000 --token INSTRUCTOR_TOKEN [--count 50]
+
+Each submission comes from its own student (created through the API with the instructor token), so the
+per-student limits (pending, rate) do not apply; the mix is correct ambient shaders for the `pv227` and the
+`uniforms` profiles and a shader writing NaN (which is graded with diagnosis). This is a check, not a
+timed test: the numbers depend on the machine and on GRADER_WORKERS.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import secrets
+import signal
+import socket
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import httpx
+
+REPO = Path(__file__).resolve().parent.parent
+STUDENTS = REPO / "tests" / "students"
+FINAL = {"graded", "compile_error", "timeout", "crashed", "invalid"}
+#: (source folder, profile, expected status, expected score or None for "below 100")
+MIX = [("ambient/correct-pv227", "pv227", "graded", 100.0),
+       ("ambient/correct-uniforms", "uniforms", "graded", 100.0),
+       ("specular-phong/writes-nan", "pv227", "graded", None)]
+HEALTH_EVERY_S = 0.25
+HEALTH_TIMEOUT_S = 5.0
+
+
+def percentile(values: list[float], q: float) -> float:
+    ordered = sorted(values)
+    if not ordered:
+        return float("nan")
+    k = (len(ordered) - 1) * q
+    lo, hi = int(k), min(int(k) + 1, len(ordered) - 1)
+    return ordered[lo] + (ordered[hi] - ordered[lo]) * (k - lo)
+
+
+def start_server(data_dir: Path, token: str) -> tuple[subprocess.Popen, str]:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    env = {**os.environ, "GRADER_DATA_DIR": str(data_dir), "GRADER_INSTRUCTOR_TOKEN": token}
+    log = open(data_dir.parent / "server.log", "wb")
+    grader = Path(sys.executable).parent / "grader"
+    process = subprocess.Popen([str(grader), "serve", "--host", "127.0.0.1", "--port", str(port)], env=env,
+                               stdout=log, stderr=subprocess.STDOUT, cwd=REPO)
+    url = f"http://127.0.0.1:{port}"
+    deadline = time.monotonic() + 90
+    while time.monotonic() < deadline:
+        if process.poll() is not None:
+            raise SystemExit(f"the server exited ({process.returncode}); see {log.name}")
+        try:
+            if httpx.get(f"{url}/healthz", timeout=2).status_code == 200:
+                return process, url
+        except httpx.HTTPError:
+            pass
+        time.sleep(0.2)
+    process.kill()
+    raise SystemExit("the server did not come up within 90 s")
+
+
+class HealthWatch(threading.Thread):
+    """GET /healthz every HEALTH_EVERY_S until stopped; records latencies and failures."""
+
+    def __init__(self, url: str) -> None:
+        super().__init__(daemon=True)
+        self.url = url
+        self.latencies: list[float] = []
+        self.failures: list[str] = []
+        self.max_queued = 0
+        self._stopped = threading.Event()
+
+    def run(self) -> None:
+        with httpx.Client(timeout=HEALTH_TIMEOUT_S) as client:
+            while not self._stopped.is_set():
+                started = time.perf_counter()
+                try:
+                    r = client.get(f"{self.url}/healthz")
+                    self.latencies.append(time.perf_counter() - started)
+                    if r.status_code != 200:
+                        self.failures.append(f"HTTP {r.status_code}")
+                    else:
+                        self.max_queued = max(self.max_queued, r.json()["queued"])
+                except httpx.HTTPError as exc:
+                    self.failures.append(f"{type(exc).__name__}: {exc}")
+                self._stopped.wait(HEALTH_EVERY_S)
+
+    def stop(self) -> None:
+        self._stopped.set()
+        self.join()
+
+
+def run(url: str, token: str, count: int, timeout_s: float) -> bool:
+    limits = httpx.Limits(max_connections=count + 10, max_keepalive_connections=count + 10)
+    admin = httpx.Client(base_url=url, headers={"Authorization": f"Bearer {token}"}, timeout=60, limits=limits)
+    run_id = secrets.token_hex(3)
+    print(f"load check: {count} submissions to {url} (assignment ambient)")
+    students = []
+    for i in range(count):
+        r = admin.post("/api/students", json={"name": f"load-{run_id}-{i}"})
+        r.raise_for_status()
+        students.append(r.json()["token"])
+    bodies = []
+    for i in range(count):
+        folder, profile, *_ = MIX[i % len(MIX)]
+        bodies.append({"assignment": "ambient", "profile": profile,
+                       "vertex_shader": (STUDENTS / folder / "vertex.glsl").read_text(),
+                       "fragment_shader": (STUDENTS / folder / "fragment.glsl").read_text()})
+
+    health = HealthWatch(url)
+    health.start()
+    client = httpx.Client(base_url=url, timeout=60, limits=limits)
+    barrier = threading.Barrier(count)
+
+    def post(i: int) -> tuple[int, float, float, str | None, str]:
+        barrier.wait()
+        started = time.monotonic()
+        r = client.post("/api/submissions", json=bodies[i], headers={"Authorization": f"Bearer {students[i]}"})
+        sid = r.json().get("id") if r.status_code == 202 else None
+        return i, started, time.monotonic() - started, sid, f"{r.status_code} {r.text[:200]}"
+
+    t0 = time.monotonic()
+    with ThreadPoolExecutor(max_workers=count) as pool:
+        posted = list(pool.map(post, range(count)))
+    post_wall = time.monotonic() - t0
+    ok = True
+    rejected = [(i, answer) for i, _, _, sid, answer in posted if sid is None]
+    for i, answer in rejected:
+        print(f"  POST {i} was not accepted: {answer}")
+        ok = False
+    pending = {sid: (i, started) for i, started, _, sid, _ in posted if sid is not None}
+    done: dict[str, tuple[float, dict]] = {}
+    deadline = time.monotonic() + timeout_s
+    while pending and time.monotonic() < deadline:
+        for sid, (i, started) in list(pending.items()):
+            r = client.get(f"/api/submissions/{sid}", headers={"Authorization": f"Bearer {students[i]}"})
+            if r.status_code == 200 and r.json()["status"] in FINAL:
+                done[sid] = (time.monotonic() - started, r.json())
+                del pending[sid]
+        time.sleep(0.2)
+    health.stop()
+    total_wall = time.monotonic() - t0
+
+    for sid, (i, _) in pending.items():
+        print(f"  LOST or unfinished after {timeout_s:.0f} s: {sid} (submission {i})")
+        ok = False
+    statuses: dict[str, int] = {}
+    for sid, (_, detail) in done.items():
+        i = pending.get(sid, next(p[0] for p in posted if p[3] == sid))
+        _, _, want_status, want_score = MIX[i % len(MIX)]
+        statuses[detail["status"]] = statuses.get(detail["status"], 0) + 1
+        good = (detail["status"] == want_status and detail["result"] is not None and detail["attempts"] == 1
+                and (detail["score"] == want_score if want_score is not None else detail["score"] < 100))
+        if not good:
+            print(f"  unexpected result for {sid}: {detail['status']} score {detail['score']} "
+                  f"attempts {detail['attempts']}")
+            ok = False
+    listed = {item["id"] for item in admin.get("/api/submissions", params={"limit": 500}).json()["items"]}
+    missing = [sid for sid in done if sid not in listed]
+    if missing:
+        print(f"  {len(missing)} graded submissions missing from the instructor's list")
+        ok = False
+
+    ttr = [elapsed for elapsed, _ in done.values()]
+    posts = [latency for _, _, latency, _, _ in posted]
+    print(f"posted:          {len(posted) - len(rejected)}/{count} accepted in {post_wall:.2f} s "
+          f"(POST latency p50 {percentile(posts, .5) * 1000:.0f} ms, p95 {percentile(posts, .95) * 1000:.0f} ms)")
+    print(f"graded:          {len(done)}/{count} ({', '.join(f'{k} {v}' for k, v in sorted(statuses.items()))}), "
+          f"lost {len(pending)}, all within {total_wall:.1f} s ({len(done) / total_wall:.2f} per second)")
+    print(f"time-to-result:  p50 {percentile(ttr, .5):.2f} s, p95 {percentile(ttr, .95):.2f} s, "
+          f"max {max(ttr, default=float('nan')):.2f} s")
+    h = health.latencies
+    print(f"/healthz:        {len(h)} checks, {len(health.failures)} failed, latency p50 "
+          f"{percentile(h, .5) * 1000:.0f} ms, p95 {percentile(h, .95) * 1000:.0f} ms, max "
+          f"{max(h, default=float('nan')) * 1000:.0f} ms; deepest queue seen {health.max_queued}")
+    for failure in health.failures[:5]:
+        print(f"  /healthz failed: {failure}")
+    if health.failures or not h:
+        ok = False
+    print("OK" if ok else "FAILED")
+    client.close()
+    admin.close()
+    return ok
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--url", help="a running server (default: start one with a temporary data folder)")
+    parser.add_argument("--token", help="the instructor token of --url's server")
+    parser.add_argument("--count", type=int, default=50, help="submissions to post at once (default 50)")
+    parser.add_argument("--timeout", type=float, default=600, help="seconds to wait for all results")
+    args = parser.parse_args()
+    if args.url and not args.token:
+        parser.error("--url needs --token (the server's instructor token)")
+    if args.count < 1:
+        parser.error("--count must be at least 1")
+    if args.url:
+        return 0 if run(args.url.rstrip("/"), args.token, args.count, args.timeout) else 1
+    with tempfile.TemporaryDirectory(prefix="grader-load-") as tmp:
+        token = secrets.token_urlsafe(24)
+        process, url = start_server(Path(tmp) / "data", token)
+        try:
+            return 0 if run(url, token, args.count, args.timeout) else 1
+        finally:
+            process.send_signal(signal.SIGTERM)
+            try:
+                process.wait(30)
+            except subprocess.TimeoutExpired:
+                process.kill()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

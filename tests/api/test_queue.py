@@ -114,3 +114,24 @@ def test_sigkill_with_queued_and_running_then_restart_grades_all_exactly_once(da
         images = s.execute(select(ImageFile.submission_id, ImageFile.scene, ImageFile.kind)).all()
         assert len(images) == len(set(images)) == 3 * 2 * 4  # 3 graded x 2 scenes x 4 kinds
     db.dispose()
+
+
+def test_graceful_stop_puts_the_running_submission_back_in_the_queue(tmp_path, unique):
+    """SIGTERM while grading: the interrupted submission is queued again (not `crashed`), its attempt undone."""
+    server = Server(tmp_path / "data", GRADER_WORKERS="1", GRADER_TIMEOUT_S="30").start()
+    try:
+        student = server.client(new_student(server, unique()))
+        slow = submit(student, "ambient", "infinite-loop", source_assignment="phong-shading")
+        deadline = time.monotonic() + 30
+        while student.get(f"/api/submissions/{slow}").json()["status"] != "running":
+            assert time.monotonic() < deadline
+            time.sleep(0.05)
+    finally:
+        server.stop()
+    assert "Application shutdown complete" in server.output()  # (uvicorn then re-raises the SIGTERM)
+    db = Database(f"sqlite:///{tmp_path / 'data' / 'grader.db'}")
+    with db.session() as s:
+        sub = s.get(Submission, slow)
+        assert (sub.status, sub.attempts) == ("queued", 0)
+        assert s.scalar(select(func.count()).select_from(Result)) == 0
+    db.dispose()

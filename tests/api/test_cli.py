@@ -1,0 +1,44 @@
+"""`grader students ...` against the database a running server uses, and `grader serve` refusing bad settings."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+
+from ._server import GRADER, REPO
+
+
+def _grader(*args: str, env: dict[str, str]) -> subprocess.CompletedProcess:
+    base = {k: v for k, v in os.environ.items() if not k.startswith("GRADER_")}
+    return subprocess.run([str(GRADER), *args], env=base | env, capture_output=True, text=True, timeout=120,
+                          cwd=REPO)
+
+
+def test_students_add_token_and_list_work_with_the_running_server(server, unique):
+    name = unique("cli")
+    added = _grader("students", "add", name, env=server.env)
+    assert added.returncode == 0, added.stderr
+    token = added.stdout.strip().splitlines()[-1]
+    assert f"'{name}'" in added.stdout
+    assert server.client(token).get("/api/me").json()["name"] == name  # the server sees the CLI's student
+
+    again = _grader("students", "add", name, env=server.env)
+    assert again.returncode == 2 and "exists already" in again.stderr
+
+    replaced = _grader("students", "token", name, env=server.env)
+    assert replaced.returncode == 0
+    new_token = replaced.stdout.strip().splitlines()[-1]
+    assert server.client(token).get("/api/me").status_code == 401
+    assert server.client(new_token).get("/api/me").status_code == 200
+
+    listed = _grader("students", "list", env=server.env)
+    assert listed.returncode == 0 and name in listed.stdout
+    assert _grader("students", "token", "nobody-by-this-name", env=server.env).returncode == 2
+    assert _grader("students", "add", "bad\tname", env=server.env).returncode == 2
+
+
+def test_serve_refuses_bad_settings_naming_the_variable(tmp_path):
+    done = _grader("serve", env={"GRADER_DATA_DIR": str(tmp_path), "GRADER_WORKERS": "many"})
+    assert done.returncode == 2 and "GRADER_WORKERS" in done.stderr
+    done = _grader("serve", env={"GRADER_DATA_DIR": str(tmp_path), "GRADER_TIMEOUT_S": "-1"})
+    assert done.returncode == 2 and "GRADER_TIMEOUT_S" in done.stderr

@@ -1,5 +1,8 @@
 # The grading service, headless: Debian Python + Mesa's EGL/llvmpipe (a GPU driver is used where present).
-# Same steps as the README: scripts/setup installs, then the main job runs.
+# Same steps as the README: scripts/setup installs, then the main job (`grader serve`) runs.
+#   docker build -t shader-grader . && docker run -p 8000:8000 -v grader-data:/app/data shader-grader
+# Settings: GRADER_* environment variables (docs/service.md); the generated instructor token is in
+# /app/data/instructor_token (or pass -e GRADER_INSTRUCTOR_TOKEN=...).
 FROM python:3.11-slim-bookworm
 RUN apt-get update \
  && DEBIAN_FRONTEND=noninteractive apt-get install -y --no-install-recommends libegl1 libegl-mesa0 libgl1-mesa-dri \
@@ -7,4 +10,6 @@ RUN apt-get update \
 WORKDIR /app
 COPY . /app
 RUN ./scripts/setup
-CMD [".venv/bin/grader", "gallery", "--out", "/app/out"]
+VOLUME /app/data
+EXPOSE 8000
+CMD [".venv/bin/grader", "serve", "--host", "0.0.0.0", "--port", "8000"]

@@ -88,11 +88,15 @@ class GradingQueue:
     # --- lifecycle --------------------------------------------------------------------------------------
 
     def recover(self) -> int:
-        """Put every `running` submission back in the queue (left by a server that is gone); how many."""
+        """Put every `running` submission back in the queue (left by a server that is gone); how many.
+        Images an interrupted attempt wrote (no row points at them: the result never committed) are removed."""
         with self.db.write() as s:
-            return s.execute(update(Submission).where(Submission.status == "running")
-                             .values(status="queued", claimed_by=None)
-                             .execution_options(synchronize_session=False)).rowcount
+            ids = list(s.scalars(select(Submission.id).where(Submission.status == "running")))
+            s.execute(update(Submission).where(Submission.id.in_(ids))
+                      .values(status="queued", claimed_by=None).execution_options(synchronize_session=False))
+        for sid in ids:
+            self.store.remove(sid)
+        return len(ids)
 
     def start(self) -> int:
         """Recover, start the worker processes and the grading threads; returns how many were requeued."""

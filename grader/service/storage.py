@@ -48,6 +48,10 @@ class ImageStore:
                 stored.append(StoredImage(scene, kind, str(target.relative_to(self.data_dir)), relative, len(data)))
         return stored
 
+    def remove(self, submission_id: str) -> None:
+        """Delete every image of a submission (for one whose result never committed)."""
+        shutil.rmtree(self.root / _safe(submission_id), ignore_errors=True)
+
     def path(self, relative: str) -> Path:
         """The absolute path of a stored image (always inside the data folder)."""
         path = (self.data_dir / relative).resolve()

@@ -94,6 +94,8 @@ async def _from_json(request: Request, max_bytes: int) -> SubmissionInput:
         raw = json.loads(await request.body())
     except ValueError as exc:  # UnicodeDecodeError included
         raise APIError(400, f"the body is not valid JSON: {shown(exc, 200)}") from None
+    except RecursionError:
+        raise APIError(400, "the body is not a submission: JSON nested too deeply") from None
     try:
         body = SubmissionCreate.model_validate(raw)
     except ValidationError as exc:

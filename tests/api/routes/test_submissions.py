@@ -128,6 +128,11 @@ def test_bad_input_is_a_4xx_that_names_the_problem(server, unique):
     _bad(student, 415, content=b"assignment=ambient", headers={"content-type": "text/plain"})
     body = _bad(student, 413, content=b"x" * (2 * 2**20), headers={"content-type": "application/json"})
     assert "request body" in body["detail"]
+    chunks = (b"x" * 10_000 for _ in range(100))  # no Content-Length: counted while reading
+    body = _bad(student, 413, content=chunks, headers={"content-type": "application/json"})
+    assert "request body" in body["detail"]
+    _bad(student, 400, content=b"[" * 100_000 + b"]" * 100_000, headers={"content-type": "application/json"})
+    _bad(student, 422, json=[1, 2])
 
     body = _bad(server.client(), 401, json=good)
     assert "bearer token" in body["detail"]

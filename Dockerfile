@@ -9,7 +9,7 @@ RUN apt-get update \
  && rm -rf /var/lib/apt/lists/*
 WORKDIR /app
 COPY . /app
-RUN ./scripts/setup
+RUN ./scripts/setup --runtime
 VOLUME /app/data
 EXPOSE 8000
 CMD [".venv/bin/grader", "serve", "--host", "0.0.0.0", "--port", "8000"]

@@ -19,11 +19,14 @@ boolean (H, W) coverage masks derived from depth. "Compare what the student woul
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import asdict, dataclass
+from functools import cached_property
 
 import numpy as np
 
 from grader.errors import InputError
+from grader.timing import stage
 
 DEFAULT_THRESHOLD = 4.0 / 255.0
 """Default per-pixel tolerance in display units (4 steps of an 8-bit framebuffer)."""
@@ -119,18 +122,255 @@ def compare(reference_rgb: np.ndarray, reference_coverage: np.ndarray,
     if student_rgb.shape != reference_rgb.shape:
         raise InputError(f"student image is {student_rgb.shape[:2]} but the reference is "
                          f"{reference_rgb.shape[:2]} (H, W)", field="student_rgb")
-    ref = _screen(reference_rgb, reference_coverage)
-    stu = _screen(student_rgb, student_coverage)
-    flip_map = _flip_map(ref, stu) if with_flip else None
-    failing = stu.nan | stu.inf
-    if penalise_out_of_range:
-        failing |= stu.out_of_range
-    error, tolerant = _pixel_errors(_ready_for_matching(ref.padded, None),
-                                    _ready_for_matching(stu.padded, failing))
-    mismatch = tolerant_coverage_mismatch(ref.coverage, stu.coverage)
-    metrics = _metrics(ref, stu, error, tolerant, mismatch, flip_map,
-                       threshold=threshold, penalise_out_of_range=penalise_out_of_range)
-    return Comparison(metrics, error, tolerant, flip_map, mismatch)
+    failing = STUDENT_PENALISED if penalise_out_of_range else STUDENT
+    return compare_prepared(_prepare(reference_rgb, reference_coverage, REFERENCE),
+                            _prepare(student_rgb, student_coverage, failing),
+                            threshold=threshold, with_flip=with_flip)
+
+
+# --- prepared images: one image compared with many ---------------------------------------------------
+
+REFERENCE = "reference"
+"""Failing mode of a trusted image: nothing fails (NaN shows as 0); how compare() treats the reference."""
+STUDENT = "student"
+"""A covered NaN or +-Inf pixel fails (matches nothing); how compare() treats the student."""
+STUDENT_PENALISED = "student-penalised"
+"""As STUDENT, and covered finite pixels outside [0, 1] fail too (``penalise_out_of_range``)."""
+_MODES = (REFERENCE, STUDENT, STUDENT_PENALISED)
+
+
+@dataclass(frozen=True, eq=False)
+class PreparedImage:
+    """An image made ready once for any number of comparisons: what compare() computes per call for
+    each of its images (screen colours, covered-pixel classes, edge padding, failing pixels made
+    unmatchable). Build with :func:`prepare`; compare with :func:`compare_prepared`,
+    :func:`error_maps` and :func:`fit`.
+    """
+
+    screen: _Screen
+    mode: str
+    failing: np.ndarray | None
+    """Bool (H, W) of the pixels made unmatchable, or None."""
+    failing_colours: np.ndarray | None
+    """(3, n) their screen colours before that (FLIP compares what is on screen)."""
+
+    @property
+    def coverage(self) -> np.ndarray:
+        return self.screen.coverage
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.screen.coverage.shape
+
+    @cached_property
+    def covered_box(self) -> tuple[int, int, int, int] | None:
+        """The smallest window (y0, y1, x0, x1) holding every covered pixel, or None."""
+        return _box(self.coverage)
+
+    @cached_property
+    def flip_input(self) -> np.ndarray:
+        """(H, W, 3) float32 C-contiguous: the screen colours, what FLIP is given."""
+        shown = self.screen.shown
+        if self.failing is not None:
+            shown = shown.copy()
+            shown[:, self.failing] = self.failing_colours
+        return np.ascontiguousarray(shown.transpose(1, 2, 0))
+
+
+@dataclass(frozen=True)
+class Fit:
+    """The tolerant statistics compare() reports, from one tolerant error map."""
+
+    tolerant_mean_error: float
+    fraction_over_threshold: float
+    pixels_over_threshold: int
+    pixels_compared: int
+
+
+def prepare(rgb: np.ndarray, coverage: np.ndarray, mode: str = REFERENCE) -> PreparedImage:
+    """`rgb` (H, W, 3) and `coverage` (H, W) ready for comparisons in role `mode` (REFERENCE, STUDENT or
+    STUDENT_PENALISED: which pixels fail, as compare() decides for its reference and student)."""
+    rgb, coverage = _check_image(rgb, coverage, "image")
+    return _prepare(rgb, coverage, mode)
+
+
+def _prepare(rgb: np.ndarray, coverage: np.ndarray, mode: str) -> PreparedImage:
+    if mode not in _MODES:
+        raise ValueError(f"unknown mode {mode!r}: expected one of {_MODES}")
+    with stage("compare"):
+        screen = _screen(rgb, coverage)
+        failing = colours = None
+        if mode != REFERENCE:
+            failing = screen.nan | screen.inf
+            if mode == STUDENT_PENALISED:
+                failing = failing | screen.out_of_range
+            if failing.any():
+                colours = screen.shown[:, failing]
+            else:
+                failing = None
+        _ready_for_matching(screen.padded, failing)
+        return PreparedImage(screen, mode, failing, colours)
+
+
+def compare_prepared(reference: PreparedImage, student: PreparedImage, *, threshold: float = DEFAULT_THRESHOLD,
+                     with_flip: bool = True, tolerant: np.ndarray | None = None,
+                     plain: np.ndarray | None = None) -> Comparison:
+    """compare() of two prepared images (the student prepared as STUDENT, or STUDENT_PENALISED for
+    ``penalise_out_of_range``). `tolerant` and `plain`, when given, are this pair's maps from
+    :func:`tolerant_map` / :func:`error_maps` (saves computing them again)."""
+    threshold = _check_threshold(threshold)
+    if reference.shape != student.shape:
+        raise InputError(f"student image is {student.shape} but the reference is {reference.shape} (H, W)",
+                         field="student_rgb")
+    if student.mode == REFERENCE:
+        raise ValueError("compare_prepared: the student image must be prepared as STUDENT or STUDENT_PENALISED")
+    ref, stu = reference.screen, student.screen
+    flip_map = _flip_map(reference, student) if with_flip else None
+    with stage("compare"):
+        if tolerant is None or plain is None:
+            plain, tolerant = error_maps(reference, student)
+        mismatch = tolerant_coverage_mismatch(ref.coverage, stu.coverage)
+        metrics = _metrics(ref, stu, plain, tolerant, mismatch, flip_map, threshold=threshold,
+                           penalise_out_of_range=student.mode == STUDENT_PENALISED)
+        return Comparison(metrics, plain, tolerant, flip_map, mismatch)
+
+
+def error_maps(a: PreparedImage, b: PreparedImage,
+               window: tuple[int, int, int, int] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(plain, tolerant) error maps of two prepared images, as compare() computes them.
+
+    `window` = (y0, y1, x0, x1) computes only that block of both maps (shape (y1 - y0, x1 - x0)); its
+    values are exactly the full maps' there (each pixel reads its real 3x3 neighbourhood).
+    """
+    if a.shape != b.shape:
+        raise ValueError(f"images differ in size: {a.shape} and {b.shape}")
+    with stage("compare"):
+        height, width = a.shape
+        if window is None:
+            # Outside both coverages both images are background (0): both errors are 0 there.
+            box = _hull(a.covered_box, b.covered_box)
+            if box == (0, height, 0, width):
+                return _pixel_errors(a.screen.padded, b.screen.padded)
+            plain, tolerant = np.zeros((2, height, width), dtype=np.float32)
+            if box is not None:
+                y0, y1, x0, x1 = box
+                plain[y0:y1, x0:x1], tolerant[y0:y1, x0:x1] = _pixel_errors(_window(a.screen.padded, box),
+                                                                            _window(b.screen.padded, box))
+            return plain, tolerant
+        y0, y1, x0, x1 = window
+        if not (0 <= y0 < y1 <= height and 0 <= x0 < x1 <= width):
+            raise ValueError(f"window {window} is empty or outside the {height}x{width} image")
+        return _pixel_errors(_window(a.screen.padded, window), _window(b.screen.padded, window))
+
+
+def tolerant_map(a: PreparedImage, b: PreparedImage,
+                 window: tuple[int, int, int, int] | None = None) -> np.ndarray:
+    """The edge-tolerant error map of two prepared images (or its `window`, see :func:`error_maps`)."""
+    return error_maps(a, b, window)[1]
+
+
+def fit(a: PreparedImage, b: PreparedImage, *, threshold: float = DEFAULT_THRESHOLD,
+        tolerant: np.ndarray | None = None) -> Fit:
+    """compare()'s tolerant_mean_error, fraction_over_threshold and counts for a (reference role) and b
+    (student role), exactly; `tolerant` is their tolerant map if already computed."""
+    threshold = _check_threshold(threshold)
+    if tolerant is None:
+        tolerant = tolerant_map(a, b)
+    with stage("compare"):
+        union = a.coverage | b.coverage
+        compared = int(np.count_nonzero(union))
+        over = int(np.count_nonzero((tolerant > threshold) & union))
+        return Fit(_mean(tolerant, union), _fraction(over, compared), over, compared)
+
+
+ROUNDING_MARGIN = 1e-6
+"""Display units a float32 lower bound is lowered by, so that rounding never lifts it above the exact value."""
+
+
+def tolerant_lower_bound(reference: PreparedImage, student: PreparedImage,
+                         window: tuple[int, int, int, int] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(lower bound, plain error) maps of the tolerant error of `student` against `reference`, cheaply (or
+    their `window`, see :func:`error_maps`); the plain error is an upper bound of it.
+
+    For every pixel q of the neighbourhood, err(S[p], R[q]) >= err(S[p], R[p]) - err(R[p], R[q]) (err is a
+    max-norm), so the tolerant error is at least the plain error minus the reference's own variation over
+    the 3x3 (:func:`variation`, computed once per reference), lowered by ROUNDING_MARGIN.
+    """
+    if reference.shape != student.shape:
+        raise ValueError(f"images differ in size: {reference.shape} and {student.shape}")
+    with stage("compare"):
+        ref, stu, var = reference.screen.shown, student.screen.shown, variation(reference)
+        if window is not None:
+            y0, y1, x0, x1 = window
+            ref, stu, var = ref[:, y0:y1, x0:x1], stu[:, y0:y1, x0:x1], var[y0:y1, x0:x1]
+        d = np.subtract(ref, stu)
+        np.abs(d, out=d)
+        plain = np.maximum(d[0], d[1])
+        np.maximum(plain, d[2], out=plain)
+        np.minimum(plain, 1.0, out=plain)
+        low = np.subtract(plain, var + np.float32(ROUNDING_MARGIN))
+        np.maximum(low, 0.0, out=low)
+        return low, plain
+
+
+def tolerant_mean_bounds(reference: PreparedImage, student: PreparedImage) -> tuple[float, float]:
+    """Cheap (low, high) bounds on fit(reference, student).tolerant_mean_error (see tolerant_lower_bound)."""
+    low, plain = tolerant_lower_bound(reference, student)
+    with stage("compare"):
+        union = reference.coverage | student.coverage
+        return max(_mean(low, union) - ROUNDING_MARGIN, 0.0), _mean(plain, union) + ROUNDING_MARGIN
+
+
+_VARIATIONS: "weakref.WeakKeyDictionary[PreparedImage, np.ndarray]" = weakref.WeakKeyDictionary()
+
+
+def variation(image: PreparedImage) -> np.ndarray:
+    """(H, W) float32: max over the 3x3 neighbourhood q of err(X[p], X[q]) on the matching-ready image.
+    Memoised per prepared image."""
+    v = _VARIATIONS.get(image)
+    if v is None:
+        with stage("compare"):
+            padded, centre = image.screen.padded, image.screen.shown
+            height, width = image.shape
+            v = np.zeros((height, width), dtype=np.float32)
+            d = np.empty_like(centre)
+            for dy, dx in _OFFSETS:
+                if (dy, dx) == (0, 0):
+                    continue
+                np.subtract(centre, padded[:, _PAD + dy:_PAD + dy + height, _PAD + dx:_PAD + dx + width], out=d)
+                np.abs(d, out=d)
+                np.maximum(v, d[0], out=v)
+                np.maximum(v, d[1], out=v)
+                np.maximum(v, d[2], out=v)
+            _VARIATIONS[image] = v
+    return v
+
+
+_BOXES: "weakref.WeakKeyDictionary[PreparedImage, weakref.WeakKeyDictionary]" = weakref.WeakKeyDictionary()
+
+
+def difference_box(a: PreparedImage, b: PreparedImage) -> tuple[int, int, int, int] | None:
+    """The smallest window (y0, y1, x0, x1) outside which any third image's error maps against `a`
+    equal its maps against `b` (None: everywhere): the pixels where `a` and `b` differ on screen or in
+    coverage, grown by the 3x3 neighbourhood a tolerant error reads. Memoised per pair (prepared images
+    do not change)."""
+    if a.shape != b.shape:
+        raise ValueError(f"images differ in size: {a.shape} and {b.shape}")
+    boxes = _BOXES.setdefault(a, weakref.WeakKeyDictionary())
+    if b not in boxes:
+        boxes[b] = _difference_box(a, b)
+    return boxes[b]
+
+
+def _difference_box(a: PreparedImage, b: PreparedImage) -> tuple[int, int, int, int] | None:
+    with stage("compare"):
+        differs = _any_plane(np.not_equal(a.screen.shown, b.screen.shown)) | np.not_equal(a.coverage, b.coverage)
+    rows, cols = np.flatnonzero(differs.any(axis=1)), np.flatnonzero(differs.any(axis=0))
+    if rows.size == 0:
+        return None
+    height, width = a.shape
+    return (max(int(rows[0]) - 1, 0), min(int(rows[-1]) + 2, height),
+            max(int(cols[0]) - 1, 0), min(int(cols[-1]) + 2, width))
 
 
 def score_scene(metrics: Metrics, *, pass_fraction: float = 0.002,
@@ -249,8 +489,29 @@ def _padded_planes(height: int, width: int) -> np.ndarray:
     return padded
 
 
+def _box(mask: np.ndarray) -> tuple[int, int, int, int] | None:
+    rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+    if rows.size == 0:
+        return None
+    return int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1
+
+
+def _hull(a: tuple[int, int, int, int] | None, b: tuple[int, int, int, int] | None):
+    if a is None or b is None:
+        return a or b
+    return min(a[0], b[0]), max(a[1], b[1]), min(a[2], b[2]), max(a[3], b[3])
+
+
 def _interior(padded: np.ndarray) -> np.ndarray:
     return padded[:, _PAD:-_PAD - 1, _PAD:-_PAD]
+
+
+def _window(padded: np.ndarray, window: tuple[int, int, int, int]) -> np.ndarray:
+    """A matching-ready padded buffer of an image block, copied with its real surroundings as padding."""
+    y0, y1, x0, x1 = window
+    out = _padded_planes(y1 - y0, x1 - x0)
+    np.copyto(out[:, :-1], padded[:, y0:y1 + 2 * _PAD, x0:x1 + 2 * _PAD])
+    return out
 
 
 def _ready_for_matching(padded: np.ndarray, failing: np.ndarray | None) -> np.ndarray:
@@ -326,20 +587,41 @@ def _any_plane(masks: np.ndarray) -> np.ndarray:
     return masks[0] | masks[1] | masks[2]
 
 
-def _flip_map(ref: _Screen, stu: _Screen) -> np.ndarray:
+FLIP_MARGIN_PX = 16
+"""FLIP is computed on the block holding every non-black pixel of either image grown by this margin; outside
+it both images are black for longer than FLIP's widest filter reaches (10 px at its default 67 pixels per
+degree), so the map is exactly 0 there -- tests/test_compare.py checks the cropped map equals the full one."""
+
+
+def _flip_map(reference: PreparedImage, student: PreparedImage) -> np.ndarray:
     """FLIP (LDR) error map (H, W) float32 of the on-screen images.
 
     LDR-FLIP expects sRGB-encoded values in [0, 1]; the images already are what the framebuffer
     shows, so they are passed as they are. Non-finite student pixels become the colour farthest
     from the reference (per channel 0 or 1) so they show as maximal error.
     """
+    with stage("flip"):
+        ref_img, test = reference.flip_input, student.flip_input
+        nonfinite = student.screen.nan | student.screen.inf
+        if nonfinite.any():
+            test = test.copy()
+            test[nonfinite] = np.where(ref_img[nonfinite] < 0.5, 1.0, 0.0)
+        flip = np.zeros(reference.shape, dtype=np.float32)
+        lit = _any_plane(ref_img.transpose(2, 0, 1) > 0.0) | _any_plane(test.transpose(2, 0, 1) > 0.0)
+        rows, cols = np.flatnonzero(lit.any(axis=1)), np.flatnonzero(lit.any(axis=0))
+        if rows.size == 0:
+            return flip  # both black: FLIP is 0
+        height, width = reference.shape
+        y0, y1 = max(int(rows[0]) - FLIP_MARGIN_PX, 0), min(int(rows[-1]) + 1 + FLIP_MARGIN_PX, height)
+        x0, x1 = max(int(cols[0]) - FLIP_MARGIN_PX, 0), min(int(cols[-1]) + 1 + FLIP_MARGIN_PX, width)
+        flip[y0:y1, x0:x1] = _flip_evaluate(np.ascontiguousarray(ref_img[y0:y1, x0:x1]),
+                                            np.ascontiguousarray(test[y0:y1, x0:x1]))
+        return flip
+
+
+def _flip_evaluate(reference: np.ndarray, test: np.ndarray) -> np.ndarray:
     import flip_evaluator  # imported lazily: loading the native module costs time
 
-    reference = np.ascontiguousarray(ref.shown.transpose(1, 2, 0))
-    test = np.ascontiguousarray(stu.shown.transpose(1, 2, 0))
-    nonfinite = stu.nan | stu.inf
-    if nonfinite.any():
-        test[nonfinite] = np.where(reference[nonfinite] < 0.5, 1.0, 0.0)
     _check_flip_input(reference)
     _check_flip_input(test)
     error_map, _mean, _parameters = flip_evaluator.evaluate(

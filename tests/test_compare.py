@@ -487,3 +487,98 @@ def test_non_png_image_is_rejected(tmp_path):
     Image.new("RGB", (3, 3)).save(path, format="BMP")
     with pytest.raises(InputError, match="not a PNG"):
         load_png(path)
+
+
+# --- prepared images: exact shortcuts for comparing one image with many ----------------------------------
+
+def _pairs():
+    """(reference, student) pairs: edges, gradients, a shift, NaN/Inf/out-of-range pixels, empty coverage."""
+    rng = np.random.default_rng(7)
+    ref, cov = shaded_disk()
+    shifted, shifted_cov = disk(centre_x=33.0)
+    noisy = np.clip(ref + rng.normal(0, 0.01, ref.shape).astype(np.float32), 0, 1)
+    broken = ref.copy()
+    broken[10:12, 30:34] = np.nan
+    broken[40, 20:25] = np.inf
+    broken[30, 30:36] = 1.7
+    empty = np.zeros_like(ref), np.zeros_like(cov)
+    return [(ref, cov, shifted, shifted_cov), (ref, cov, noisy, cov), (ref, cov, broken, cov),
+            (ref, cov, *empty), (*empty, *empty)]
+
+
+@pytest.mark.parametrize("penalise", [False, True])
+def test_compare_prepared_and_fit_equal_compare(penalise):
+    from grader.compare import STUDENT, STUDENT_PENALISED, compare_prepared, fit, prepare
+
+    for ref, ref_cov, stu, stu_cov in _pairs():
+        want = compare(ref, ref_cov, stu, stu_cov, penalise_out_of_range=penalise)
+        r, s = prepare(ref, ref_cov), prepare(stu, stu_cov, STUDENT_PENALISED if penalise else STUDENT)
+        got = compare_prepared(r, s)
+        assert got.metrics == want.metrics
+        for name in ("error_map", "tolerant_error_map", "flip_map", "coverage_mismatch_map"):
+            np.testing.assert_array_equal(getattr(got, name), getattr(want, name), err_msg=name)
+        f = fit(r, s)
+        assert (f.tolerant_mean_error, f.fraction_over_threshold, f.pixels_over_threshold, f.pixels_compared) == (
+            want.metrics.tolerant_mean_error, want.metrics.fraction_over_threshold,
+            want.metrics.pixels_over_threshold, want.metrics.pixels_compared)
+
+
+def test_windowed_error_maps_are_blocks_of_the_full_maps():
+    from grader.compare import STUDENT, error_maps, prepare
+
+    for ref, ref_cov, stu, stu_cov in _pairs():
+        r, s = prepare(ref, ref_cov), prepare(stu, stu_cov, STUDENT)
+        plain, tolerant = error_maps(r, s)
+        for y0, y1, x0, x1 in [(0, SIZE, 0, SIZE), (0, 3, 0, 5), (SIZE - 2, SIZE, SIZE - 7, SIZE), (9, 41, 25, 38),
+                               (5, 6, 5, 6)]:
+            p, t = error_maps(r, s, (y0, y1, x0, x1))
+            np.testing.assert_array_equal(p, plain[y0:y1, x0:x1])
+            np.testing.assert_array_equal(t, tolerant[y0:y1, x0:x1])
+    with pytest.raises(ValueError):
+        error_maps(r, s, (3, 3, 0, 5))
+
+
+def test_difference_box_bounds_where_a_third_image_can_tell_two_apart():
+    from grader.compare import STUDENT, difference_box, prepare, tolerant_map
+
+    a, cov = shaded_disk()
+    b = a.copy()
+    b[20:24, 30:33] += 0.1
+    pa, pb = prepare(a, cov), prepare(b, cov)
+    assert difference_box(pa, prepare(a.copy(), cov)) is None
+    y0, y1, x0, x1 = difference_box(pa, pb)
+    assert (y0, y1, x0, x1) == (19, 25, 29, 34)  # the changed block grown by the 3x3
+    for stu, stu_cov in (disk(centre_x=31.0), shaded_disk()):
+        s = prepare(stu, stu_cov, STUDENT)
+        ta, tb = tolerant_map(pa, s), tolerant_map(pb, s)
+        outside = np.ones(ta.shape, bool)
+        outside[y0:y1, x0:x1] = False
+        np.testing.assert_array_equal(ta[outside], tb[outside])
+    assert difference_box(pa, pb) is difference_box(pa, pb)  # memoised
+
+
+def test_tolerant_lower_bound_brackets_the_tolerant_error():
+    from grader.compare import STUDENT, fit, prepare, tolerant_lower_bound, tolerant_map, tolerant_mean_bounds
+
+    for ref, ref_cov, stu, stu_cov in _pairs():
+        r, s = prepare(ref, ref_cov), prepare(stu, stu_cov, STUDENT)
+        low, plain = tolerant_lower_bound(r, s)
+        tolerant = tolerant_map(r, s)
+        assert (low <= tolerant).all() and (tolerant <= plain).all()
+        lo, hi = tolerant_mean_bounds(r, s)
+        assert lo <= fit(r, s).tolerant_mean_error <= hi
+
+
+def test_flip_is_computed_on_the_lit_block_and_equals_the_full_image_flip():
+    import flip_evaluator
+
+    ref, cov = disk(radius=10.0)
+    stu, stu_cov = disk(centre_x=34.0, radius=10.0, colour=(0.7, 0.5, 0.3))
+    big_ref, big_cov = np.zeros((128, 160, 3), np.float32), np.zeros((128, 160), bool)
+    big_stu, big_stu_cov = big_ref.copy(), big_cov.copy()
+    big_ref[40:104, 60:124], big_cov[40:104, 60:124] = ref, cov
+    big_stu[40:104, 60:124], big_stu_cov[40:104, 60:124] = stu, stu_cov
+    full, _, _ = flip_evaluator.evaluate(big_ref, big_stu, "LDR", inputsRGB=True, applyMagma=False,
+                                         computeMeanError=True, parameters={})
+    got = compare(big_ref, big_cov, big_stu, big_stu_cov).flip_map
+    np.testing.assert_array_equal(got, np.asarray(full, np.float32).reshape(128, 160))

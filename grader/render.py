@@ -7,6 +7,8 @@ it does not depend on the alpha a shader writes. 8-bit only happens when a PNG i
 
 from __future__ import annotations
 
+import weakref
+from collections import OrderedDict
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -14,6 +16,7 @@ from dataclasses import dataclass
 import moderngl
 import numpy as np
 
+from . import timing
 from .gl import create_context
 from .geometry import ObjectGeometry, object_geometry
 from .scene import LightingModel, Scene, SceneObject, active_light_count
@@ -22,9 +25,22 @@ from .shaders import REFERENCE_DIR, Defines, ProgramCache, reference_defines
 CLEAR_COLOUR = (0.0, 0.0, 0.0, 0.0)
 
 
-@dataclass(frozen=True)
+COLOUR_DTYPES = ("f4", "f1")
+"""Colour attachment formats: "f4" float32 (NaN, Inf and values outside [0, 1] stay visible; the default),
+"f1" 8-bit unsigned normalised (what a course framework's default framebuffer stores; read back as k / 255)."""
+
+MAX_CACHED_TARGETS = 8
+"""Framebuffers a Renderer keeps for reuse (keyed by size, samples, outputs and format; least recently used
+go first): reallocating them per render costs about a tenth of a small scene's render on llvmpipe."""
+
+
+@dataclass(frozen=True, eq=False)
 class Frame:
-    """One rendered image: `colour` (H, W, 4) float32 and `coverage` (H, W) bool, row 0 at the top."""
+    """One rendered image: `colour` (H, W, 4) float32 and `coverage` (H, W) bool, row 0 at the top.
+
+    Frames compare by identity. `prepared(mode)` is the image made ready for comparisons
+    (grader.compare.prepare), computed once per frame and mode and kept as long as the frame lives.
+    """
 
     colour: np.ndarray
     coverage: np.ndarray
@@ -32,6 +48,18 @@ class Frame:
     @property
     def rgb(self) -> np.ndarray:
         return self.colour[..., :3]
+
+    def prepared(self, mode: str = "reference"):
+        """grader.compare.prepare(self.rgb, self.coverage, mode), memoised for this frame."""
+        from .compare import prepare
+
+        memo = _PREPARED.setdefault(self, {})
+        if mode not in memo:
+            memo[mode] = prepare(self.rgb, self.coverage, mode)
+        return memo[mode]
+
+
+_PREPARED: "weakref.WeakKeyDictionary[Frame, dict]" = weakref.WeakKeyDictionary()
 
 
 def scene_matrices(scene: Scene, size: tuple[int, int] | None = None) -> dict[str, np.ndarray]:
@@ -68,14 +96,24 @@ class Renderer:
     GL objects are released by `release()` (or by leaving the `with` block), never by the garbage collector.
     """
 
-    def __init__(self, ctx: moderngl.Context | None = None, *, samples: int = 0) -> None:
+    def __init__(self, ctx: moderngl.Context | None = None, *, samples: int = 0, colour_dtype: str = "f4") -> None:
+        if colour_dtype not in COLOUR_DTYPES:
+            raise ValueError(f"colour_dtype must be one of {COLOUR_DTYPES}, got {colour_dtype!r}")
         self._owns_ctx = ctx is None
         self.ctx = ctx or create_context()
         self.samples = samples
+        self.colour_dtype = colour_dtype
+        """Format of the colour attachment of reference and student renders (see COLOUR_DTYPES)."""
         self.programs = ProgramCache(self.ctx)
         # GL's framebuffer 0: bound before a target is released, so that moderngl never rebinds a deleted one
         self._idle_fbo = self.ctx.detect_framebuffer(0)
         self._buffers: dict[str, tuple[moderngl.Buffer, moderngl.Buffer, moderngl.Buffer, int]] = {}
+        self._targets: OrderedDict[tuple, _Target] = OrderedDict()
+
+    @property
+    def settings(self) -> tuple:
+        """What, besides the scene and program, decides a render's pixels: (samples, colour_dtype)."""
+        return (self.samples, self.colour_dtype)
 
     def __enter__(self) -> "Renderer":
         return self
@@ -84,6 +122,10 @@ class Renderer:
         self.release()
 
     def release(self) -> None:
+        self._idle_fbo.use()
+        for t in self._targets.values():
+            t.release()
+        self._targets.clear()
         self.programs.release()
         for vbo_p, vbo_n, ibo, _ in self._buffers.values():
             vbo_p.release(), vbo_n.release(), ibo.release()
@@ -94,45 +136,35 @@ class Renderer:
     # --- framebuffers ----------------------------------------------------------------------------------
 
     @contextmanager
-    def target(self, size: tuple[int, int], *, samples: int = 0, outputs: int = 1
+    def target(self, size: tuple[int, int], *, samples: int = 0, outputs: int = 1, dtype: str = "f4"
                ) -> Iterator[Callable[[], list[np.ndarray] | tuple]]:
-        """A float32 framebuffer with `outputs` RGBA attachments and depth; yields a read-back function
-        returning ([colour arrays], coverage) with row 0 at the top. Multisampled targets are resolved."""
+        """A cleared framebuffer with `outputs` RGBA attachments of format `dtype` (COLOUR_DTYPES) and
+        depth; yields a read-back function returning ([colour arrays, float32], coverage) with row 0 at
+        the top. Multisampled targets are resolved. Framebuffers are reused between calls."""
         ctx = self.ctx
         samples = min(samples, ctx.max_samples) if samples > 1 else 0
-        made: list = []
-
-        def new(kind, *args, **kw):
-            obj = kind(*args, **kw)
-            made.append(obj)
-            return obj
-
+        if dtype not in COLOUR_DTYPES:
+            raise ValueError(f"dtype must be one of {COLOUR_DTYPES}, got {dtype!r}")
+        key = (tuple(size), samples, outputs, dtype)
+        target = self._targets.pop(key, None)
+        if target is None:
+            with timing.stage("render"):
+                target = _Target(ctx, tuple(size), samples, outputs, dtype)
         try:
-            colours = [new(ctx.renderbuffer, size, 4, samples=samples, dtype="f4") for _ in range(outputs)]
-            depth = new(ctx.depth_renderbuffer, size, samples=samples)
-            fbo = new(ctx.framebuffer, colours, depth)
-            fbo.use()
-            fbo.clear(*CLEAR_COLOUR, depth=1.0)
-            ctx.enable(moderngl.DEPTH_TEST)
-            ctx.disable(moderngl.CULL_FACE | moderngl.BLEND)
-
-            def read() -> tuple[list[np.ndarray], np.ndarray]:
-                src = fbo
-                if samples:
-                    res_c = [new(ctx.renderbuffer, size, 4, dtype="f4") for _ in range(outputs)]
-                    src = new(ctx.framebuffer, res_c, new(ctx.depth_renderbuffer, size))
-                    ctx.copy_framebuffer(src, fbo)
-                w, h = size
-                images = [np.frombuffer(src.read(components=4, attachment=i, dtype="f4"), np.float32)
-                          .reshape(h, w, 4)[::-1].copy() for i in range(outputs)]
-                depth_px = np.frombuffer(src.read(components=1, attachment=-1, dtype="f4"), np.float32).reshape(h, w)[::-1]
-                return images, depth_px < 1.0
-
-            yield read
+            with timing.stage("render"):
+                target.fbo.use()
+                target.fbo.clear(*CLEAR_COLOUR, depth=1.0)
+                ctx.enable(moderngl.DEPTH_TEST)
+                ctx.disable(moderngl.CULL_FACE | moderngl.BLEND)
+            yield target.read
         finally:
             self._idle_fbo.use()
-            for obj in reversed(made):
-                obj.release()
+            nested = self._targets.pop(key, None)  # a nested call with the same key made (and kept) its own
+            if nested is not None:
+                nested.release()
+            self._targets[key] = target  # most recently used last
+            while len(self._targets) > MAX_CACHED_TARGETS:
+                self._targets.popitem(last=False)[1].release()
 
     # --- drawing -------------------------------------------------------------------------------------------
 
@@ -155,20 +187,23 @@ class Renderer:
         `attributes` names the program's position and normal inputs (a profile may call them otherwise);
         positions are fed as vec3, so a `vec4` input gets w = 1.
         """
-        for obj in scene.objects:
-            geometry = object_geometry(obj)
-            vbo_p, vbo_n, ibo, count = self._mesh_buffers(geometry)
-            content = [(vbo_p, "3f", attributes[0]), (vbo_n, "3f", attributes[1])]
-            content = [c for c in content if c[2] in program]
-            extras = list(extra_buffers(geometry)) if extra_buffers else []
-            vao = self.ctx.vertex_array(program, content + extras, ibo)
-            try:
-                bind(program, obj, geometry)
-                vao.render(moderngl.TRIANGLES, vertices=count)
-            finally:
-                vao.release()
-                for buf, *_ in extras:
-                    buf.release()
+        with timing.stage("render"):
+            for obj in scene.objects:
+                geometry = object_geometry(obj)
+                vbo_p, vbo_n, ibo, count = self._mesh_buffers(geometry)
+                content = [(vbo_p, "3f", attributes[0]), (vbo_n, "3f", attributes[1])]
+                content = [c for c in content if c[2] in program]
+                extras = list(extra_buffers(geometry)) if extra_buffers else []
+                vao = self.ctx.vertex_array(program, content + extras, ibo)
+                try:
+                    bind(program, obj, geometry)
+                    vao.render(moderngl.TRIANGLES, vertices=count)
+                finally:
+                    vao.release()
+                    for buf, *_ in extras:
+                        buf.release()
+            if timing.active():
+                self.ctx.finish()  # the rasteriser's time counts as render, not readback
 
     def render_reference(self, scene: Scene, model: LightingModel | None = None, *,
                          size: tuple[int, int] | None = None, samples: int | None = None,
@@ -187,10 +222,51 @@ class Renderer:
         else:
             program = self.programs.reference(scene, model)
         bind_scene_uniforms(program, scene, size)
-        with self.target(size, samples=self.samples if samples is None else samples) as read:
+        with self.target(size, samples=self.samples if samples is None else samples,
+                         dtype=self.colour_dtype) as read:
             self.draw_objects(scene, program, bind_reference_object)
             (colour,), coverage = read()
         return Frame(colour, coverage)
+
+
+class _Target:
+    """One reusable framebuffer (and its resolve framebuffer when multisampled)."""
+
+    def __init__(self, ctx: moderngl.Context, size: tuple[int, int], samples: int, outputs: int, dtype: str):
+        self.ctx, self.size, self.samples, self.outputs, self.dtype = ctx, size, samples, outputs, dtype
+        self._objects: list = []
+        colours = [self._new(ctx.renderbuffer, size, 4, samples=samples, dtype=dtype) for _ in range(outputs)]
+        self.fbo = self._new(ctx.framebuffer, colours, self._new(ctx.depth_renderbuffer, size, samples=samples))
+        self.resolved = self.fbo
+        if samples:
+            resolved = [self._new(ctx.renderbuffer, size, 4, dtype=dtype) for _ in range(outputs)]
+            self.resolved = self._new(ctx.framebuffer, resolved, self._new(ctx.depth_renderbuffer, size))
+
+    def _new(self, kind, *args, **kw):
+        obj = kind(*args, **kw)
+        self._objects.append(obj)
+        return obj
+
+    def read(self) -> tuple[list[np.ndarray], np.ndarray]:
+        with timing.stage("readback"):
+            if self.samples:
+                self.ctx.copy_framebuffer(self.resolved, self.fbo)
+            w, h = self.size
+            src = self.resolved
+            if self.dtype == "f1":
+                images = [(np.frombuffer(src.read(components=4, attachment=i, dtype="f1"), np.uint8)
+                           .reshape(h, w, 4)[::-1].astype(np.float32) / np.float32(255.0))
+                          for i in range(self.outputs)]
+            else:
+                images = [np.frombuffer(src.read(components=4, attachment=i, dtype="f4"), np.float32)
+                          .reshape(h, w, 4)[::-1].copy() for i in range(self.outputs)]
+            depth_px = np.frombuffer(src.read(components=1, attachment=-1, dtype="f4"), np.float32).reshape(h, w)[::-1]
+            return images, depth_px < 1.0
+
+    def release(self) -> None:
+        for obj in reversed(self._objects):
+            obj.release()
+        self._objects.clear()
 
 
 def bind_scene_uniforms(program: moderngl.Program, scene: Scene, size: tuple[int, int]) -> None:

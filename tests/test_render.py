@@ -82,3 +82,43 @@ def test_renderer_releases_what_it_made(ctx):
 def test_frame_rgb_is_a_view():
     frame = Frame(np.zeros((2, 2, 4), np.float32), np.ones((2, 2), bool))
     assert frame.rgb.shape == (2, 2, 3)
+
+
+def test_framebuffers_are_reused_and_renders_repeat_exactly(ctx):
+    scene = load_scene(builtin_scene_paths()["coarse-sphere"])
+    with Renderer(ctx) as r:
+        first = r.render_reference(scene)
+        assert len(r._targets) == 1
+        again = r.render_reference(scene)
+        assert len(r._targets) == 1  # the same framebuffer, cleared in between
+        np.testing.assert_array_equal(first.colour, again.colour)
+        np.testing.assert_array_equal(first.coverage, again.coverage)
+        size = (scene.image.width, scene.image.height)
+        with r.target(size) as outer:  # the same key nested: the inner call gets its own framebuffer
+            inner_frame = r.render_reference(scene)
+            (colour,), coverage = outer()
+        assert not coverage.any() and not colour.any()  # the outer target was not drawn into
+        np.testing.assert_array_equal(inner_frame.colour, first.colour)
+        assert len(r._targets) == 1
+        for k in range(12):  # bounded: the least recently used go
+            r.render_reference(scene, size=(20 + k, 20))
+        assert len(r._targets) == 8
+    assert ctx.error == "GL_NO_ERROR"
+
+
+def test_eight_bit_colour_is_the_float_image_quantised(ctx):
+    scene = load_scene(builtin_scene_paths()["specular-spheres"])
+    with Renderer(ctx) as f4, Renderer(ctx, colour_dtype="f1") as f1:
+        exact, quantised = f4.render_reference(scene), f1.render_reference(scene)
+        assert f1.settings == (0, "f1") != f4.settings
+    assert quantised.colour.dtype == np.float32
+    np.testing.assert_array_equal(quantised.coverage, exact.coverage)
+    steps = quantised.rgb * 255.0
+    np.testing.assert_allclose(steps, np.rint(steps), atol=1e-4)  # k / 255
+    assert np.abs(quantised.rgb - np.clip(exact.rgb, 0, 1)).max() <= 0.5 / 255 + 1e-6
+    try:
+        Renderer(ctx, colour_dtype="f2")
+    except ValueError as err:
+        assert "colour_dtype" in str(err)
+    else:
+        raise AssertionError("an unknown colour format must be refused")

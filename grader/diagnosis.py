@@ -25,21 +25,29 @@ maps it.
 
 Variant frames are reference code (trusted, deterministic), so callers may cache them: pass a mutable
 mapping as ``cache``; keys are :func:`grader.mistakes.variant_key` (scene digest, model, mistake id or
-"reference", size).
+"reference", size, the renderer's settings, the reference version).
+
+Speed (the numbers are exactly the rule's, only cheaper to get): a variant usually differs from the reference
+in part of the image only (a spot's cone, the highlights). Outside that block the student's tolerant error
+against the variant *is* the error against the reference (a tolerant error reads a 3x3 neighbourhood, and
+there both images agree), so only the block is compared; and when the student's failing pixels outside the
+block -- plus those a cheap lower bound (grader.compare.tolerant_lower_bound) proves failing inside it --
+already exceed what the rule allows the variant (or that bound already makes its mean error too large), it
+cannot explain the image and is not compared at all.
 """
 
 from __future__ import annotations
 
-import inspect
 from collections.abc import Iterable, MutableMapping, Sequence
 from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from .compare import DEFAULT_THRESHOLD, compare
+from .compare import DEFAULT_THRESHOLD, difference_box, fit, tolerant_lower_bound, tolerant_map
 from .mistakes import MISTAKES, Mistake, render_mistake, variant_key
 from .render import Frame, Renderer
 from .scene import LightingModel, Scene, all_models
+from .timing import stage
 
 PASS_FRACTION = 0.002
 """Student images with at most this fraction of pixels over the threshold need no diagnosis."""
@@ -52,7 +60,8 @@ ALTERNATIVE_SLACK = 1.10
 
 FrameCache = MutableMapping[tuple, Frame]
 
-_NO_FLIP = {"with_flip": False} if "with_flip" in inspect.signature(compare).parameters else {}
+_SUM_MARGIN = 1e-9
+"""Slack on the lower bound of a mean error assembled from partial float64 sums (their rounding)."""
 
 
 @dataclass(frozen=True)
@@ -83,18 +92,12 @@ class _Fit:
     fraction: float
 
 
-def _screen_rgb(frame: Frame) -> np.ndarray:
-    """What an 8-bit framebuffer shows: NaN -> 0, +-Inf -> 1 / 0 (compare clamps the rest)."""
-    rgb = frame.rgb
-    if np.isfinite(rgb).all():
-        return rgb
-    return np.nan_to_num(rgb, nan=0.0, posinf=1.0, neginf=0.0)
-
-
 def _fit(candidate: Frame, student: Frame, threshold: float) -> _Fit:
-    m = compare(_screen_rgb(candidate), candidate.coverage, _screen_rgb(student), student.coverage,
-                threshold=threshold, **_NO_FLIP).metrics
-    return _Fit(m.tolerant_mean_error, m.fraction_over_threshold)
+    """Edge-tolerant mean error and fraction over `threshold` of the student against a candidate, both as
+    an 8-bit framebuffer shows them: NaN -> 0, +-Inf -> 1 / 0, the rest clamped (compare() in the reference
+    role does exactly that to an image)."""
+    f = fit(candidate.prepared(), student.prepared(), threshold=threshold)
+    return _Fit(f.tolerant_mean_error, f.fraction_over_threshold)
 
 
 def _size(frame: Frame) -> tuple[int, int]:
@@ -114,7 +117,7 @@ def _cached(cache: FrameCache | None, key: tuple, render) -> Frame:
 def variant_frame(renderer: Renderer, scene: Scene, model: LightingModel, mistake: Mistake | None,
                   size: tuple[int, int], cache: FrameCache | None = None) -> Frame:
     """The reference (mistake None) or a mistake's variant at `size`, through `cache` when given."""
-    key = variant_key(scene, model, mistake, size)
+    key = variant_key(scene, model, mistake, size, renderer.settings)
     if mistake is None:
         return _cached(cache, key, lambda: renderer.render_reference(scene, model, size=size))
     return _cached(cache, key, lambda: render_mistake(renderer, scene, model, mistake, size=size))
@@ -133,27 +136,63 @@ def diagnose(renderer: Renderer, scene: Scene, model: LightingModel | None, stud
     reference = reference_frame or variant_frame(renderer, scene, model, None, size, cache)
     if _size(reference) != size:
         raise ValueError(f"reference frame is {_size(reference)} but the student's is {size} (W, H)")
-    ref_fit = _fit(reference, student_frame, threshold)
-    if ref_fit.fraction <= PASS_FRACTION:
-        return None
-    explaining: list[tuple[Mistake, _Fit]] = []
-    for mistake in mistakes:
-        if not mistake.applies(scene, model):
-            continue
-        fit = _fit(variant_frame(renderer, scene, model, mistake, size, cache), student_frame, threshold)
-        if (fit.error <= ERROR_RATIO * ref_fit.error and fit.fraction <= ERROR_RATIO * ref_fit.fraction
-                and fit.fraction <= MAX_VARIANT_FRACTION):
-            explaining.append((mistake, fit))
-    if not explaining:
-        return None
-    best, best_fit = min(explaining, key=lambda item: item[1].error)  # min keeps the first of equal errors
-    alternatives = tuple(m.id for m, fit in explaining
-                         if m is not best and fit.error <= ALTERNATIVE_SLACK * best_fit.error + 1e-9)
-    return Diagnosis(best.id, best.title, best.hint,
-                     error_vs_reference=ref_fit.error, error_vs_variant=best_fit.error,
-                     fraction_over_threshold_vs_reference=ref_fit.fraction,
-                     fraction_over_threshold_vs_variant=best_fit.fraction,
-                     alternatives=alternatives)
+    with stage("diagnosis"):
+        student, ref = student_frame.prepared(), reference.prepared()
+        ref_tolerant = tolerant_map(ref, student)
+        ref_fit = fit(ref, student, threshold=threshold, tolerant=ref_tolerant)
+        if ref_fit.fraction_over_threshold <= PASS_FRACTION:
+            return None
+        ref_union = ref.coverage | student.coverage
+        ref_over = (ref_tolerant > threshold) & ref_union
+        ref_sum = float(np.sum(ref_tolerant[ref_union], dtype=np.float64))
+        allowed = min(ERROR_RATIO * ref_fit.fraction_over_threshold, MAX_VARIANT_FRACTION)
+        allowed_error = ERROR_RATIO * ref_fit.tolerant_mean_error
+        explaining: list[tuple[Mistake, _Fit]] = []
+        for mistake in mistakes:
+            if not mistake.applies(scene, model):
+                continue
+            variant = variant_frame(renderer, scene, model, mistake, size, cache).prepared()
+            box = difference_box(variant, ref)
+            if box is None:  # the variant looks exactly like the reference
+                fit_ = _Fit(ref_fit.tolerant_mean_error, ref_fit.fraction_over_threshold)
+            else:
+                y0, y1, x0, x1 = box
+                # Outside the box the student fails against the variant where it fails against the reference:
+                # a lower bound on the variant's failing fraction, exact enough to reject it (see the rule).
+                union_box = (variant.coverage | student.coverage)[y0:y1, x0:x1]
+                compared = ref_fit.pixels_compared - int(np.count_nonzero(ref_union[y0:y1, x0:x1])) \
+                    + int(np.count_nonzero(union_box))
+                over_outside = ref_fit.pixels_over_threshold - int(np.count_nonzero(ref_over[y0:y1, x0:x1]))
+                if compared and over_outside / compared > allowed:
+                    continue
+                # Inside it, a cheap lower bound of the tolerant error (grader.compare.tolerant_lower_bound).
+                low, _ = tolerant_lower_bound(variant, student, box)
+                over_low = over_outside + int(np.count_nonzero((low > threshold) & union_box))
+                sum_outside = ref_sum - float(np.sum(ref_tolerant[y0:y1, x0:x1][ref_union[y0:y1, x0:x1]],
+                                                     dtype=np.float64))
+                error_low = (sum_outside + float(np.sum(low[union_box], dtype=np.float64))) / compared \
+                    if compared else 0.0
+                if compared and (over_low / compared > allowed
+                                 or error_low - _SUM_MARGIN > allowed_error):
+                    continue
+                tolerant = ref_tolerant.copy()
+                tolerant[y0:y1, x0:x1] = tolerant_map(variant, student, box)
+                f = fit(variant, student, threshold=threshold, tolerant=tolerant)
+                fit_ = _Fit(f.tolerant_mean_error, f.fraction_over_threshold)
+            if (fit_.error <= ERROR_RATIO * ref_fit.tolerant_mean_error
+                    and fit_.fraction <= ERROR_RATIO * ref_fit.fraction_over_threshold
+                    and fit_.fraction <= MAX_VARIANT_FRACTION):
+                explaining.append((mistake, fit_))
+        if not explaining:
+            return None
+        best, best_fit = min(explaining, key=lambda item: item[1].error)  # min keeps the first of equal errors
+        alternatives = tuple(m.id for m, f in explaining
+                             if m is not best and f.error <= ALTERNATIVE_SLACK * best_fit.error + 1e-9)
+        return Diagnosis(best.id, best.title, best.hint,
+                         error_vs_reference=ref_fit.tolerant_mean_error, error_vs_variant=best_fit.error,
+                         fraction_over_threshold_vs_reference=ref_fit.fraction_over_threshold,
+                         fraction_over_threshold_vs_variant=best_fit.fraction,
+                         alternatives=alternatives)
 
 
 def match_model(renderer: Renderer, scene: Scene, student_frame: Frame,

@@ -10,19 +10,24 @@ from __future__ import annotations
 
 import hashlib
 import time
+import weakref
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from . import __version__
 from .assignments import Assignment
-from .compare import Comparison, compare, score_scene
+from .compare import (REFERENCE, STUDENT, STUDENT_PENALISED, Comparison, compare_prepared, difference_box,
+                      error_maps, fit, score_scene, tolerant_mean_bounds)
 from .compiler import Diagnostic, check_source, compile_program
 from .errors import InputError, ShaderError
 from .images import error_heatmap, flip_heatmap, png_bytes, to_uint8
+from .mistakes import scene_digest
 from .profiles import Profile
 from .render import Frame, Renderer
 from .scene import LightingModel, Scene, Shading, all_models
+from .shaders import reference_version
+from .timing import stage
 
 STATUSES = ("graded", "compile_error", "timeout", "crashed", "invalid")
 IMAGE_KINDS = ("reference", "student", "diff", "flip")
@@ -124,15 +129,20 @@ def grade(submission: Submission, assignment: Assignment, profile: Profile, *, p
 # --- worker side -----------------------------------------------------------------------------------------
 
 class _WorkerCache:
-    """Per-process warm state: the renderer and reference / mistake renders keyed by what determines them."""
+    """Per-process warm state: the renderer and reference / mistake renders keyed by what determines them
+    (scene contents, lighting model, extra defines, the renderer's settings, the reference version)."""
 
     def __init__(self, renderer: Renderer) -> None:
         self.renderer = renderer
         self.frames: dict[tuple, Frame] = {}
         self.variants: dict[tuple, Frame] = {}  # grader.diagnosis's cache, keyed by mistakes.variant_key
+        self.reference_pngs: weakref.WeakKeyDictionary[Frame, bytes] = weakref.WeakKeyDictionary()
+
+    def reference_key(self, scene: Scene, model: LightingModel, extra: tuple = ()) -> tuple:
+        return (scene_digest(scene), str(model), extra, self.renderer.settings, reference_version())
 
     def reference(self, scene: Scene, model: LightingModel, extra: tuple = ()) -> Frame:
-        key = (scene.model_dump_json(), str(model), extra)
+        key = self.reference_key(scene, model, extra)
         frame = self.frames.get(key)
         if frame is None:
             if len(self.frames) > 512:
@@ -164,9 +174,11 @@ def _cache() -> _WorkerCache:
 
 
 def render_student(renderer: Renderer, program, binder, scene: Scene, profile: Profile) -> Frame:
+    """The student's program drawn on `scene`, with the renderer's settings (multisampling, colour format)."""
     size = (scene.image.width, scene.image.height)
-    binder.bind_scene(scene, size)
-    with renderer.target(size) as read:
+    with stage("render"):
+        binder.bind_scene(scene, size)
+    with renderer.target(size, samples=renderer.samples, dtype=renderer.colour_dtype) as read:
         renderer.draw_objects(scene, program, lambda p, obj, geometry: binder.bind_object(obj, geometry),
                               attributes=profile.attribute_names)
         (colour,), coverage = read()
@@ -190,12 +202,14 @@ def _notes(metrics) -> list[str]:
     return notes
 
 
-def _scene_images(ref: Frame, stu: Frame, cmp: Comparison, threshold: float) -> dict[str, bytes]:
-    images = {"reference": png_bytes(to_uint8(ref.rgb)), "student": png_bytes(to_uint8(stu.rgb)),
-              "diff": png_bytes(error_heatmap(cmp.tolerant_error_map, max_error=max(0.25, 4 * threshold)))}
-    if cmp.flip_map is not None:
-        images["flip"] = png_bytes(flip_heatmap(cmp.flip_map))
-    return images
+def _scene_images(ref: Frame, stu: Frame, cmp: Comparison, threshold: float,
+                  reference_png: bytes | None = None) -> dict[str, bytes]:
+    with stage("png"):
+        images = {"reference": reference_png or png_bytes(to_uint8(ref.rgb)), "student": png_bytes(to_uint8(stu.rgb)),
+                  "diff": png_bytes(error_heatmap(cmp.tolerant_error_map, max_error=max(0.25, 4 * threshold)))}
+        if cmp.flip_map is not None:
+            images["flip"] = png_bytes(flip_heatmap(cmp.flip_map))
+        return images
 
 
 def grade_job(job: GradeJob) -> GradeResult:
@@ -206,8 +220,9 @@ def grade_job(job: GradeJob) -> GradeResult:
     a, tol, model = job.assignment, job.assignment.tolerances, job.assignment.lighting_model
     result = GradeResult("graded", a.name, job.profile.name)
     try:
-        program, warnings = compile_program(renderer.ctx, job.vertex_source, job.fragment_source,
-                                            vertex_name=job.vertex_name, fragment_name=job.fragment_name)
+        with stage("compile"):
+            program, warnings = compile_program(renderer.ctx, job.vertex_source, job.fragment_source,
+                                                vertex_name=job.vertex_name, fragment_name=job.fragment_name)
     except ShaderError as err:
         result.status, result.message = "compile_error", str(err)
         result.errors = [d.to_dict() for d in err.diagnostics if d.severity != "warning"]
@@ -219,13 +234,14 @@ def grade_job(job: GradeJob) -> GradeResult:
     binder = None
     try:
         try:
-            binder = job.profile.binder(renderer.ctx, program, fragment_source=job.fragment_source,
-                                        vertex_source=job.vertex_source)
+            with stage("compile"):
+                binder = job.profile.binder(renderer.ctx, program, fragment_source=job.fragment_source,
+                                            vertex_source=job.vertex_source)
         except InputError as err:
             result.status, result.compile_ok, result.message = "compile_error", False, str(err)
             result.errors = [Diagnostic("link", None, None, "error", err.detail, None).to_dict()]
             return result
-        model_errors: dict[str, float] = {}
+        matcher = _ModelMatch()
         total_weight = sum(entry.weight for entry, _ in a.loaded_scenes)
         for entry, scene in a.loaded_scenes:
             stu = render_student(renderer, program, binder, scene, job.profile)
@@ -240,19 +256,19 @@ def grade_job(job: GradeJob) -> GradeResult:
                                  cache=cache.variants)
                 diagnosis = found.to_dict() if found else None
             if job.options.match_model:
-                for m in all_models(scene.effects):
-                    c = compare(*_pair(cache.reference(scene, m), stu), threshold=tol.threshold, with_flip=False)
-                    model_errors[str(m)] = model_errors.get(str(m), 0.0) + c.metrics.tolerant_mean_error
+                with stage("match_model"):
+                    _add_model_errors(matcher, cache, scene, stu, ref, cmp, tol)
             result.scenes.append({
                 "name": scene.name, "score": score, "weight": entry.weight, "visibility": entry.visibility,
                 "metrics": cmp.metrics.to_dict(), "diagnosis": diagnosis, "notes": _notes(cmp.metrics),
             })
             if job.options.images:
-                result.images[scene.name] = _scene_images(ref, stu, cmp, tol.threshold)
+                result.images[scene.name] = _scene_images(ref, stu, cmp, tol.threshold, _reference_png(cache, ref))
             result.score += score * entry.weight / total_weight
         result.score = round(result.score, 2)
-        if model_errors:
-            result.matched_model = min(model_errors, key=model_errors.get)
+        if job.options.match_model:
+            with stage("match_model"):
+                result.matched_model = matcher.best()
         return result
     finally:
         if binder is not None:
@@ -270,22 +286,89 @@ def _closest_reference(cache: _WorkerCache, scene: Scene, model: LightingModel, 
 
     Gouraud shading has two correct readings of "clamped to [0, 1]": clamp each vertex colour, or
     interpolate and let the fragment stage (or the 8-bit framebuffer) clamp. They differ where vertex
-    colours exceed 1, so the student is compared with the reading their image is closer to.
+    colours exceed 1, so the student is compared with the reading their image is closer to (fewer pixels
+    over the threshold, then smaller tolerant mean error; the first on a tie). The second reading's
+    tolerant map is computed only where the two readings differ (grader.compare.difference_box): elsewhere
+    it is the first's.
     """
-    candidates = [cache.reference(scene, model)]
+    student = stu.prepared(STUDENT_PENALISED if tol.penalise_out_of_range else STUDENT)
+    ref = cache.reference(scene, model)
+    prepared = ref.prepared()
+    plain, tolerant = error_maps(prepared, student)
     if model.shading is Shading.GOURAUD:
-        candidates.append(cache.reference(scene, model, CLAMP_AFTER_INTERPOLATION))
-    best = None
-    for ref in candidates:
-        cmp = compare(ref.rgb, ref.coverage, stu.rgb, stu.coverage, threshold=tol.threshold,
-                      penalise_out_of_range=tol.penalise_out_of_range, with_flip=False)
-        key = (cmp.metrics.fraction_over_threshold, cmp.metrics.tolerant_mean_error)
-        if best is None or key < best[0]:
-            best = (key, ref)
-    ref = best[1]
-    return ref, compare(ref.rgb, ref.coverage, stu.rgb, stu.coverage, threshold=tol.threshold,
-                        penalise_out_of_range=tol.penalise_out_of_range, with_flip=with_flip)
+        other = cache.reference(scene, model, CLAMP_AFTER_INTERPOLATION)
+        other_prepared = other.prepared()
+        box = difference_box(other_prepared, prepared)
+        if box is not None:
+            y0, y1, x0, x1 = box
+            other_plain, other_tolerant = plain.copy(), tolerant.copy()
+            other_plain[y0:y1, x0:x1], other_tolerant[y0:y1, x0:x1] = error_maps(other_prepared, student, box)
+            first = fit(prepared, student, threshold=tol.threshold, tolerant=tolerant)
+            second = fit(other_prepared, student, threshold=tol.threshold, tolerant=other_tolerant)
+            if (second.fraction_over_threshold, second.tolerant_mean_error) < \
+                    (first.fraction_over_threshold, first.tolerant_mean_error):
+                ref, prepared, plain, tolerant = other, other_prepared, other_plain, other_tolerant
+    return ref, compare_prepared(prepared, student, threshold=tol.threshold, with_flip=with_flip,
+                                 tolerant=tolerant, plain=plain)
 
 
-def _pair(ref: Frame, stu: Frame) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    return ref.rgb, ref.coverage, stu.rgb, stu.coverage
+class _ModelMatch:
+    """The lighting model whose references the student's images match best: the smallest sum over the scenes
+    of the edge-tolerant mean error (ties: the model met first). Errors are given exactly, or as bounds with
+    a way to compute them (grader.compare.tolerant_mean_bounds); exact values are computed only while the
+    bounds leave more than one model in the running, so the answer is the one the exact sums give."""
+
+    def __init__(self) -> None:
+        self._entries: dict[str, list[list]] = {}  # model -> per scene [low, high, compute or None]
+
+    def add(self, model: str, *, exact: float | None = None, bounds: tuple[float, float] | None = None,
+            compute=None) -> None:
+        entry = [exact, exact, None] if exact is not None else [bounds[0], bounds[1], compute]
+        self._entries.setdefault(model, []).append(entry)
+
+    def best(self) -> str | None:
+        if not self._entries:
+            return None
+        while True:
+            low = {m: sum(e[0] for e in es) for m, es in self._entries.items()}
+            best_high = min(sum(e[1] for e in es) for es in self._entries.values())
+            running = [m for m in self._entries if low[m] <= best_high]
+            if len(running) == 1:
+                return running[0]
+            open_ = [(e[1] - e[0], e) for m in running for e in self._entries[m] if e[2] is not None]
+            if not open_:
+                break
+            _, widest = max(open_, key=lambda item: item[0])
+            widest[0] = widest[1] = widest[2]()
+            widest[2] = None
+        totals = {}
+        for m in running:  # all exact: summed in scene order, as the plain sum would be
+            total = 0.0
+            for e in self._entries[m]:
+                total += e[0]
+            totals[m] = total
+        return min(totals, key=totals.get)
+
+
+def _add_model_errors(matcher: _ModelMatch, cache: _WorkerCache, scene: Scene, stu: Frame, ref: Frame,
+                      cmp: Comparison, tol) -> None:
+    """The student's edge-tolerant mean error against the reference of every lighting model that makes a
+    difference for the scene (compared as compare() does by default: NaN and Inf fail)."""
+    student = stu.prepared(STUDENT)
+    for m in all_models(scene.effects):
+        frame = cache.reference(scene, m)
+        if frame is ref and not tol.penalise_out_of_range:
+            matcher.add(str(m), exact=cmp.metrics.tolerant_mean_error)  # this very comparison gave the score
+            continue
+        prepared = frame.prepared(REFERENCE)
+        matcher.add(str(m), bounds=tolerant_mean_bounds(prepared, student),
+                    compute=lambda p=prepared: fit(p, student, threshold=tol.threshold).tolerant_mean_error)
+
+
+def _reference_png(cache: _WorkerCache, ref: Frame) -> bytes:
+    """The reference image's PNG, encoded once per worker (it is the same for every submission)."""
+    png = cache.reference_pngs.get(ref)
+    if png is None:
+        with stage("png"):
+            png = cache.reference_pngs[ref] = png_bytes(to_uint8(ref.rgb))
+    return png

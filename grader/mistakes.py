@@ -4,7 +4,7 @@ A :class:`Mistake` turns the reference into the image a student's shader with ex
 render: either by a ``MISTAKE_<ID>`` define that switches on a small hook in ``reference_shaders/``
 (listed in the header of ``lighting.glsl``) or by a lighting-model swap (Phong <-> Blinn-Phong specular,
 Gouraud instead of Phong shading, flat instead of Gouraud). Variant renders are reference code: trusted,
-deterministic and cacheable per (scene, model, mistake, size) -- see :func:`variant_key`.
+deterministic and cacheable per (scene, model, mistake, size, render settings) -- see :func:`variant_key`.
 
 ``Mistake.applies(scene, model)`` is True only when the mistake *can* change that scene's image under that
 lighting model (a spot mistake needs a spot light, a renormalisation mistake needs per-fragment shading, ...).
@@ -23,7 +23,7 @@ import numpy as np
 from .geometry import object_geometry
 from .render import Frame, Renderer, set_uniform
 from .scene import (Effect, LightingModel, Scene, Shading, SpecularModel, active_light_count)
-from .shaders import REFERENCE_DIR, Defines, reference_defines
+from .shaders import REFERENCE_DIR, Defines, reference_defines, reference_version
 
 Condition = Callable[[Scene, LightingModel], bool]
 
@@ -361,10 +361,16 @@ def scene_digest(scene: Scene) -> str:
     return hashlib.sha256(scene.model_dump_json(by_alias=True).encode()).hexdigest()[:32]
 
 
-def variant_key(scene: Scene, model: LightingModel, mistake: Mistake | None,
-                size: tuple[int, int]) -> tuple[str, str, str, tuple[int, int]]:
-    """Cache key of a variant frame: (scene digest, model, mistake id or "reference", (width, height))."""
-    return scene_digest(scene), str(model), mistake.id if mistake else "reference", tuple(size)
+DEFAULT_RENDER_SETTINGS = (0, "f4")
+"""grader.render.Renderer().settings: no multisampling, float32 colour."""
+
+
+def variant_key(scene: Scene, model: LightingModel, mistake: Mistake | None, size: tuple[int, int],
+                settings: tuple = DEFAULT_RENDER_SETTINGS) -> tuple:
+    """Cache key of a variant frame: (scene digest, model, mistake id or "reference", (width, height),
+    renderer settings (Renderer.settings: samples, colour format), reference version)."""
+    return (scene_digest(scene), str(model), mistake.id if mistake else "reference", tuple(size),
+            tuple(settings), reference_version())
 
 
 __all__ = ["Mistake", "MISTAKES", "MISTAKES_BY_ID", "get_mistake", "applicable_mistakes", "render_mistake",

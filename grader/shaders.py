@@ -7,9 +7,11 @@ string k the k-th included file).
 
 from __future__ import annotations
 
+import hashlib
 import re
 from collections.abc import Mapping
 from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
 
 import moderngl
@@ -60,6 +62,19 @@ def preprocess(path: Path, defines: Mapping[str, object] | Defines | None = None
             extra = [f"#define {k} {v}".rstrip() for k, v in _freeze(defines)]
             return "\n".join([*lines[: i + 1], *extra, f"#line {i + 2} 0", *lines[i + 1:]]) + "\n"
     raise GraderError(f"{path}: no #version directive")
+
+
+@lru_cache(maxsize=1)
+def reference_version() -> str:
+    """Identifies the reference implementation: the grader's version and a digest of every reference shader
+    file. Part of every cache key of reference and variant renders."""
+    from . import __version__
+
+    h = hashlib.sha256(__version__.encode())
+    for path in sorted(REFERENCE_DIR.rglob("*")):
+        if path.is_file():
+            h.update(path.name.encode() + b"\0" + path.read_bytes() + b"\0")
+    return f"{__version__}+{h.hexdigest()[:16]}"
 
 
 def reference_defines(scene: Scene, model: LightingModel) -> Defines:
@@ -123,5 +138,5 @@ class ProgramCache:
         self._programs.clear()
 
 
-__all__ = ["ProgramCache", "preprocess", "reference_defines", "all_effects_defines", "REFERENCE_DIR",
+__all__ = ["ProgramCache", "preprocess", "reference_defines", "all_effects_defines", "reference_version", "REFERENCE_DIR",
            "INTERNAL_DIR", "Shading", "SpecularModel"]

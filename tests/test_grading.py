@@ -20,6 +20,7 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from grader.assignments import Assignment, builtin_assignments, resolve_assignment
@@ -258,3 +259,56 @@ def test_worker_killed_mid_render_is_crashed_and_the_pool_carries_on(pool):
 
     after = _grade("ambient", "correct-uniforms", "uniforms", pool=pool)
     assert after.status == "graded" and after.score >= 99.0, _summary(after)
+
+
+# --- which lighting model the images match: bounds, then exact errors only where needed ---------------------
+
+def test_model_match_decides_like_the_exact_sums_and_computes_little():
+    import random
+
+    from grader.grading import _ModelMatch
+
+    rng = random.Random(5)
+    for trial in range(200):
+        models = [f"m{k}" for k in range(rng.randint(1, 6))]
+        exact = {m: [rng.choice([rng.uniform(0, 1), 0.25]) for _ in range(3)] for m in models}  # ties happen
+        computed = []
+        matcher = _ModelMatch()
+        for scene in range(3):
+            for m in models:
+                e = exact[m][scene]
+                if rng.random() < 0.2:
+                    matcher.add(m, exact=e)
+                else:
+                    lo, hi = e - rng.uniform(0, 0.3), e + rng.uniform(0, 0.3)
+                    matcher.add(m, bounds=(lo, hi), compute=lambda e=e: computed.append(e) or e)
+        sums = {m: sum(exact[m]) for m in models}
+        assert matcher.best() == min(sums, key=sums.get), trial
+    matcher = _ModelMatch()
+    matcher.add("a", bounds=(0.0, 0.1), compute=lambda: pytest.fail("no need to compute"))
+    matcher.add("b", bounds=(0.5, 0.9), compute=lambda: pytest.fail("no need to compute"))
+    assert matcher.best() == "a" and _ModelMatch().best() is None
+
+
+def test_matched_model_equals_the_brute_force_argmin(renderer):
+    from grader.compare import compare
+    from grader.grading import _add_model_errors, _closest_reference, _ModelMatch, _WorkerCache
+    from grader.render import Frame
+    from grader.scene import LightingModel, all_models, resolve_scene
+
+    a = resolve_assignment("specular-phong")
+    cache = _WorkerCache(renderer)
+    for looks_like in ("gouraud/phong", "gouraud/blinn-phong", "phong/phong", "flat/phong"):
+        matcher, sums = _ModelMatch(), {}
+        rng = np.random.default_rng(1)
+        for _, scene in a.loaded_scenes:
+            frame = cache.reference(scene, LightingModel.parse(looks_like))
+            noise = rng.uniform(-2 / 255, 2 / 255, frame.colour.shape).astype(np.float32) * frame.coverage[..., None]
+            stu = Frame(frame.colour + noise, frame.coverage)
+            ref, cmp = _closest_reference(cache, scene, a.lighting_model, stu, a.tolerances, with_flip=False)
+            _add_model_errors(matcher, cache, scene, stu, ref, cmp, a.tolerances)
+            for m in all_models(scene.effects):
+                r = cache.reference(scene, m)
+                e = compare(r.rgb, r.coverage, stu.rgb, stu.coverage, with_flip=False).metrics.tolerant_mean_error
+                sums[str(m)] = sums.get(str(m), 0.0) + e
+        assert matcher.best() == min(sums, key=sums.get) == looks_like

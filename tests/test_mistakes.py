@@ -292,6 +292,62 @@ def test_diagnosis_survives_small_differences(gl, renderer, mistake_id):
     assert d is not None and d.mistake_id == mistake_id
 
 
+def _diagnose_by_the_rule(renderer, scene, student: Frame, reference: Frame):
+    """grader.diagnosis's rule, computed the slow way (every variant compared in full with compare())."""
+    from grader.diagnosis import ALTERNATIVE_SLACK, ERROR_RATIO, MAX_VARIANT_FRACTION, PASS_FRACTION
+
+    def screen(frame):
+        return np.nan_to_num(frame.rgb, nan=0.0, posinf=1.0, neginf=0.0)
+
+    def fit(frame):
+        m = compare(screen(frame), frame.coverage, screen(student), student.coverage, threshold=THRESHOLD,
+                    with_flip=False).metrics
+        return m.tolerant_mean_error, m.fraction_over_threshold
+
+    e_ref, f_ref = fit(reference)
+    if f_ref <= PASS_FRACTION:
+        return None
+    size = (student.colour.shape[1], student.colour.shape[0])
+    explaining = []
+    for mistake in MISTAKES:
+        if mistake.applies(scene, scene.default_model):
+            e, f = fit(variant_frame(renderer, scene, scene.default_model, mistake, size, _FRAMES))
+            if e <= ERROR_RATIO * e_ref and f <= ERROR_RATIO * f_ref and f <= MAX_VARIANT_FRACTION:
+                explaining.append((mistake.id, e, f))
+    if not explaining:
+        return None
+    best = min(explaining, key=lambda item: item[1])
+    return (best[0], e_ref, best[1], f_ref, best[2],
+            tuple(i for i, e, _ in explaining if i != best[0] and e <= ALTERNATIVE_SLACK * best[1] + 1e-9))
+
+
+@pytest.mark.parametrize("scene_name, mistake_id", [
+    ("specular-spheres", "reflect-wrong-sign"), ("spot-light-pawns", "spot-inverted"),
+    ("multiple-lights", "first-light-only"), ("per-pixel-pawns", "specular-diffuse-colour"),
+    ("coarse-sphere", "no-fragment-renormalize"), ("attenuation", "no-attenuation"),
+    ("specular-spheres", None)])
+def test_diagnosis_shortcuts_give_the_rule_exactly(gl, renderer, scene_name, mistake_id):
+    """Comparing only where a variant differs, and skipping variants a bound rules out, changes nothing."""
+    scene = scene_named(scene_name)
+    ref, variant = frames(renderer, scene_name, mistake_id)
+    rng = np.random.default_rng(3)
+    students = [variant]
+    for amplitude in (1.5 / 255, 6 / 255):  # a student's version of it, and a sloppier one
+        noise = rng.uniform(-amplitude, amplitude, variant.colour.shape).astype(np.float32)
+        noise[..., 3] = 0
+        students.append(Frame(variant.colour + noise * variant.coverage[..., None], variant.coverage))
+    partly = variant.colour.copy()
+    partly[: partly.shape[0] // 2] = ref.colour[: partly.shape[0] // 2]  # the mistake in half the image
+    students.append(Frame(partly, variant.coverage))
+    for student in students:
+        d = diagnose(renderer, scene, None, student, threshold=THRESHOLD, reference_frame=ref, cache=_FRAMES)
+        want = _diagnose_by_the_rule(renderer, scene, student, ref)
+        got = None if d is None else (d.mistake_id, d.error_vs_reference, d.error_vs_variant,
+                                      d.fraction_over_threshold_vs_reference, d.fraction_over_threshold_vs_variant,
+                                      d.alternatives)
+        assert got == want
+
+
 def test_identical_variants_are_reported_as_alternatives(gl, renderer):
     """In Phong specular reflect(L, N) and V reversed both give -R.V: the first is named, the other listed."""
     ref, variant = frames(renderer, "specular-spheres", "reflect-wrong-sign")

@@ -6,12 +6,12 @@ from functools import cached_property
 from pathlib import Path
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from .compare import DEFAULT_THRESHOLD
-from .errors import InputError, SceneError
+from .errors import InputError
 from .tomlfile import read_toml
-from .scene import LightingModel, Scene, _messages, builtin_scene_paths, load_scene
+from .scene import LightingModel, ModelName, Scene, _messages, builtin_scene_paths, load_scene
 
 ASSIGNMENTS_DIR = Path(__file__).resolve().parent.parent / "assignments"
 
@@ -44,19 +44,10 @@ class Assignment(BaseModel):
     name: str
     title: str
     description: str = ""
-    model: str = Field(description="lighting model asked for, SHADING/SPECULAR")
+    model: ModelName = Field(description="lighting model asked for, SHADING/SPECULAR")
     tolerances: Tolerances = Tolerances()
     scenes: list[AssignmentScene] = Field(min_length=1)
     base_dir: Path = Field(ASSIGNMENTS_DIR, exclude=True)
-
-    @field_validator("model")
-    @classmethod
-    def _model(cls, v: str) -> str:
-        try:
-            LightingModel.parse(v)
-        except SceneError as err:
-            raise ValueError(err.detail) from None
-        return v
 
     @property
     def lighting_model(self) -> LightingModel:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import functools
 from pathlib import Path
 from typing import Annotated, Optional
 
@@ -10,27 +9,17 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from .errors import GraderError
+from ._cli import err_console, reports_errors
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="Grade GPU-lighting shader coursework against reference lighting models.")
 console = Console(soft_wrap=True)
-err_console = Console(stderr=True)
 
 
-def _reports_errors(fn):
-    @functools.wraps(fn)
-    def wrapper(*args, **kwargs):
-        try:
-            return fn(*args, **kwargs)
-        except GraderError as exc:
-            err_console.print(f"[bold red]error:[/] {exc}", highlight=False, soft_wrap=True)
-            raise typer.Exit(2) from None
-    return wrapper
 
 
 @app.command()
-@_reports_errors
+@reports_errors
 def scenes() -> None:
     """List the built-in scenes with the effects they call for."""
     from .scene import builtin_scene_paths, load_scene
@@ -44,7 +33,7 @@ def scenes() -> None:
 
 
 @app.command()
-@_reports_errors
+@reports_errors
 def render(
     scene: Annotated[str, typer.Argument(help="built-in scene name (see `grader scenes`) or path to a .toml")],
     out: Annotated[Path, typer.Option("--out", "-o", help="PNG file to write")],
@@ -65,7 +54,7 @@ def render(
 
 
 @app.command()
-@_reports_errors
+@reports_errors
 def gallery(
     out: Annotated[Path, typer.Option("--out", "-o", help="folder for one PNG per scene and model")] = Path("out"),
     hard: Annotated[bool, typer.Option(help="include scenes/hard/")] = False,
@@ -98,7 +87,7 @@ def _write_images(result, out: Path) -> dict[str, dict[str, str]]:
 
 
 @app.command()
-@_reports_errors
+@reports_errors
 def grade(
     path: Annotated[Path, typer.Argument(help="folder with a vertex and a fragment shader")],
     assignment: Annotated[str, typer.Option("--assignment", "-a", help="built-in name or .toml file")],
@@ -134,7 +123,7 @@ def grade(
 
 
 @app.command()
-@_reports_errors
+@reports_errors
 def batch(
     source: Annotated[Path, typer.Argument(help="folder with one folder per student (name = id), or a .zip")],
     assignment: Annotated[str, typer.Option("--assignment", "-a", help="built-in name or .toml file")],
@@ -174,7 +163,7 @@ def _print_result(result) -> None:
 
 
 @app.command("compare")
-@_reports_errors
+@reports_errors
 def compare_images(
     reference: Annotated[Path, typer.Argument(help="reference PNG")],
     student: Annotated[Path, typer.Argument(help="student PNG")],
@@ -206,7 +195,7 @@ def compare_images(
 
 
 @app.command()
-@_reports_errors
+@reports_errors
 def serve(
     host: Annotated[Optional[str], typer.Option(help="interface to listen on (default: GRADER_HOST, 127.0.0.1)")] = None,
     port: Annotated[Optional[int], typer.Option(help="TCP port (default: GRADER_PORT, 8000)")] = None,

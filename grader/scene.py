@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Annotated, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from .errors import SceneError
 from .tomlfile import read_toml
@@ -83,6 +83,18 @@ def all_models(effects: frozenset[Effect]) -> list[LightingModel]:
     """Every lighting model that makes a difference for a scene with these effects."""
     speculars = list(SpecularModel) if Effect.SPECULAR in effects else [SpecularModel.BLINN_PHONG]
     return [LightingModel(shading=sh, specular=sp) for sh in Shading for sp in speculars]
+
+
+def _check_model_name(text: str) -> str:
+    try:
+        LightingModel.parse(text)
+    except SceneError as err:
+        raise ValueError(err.detail) from None
+    return text
+
+
+ModelName = Annotated[str, AfterValidator(_check_model_name)]
+"""A lighting model written SHADING[/SPECULAR], validated where a data file names it."""
 
 
 class ImageSize(_Strict):
@@ -288,22 +300,13 @@ class Scene(_Strict):
     description: str = ""
     image: ImageSize = ImageSize()
     camera: Camera = Camera()
-    model: str = Field("phong/blinn-phong", description="default lighting model, SHADING[/SPECULAR]")
+    model: ModelName = Field("phong/blinn-phong", description="default lighting model, SHADING[/SPECULAR]")
     global_ambient: Colour = (0.0, 0.0, 0.0)
     lights: list[Light] = Field(default_factory=list, max_length=8)
     objects: list[SceneObject] = Field(min_length=1)
     declared_effects: frozenset[Effect] | None = Field(None, alias="effects")
 
     model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True)
-
-    @field_validator("model")
-    @classmethod
-    def _model(cls, v: str) -> str:
-        try:
-            LightingModel.parse(v)
-        except SceneError as err:
-            raise ValueError(err.detail) from None
-        return v
 
     @property
     def default_model(self) -> LightingModel:

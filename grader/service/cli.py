@@ -3,26 +3,16 @@
 from __future__ import annotations
 
 import copy
-import functools
 from typing import Annotated, Optional
 
 import typer
 
-from ..errors import GraderError
+from .._cli import reports_errors
 
 students_app = typer.Typer(no_args_is_help=True, help="Manage the service's students and their tokens "
                                                        "(in the database GRADER_DATABASE_URL names).")
 
 
-def _reports_errors(fn):
-    @functools.wraps(fn)
-    def wrapper(*args, **kwargs):
-        try:
-            return fn(*args, **kwargs)
-        except GraderError as exc:
-            typer.echo(f"error: {exc}", err=True)
-            raise typer.Exit(2) from None
-    return wrapper
 
 
 def _database():
@@ -47,7 +37,7 @@ def _valid_name(name: str) -> str:
 
 
 @students_app.command("add")
-@_reports_errors
+@reports_errors
 def add_student(name: Annotated[str, typer.Argument(help="the student's name (unique)")]) -> None:
     """Create a student and print their token (shown only this once)."""
     from . import crud
@@ -63,7 +53,7 @@ def add_student(name: Annotated[str, typer.Argument(help="the student's name (un
 
 
 @students_app.command("token")
-@_reports_errors
+@reports_errors
 def replace_token(name: Annotated[str, typer.Argument(help="the student's name")]) -> None:
     """Give a student a new token (the old one stops working) and print it."""
     from ..errors import InputError
@@ -83,7 +73,7 @@ def replace_token(name: Annotated[str, typer.Argument(help="the student's name")
 
 
 @students_app.command("list")
-@_reports_errors
+@reports_errors
 def list_students() -> None:
     """List the students (names, ids, when created)."""
     from sqlalchemy import select

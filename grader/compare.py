@@ -593,6 +593,13 @@ it both images are black for longer than FLIP's widest filter reaches (10 px at 
 degree), so the map is exactly 0 there -- tests/test_compare.py checks the cropped map equals the full one."""
 
 
+def flip_map(reference: PreparedImage, student: PreparedImage) -> np.ndarray:
+    """The FLIP (LDR) error map (H, W) float32 that compare() reports, of two prepared images."""
+    if reference.shape != student.shape:
+        raise ValueError(f"images differ in size: {reference.shape} and {student.shape}")
+    return _flip_map(reference, student)
+
+
 def _flip_map(reference: PreparedImage, student: PreparedImage) -> np.ndarray:
     """FLIP (LDR) error map (H, W) float32 of the on-screen images.
 

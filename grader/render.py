@@ -96,15 +96,21 @@ class Renderer:
     GL objects are released by `release()` (or by leaving the `with` block), never by the garbage collector.
     """
 
-    def __init__(self, ctx: moderngl.Context | None = None, *, samples: int = 0, colour_dtype: str = "f4") -> None:
+    def __init__(self, ctx: moderngl.Context | None = None, *, samples: int = 0, colour_dtype: str = "f4",
+                 programs: ProgramCache | None = None) -> None:
         if colour_dtype not in COLOUR_DTYPES:
             raise ValueError(f"colour_dtype must be one of {COLOUR_DTYPES}, got {colour_dtype!r}")
+        if programs is not None and ctx is None:
+            raise ValueError("a shared program cache needs the context it was made on")
         self._owns_ctx = ctx is None
         self.ctx = ctx or create_context()
         self.samples = samples
         self.colour_dtype = colour_dtype
         """Format of the colour attachment of reference and student renders (see COLOUR_DTYPES)."""
-        self.programs = ProgramCache(self.ctx)
+        self._owns_programs = programs is None
+        self.programs = programs or ProgramCache(self.ctx)
+        """Compiled reference programs; a cache passed in is shared with other renderers on the same context
+        and released by its owner, not by release()."""
         # GL's framebuffer 0: bound before a target is released, so that moderngl never rebinds a deleted one
         self._idle_fbo = self.ctx.detect_framebuffer(0)
         self._buffers: dict[str, tuple[moderngl.Buffer, moderngl.Buffer, moderngl.Buffer, int]] = {}
@@ -126,7 +132,8 @@ class Renderer:
         for t in self._targets.values():
             t.release()
         self._targets.clear()
-        self.programs.release()
+        if self._owns_programs:
+            self.programs.release()
         for vbo_p, vbo_n, ibo, _ in self._buffers.values():
             vbo_p.release(), vbo_n.release(), ibo.release()
         self._buffers.clear()
@@ -140,16 +147,21 @@ class Renderer:
                ) -> Iterator[Callable[[], list[np.ndarray] | tuple]]:
         """A cleared framebuffer with `outputs` RGBA attachments of format `dtype` (COLOUR_DTYPES) and
         depth; yields a read-back function returning ([colour arrays, float32], coverage) with row 0 at
-        the top. Multisampled targets are resolved. Framebuffers are reused between calls."""
+        the top. Framebuffers are reused between calls.
+
+        `samples` per pixel: up to the context's MSAA maximum by multisampling (resolved on read-back); more
+        by supersampling on top (see :func:`sampling`): rendered k times larger each way, read back as the
+        mean of each k x k block, covered where any of it is.
+        """
         ctx = self.ctx
-        samples = min(samples, ctx.max_samples) if samples > 1 else 0
+        msaa, factor = sampling(samples, ctx.max_samples)
         if dtype not in COLOUR_DTYPES:
             raise ValueError(f"dtype must be one of {COLOUR_DTYPES}, got {dtype!r}")
-        key = (tuple(size), samples, outputs, dtype)
+        key = (tuple(size), msaa, factor, outputs, dtype)
         target = self._targets.pop(key, None)
         if target is None:
             with timing.stage("render"):
-                target = _Target(ctx, tuple(size), samples, outputs, dtype)
+                target = _Target(ctx, tuple(size), msaa, factor, outputs, dtype)
         try:
             with timing.stage("render"):
                 target.fbo.use()
@@ -229,18 +241,37 @@ class Renderer:
         return Frame(colour, coverage)
 
 
-class _Target:
-    """One reusable framebuffer (and its resolve framebuffer when multisampled)."""
+def sampling(samples: int, max_samples: int) -> tuple[int, int]:
+    """(MSAA samples, supersampling factor k) giving `samples` per pixel: MSAA alone up to `max_samples`
+    (0 = off), else MSAA m with k x k supersampling, m * k * k == samples (16 on a 4x MSAA driver: 4 x 2x2).
+    ValueError if no such split exists."""
+    if samples <= 1:
+        return 0, 1
+    if samples <= max_samples:
+        return samples, 1
+    for k in range(2, 9):
+        m, rest = divmod(samples, k * k)
+        if rest == 0 and 1 <= m <= max(max_samples, 1):
+            return (m if m > 1 else 0), k
+    raise ValueError(f"{samples} samples per pixel: need at most {max_samples} (this driver's MSAA) or "
+                     f"m * k * k with m <= {max_samples}")
 
-    def __init__(self, ctx: moderngl.Context, size: tuple[int, int], samples: int, outputs: int, dtype: str):
-        self.ctx, self.size, self.samples, self.outputs, self.dtype = ctx, size, samples, outputs, dtype
+
+class _Target:
+    """One reusable framebuffer (and its resolve framebuffer when multisampled), `factor` times the size."""
+
+    def __init__(self, ctx: moderngl.Context, size: tuple[int, int], samples: int, factor: int, outputs: int,
+                 dtype: str):
+        self.ctx, self.size, self.samples, self.factor = ctx, size, samples, factor
+        self.outputs, self.dtype = outputs, dtype
         self._objects: list = []
-        colours = [self._new(ctx.renderbuffer, size, 4, samples=samples, dtype=dtype) for _ in range(outputs)]
-        self.fbo = self._new(ctx.framebuffer, colours, self._new(ctx.depth_renderbuffer, size, samples=samples))
+        full = (size[0] * factor, size[1] * factor)
+        colours = [self._new(ctx.renderbuffer, full, 4, samples=samples, dtype=dtype) for _ in range(outputs)]
+        self.fbo = self._new(ctx.framebuffer, colours, self._new(ctx.depth_renderbuffer, full, samples=samples))
         self.resolved = self.fbo
         if samples:
-            resolved = [self._new(ctx.renderbuffer, size, 4, dtype=dtype) for _ in range(outputs)]
-            self.resolved = self._new(ctx.framebuffer, resolved, self._new(ctx.depth_renderbuffer, size))
+            resolved = [self._new(ctx.renderbuffer, full, 4, dtype=dtype) for _ in range(outputs)]
+            self.resolved = self._new(ctx.framebuffer, resolved, self._new(ctx.depth_renderbuffer, full))
 
     def _new(self, kind, *args, **kw):
         obj = kind(*args, **kw)
@@ -251,7 +282,8 @@ class _Target:
         with timing.stage("readback"):
             if self.samples:
                 self.ctx.copy_framebuffer(self.resolved, self.fbo)
-            w, h = self.size
+            k = self.factor
+            w, h = self.size[0] * k, self.size[1] * k
             src = self.resolved
             if self.dtype == "f1":
                 images = [(np.frombuffer(src.read(components=4, attachment=i, dtype="f1"), np.uint8)
@@ -260,8 +292,12 @@ class _Target:
             else:
                 images = [np.frombuffer(src.read(components=4, attachment=i, dtype="f4"), np.float32)
                           .reshape(h, w, 4)[::-1].copy() for i in range(self.outputs)]
-            depth_px = np.frombuffer(src.read(components=1, attachment=-1, dtype="f4"), np.float32).reshape(h, w)[::-1]
-            return images, depth_px < 1.0
+            covered = np.frombuffer(src.read(components=1, attachment=-1, dtype="f4"), np.float32).reshape(h, w)[::-1] < 1.0
+            if k > 1:
+                images = [np.ascontiguousarray(im.reshape(h // k, k, w // k, k, 4).mean(axis=(1, 3), dtype=np.float32))
+                          for im in images]
+                covered = covered.reshape(h // k, k, w // k, k).any(axis=(1, 3))
+            return images, covered
 
     def release(self) -> None:
         for obj in reversed(self._objects):

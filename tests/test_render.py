@@ -122,3 +122,25 @@ def test_eight_bit_colour_is_the_float_image_quantised(ctx):
         assert "colour_dtype" in str(err)
     else:
         raise AssertionError("an unknown colour format must be refused")
+
+
+def test_samples_beyond_the_msaa_maximum_are_supersampled(ctx):
+    from grader.render import sampling
+
+    assert sampling(0, 4) == (0, 1) and sampling(1, 4) == (0, 1) and sampling(4, 4) == (4, 1)
+    assert sampling(16, 4) == (4, 2) and sampling(8, 4) == (2, 2) and sampling(9, 4) == (0, 3)
+    try:
+        sampling(7, 4)
+    except ValueError as err:
+        assert "7 samples" in str(err)
+    else:
+        raise AssertionError("7 samples cannot be made from 4x MSAA and supersampling")
+    scene = load_scene(builtin_scene_paths()["ambient-spheres"])
+    with Renderer(ctx) as r:
+        one, four, sixteen = (r.render_reference(scene, samples=n) for n in (0, 4, 16))
+    assert sixteen.colour.shape == four.colour.shape and np.isfinite(sixteen.colour).all()
+    interior = one.coverage.copy()
+    interior[1:-1, 1:-1] &= one.coverage[:-2, 1:-1] & one.coverage[2:, 1:-1] & one.coverage[1:-1, :-2] \
+        & one.coverage[1:-1, 2:]
+    assert np.abs(four.rgb[interior] - sixteen.rgb[interior]).max() < 1e-5  # flat colour inside
+    assert not np.array_equal(four.rgb, sixteen.rgb)  # edges are resolved more finely

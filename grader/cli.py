@@ -206,6 +206,20 @@ def serve(
     run_service(host=host, port=port)
 
 
+@app.command()
+@reports_errors
+def bench(
+    quick: Annotated[bool, typer.Option(help="a small corpus and grid (well under a minute): checks it runs")] = False,
+    out: Annotated[Path, typer.Option("--out", "-o", help="folder for bench.md, bench.png and bench.json")] = Path("docs"),
+) -> None:
+    """Accuracy vs time: sweep the grading settings over a fixed corpus, time it, check the speed floors."""
+    from .bench import run as run_bench
+
+    data = run_bench(quick=quick, out=out, progress=lambda message: err_console.print(f"bench: {message}",
+                                                                                        highlight=False))
+    console.print(f"{out / 'bench.md'}, {out / 'bench.png'} ({data['seconds']:.0f} s)", highlight=False)
+
+
 from .service.cli import students_app  # noqa: E402 - light: imports what it needs when a command runs
 
 app.add_typer(students_app, name="students")

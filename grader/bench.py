@@ -1,0 +1,1064 @@
+"""`grader bench [--quick] [--out docs/]`: what grading accuracy costs in time, and the speed floors.
+
+Grading accuracy is how far the score a submission gets with some settings is from the score it gets at
+ground-truth settings. The benchmark grades a fixed corpus (correct submissions and every known mistake of
+several assignments, from ``tests/students``) while sweeping one setting at a time from the defaults:
+
+* image size: the longer side scaled to 64 .. 1024 px (the scene's own size is the default);
+* samples per pixel: 1, 4 (MSAA), 16 (4x MSAA on 2x2 supersampling: llvmpipe's MSAA stops at 4);
+* mesh tessellation: sphere stacks/slices, pawn, torus, plane and cube tessellation scaled 0.5 .. 8;
+* framebuffer precision: float32 or 8-bit (an RGBA8 colour attachment, read back as k / 255);
+* comparator: plain per-pixel error, the 3x3 edge-tolerant error (the engine's), FLIP -- each turned into the
+  fraction of pixels over the tolerance and scored with the engine's formula (FLIP's tolerance: the FLIP value
+  of the assignment's threshold as a uniform step on mid-grey).
+
+For each point: the time to grade the corpus on a warm renderer (reference and variant renders cached, as a
+long-lived worker has them; median and spread of several runs; every run compiles fresh sources, so the
+driver's shader cache cannot help), and the per-scene score error against two ground truths, max and mean over
+the corpus, with how many pass/fail verdicts (full marks or not) and diagnoses differ:
+
+* ``GT``: the highest setting of every axis (1024 px, 16 samples, finest mesh, float32, edge-tolerant); for
+  scenes of smooth spheres shaded per fragment the reference is the analytic ray cast of grader.oracle (one
+  sample at each pixel centre, so the student is rendered with one sample there too);
+* ``GT-mesh``: the same on the scenes' own meshes. A scene's mesh is part of the exercise (coarse meshes are
+  what make a missing renormalisation or Gouraud-instead-of-Phong visible), so the Pareto front and the choice
+  of defaults use this one; the tessellation rows' error against ``GT`` shows how far the exercise moves from the
+  smooth limit.
+
+The sweep grades through the engine's own steps (compile, render, the worker cache's references, the closest
+reference, score, diagnosis) without PNGs, FLIP maps or model matching; at the defaults its scores and
+diagnoses are checked to equal grade_job's. In the same run: the float64 oracle against the GPU reference
+(time, difference), effect-specialised against all-effects reference programs, the share of a grading run
+spent in each stage (grader.timing), and the speed floors, all as ratios measured now. Writes ``bench.md``,
+``bench.png`` and ``bench.json`` into the output folder.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import platform
+import statistics
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+STUDENTS = ROOT / "tests" / "students"
+BENCH_DIR = ROOT / "bench"
+TEN_SCENES = BENCH_DIR / "ten-scenes.toml"
+BASELINE = BENCH_DIR / "baseline.json"
+
+# --- settings ---------------------------------------------------------------------------------------------------
+
+AXES = ("size", "samples", "tessellation", "precision", "comparator")
+
+
+@dataclass(frozen=True)
+class Settings:
+    """One point of the sweep. `size_px` is the image's longer side (None: the scene's own size)."""
+
+    size_px: int | None = None
+    samples: int = 1
+    tessellation: float = 1.0
+    precision: str = "float32"  # or "8bit"
+    comparator: str = "tolerant"  # or "plain", "flip"
+
+    def value(self, axis: str) -> str:
+        v = {"size": self.size_px, "samples": self.samples, "tessellation": self.tessellation,
+             "precision": self.precision, "comparator": self.comparator}[axis]
+        if axis == "size":
+            return "scene" if v is None else f"{v} px"
+        if axis == "tessellation":
+            return f"x{v:g}"
+        return str(v)
+
+    def label(self) -> str:
+        return ", ".join(f"{a} {self.value(a)}" for a in AXES)
+
+    @property
+    def colour_dtype(self) -> str:
+        return "f1" if self.precision == "8bit" else "f4"
+
+
+DEFAULT = Settings()
+
+
+@dataclass(frozen=True)
+class Grid:
+    size_px: tuple = (64, 128, 256, 512, 1024)
+    samples: tuple = (1, 4, 16)
+    tessellation: tuple = (0.5, 1.0, 2.0, 4.0, 8.0)
+    precision: tuple = ("float32", "8bit")
+    comparator: tuple = ("plain", "tolerant", "flip")
+    ground_truth: Settings = Settings(1024, 16, 8.0)
+    ground_truth_mesh: Settings = Settings(1024, 16, 1.0)
+    runs: int = 3
+
+    def points(self) -> list[tuple[str, Settings]]:
+        """(axis, settings): the default first, then every other value of each axis."""
+        out = [("default", DEFAULT)]
+        for axis, values, name in [("size", self.size_px, "size_px"), ("samples", self.samples, "samples"),
+                                   ("tessellation", self.tessellation, "tessellation"),
+                                   ("precision", self.precision, "precision"),
+                                   ("comparator", self.comparator, "comparator")]:
+            for v in values:
+                s = dataclasses.replace(DEFAULT, **{name: v})
+                if s != DEFAULT:
+                    out.append((axis, s))
+        return out
+
+
+FULL_GRID = Grid()
+QUICK_GRID = Grid(size_px=(64,), samples=(1, 4), tessellation=(0.5, 1.0), ground_truth=Settings(256, 4, 2.0),
+                  ground_truth_mesh=Settings(256, 4, 1.0), runs=2)
+
+# --- the corpus ------------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Case:
+    assignment: str
+    case: str  # folder in tests/students/<assignment>/: correct-pv227, correct-uniforms or a mistake id
+
+    @property
+    def folder(self) -> Path:
+        return STUDENTS / self.assignment / self.case
+
+    @property
+    def label(self) -> str:
+        return f"{self.assignment}/{self.case}"
+
+
+def _cases(spec: dict[str, Sequence[str]]) -> tuple[Case, ...]:
+    return tuple(Case(a, c) for a, cases in spec.items() for c in cases)
+
+
+FULL_CORPUS = _cases({
+    "phong-shading": ("correct-pv227", "correct-uniforms", "no-fragment-renormalize", "gouraud-instead-of-phong",
+                      "eye-at-origin"),
+    "specular-phong": ("correct-pv227", "correct-uniforms", "blinn-phong-instead-of-phong", "no-clamp-specular",
+                       "reflect-wrong-sign", "shininess-ignored", "specular-not-gated", "writes-nan"),
+    "diffuse": ("correct-pv227", "correct-uniforms", "light-direction-reversed", "model-matrix-normals",
+                "no-vertex-renormalize"),
+    "spot-light": ("correct-pv227", "correct-uniforms", "spot-angle-vs-cosine", "spot-inverted", "spot-on-ambient"),
+    "multiple-lights": ("correct-pv227", "correct-uniforms", "directional-as-point", "first-light-only",
+                        "global-ambient-missing"),
+})
+QUICK_CORPUS = _cases({
+    "phong-shading": ("correct-pv227", "no-fragment-renormalize"),
+    "specular-phong": ("shininess-ignored",),
+})
+#: The throughput floor's submissions: written for every light kind, graded on bench/ten-scenes.toml.
+THROUGHPUT_CASES = _cases({"multiple-lights": ("correct-pv227", "correct-uniforms", "directional-as-point",
+                                               "first-light-only", "global-ambient-missing")})
+
+
+@dataclass
+class _Source:
+    case: Case
+    vertex: str
+    fragment: str
+    profile: object  # grader.profiles.Profile
+
+    def unique(self, tag: str) -> tuple[str, str]:
+        """The sources with a comment that makes them new to the driver (no shader-cache hits across runs)."""
+        return self.vertex + f"\n// bench {tag}\n", self.fragment + f"\n// bench {tag}\n"
+
+
+def _load(cases: Sequence[Case]) -> list[_Source]:
+    from .profiles import load_profile
+    from .submissions import find_shaders
+
+    out = []
+    for case in cases:
+        vs, fs = (p.read_text(encoding="utf-8") for p in find_shaders(case.folder))
+        profile = "pv227" if "#version 430" in vs else "uniforms"  # the corpus: pv227 is GLSL 4.30, uniforms 3.30
+        out.append(_Source(case, vs, fs, load_profile(profile)))
+    return out
+
+
+# --- scenes at a setting ------------------------------------------------------------------------------------
+
+_TESSELLATION_FIELDS = {"sphere": (("stacks", 2, 2048), ("slices", 3, 4096)), "pawn": (("tessellation", 3, 2048),),
+                        "torus": (("tessellation", 3, 2048),), "plane": (("tessellation", 1, 2048),),
+                        "cube": (("tessellation", 1, 512),)}
+
+
+def scene_at(scene, settings: Settings):
+    """`scene` with the image's longer side at settings.size_px and its meshes' tessellation scaled."""
+    from .scene import Scene
+
+    data = scene.model_dump(by_alias=True)
+    if settings.size_px is not None:
+        w, h = scene.image.width, scene.image.height
+        f = settings.size_px / max(w, h)
+        data["image"] = {"width": max(1, round(w * f)), "height": max(1, round(h * f))}
+    if settings.tessellation != 1.0:
+        for obj in data["objects"]:
+            mesh = obj["mesh"]
+            for name, lo, hi in _TESSELLATION_FIELDS.get(mesh["kind"], ()):
+                mesh[name] = int(min(hi, max(lo, round(mesh[name] * settings.tessellation))))
+    return Scene.model_validate(data)
+
+
+def _analytic(scene, model) -> bool:
+    """The analytic ray cast is the ground truth of this scene: smooth spheres only, lit per fragment."""
+    from .scene import Shading
+
+    return model.shading is Shading.PHONG and all(o.mesh.kind == "sphere" and o.mesh.normals == "smooth"
+                                                  for o in scene.objects)
+
+
+# --- grading one corpus at one setting -------------------------------------------------------------------------
+
+_FLIP_THRESHOLDS: dict[float, float] = {}
+
+
+def flip_threshold(threshold: float) -> float:
+    """The FLIP value of a uniform step of `threshold` (display units) on mid-grey: the FLIP comparator's tolerance."""
+    if threshold not in _FLIP_THRESHOLDS:
+        import flip_evaluator
+
+        grey = np.full((32, 32, 3), 0.5, np.float32)
+        flip, _, _ = flip_evaluator.evaluate(grey, grey + np.float32(threshold), "LDR", inputsRGB=True,
+                                             applyMagma=False, computeMeanError=True, parameters={})
+        _FLIP_THRESHOLDS[threshold] = float(np.asarray(flip).reshape(32, 32)[16, 16])
+    return _FLIP_THRESHOLDS[threshold]
+
+
+def _fraction_over(comparator: str, reference, student, threshold: float) -> float:
+    """The fraction of compared pixels a plain or FLIP comparator fails (prepared images)."""
+    from .compare import flip_map
+
+    union = reference.coverage | student.coverage
+    n = int(np.count_nonzero(union))
+    if not n:
+        return 0.0
+    if comparator == "plain":
+        err = np.abs(reference.screen.shown - student.screen.shown).max(axis=0)  # failing pixels: >= 1
+        return int(np.count_nonzero((err > threshold) & union)) / n
+    return int(np.count_nonzero((flip_map(reference, student) > flip_threshold(threshold)) & union)) / n
+
+
+@dataclass
+class _Point:
+    """The engine objects of one setting: renderers (cold caches) and the corpus's scenes at that setting."""
+
+    settings: Settings
+    ctx: object
+    programs: object  # a grader.shaders.ProgramCache shared by every point: reference programs compile once
+    analytic: bool = False  # ground truth: analytic references for smooth-sphere scenes
+
+    def __post_init__(self) -> None:
+        from .grading import _WorkerCache
+        from .render import Renderer
+
+        self.renderer = Renderer(self.ctx, samples=self.settings.samples, colour_dtype=self.settings.colour_dtype,
+                                 programs=self.programs)
+        self.cache = _WorkerCache(self.renderer)
+        self.point_renderer = None  # one sample per pixel, for scenes compared with the analytic ray cast
+        self.point_cache = None
+        self.scenes: dict[tuple[str, str], object] = {}
+        self.analytic_frames: dict[tuple[str, str], object] = {}
+
+    def release(self) -> None:
+        self.renderer.release()
+        if self.point_renderer is not None:
+            self.point_renderer.release()
+
+    def scenes_of(self, assignment) -> list:
+        out = []
+        for entry, scene in assignment.loaded_scenes:
+            key = (assignment.name, scene.name)
+            if key not in self.scenes:
+                self.scenes[key] = scene_at(scene, self.settings)
+            out.append((entry, self.scenes[key]))
+        return out
+
+    def for_scene(self, assignment, scene):
+        """(renderer, cache, analytic reference frame or None) to grade `scene` with."""
+        if not (self.analytic and _analytic(scene, assignment.lighting_model)):
+            return self.renderer, self.cache, None
+        if self.point_renderer is None:
+            from .grading import _WorkerCache
+            from .render import Renderer
+
+            self.point_renderer = Renderer(self.ctx, samples=0, colour_dtype=self.settings.colour_dtype,
+                                           programs=self.programs)
+            self.point_cache = _WorkerCache(self.point_renderer)
+        key = (assignment.name, scene.name)
+        if key not in self.analytic_frames:
+            from . import oracle
+            from .render import Frame
+
+            o = oracle.raycast_spheres(scene, assignment.lighting_model)
+            colour = np.concatenate([o.colour, np.ones(o.colour.shape[:2] + (1,))], axis=2).astype(np.float32)
+            self.analytic_frames[key] = Frame(colour, o.coverage)
+        return self.point_renderer, self.point_cache, self.analytic_frames[key]
+
+
+def _grade_source(point: _Point, source: _Source, assignment, tag: str, *, diagnose: bool = True
+                  ) -> dict[str, tuple[float, str | None]]:
+    """{scene: (score, diagnosed mistake id)} of one submission at `point`'s settings."""
+    from .compare import STUDENT, STUDENT_PENALISED, score_scene
+    from .compiler import compile_program
+    from .diagnosis import diagnose as diagnose_image
+    from .grading import CLAMP_AFTER_INTERPOLATION, _closest_reference, render_student
+    from .scene import Shading
+
+    model, tol = assignment.lighting_model, assignment.tolerances
+    vs, fs = source.unique(tag)
+    ctx = point.renderer.ctx
+    program, _ = compile_program(ctx, vs, fs)
+    binder = source.profile.binder(ctx, program, fragment_source=fs, vertex_source=vs)
+    out = {}
+    try:
+        for _, scene in point.scenes_of(assignment):
+            renderer, cache, analytic = point.for_scene(assignment, scene)
+            stu = render_student(renderer, program, binder, scene, source.profile)
+            comparator = point.settings.comparator
+            if analytic is not None:
+                ref = analytic
+                from .compare import compare_prepared
+                metrics = compare_prepared(ref.prepared(), stu.prepared(STUDENT_PENALISED if tol.penalise_out_of_range
+                                                                        else STUDENT),
+                                           threshold=tol.threshold, with_flip=False).metrics
+                fraction = metrics.fraction_over_threshold
+            elif comparator == "tolerant":
+                ref, cmp = _closest_reference(cache, scene, model, stu, tol, with_flip=False)
+                fraction = cmp.metrics.fraction_over_threshold
+            else:
+                student = stu.prepared(STUDENT_PENALISED if tol.penalise_out_of_range else STUDENT)
+                candidates = [cache.reference(scene, model)]
+                if model.shading is Shading.GOURAUD:
+                    candidates.append(cache.reference(scene, model, CLAMP_AFTER_INTERPOLATION))
+                scored = [(_fraction_over(comparator, c.prepared(), student, tol.threshold), k)
+                          for k, c in enumerate(candidates)]
+                fraction, k = min(scored)
+                ref = candidates[k]
+            score = score_scene(SimpleNamespace(fraction_over_threshold=fraction), pass_fraction=tol.pass_fraction,
+                                fail_fraction=tol.fail_fraction)
+            found = None
+            if diagnose and score < 100:
+                d = diagnose_image(renderer, scene, model, stu, threshold=tol.threshold, reference_frame=ref,
+                                   cache=cache.variants)
+                found = d.mistake_id if d else None
+            out[scene.name] = (score, found)
+    finally:
+        binder.release()
+        program.release()
+    return out
+
+
+@dataclass
+class PointResult:
+    axis: str
+    settings: Settings
+    cold_s: float
+    run_s: list[float]
+    scores: dict[str, dict[str, tuple[float, str | None]]]  # case label -> scene -> (score, diagnosis)
+
+    @property
+    def median_s(self) -> float:
+        return statistics.median(self.run_s)
+
+
+def _measure_point(axis: str, settings: Settings, sources: list[_Source], assignments: dict, ctx, runs: int,
+                   *, analytic: bool = False, timed: bool = True, programs=None) -> PointResult:
+    """Grade the corpus at `settings`: a cold run (fills the point's reference and variant caches), then `runs`
+    timed warm runs. Reference programs come from `programs` (shared across points, as in a long-lived worker)."""
+    point = _Point(settings, ctx, programs, analytic=analytic)
+    try:
+        def run(tag: str) -> tuple[float, dict]:
+            started = time.perf_counter()
+            scores = {s.case.label: _grade_source(point, s, assignments[s.case.assignment], tag) for s in sources}
+            return time.perf_counter() - started, scores
+
+        stamp = time.time_ns()
+        cold, scores = run(f"cold {stamp}")
+        times = []
+        for k in range(runs if timed else 0):
+            t, scores = run(f"{k} {stamp}")
+            times.append(t)
+        return PointResult(axis, settings, cold, times or [cold], scores)
+    finally:
+        point.release()
+
+
+# --- comparing against the ground truth -----------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Errors:
+    max_error: float
+    mean_error: float
+    verdicts_changed: int
+    diagnoses_changed: int
+    pairs: int
+
+
+def errors(result: PointResult, truth: PointResult) -> Errors:
+    """Per (submission, scene): |score - truth|, full marks or not, the diagnosis; over the corpus."""
+    diffs, verdicts, diagnoses = [], 0, 0
+    for case, scenes in truth.scores.items():
+        for scene, (score_t, diag_t) in scenes.items():
+            score, diag = result.scores[case][scene]
+            diffs.append(abs(score - score_t))
+            verdicts += (score >= 100.0) != (score_t >= 100.0)
+            diagnoses += diag != diag_t
+    return Errors(max(diffs), sum(diffs) / len(diffs), verdicts, diagnoses, len(diffs))
+
+
+def pareto_front(points: Sequence[tuple[float, float]]) -> list[int]:
+    """Indices of the points no other point beats in both time and error (lower is better), by time."""
+    front = []
+    for i, (t, e) in enumerate(points):
+        dominated = any((t2 <= t and e2 <= e) and (t2 < t or e2 < e) for j, (t2, e2) in enumerate(points) if j != i)
+        if not dominated:
+            front.append(i)
+    return sorted(front, key=lambda i: points[i])
+
+
+# --- extras: oracle, specialisation, stage shares -----------------------------------------------------------
+
+
+def _median_time(fn: Callable[[], object], n: int) -> float:
+    times = []
+    for _ in range(n):
+        started = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - started)
+    return statistics.median(times)
+
+
+def _corpus_scenes(assignments: dict) -> list[tuple[str, object, object]]:
+    """(assignment name, scene, model) for every scene of the corpus's assignments."""
+    return [(a.name, scene, a.lighting_model) for a in assignments.values() for _, scene in a.loaded_scenes]
+
+
+def oracle_vs_gpu(ctx, assignments: dict, reps: int) -> list[dict]:
+    """Per scene: the float64 oracle's and the GPU reference's render time, and how far apart they are."""
+    from . import oracle
+    from .render import Renderer
+
+    rows = []
+    with Renderer(ctx) as renderer:
+        for name, scene, model in _corpus_scenes(assignments):
+            gpu = renderer.render_reference(scene, model)  # warm: program compiled and JIT-ed
+            o = oracle.render(renderer, scene, model)
+            t_gpu = _median_time(lambda: renderer.render_reference(scene, model), reps)
+            t_oracle = _median_time(lambda: oracle.render(renderer, scene, model), max(1, reps // 2))
+            ok = o.coverage & gpu.coverage & ~o.undecided
+            diff = np.abs(np.clip(gpu.rgb.astype(np.float64), 0, 1) - o.colour)[ok].max(axis=-1) if ok.any() \
+                else np.zeros(1)
+            row = {"assignment": name, "scene": scene.name, "model": str(model), "gpu_ms": t_gpu * 1e3,
+                   "oracle_ms": t_oracle * 1e3, "max_diff": float(diff.max()), "mean_diff": float(diff.mean()),
+                   "pixels": int(ok.sum()), "undecided": int((o.undecided & o.coverage).sum())}
+            if _analytic(scene, model):
+                t_ray = _median_time(lambda: oracle.raycast_spheres(scene, model), max(1, reps // 2))
+                ray = oracle.raycast_spheres(scene, model, near=1e-3, grazing=0.2)
+                ok = ray.coverage & gpu.coverage & ~ray.undecided
+                d = np.abs(np.clip(gpu.rgb.astype(np.float64), 0, 1) - ray.colour)[ok].max(axis=-1)
+                row.update(raycast_ms=t_ray * 1e3, raycast_max_diff=float(d.max()),
+                           raycast_mean_diff=float(d.mean()))
+            rows.append(row)
+    return rows
+
+
+def specialised_vs_all_effects(ctx, assignments: dict, reps: int) -> list[dict]:
+    """Per scene: render time with the effect-specialised reference program and with the all-effects one."""
+    from .render import Frame, Renderer, bind_reference_object, bind_scene_uniforms
+    from .scene import active_light_count
+    from .shaders import REFERENCE_DIR, all_effects_defines, reference_defines
+
+    rows = []
+    with Renderer(ctx) as renderer:
+        for name, scene, model in _corpus_scenes(assignments):
+            size = (scene.image.width, scene.image.height)
+            variants = {"specialised": reference_defines(scene, model),
+                        "all_effects": all_effects_defines(model, max(1, active_light_count(scene)))}
+            row = {"assignment": name, "scene": scene.name, "model": str(model)}
+            frames = {}
+            for kind, defines in variants.items():
+                def draw(defines=defines):
+                    program = renderer.programs.get(REFERENCE_DIR / "reference.vert",
+                                                    REFERENCE_DIR / "reference.frag", defines)
+                    bind_scene_uniforms(program, scene, size)
+                    with renderer.target(size) as read:
+                        renderer.draw_objects(scene, program, bind_reference_object)
+                        (colour,), coverage = read()
+                    return Frame(colour, coverage)
+
+                started = time.perf_counter()
+                frames[kind] = draw()  # compiles, links and JIT-compiles the program (once per worker)
+                row[f"{kind}_first_ms"] = (time.perf_counter() - started) * 1e3
+                row[f"{kind}_ms"] = _median_time(draw, reps) * 1e3
+            a, b = frames["specialised"], frames["all_effects"]
+            row["max_diff"] = float(np.abs(np.clip(a.rgb, 0, 1) - np.clip(b.rgb, 0, 1)).max())
+            rows.append(row)
+    return rows
+
+
+def stage_shares(sources: list[_Source], assignments: dict, options: dict[str, object], runs: int) -> dict:
+    """Per option set: seconds per submission in each grading stage (grader.timing), engine grade_job in-process."""
+    from .grading import GradeJob, grade_job
+    from .timing import StageTimer
+
+    out = {}
+    for label, opts in options.items():
+        def jobs(tag):
+            return [GradeJob(assignments[s.case.assignment], s.profile, *s.unique(tag), "vertex shader",
+                             "fragment shader", opts) for s in sources]
+
+        for job in jobs(f"warm {label} {time.time_ns()}"):
+            grade_job(job)
+        with StageTimer() as timer:
+            started = time.perf_counter()
+            n = 0
+            for k in range(runs):
+                for job in jobs(f"{label} {k} {time.time_ns()}"):
+                    grade_job(job)
+                    n += 1
+            total = time.perf_counter() - started
+        seconds = {name: s / n for name, s in timer.seconds.items()}
+        seconds["other"] = max(total / n - sum(seconds.values()), 0.0)
+        out[label] = {"per_submission_s": total / n, "stages_s": seconds}
+    return out
+
+
+def engine_agreement(sources: list[_Source], assignments: dict, result: PointResult) -> list[str]:
+    """Where the sweep's default point disagrees with grade_job (scores, diagnoses): should be nowhere."""
+    from .grading import GradeJob, GradeOptions, grade_job
+
+    opts = GradeOptions(images=False, flip=False, match_model=False)
+    problems = []
+    for s in sources:
+        r = grade_job(GradeJob(assignments[s.case.assignment], s.profile, *s.unique("agreement"), "vertex shader",
+                               "fragment shader", opts))
+        for scene in r.scenes:
+            got = result.scores[s.case.label][scene["name"]]
+            want = (scene["score"], scene["diagnosis"] and scene["diagnosis"]["mistake_id"])
+            if got != want:
+                problems.append(f"{s.case.label} {scene['name']}: sweep {got}, grade_job {want}")
+    return problems
+
+
+# --- the speed floors (only public engine API: they also run against older engines, for "before") ------------
+
+
+def _raw_render_job(arg) -> tuple[float, float]:
+    """In a worker: (first, warm) seconds to render and read back every scene of an assignment with a freshly
+    compiled student program (the first render includes llvmpipe's JIT of it); compile and link not counted."""
+    from .compiler import compile_program
+    from .grading import render_student
+    from .sandbox import worker_state
+
+    assignment, profile, vs, fs = arg
+    renderer = worker_state().renderer
+    program, _ = compile_program(renderer.ctx, vs, fs)
+    binder = profile.binder(renderer.ctx, program, fragment_source=fs, vertex_source=vs)
+    try:
+        started = time.perf_counter()
+        for _, scene in assignment.loaded_scenes:
+            render_student(renderer, program, binder, scene, profile)
+        first = time.perf_counter() - started
+        started = time.perf_counter()
+        for _, scene in assignment.loaded_scenes:
+            render_student(renderer, program, binder, scene, profile)
+        return first, time.perf_counter() - started
+    finally:
+        binder.release()
+        program.release()
+
+
+def _timed_grade_job(job) -> tuple[float, float, float]:
+    """In a worker: grade_job(job) -> (score, CPU seconds of the worker process, wall seconds)."""
+    from .grading import grade_job
+
+    cpu, wall = time.process_time(), time.perf_counter()
+    result = grade_job(job)
+    return result.score, time.process_time() - cpu, time.perf_counter() - wall
+
+
+def _submission(source: _Source, tag: str):
+    from .grading import Submission
+
+    vs, fs = source.unique(tag)
+    return Submission(vs, fs)
+
+
+def floor_single(sources: list[_Source], assignment, options: dict[str, object], reps: int) -> dict:
+    """Floor 1: one submission of `assignment` on a warm worker <= 2x the raw render + readback of its scenes."""
+    from .grading import grade
+    from .sandbox import WorkerPool
+
+    out = {}
+    with WorkerPool(1, timeout_s=120.0) as pool:
+        for s in sources:  # warm the worker: references, variants, programs
+            for opts in options.values():
+                grade(_submission(s, f"warm {time.time_ns()}"), assignment, s.profile, pool=pool, options=opts)
+        for label, opts in options.items():
+            rows = []
+            for s in sources:
+                grades, raws, warms = [], [], []
+                for k in range(reps):  # interleaved, so both see the same machine
+                    started = time.perf_counter()
+                    r = grade(_submission(s, f"{label} {k} {time.time_ns()}"), assignment, s.profile, pool=pool,
+                              options=opts)
+                    grades.append(time.perf_counter() - started)
+                    vs, fs = s.unique(f"raw {k} {time.time_ns()}")
+                    outcome = pool.run(_raw_render_job, (assignment, s.profile, vs, fs))
+                    if not outcome.ok:
+                        raise RuntimeError(f"raw render job failed: {outcome.message}")
+                    raws.append(outcome.value[0])
+                    warms.append(outcome.value[1])
+                rows.append({"case": s.case.label, "status": r.status, "grade_ms": statistics.median(grades) * 1e3,
+                             "raw_ms": statistics.median(raws) * 1e3, "raw_warm_ms": statistics.median(warms) * 1e3,
+                             "ratio": statistics.median(grades) / statistics.median(raws)})
+            out[label] = {"rows": rows, "median_ratio": statistics.median(r["ratio"] for r in rows),
+                          "max_ratio": max(r["ratio"] for r in rows)}
+    return out
+
+
+def floor_throughput(sources: list[_Source], assignment, options: dict[str, object], batches: int) -> dict:
+    """Floor 2: submissions per second through a 2-worker pool (1 llvmpipe thread each, as grader batch sets it)."""
+    from .grading import prepare
+    from .sandbox import WorkerPool
+
+    out = {}
+    workers = 2
+    with WorkerPool(workers, timeout_s=120.0, lp_num_threads=max(1, (os.cpu_count() or 1) // workers)) as pool:
+        for label, opts in options.items():
+            def jobs(k):
+                return [prepare(_submission(s, f"{label} {k} {time.time_ns()}"), assignment, s.profile, opts)
+                        for s in sources]
+
+            pool.map(_timed_grade_job, jobs("warm a") + jobs("warm b"))  # both workers warm
+            batch = [j for k in range(batches) for j in jobs(k)]
+            load = os.getloadavg()[0]
+            started = time.perf_counter()
+            outcomes = pool.map(_timed_grade_job, batch)
+            wall = time.perf_counter() - started
+            bad = [o.message for o in outcomes if not o.ok]
+            if bad:
+                raise RuntimeError(f"throughput jobs failed: {bad[:3]}")
+            cpu = statistics.mean(o.value[1] for o in outcomes)
+            out[label] = {"submissions": len(batch), "wall_s": wall, "per_s": len(batch) / wall,
+                          "cpu_per_submission_s": cpu, "cpu_bound_per_s": workers / cpu, "load_before": load}
+    return out
+
+
+def floor_comparator(ctx, reps: int) -> dict:
+    """Floor 3: the edge-tolerant comparator against a plain numpy 8-shift minimum difference, 500x500 pairs."""
+    from .compare import compare, tolerant_error
+    from .mistakes import get_mistake, render_mistake
+    from .render import Renderer
+    from .scene import resolve_scene
+
+    pairs = []
+    with Renderer(ctx) as r:
+        for name, mistake in [("specular-spheres", "shininess-ignored"), ("spot-light-pawns", "spot-inverted"),
+                              ("per-pixel-pawns", "no-fragment-renormalize")]:
+            scene = resolve_scene(name)
+            a = r.render_reference(scene, size=(500, 500))
+            b = render_mistake(r, scene, None, get_mistake(mistake), size=(500, 500))
+            pairs.append((np.clip(a.rgb, 0, 1), a.coverage, np.clip(b.rgb, 0, 1), b.coverage))
+
+    def naive(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """min over the 3x3 neighbourhood q of max_c |a(p) - b(q)|: planar numpy, one direction, 9 shifts."""
+        h, w, _ = a.shape
+        ap = np.ascontiguousarray(a.transpose(2, 0, 1))
+        bp = np.pad(np.ascontiguousarray(b.transpose(2, 0, 1)), ((0, 0), (1, 1), (1, 1)), mode="edge")
+        best = None
+        for dy in range(3):
+            for dx in range(3):
+                q = bp[:, dy:dy + h, dx:dx + w]
+                d = np.maximum(np.maximum(np.abs(ap[0] - q[0]), np.abs(ap[1] - q[1])), np.abs(ap[2] - q[2]))
+                best = d if best is None else np.minimum(best, d, out=best)
+        return best
+
+    def each(fn):
+        return lambda: [fn(*p) for p in pairs]
+
+    t_naive = _median_time(each(lambda a, ca, b, cb: naive(a, b)), reps) / len(pairs)
+    t_tolerant = _median_time(each(lambda a, ca, b, cb: tolerant_error(a, b)), reps) / len(pairs)
+    t_compare = _median_time(each(lambda a, ca, b, cb: compare(a, ca, b, cb, with_flip=False)), reps) / len(pairs)
+    return {"naive_ms": t_naive * 1e3, "tolerant_ms": t_tolerant * 1e3, "compare_ms": t_compare * 1e3,
+            "ratio": t_tolerant / t_naive, "compare_ratio": t_compare / t_naive, "pairs": len(pairs)}
+
+
+def floors(ctx, *, quick: bool) -> dict:
+    """The three speed floors, each a ratio or rate measured in this run."""
+    from .assignments import builtin_assignments, load_assignment, resolve_assignment
+    from .grading import GradeOptions
+
+    options = {"scoring": GradeOptions(images=False, flip=False), "full": GradeOptions()}
+    # the largest assignment: most scenes (ties: most pixels)
+    largest = max((resolve_assignment(n) for n in builtin_assignments()),
+                  key=lambda a: (len(a.scenes), sum(s.image.width * s.image.height for _, s in a.loaded_scenes)))
+    cases = [Case(largest.name, p.name) for p in sorted((STUDENTS / largest.name).iterdir())]
+    if quick:
+        cases = [c for c in cases if c.case == "shininess-ignored"] or cases[:1]
+    single = floor_single(_load(cases), largest, options, reps=2 if quick else 5)
+    ten = load_assignment(TEN_SCENES)
+    throughput = floor_throughput(_load(THROUGHPUT_CASES[:2] if quick else THROUGHPUT_CASES), ten, options,
+                                  batches=1 if quick else 4)
+    comparator = floor_comparator(ctx, reps=3 if quick else 9)
+    return {"largest_assignment": largest.name, "single": single, "throughput_assignment": ten.name,
+            "throughput": throughput, "comparator": comparator}
+
+
+# --- the whole run --------------------------------------------------------------------------------------------
+
+
+def run(*, quick: bool = False, out: Path | None = None, progress: Callable[[str], None] = lambda m: None) -> dict:
+    """Run the benchmark; write bench.md, bench.png and bench.json into `out` (if given); return the data."""
+    from .grading import _cache
+
+    started = time.perf_counter()
+    engine = _cache()  # the in-process engine cache: its context is the one GL context of this process
+    return _run(engine, quick=quick, out=out, progress=progress, started=started)
+
+
+def _run(engine, *, quick: bool, out: Path | None, progress: Callable[[str], None], started: float) -> dict:
+    from .assignments import resolve_assignment
+    from .grading import GradeOptions
+
+    grid = QUICK_GRID if quick else FULL_GRID
+    corpus = QUICK_CORPUS if quick else FULL_CORPUS
+    sources = _load(corpus)
+    assignments = {name: resolve_assignment(name) for name in dict.fromkeys(c.assignment for c in corpus)}
+    ctx = engine.renderer.ctx
+    programs = engine.renderer.programs
+    load_start = os.getloadavg()
+    sections: dict[str, float] = {}
+    mark = [time.perf_counter()]
+
+    def section(name: str) -> None:
+        now = time.perf_counter()
+        sections[name] = now - mark[0]
+        mark[0] = now
+
+    progress(f"ground truth ({grid.ground_truth.label()})")
+    truth = _measure_point("ground truth", grid.ground_truth, sources, assignments, ctx, 0, analytic=True,
+                           timed=False, programs=programs)
+    progress(f"ground truth on the scenes' meshes ({grid.ground_truth_mesh.label()})")
+    truth_mesh = _measure_point("ground truth (scene meshes)", grid.ground_truth_mesh, sources, assignments, ctx, 0,
+                                timed=False, programs=programs)
+    section("ground truth")
+    results = []
+    for axis, settings in grid.points():
+        progress(f"{axis}: {settings.label()}")
+        results.append(_measure_point(axis, settings, sources, assignments, ctx, grid.runs, programs=programs))
+    default = results[0]
+    agreement = engine_agreement(sources, assignments, default)
+    section("sweep")
+
+    rows = []
+    for r in results:
+        e, e_smooth = errors(r, truth_mesh), errors(r, truth)
+        rows.append({"axis": r.axis, "value": r.settings.value(r.axis) if r.axis != "default" else "defaults",
+                     "settings": dataclasses.asdict(r.settings), "median_s": r.median_s, "min_s": min(r.run_s),
+                     "max_s": max(r.run_s), "cold_s": r.cold_s, "runs": len(r.run_s),
+                     "per_submission_ms": r.median_s / len(sources) * 1e3,
+                     "relative_time": r.median_s / default.median_s, "error": dataclasses.asdict(e),
+                     "error_smooth": dataclasses.asdict(e_smooth)})
+    front = pareto_front([(row["median_s"], row["error"]["max_error"]) for row in rows])
+    for i, row in enumerate(rows):
+        row["pareto"] = i in front
+
+    progress("oracle vs GPU reference")
+    oracle_rows = oracle_vs_gpu(ctx, assignments, reps=3 if quick else 7)
+    progress("specialised vs all-effects programs")
+    special_rows = specialised_vs_all_effects(ctx, assignments, reps=3 if quick else 9)
+    section("oracle and specialisation")
+    progress("stage shares")
+    shares = stage_shares(sources, assignments, {"full": GradeOptions(),
+                                                  "scoring": GradeOptions(images=False, flip=False)},
+                          runs=1 if quick else 2)
+    section("stage shares")
+    progress("speed floors")
+    floor_data = floors(ctx, quick=quick)
+    section("floors")
+
+    data = {
+        "mode": "quick" if quick else "full", "date": time.strftime("%Y-%m-%d %H:%M"),
+        "machine": {"cpus": os.cpu_count(), "gl_renderer": ctx.info.get("GL_RENDERER"),
+                    "gl_version": ctx.info.get("GL_VERSION"), "python": platform.python_version(),
+                    "load_start": load_start, "load_end": os.getloadavg(), "max_samples": ctx.max_samples},
+        "corpus": [c.label for c in corpus], "submissions": len(sources),
+        "scene_gradings": sum(len(s) for s in default.scores.values()),
+        "ground_truth": dataclasses.asdict(grid.ground_truth),
+        "ground_truth_mesh": dataclasses.asdict(grid.ground_truth_mesh),
+        "flip_threshold": flip_threshold(assignments[corpus[0].assignment].tolerances.threshold),
+        "engine_agreement": agreement, "points": rows, "oracle": oracle_rows, "specialisation": special_rows,
+        "stages": shares, "floors": floor_data,
+        "baseline": json.loads(BASELINE.read_text()) if BASELINE.exists() else None,
+        "seconds": time.perf_counter() - started, "sections_s": sections,
+    }
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "bench.json").write_text(json.dumps(data, indent=1))
+        plot(data, out / "bench.png")
+        (out / "bench.md").write_text(report(data, plot_name="bench.png"))
+    return data
+
+
+# --- output -----------------------------------------------------------------------------------------------------
+
+
+def plot(data: dict, path: Path) -> None:
+    """Time per submission against the worst score error (vs GT-mesh), one colour per axis, the Pareto front."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = data["points"]
+    fig, ax = plt.subplots(figsize=(9, 5.5), dpi=110)
+    colours = {"default": "black", "size": "tab:blue", "samples": "tab:orange", "tessellation": "tab:green",
+               "precision": "tab:purple", "comparator": "tab:red"}
+    for axis, colour in colours.items():
+        pts = [r for r in rows if r["axis"] == axis]
+        if pts:
+            ax.scatter([r["per_submission_ms"] for r in pts], [r["error"]["max_error"] for r in pts], s=60 if
+                       axis == "default" else 36, c=colour, label=axis, zorder=3, marker="*" if axis == "default"
+                       else "o")
+    for r in rows:
+        ax.annotate(r["value"], (r["per_submission_ms"], r["error"]["max_error"]), textcoords="offset points",
+                    xytext=(4, 4), fontsize=7)
+    front = sorted((r for r in rows if r["pareto"]), key=lambda r: r["per_submission_ms"])
+    if front:
+        xs, ys = [front[0]["per_submission_ms"]], [front[0]["error"]["max_error"]]
+        for r in front[1:]:
+            xs += [r["per_submission_ms"], r["per_submission_ms"]]
+            ys += [ys[-1], r["error"]["max_error"]]
+        ax.plot(xs, ys, "k--", lw=1, label="Pareto front", zorder=2)
+    ax.set_xscale("log")
+    ax.set_xlabel("time to grade one submission (ms, median, warm renderer)")
+    ax.set_ylabel("worst score error vs ground truth (points of 100)")
+    ax.set_title(f"Accuracy vs time ({data['mode']} run, {data['submissions']} submissions, "
+                 f"{data['scene_gradings']} scene gradings)")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def _ms(s: float) -> str:
+    return f"{s * 1e3:.0f}" if s >= 0.1 else f"{s * 1e3:.1f}"
+
+
+def _verdict(ok: bool) -> str:
+    return "met" if ok else "**missed**"
+
+
+def report(data: dict, *, plot_name: str = "bench.png") -> str:
+    """The markdown report."""
+    rows, gt, gtm, m = data["points"], data["ground_truth"], data["ground_truth_mesh"], data["machine"]
+    default = rows[0]
+    lines = [
+        "# Accuracy vs time: the grading benchmark",
+        "",
+        f"Generated by `grader bench{' --quick' if data['mode'] == 'quick' else ''}` on {data['date']} "
+        f"({data['seconds']:.0f} s): {m['gl_renderer']}, {m['cpus']} CPUs, load average "
+        f"{m['load_start'][0]:.1f} at the start and {m['load_end'][0]:.1f} at the end (other work on the machine "
+        "slows every number; ratios are measured in the same run). Method: `grader/bench.py`'s docstring.",
+        "",
+        f"Corpus: {data['submissions']} submissions ({', '.join(sorted({c.split('/')[0] for c in data['corpus']}))}: "
+        f"the correct ones and each known mistake, from `tests/students`), {data['scene_gradings']} scene gradings "
+        "per run. Times are per submission, median of "
+        f"{default['runs']} runs on a warm renderer (references and mistake variants cached; every run compiles "
+        "fresh sources).",
+        "",
+        f"Ground truth `GT-mesh`: {gtm['size_px']} px, {gtm['samples']} samples, the scenes' own meshes, float32, "
+        f"edge-tolerant. `GT` (smooth limit): {gt['size_px']} px, {gt['samples']} samples, meshes x{gt['tessellation']:g}, "
+        "and the analytic ray cast as the reference of smooth-sphere scenes shaded per fragment. Errors are "
+        "|score - ground truth| per scene, in points of 100; a verdict is full marks or not.",
+        "",
+        "Engine check: at the defaults the sweep's scores and diagnoses "
+        + ("equal `grade_job`'s." if not data["engine_agreement"]
+           else f"differ from `grade_job`'s in {len(data['engine_agreement'])} places: "
+           + "; ".join(data["engine_agreement"][:5])),
+        "",
+        "## Settings against time and score error",
+        "",
+        f"![time vs score error]({plot_name})",
+        "",
+        "| axis | value | ms / submission | spread (min-max) | x default | max / mean error vs GT-mesh | "
+        "verdicts changed | diagnoses changed | max / mean error vs GT | front |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|:---:|",
+    ]
+    n = len(data["corpus"])
+    for r in rows:
+        e, es = r["error"], r["error_smooth"]
+        lines.append(
+            f"| {r['axis']} | {r['value']} | {r['per_submission_ms']:.1f} | "
+            f"{r['min_s'] / n * 1e3:.1f}-{r['max_s'] / n * 1e3:.1f} | {r['relative_time']:.2f} | "
+            f"{e['max_error']:.2f} / {e['mean_error']:.2f} | {e['verdicts_changed']} / {e['pairs']} | "
+            f"{e['diagnoses_changed']} / {e['pairs']} | {es['max_error']:.2f} / {es['mean_error']:.2f} | "
+            f"{'yes' if r['pareto'] else ''} |")
+    lines += ["", _defaults_text(data), ""]
+
+    lines += ["## The float64 oracle against the GPU reference", "",
+              "Per scene at the defaults: the GPU reference render (warm program) against grader.oracle's float64 "
+              "lighting (a GL G-buffer or per-vertex pass, lit in numpy), and for smooth spheres shaded per fragment "
+              "the analytic ray cast; differences in display units over covered pixels the oracle calls decided "
+              "(ray cast: also away from grazing silhouettes, where a tessellated sphere and a true one differ).", "",
+              "| scene | model | GPU ms | oracle ms | x GPU | max / mean diff | ray cast ms | ray cast max / mean diff |",
+              "|---|---|---:|---:|---:|---:|---:|---:|"]
+    for o in data["oracle"]:
+        ray = (f"{o['raycast_ms']:.1f} | {o['raycast_max_diff']:.4f} / {o['raycast_mean_diff']:.5f}"
+               if "raycast_ms" in o else " | ")
+        lines.append(f"| {o['scene']} | {o['model']} | {o['gpu_ms']:.1f} | {o['oracle_ms']:.1f} | "
+                     f"{o['oracle_ms'] / o['gpu_ms']:.0f} | {o['max_diff']:.2e} / {o['mean_diff']:.2e} | {ray} |")
+
+    sp = data["specialisation"]
+    saved = statistics.median(1 - s["specialised_ms"] / s["all_effects_ms"] for s in sp)
+    lines += ["", "## Effect-specialised against all-effects reference programs", "",
+              "The same scenes rendered with the program specialised to the scene's effects (what the engine uses) and "
+              "with the one that simulates every effect (`shaders.all_effects_defines`, same light count): render + "
+              "readback on a warm program, and the first render (compile, link, llvmpipe's JIT).", "",
+              "| scene | model | specialised ms | all-effects ms | saved | first render: specialised / all-effects ms "
+              "| max image diff |", "|---|---|---:|---:|---:|---:|---:|"]
+    for s in sp:
+        lines.append(f"| {s['scene']} | {s['model']} | {s['specialised_ms']:.2f} | {s['all_effects_ms']:.2f} | "
+                     f"{1 - s['specialised_ms'] / s['all_effects_ms']:.0%} | {s['specialised_first_ms']:.0f} / "
+                     f"{s['all_effects_first_ms']:.0f} | {s['max_diff']:.1e} |")
+    lines += ["", f"Median saving per render: {saved:.0%}.", ""]
+
+    lines += ["## Where a grading run's time goes", "",
+              "`grade_job` in-process over the corpus at the defaults, warm, with the stage timer of grader.timing "
+              "(exclusive times: a comparison inside the diagnosis counts as compare). `full` is `GradeOptions()` "
+              "(what `grader batch` and the service use: PNGs, FLIP, diagnosis, model matching); `scoring` leaves out "
+              "PNGs and FLIP.", ""]
+    stages = data["stages"]
+    names = sorted({k for v in stages.values() for k in v["stages_s"]},
+                   key=lambda k: -max(v["stages_s"].get(k, 0) for v in stages.values()))
+    lines += ["| stage | " + " | ".join(f"{label} ms | {label} share" for label in stages) + " |",
+              "|---|" + "---:|---:|" * len(stages)]
+    for name in names:
+        cells = []
+        for v in stages.values():
+            s = v["stages_s"].get(name, 0.0)
+            cells.append(f"{s * 1e3:.1f} | {s / v['per_submission_s']:.0%}")
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    lines.append("| **total per submission** | " + " | ".join(f"{v['per_submission_s'] * 1e3:.1f} | 100%"
+                                                           for v in stages.values()) + " |")
+    lines += ["", _floors_text(data), ""]
+    return "\n".join(lines) + "\n"
+
+
+def _defaults_text(data: dict) -> str:
+    rows = data["points"]
+    default = rows[0]
+    front = [r for r in rows if r["pareto"]]
+    faster_front = [r for r in front if r["median_s"] < default["median_s"]]
+    dominating = [r for r in rows if r is not default and r["median_s"] <= default["median_s"]
+                  and r["error"]["max_error"] <= default["error"]["max_error"]
+                  and (r["median_s"] < default["median_s"] or r["error"]["max_error"] < default["error"]["max_error"])]
+
+    def name(r):
+        return f"{r['axis']} {r['value']}"
+
+    where = ("on the Pareto front" if default["pareto"] else
+             "off the front, beaten by " + ", ".join(name(r) for r in dominating))
+    text = [
+        "### The defaults and why they sit there",
+        "",
+        f"Defaults: the scene's own image size (200-360 px wide), 1 sample per pixel, the scene's meshes, a float32 "
+        f"framebuffer, the 3x3 edge-tolerant comparator: {default['per_submission_ms']:.0f} ms per submission, "
+        f"worst score error {default['error']['max_error']:.2f} against GT-mesh, {where}.",
+        "",
+        "- Every point faster than the defaults pays in accuracy: "
+        + ("; ".join(f"{name(r)} ({r['relative_time']:.2f}x the time, worst error {r['error']['max_error']:.1f}, "
+                     f"{r['error']['verdicts_changed']} verdicts changed)" for r in faster_front)
+           or "none is faster") + ". Small images lose the thin features mistakes show in (highlights, spot edges) "
+        "and the plain comparator fails every silhouette pixel that rasterises one pixel over.",
+        "- More pixels or samples buy little: the edge-tolerant comparator already forgives one-pixel silhouette "
+        "shifts, and scores are fractions of pixels, so they hardly move with resolution, while time grows with "
+        "the pixel count.",
+        "- 8-bit saves almost nothing on llvmpipe and loses what float32 keeps: NaN and out-of-range output are "
+        "invisible in 8 bits (writes-nan scores differently) and a 4/255 tolerance leaves less room for rounding.",
+        "- FLIP is a perceptual map, slow (flip-evaluator, about 0.6 us per pixel, several times a render) and not "
+        "edge-tolerant; it stays a feedback image, not the score.",
+        "- Tessellation is part of the exercise, not of the measurement: finer meshes cost vertex work and make "
+        "mistakes that only show on coarse meshes (missing renormalisation, Gouraud instead of Phong) vanish -- "
+        "see the error against the smooth limit GT -- which is why the assignments use the meshes they do.",
+    ]
+    return "\n".join(text)
+
+
+def _floors_text(data: dict) -> str:
+    f = data["floors"]
+    single, tp, cmp = f["single"], f["throughput"], f["comparator"]
+    base = data.get("baseline") or {}
+    bf = base.get("floors", {})
+    lines = ["## Speed floors", "",
+             "Ratios and rates measured in this run. `scoring` = `GradeOptions(images=False, flip=False)` (scores, "
+             "diagnosis, model matching); `full` = `GradeOptions()` (plus PNGs and FLIP maps). Before: the same "
+             f"floor code run against the engine before this work ({base.get('commit', 'n/a')}, {base.get('date', '')}"
+             f", load {base.get('load', 'n/a')}).", "",
+             "| floor | options | before | now | target | |", "|---|---|---:|---:|---:|---|"]
+    for label in single:
+        before = bf.get("single", {}).get(label, {}).get("max_ratio")
+        now = single[label]["max_ratio"]
+        lines.append(f"| 1. one submission of `{f['largest_assignment']}` on a warm worker / raw render + readback "
+                     f"of its scenes (worst submission; median {single[label]['median_ratio']:.2f}) | {label} | "
+                     f"{'' if before is None else f'{before:.2f}'} | {now:.2f} | <= 2 | {_verdict(now <= 2.0)} |")
+    for label in tp:
+        before = bf.get("throughput", {}).get(label, {}).get("per_s")
+        now = tp[label]["per_s"]
+        lines.append(f"| 2. submissions/s, `{f['throughput_assignment']}` (10 scenes), 2 workers (CPU-bound capacity "
+                     f"{tp[label]['cpu_bound_per_s']:.1f}/s at {tp[label]['cpu_per_submission_s'] * 1e3:.0f} ms CPU "
+                     f"each, load {tp[label]['load_before']:.1f}) | {label} | "
+                     f"{'' if before is None else f'{before:.2f}'} | {now:.2f} | >= 5 | {_verdict(now >= 5.0)} |")
+    before = bf.get("comparator", {}).get("ratio")
+    lines.append(f"| 3. edge-tolerant comparator / numpy 8-shift minimum difference, 500x500 "
+                 f"({cmp['tolerant_ms']:.1f} vs {cmp['naive_ms']:.1f} ms; full compare() {cmp['compare_ms']:.1f} ms)"
+                 f" | | {'' if before is None else f'{before:.2f}'} | {cmp['ratio']:.2f} | <= 1 | "
+                 f"{_verdict(cmp['ratio'] <= 1.0)} |")
+    lines += ["", "Floor 1 per submission (ms):", "", "| submission | options | grade | raw first render | "
+              "raw warm render | ratio |", "|---|---|---:|---:|---:|---:|"]
+    for label, v in single.items():
+        for r in v["rows"]:
+            lines.append(f"| {r['case']} | {label} | {r['grade_ms']:.0f} | {r['raw_ms']:.0f} | {r['raw_warm_ms']:.0f} "
+                         f"| {r['ratio']:.2f} |")
+    lines += ["", "The raw render is what grading cannot avoid: the student's program drawn on every scene and read "
+              "back once, freshly compiled, so its first draw includes llvmpipe's JIT of it (the warm column is a "
+              "second pass). A floor the `full` options miss is missed on FLIP and PNG encoding (see the stage "
+              "table): both are per-scene feedback images computed for every scene."]
+    return "\n".join(lines)
+
+
+def run_floors_only(out: Path) -> dict:
+    """Just the floors (used to record bench/baseline.json against an older engine)."""
+    from .grading import _cache
+
+    data = {"floors": floors(_cache().renderer.ctx, quick=False), "load": round(os.getloadavg()[0], 2),
+            "date": time.strftime("%Y-%m-%d %H:%M")}
+    out.write_text(json.dumps(data, indent=1))
+    return data
+
+
+if __name__ == "__main__":  # pragma: no cover - python -m grader.bench --floors-only OUT.json
+    import sys
+
+    from grader import bench as _bench  # the module itself, not __main__: workers import the jobs by name
+
+    if len(sys.argv) == 3 and sys.argv[1] == "--floors-only":
+        print(json.dumps(_bench.run_floors_only(Path(sys.argv[2])), indent=1))
+    else:
+        raise SystemExit("usage: python -m grader.bench --floors-only OUT.json (else: grader bench)")
+
+
+__all__ = ["Settings", "Grid", "FULL_GRID", "QUICK_GRID", "Case", "FULL_CORPUS", "QUICK_CORPUS", "scene_at",
+           "errors", "pareto_front", "run", "report", "plot", "flip_threshold"]

@@ -19,6 +19,7 @@ boolean (H, W) coverage masks derived from depth. "Compare what the student woul
 
 from __future__ import annotations
 
+import dataclasses
 import weakref
 from dataclasses import asdict, dataclass
 from functools import cached_property
@@ -212,6 +213,22 @@ def _prepare(rgb: np.ndarray, coverage: np.ndarray, mode: str) -> PreparedImage:
         return PreparedImage(screen, mode, failing, colours)
 
 
+def with_mode(image: PreparedImage, mode: str) -> PreparedImage | None:
+    """`image` prepared for role `mode` without preparing it again -- the same buffers -- when no pixel of it
+    fails in either role (else None: prepare it for that mode)."""
+    if mode not in _MODES:
+        raise ValueError(f"unknown mode {mode!r}: expected one of {_MODES}")
+    if image.failing is not None:
+        return None
+    if mode == image.mode:
+        return image
+    screen = image.screen
+    if mode != REFERENCE and (screen.nan.any() or screen.inf.any()
+                              or (mode == STUDENT_PENALISED and screen.out_of_range.any())):
+        return None
+    return dataclasses.replace(image, mode=mode)
+
+
 def compare_prepared(reference: PreparedImage, student: PreparedImage, *, threshold: float = DEFAULT_THRESHOLD,
                      with_flip: bool = True, tolerant: np.ndarray | None = None,
                      plain: np.ndarray | None = None) -> Comparison:
@@ -244,6 +261,24 @@ def error_maps(a: PreparedImage, b: PreparedImage,
     """
     if a.shape != b.shape:
         raise ValueError(f"images differ in size: {a.shape} and {b.shape}")
+    if window is None:
+        pairs = _MAPS.setdefault(a.screen, weakref.WeakKeyDictionary())
+        maps = pairs.get(b.screen)
+        if maps is None:
+            maps = pairs[b.screen] = _error_maps(a, b)
+            for m in maps:
+                m.flags.writeable = False  # shared by every caller of this pair
+        return maps
+    return _error_maps(a, b, window)
+
+
+_MAPS: "weakref.WeakKeyDictionary[_Screen, weakref.WeakKeyDictionary]" = weakref.WeakKeyDictionary()
+"""Full error maps per pair of prepared screens (memoised: the score's comparison, the diagnosis's reference
+fit and model matching all ask for the student against the same reference). Read-only arrays."""
+
+
+def _error_maps(a: PreparedImage, b: PreparedImage,
+                window: tuple[int, int, int, int] | None = None) -> tuple[np.ndarray, np.ndarray]:
     with stage("compare"):
         height, width = a.shape
         if window is None:
@@ -311,6 +346,26 @@ def tolerant_lower_bound(reference: PreparedImage, student: PreparedImage,
         low = np.subtract(plain, var + np.float32(ROUNDING_MARGIN))
         np.maximum(low, 0.0, out=low)
         return low, plain
+
+
+def difference_floor(a: PreparedImage, b: PreparedImage, window: tuple[int, int, int, int]) -> np.ndarray:
+    """err(a, b) - variation(a) - ROUNDING_MARGIN over `window`, memoised per pair and window (it needs no third
+    image): for any image S, tolerant(a, S) >= this - plain(b, S), since err(a, S) >= err(a, b) - err(b, S)
+    (see tolerant_lower_bound). Read-only."""
+    memo = _FLOORS.setdefault(a, weakref.WeakKeyDictionary()).setdefault(b, {})
+    floor = memo.get(window)
+    if floor is None:
+        with stage("compare"):
+            y0, y1, x0, x1 = window
+            d = np.abs(a.screen.shown[:, y0:y1, x0:x1] - b.screen.shown[:, y0:y1, x0:x1])
+            floor = np.maximum(np.maximum(d[0], d[1]), d[2])
+            floor -= variation(a)[y0:y1, x0:x1] + np.float32(ROUNDING_MARGIN)
+            floor.flags.writeable = False
+            memo[window] = floor
+    return floor
+
+
+_FLOORS: "weakref.WeakKeyDictionary[PreparedImage, weakref.WeakKeyDictionary]" = weakref.WeakKeyDictionary()
 
 
 def tolerant_mean_bounds(reference: PreparedImage, student: PreparedImage) -> tuple[float, float]:

@@ -31,9 +31,10 @@ Speed (the numbers are exactly the rule's, only cheaper to get): a variant usual
 in part of the image only (a spot's cone, the highlights). Outside that block the student's tolerant error
 against the variant *is* the error against the reference (a tolerant error reads a 3x3 neighbourhood, and
 there both images agree), so only the block is compared; and when the student's failing pixels outside the
-block -- plus those a cheap lower bound (grader.compare.tolerant_lower_bound) proves failing inside it --
-already exceed what the rule allows the variant (or that bound already makes its mean error too large), it
-cannot explain the image and is not compared at all.
+block -- plus those a cheap lower bound proves failing inside it (first err(V, S) >= err(V, R) - err(R, S),
+which needs nothing new, then grader.compare.tolerant_lower_bound) -- already exceed what the rule allows the
+variant (or that bound already makes its mean error too large), it cannot explain the image and is not
+compared at all.
 """
 
 from __future__ import annotations
@@ -43,7 +44,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from .compare import DEFAULT_THRESHOLD, difference_box, fit, tolerant_lower_bound, tolerant_map
+from .compare import (DEFAULT_THRESHOLD, difference_box, difference_floor, error_maps, fit, tolerant_lower_bound,
+                      tolerant_map)
 from .mistakes import MISTAKES, Mistake, render_mistake, variant_key
 from .render import Frame, Renderer
 from .scene import LightingModel, Scene, all_models
@@ -138,7 +140,7 @@ def diagnose(renderer: Renderer, scene: Scene, model: LightingModel | None, stud
         raise ValueError(f"reference frame is {_size(reference)} but the student's is {size} (W, H)")
     with stage("diagnosis"):
         student, ref = student_frame.prepared(), reference.prepared()
-        ref_tolerant = tolerant_map(ref, student)
+        ref_plain, ref_tolerant = error_maps(ref, student)
         ref_fit = fit(ref, student, threshold=threshold, tolerant=ref_tolerant)
         if ref_fit.fraction_over_threshold <= PASS_FRACTION:
             return None
@@ -165,15 +167,24 @@ def diagnose(renderer: Renderer, scene: Scene, model: LightingModel | None, stud
                 over_outside = ref_fit.pixels_over_threshold - int(np.count_nonzero(ref_over[y0:y1, x0:x1]))
                 if compared and over_outside / compared > allowed:
                     continue
-                # Inside it, a cheap lower bound of the tolerant error (grader.compare.tolerant_lower_bound).
-                low, _ = tolerant_lower_bound(variant, student, box)
-                over_low = over_outside + int(np.count_nonzero((low > threshold) & union_box))
                 sum_outside = ref_sum - float(np.sum(ref_tolerant[y0:y1, x0:x1][ref_union[y0:y1, x0:x1]],
                                                      dtype=np.float64))
-                error_low = (sum_outside + float(np.sum(low[union_box], dtype=np.float64))) / compared \
-                    if compared else 0.0
-                if compared and (over_low / compared > allowed
-                                 or error_low - _SUM_MARGIN > allowed_error):
+
+                def ruled_out(low: np.ndarray) -> bool:
+                    """`low` <= the tolerant error inside the box proves the variant cannot explain the image."""
+                    if not compared:
+                        return False
+                    over = over_outside + int(np.count_nonzero((low > threshold) & union_box))
+                    error = (sum_outside + float(np.sum(np.maximum(low, 0.0)[union_box], dtype=np.float64))) \
+                        / compared
+                    return over / compared > allowed or error - _SUM_MARGIN > allowed_error
+
+                # Inside it, two lower bounds of the tolerant error: the cheaper one uses only what is known
+                # already (err(V, S) >= err(V, R) - err(R, S)); the other compares the student once
+                # (grader.compare.tolerant_lower_bound).
+                if ruled_out(difference_floor(variant, ref, box) - ref_plain[y0:y1, x0:x1]):
+                    continue
+                if ruled_out(tolerant_lower_bound(variant, student, box)[0]):
                     continue
                 tolerant = ref_tolerant.copy()
                 tolerant[y0:y1, x0:x1] = tolerant_map(variant, student, box)

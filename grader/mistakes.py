@@ -357,8 +357,19 @@ def render_mistake(renderer: Renderer, scene: Scene, model: LightingModel | None
 
 
 def scene_digest(scene: Scene) -> str:
-    """A stable digest of a scene's contents (scenes hold lists, so they are not hashable themselves)."""
-    return hashlib.sha256(scene.model_dump_json(by_alias=True).encode()).hexdigest()[:32]
+    """A stable digest of a scene's contents (scenes hold lists, so they are not hashable themselves).
+    Memoised for the last scenes asked about (scenes are immutable; each is kept alive while remembered)."""
+    hit = _DIGESTS.get(id(scene))
+    if hit is not None and hit[0] is scene:
+        return hit[1]
+    digest = hashlib.sha256(scene.model_dump_json(by_alias=True).encode()).hexdigest()[:32]
+    if len(_DIGESTS) >= 256:
+        _DIGESTS.pop(next(iter(_DIGESTS)))
+    _DIGESTS[id(scene)] = (scene, digest)
+    return digest
+
+
+_DIGESTS: dict[int, tuple[Scene, str]] = {}
 
 
 DEFAULT_RENDER_SETTINGS = (0, "f4")

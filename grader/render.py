@@ -51,11 +51,12 @@ class Frame:
 
     def prepared(self, mode: str = "reference"):
         """grader.compare.prepare(self.rgb, self.coverage, mode), memoised for this frame."""
-        from .compare import prepare
+        from .compare import prepare, with_mode
 
         memo = _PREPARED.setdefault(self, {})
         if mode not in memo:
-            memo[mode] = prepare(self.rgb, self.coverage, mode)
+            shared = next((p for p in map(lambda q: with_mode(q, mode), memo.values()) if p is not None), None)
+            memo[mode] = shared or prepare(self.rgb, self.coverage, mode)
         return memo[mode]
 
 

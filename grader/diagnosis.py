@@ -46,7 +46,7 @@ import numpy as np
 
 from .compare import (DEFAULT_THRESHOLD, difference_box, difference_floor, error_maps, fit, tolerant_lower_bound,
                       tolerant_map)
-from .mistakes import MISTAKES, Mistake, render_mistake, variant_key
+from .mistakes import MISTAKES, Mistake, render_mistake, scene_digest, variant_key
 from .render import Frame, Renderer
 from .scene import LightingModel, Scene, all_models
 from .timing import stage
@@ -102,6 +102,23 @@ def _fit(candidate: Frame, student: Frame, threshold: float) -> _Fit:
     return _Fit(f.tolerant_mean_error, f.fraction_over_threshold)
 
 
+_APPLICABLE: dict[tuple, tuple[Mistake, ...]] = {}
+
+
+def _applicable(scene: Scene, model: LightingModel, mistakes: Iterable[Mistake]) -> Sequence[Mistake]:
+    """The mistakes of `mistakes` that apply to (scene, model), in order; memoised for the registry (scenes and
+    models are immutable, and applies() decides from them alone)."""
+    if mistakes is not MISTAKES:
+        return [m for m in mistakes if m.applies(scene, model)]
+    key = (scene_digest(scene), str(model))
+    found = _APPLICABLE.get(key)
+    if found is None:
+        if len(_APPLICABLE) > 1024:
+            _APPLICABLE.clear()
+        found = _APPLICABLE[key] = tuple(m for m in MISTAKES if m.applies(scene, model))
+    return found
+
+
 def _size(frame: Frame) -> tuple[int, int]:
     h, w = frame.colour.shape[:2]
     return w, h
@@ -150,9 +167,7 @@ def diagnose(renderer: Renderer, scene: Scene, model: LightingModel | None, stud
         allowed = min(ERROR_RATIO * ref_fit.fraction_over_threshold, MAX_VARIANT_FRACTION)
         allowed_error = ERROR_RATIO * ref_fit.tolerant_mean_error
         explaining: list[tuple[Mistake, _Fit]] = []
-        for mistake in mistakes:
-            if not mistake.applies(scene, model):
-                continue
+        for mistake in _applicable(scene, model, mistakes):
             variant = variant_frame(renderer, scene, model, mistake, size, cache).prepared()
             box = difference_box(variant, ref)
             if box is None:  # the variant looks exactly like the reference

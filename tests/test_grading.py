@@ -290,14 +290,14 @@ def test_model_match_decides_like_the_exact_sums_and_computes_little():
     assert matcher.best() == "a" and _ModelMatch().best() is None
 
 
-def test_matched_model_equals_the_brute_force_argmin(renderer):
+def test_matched_model_equals_the_brute_force_argmin():
     from grader.compare import compare
-    from grader.grading import _add_model_errors, _closest_reference, _ModelMatch, _WorkerCache
+    from grader.grading import _add_model_errors, _cache, _closest_reference, _ModelMatch, _WorkerCache
     from grader.render import Frame
-    from grader.scene import LightingModel, all_models, resolve_scene
+    from grader.scene import LightingModel, all_models
 
     a = resolve_assignment("specular-phong")
-    cache = _WorkerCache(renderer)
+    cache = _WorkerCache(_cache().renderer)  # the renderer grade() uses here: one GL context for this file
     for looks_like in ("gouraud/phong", "gouraud/blinn-phong", "phong/phong", "flat/phong"):
         matcher, sums = _ModelMatch(), {}
         rng = np.random.default_rng(1)

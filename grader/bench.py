@@ -37,13 +37,12 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 import os
 import platform
 import statistics
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -307,7 +306,7 @@ class _Point:
 def _grade_source(point: _Point, source: _Source, assignment, tag: str, *, diagnose: bool = True
                   ) -> dict[str, tuple[float, str | None]]:
     """{scene: (score, diagnosed mistake id)} of one submission at `point`'s settings."""
-    from .compare import STUDENT, STUDENT_PENALISED, score_scene
+    from .compare import STUDENT, STUDENT_PENALISED, fit, score_scene
     from .compiler import compile_program
     from .diagnosis import diagnose as diagnose_image
     from .grading import CLAMP_AFTER_INTERPOLATION, _closest_reference, render_student
@@ -326,11 +325,9 @@ def _grade_source(point: _Point, source: _Source, assignment, tag: str, *, diagn
             comparator = point.settings.comparator
             if analytic is not None:
                 ref = analytic
-                from .compare import compare_prepared
-                metrics = compare_prepared(ref.prepared(), stu.prepared(STUDENT_PENALISED if tol.penalise_out_of_range
-                                                                        else STUDENT),
-                                           threshold=tol.threshold, with_flip=False).metrics
-                fraction = metrics.fraction_over_threshold
+                fraction = fit(ref.prepared(), stu.prepared(STUDENT_PENALISED if tol.penalise_out_of_range
+                                                            else STUDENT),
+                               threshold=tol.threshold).fraction_over_threshold
             elif comparator == "tolerant":
                 ref, cmp = _closest_reference(cache, scene, model, stu, tol, with_flip=False)
                 fraction = cmp.metrics.fraction_over_threshold
@@ -492,30 +489,41 @@ def specialised_vs_all_effects(ctx, assignments: dict, reps: int, large_px: int 
             variants = {"specialised": reference_defines(scene, model),
                         "all_effects": all_effects_defines(model, max(1, active_light_count(scene)))}
             row = {"assignment": name, "scene": scene.name, "model": str(model)}
-            frames = {}
-            for kind, defines in variants.items():
-                programs = ProgramCache(ctx)
-                nonce = (("BENCH_NONCE", str(time.time_ns())),)  # a source the driver has not seen
+            frames, draws, caches = {}, {}, []
+            try:
+                for kind, defines in variants.items():
+                    programs = ProgramCache(ctx)
+                    caches.append(programs)
+                    nonce = (("BENCH_NONCE", str(time.time_ns())),)  # a source the driver has not seen
 
-                def draw(s=scene, defines=tuple(defines) + nonce, programs=programs):
-                    size = (s.image.width, s.image.height)
-                    program = programs.get(REFERENCE_DIR / "reference.vert", REFERENCE_DIR / "reference.frag",
-                                           defines)
-                    bind_scene_uniforms(program, s, size)
-                    with renderer.target(size) as read:
-                        renderer.draw_objects(s, program, bind_reference_object)
-                        (colour,), coverage = read()
-                    return Frame(colour, coverage)
+                    def draw(s=scene, defines=tuple(defines) + nonce, programs=programs):
+                        size = (s.image.width, s.image.height)
+                        program = programs.get(REFERENCE_DIR / "reference.vert", REFERENCE_DIR / "reference.frag",
+                                               defines)
+                        bind_scene_uniforms(program, s, size)
+                        with renderer.target(size) as read:
+                            renderer.draw_objects(s, program, bind_reference_object)
+                            (colour,), coverage = read()
+                        return Frame(colour, coverage)
 
-                try:
                     started = time.perf_counter()
                     frames[kind] = draw()
                     row[f"{kind}_first_ms"] = (time.perf_counter() - started) * 1e3
-                    row[f"{kind}_ms"] = _median_time(draw, reps) * 1e3
-                    large = scene_at(scene, Settings(size_px=large_px))
+                    draws[kind] = draw
+                large = scene_at(scene, Settings(size_px=large_px))
+                for draw in draws.values():
                     draw(large)
-                    row[f"{kind}_large_ms"] = _median_time(lambda: draw(large), max(1, reps // 2)) * 1e3
-                finally:
+                for label, target, n in (("", scene, reps), ("_large", large, max(1, reps // 2))):
+                    times = {kind: [] for kind in draws}
+                    for _ in range(n):  # alternating, so both programs see the same machine
+                        for kind, draw in draws.items():
+                            started = time.perf_counter()
+                            draw(target)
+                            times[kind].append(time.perf_counter() - started)
+                    for kind in draws:
+                        row[f"{kind}{label}_ms"] = statistics.median(times[kind]) * 1e3
+            finally:
+                for programs in caches:
                     programs.release()
             a, b = frames["specialised"], frames["all_effects"]
             row["max_diff"] = float(np.abs(np.clip(a.rgb, 0, 1) - np.clip(b.rgb, 0, 1)).max())
@@ -854,9 +862,10 @@ def plot(data: dict, path: Path) -> None:
             ax.scatter([r["per_submission_ms"] for r in pts], [r["error"]["max_error"] for r in pts], s=60 if
                        axis == "default" else 36, c=colour, label=axis, zorder=3, marker="*" if axis == "default"
                        else "o")
+    labels = {"samples": "{} spp", "tessellation": "mesh {}", "default": "defaults"}
     for r in rows:
-        ax.annotate(r["value"], (r["per_submission_ms"], r["error"]["max_error"]), textcoords="offset points",
-                    xytext=(4, 4), fontsize=7)
+        ax.annotate(labels.get(r["axis"], "{}").format(r["value"]), (r["per_submission_ms"], r["error"]["max_error"]),
+                    textcoords="offset points", xytext=(4, 4), fontsize=7)
     front = sorted((r for r in rows if r["pareto"]), key=lambda r: r["per_submission_ms"])
     if front:
         xs, ys = [front[0]["per_submission_ms"]], [front[0]["error"]["max_error"]]
@@ -976,9 +985,10 @@ def report(data: dict, *, plot_name: str = "bench.png") -> str:
     saved_large = statistics.median(1 - s["specialised_large_ms"] / s["all_effects_large_ms"] for s in sp)
     saved_first = statistics.median(1 - s["specialised_first_ms"] / s["all_effects_first_ms"] for s in sp)
     lines += ["", f"Median saving: {saved_first:.0%} of the first draw (compile + JIT), {saved:.0%} of a warm render "
-              f"at the scene's size, {saved_large:.0%} at 1024 px; the images are the same. At these sizes a "
-              "render is mostly fixed cost (rasteriser setup, readback), so what specialisation buys is mostly "
-              "compile time, and fragment time once images grow.", ""]
+              f"at the scene's size, {saved_large:.0%} at 1024 px; the images are the same. Savings of a few per "
+              "cent are within this machine's noise: on llvmpipe a render of these scenes is mostly fixed cost "
+              "(setup, rasterisation, readback), and the all-effects program's extra terms branch on uniforms, so "
+              "every pixel of a draw takes the same path and skips them cheaply.", ""]
 
     lines += ["## Where a grading run's time goes", "",
               "`grade_job` in-process over the corpus at the defaults, warm, with the stage timer of grader.timing "
@@ -1041,9 +1051,18 @@ def _defaults_text(data: dict) -> str:
                     "fixed per-draw cost, not pixels: " + "; ".join(cost(r) for r in cheaper) + ".")
     if dearer:
         text.append("- Dearer settings: " + "; ".join(cost(r) for r in dearer) + ". The worst error at the "
-                    f"defaults ({e['worst']}) is a partial-credit score: the fraction of pixels over the tolerance "
-                    "moves with how many pixels thin features (highlights, cone edges) cover. Verdicts (full marks "
-                    "or not) and diagnoses are what students act on, and the defaults change none of them.")
+                    f"defaults ({e['worst']}) is a partial credit: the fraction of pixels over the tolerance moves "
+                    "with the resolution where an error stays close to the tolerance over a large area. Verdicts "
+                    "(full marks or not) and diagnoses are what students act on; the defaults change none of them.")
+    lost = _lost_full_marks(data, "samples")
+    if lost:
+        text.append("- More samples per pixel blend the two sides of every edge of the geometry (silhouettes, and "
+                    "where one surface passes behind another). A correct submission's geometry can land a fraction "
+                    "of a pixel off the reference's (its transforms are computed in another order), which changes "
+                    "those blends by more than the tolerance, and the 3x3 edge tolerance, made for hard edges, "
+                    "finds no matching neighbour: " + "; ".join(lost) + ". One sample per pixel is cheaper and "
+                    "fairer; at GT-mesh's 1024 px the edges are a small enough fraction of the pixels to stay under "
+                    "the pass fraction.")
     plain, flip = by.get(("comparator", "plain")), by.get(("comparator", "flip"))
     if plain and flip:
         text.append(f"- The plain comparator is no faster ({plain['relative_time']:.2f}x: the edge-tolerant one costs "
@@ -1064,6 +1083,24 @@ def _defaults_text(data: dict) -> str:
                     "diagnoses differ from the scenes' own meshes: mistakes that only show on coarse meshes (no "
                     "renormalisation, Gouraud instead of Phong) fade. The assignments' meshes are chosen to show them.")
     return "\n".join(text)
+
+
+def _lost_full_marks(data: dict, axis: str) -> list[str]:
+    """Correct submissions that score 100 at GT-mesh but not at a point of `axis`."""
+    scores = data.get("scores", {})
+    truth = scores.get("ground_truth_mesh", {})
+    out = []
+    for r in data["points"]:
+        if r["axis"] != axis:
+            continue
+        point = scores.get(f"{axis} {r['value']}", {})
+        for case, scenes in point.items():
+            if "/correct-" not in case:
+                continue
+            for scene, (score, _) in scenes.items():
+                if score < 100.0 <= truth.get(case, {}).get(scene, (0.0, None))[0]:
+                    out.append(f"{case} on {scene} scores {score:.2f} at {r['value']} samples")
+    return out
 
 
 def _floors_text(data: dict) -> str:

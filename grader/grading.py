@@ -13,7 +13,6 @@ import time
 import weakref
 from dataclasses import dataclass, field
 
-import numpy as np
 
 from . import __version__
 from .assignments import Assignment

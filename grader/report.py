@@ -193,7 +193,7 @@ def student_page_html(*, student: str, result: dict, specs: Sequence[SceneSpec],
                       images: Mapping[str, Mapping[str, bytes]], sources: Mapping[str, str]) -> str:
     """One student's page: status, compile errors, and per scene the images, the diagnosis and the notes."""
     r = result
-    out = [f'<p><a href="../../report.html">&larr; class report</a></p>',
+    out = ['<p><a href="../../report.html">&larr; class report</a></p>',
            f"<h1>{e(student)}</h1>",
            f"<p>Assignment <b>{e(r['assignment'])}</b>, profile <b>{e(r['profile'])}</b>: "
            f"<span class=\"{e(r['status'])}\">{e(r['status'])}</span>, score <b>{r['score']:.2f}</b> / 100"

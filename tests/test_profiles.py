@@ -441,7 +441,7 @@ def test_std140_readback_every_field_of_every_block(gl, renderer):
             binder.bind_scene(scene, (64, 48))
             binder.bind_object(obj, geometry)
             out.bind_to_storage_buffer(6)
-            with renderer.target((2, 2)) as read:
+            with renderer.target((2, 2)):
                 vao.render(moderngl.TRIANGLES, vertices=3)
                 gl.memory_barrier()
                 got = np.frombuffer(out.read(), np.float32)

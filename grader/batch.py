@@ -19,7 +19,7 @@ OUT::
     insights.json                  mistake frequencies, identical sources and renders
     report.html                    class table (sortable), histogram, insights; links the student pages
     students/<id>/result.json      the result object, as `grader grade --json` prints it
-    students/<id>/<scene>/*.png    reference, student, diff, flip
+    students/<id>/<scene>/*.png    reference, student, diff (and flip with --flip)
     students/<id>/report.html      the student's page (images inline)
     students/<id>/gradescope/results.json
     students/<id>/prairielearn/results.json
@@ -429,7 +429,7 @@ def _student_pngs(folder: Path, result: dict) -> dict[str, bytes]:
 
 
 def run_batch(source: str | Path, assignment_ref: str | Path, out: str | Path, *, profile_ref: str | Path = "pv227",
-              workers: int | None = None, timeout_s: float = 60.0, force: bool = False,
+              workers: int | None = None, timeout_s: float = 60.0, force: bool = False, flip: bool = False,
               progress: Progress | None = None) -> BatchReport:
     """Grade every student of `source` (folder or zip) into `out`; see the module docstring."""
     from .sandbox import WorkerPool
@@ -439,7 +439,7 @@ def run_batch(source: str | Path, assignment_ref: str | Path, out: str | Path, *
     assignment = resolve_assignment(assignment_ref)
     profile = load_profile(profile_ref)
     specs = exports.scene_specs(assignment)
-    context = context_digests(assignment_ref, assignment, profile)
+    context = {**context_digests(assignment_ref, assignment, profile), "flip": str(flip)}  # FLIP maps or not
     workers = workers or os.cpu_count() or 1
     if workers < 1:
         raise BatchError(f"--workers must be at least 1, not {workers}")
@@ -481,7 +481,7 @@ def run_batch(source: str | Path, assignment_ref: str | Path, out: str | Path, *
                 with WorkerPool(n, timeout_s=timeout_s, lp_num_threads=threads) as pool, \
                         concurrent.futures.ThreadPoolExecutor(n, thread_name_prefix="grader-batch") as executor:
                     futures = {executor.submit(grade, st.submission, assignment, profile, pool=pool,
-                                               options=GradeOptions(), timeout_s=timeout_s): (st, key)
+                                               options=GradeOptions(flip=flip), timeout_s=timeout_s): (st, key)
                                for st, key in gradable}
                     try:
                         for future in concurrent.futures.as_completed(futures):

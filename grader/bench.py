@@ -722,12 +722,39 @@ def floor_comparator(ctx, reps: int) -> dict:
             "ratio": t_tolerant / t_naive, "compare_ratio": t_compare / t_naive, "pairs": len(pairs)}
 
 
+def option_sets() -> dict[str, object]:
+    """The grading options measured: `default` is what `grader batch` and the service use."""
+    from .grading import GradeOptions
+
+    return {"default": GradeOptions(), "scoring": GradeOptions(images=False), "flip": GradeOptions(flip=True)}
+
+
+#: Which option set of bench/baseline.json (recorded before the speed work) each is compared with. Then the
+#: defaults made a FLIP map of every scene, so the defaults then are `full` there, as is `flip` now.
+BASELINE_LABELS = {"default": "full", "scoring": "scoring", "flip": "full"}
+
+
+def flip_on_demand(sources: list[_Source], assignments: dict) -> dict:
+    """What a FLIP map made afterwards (grading.flip_image, as the service does when asked) costs per scene."""
+    from .grading import GradeJob, GradeOptions, flip_image, grade_job
+
+    times = []
+    for s in sources:
+        r = grade_job(GradeJob(assignments[s.case.assignment], s.profile, *s.unique(f"flip {time.time_ns()}"),
+                               "vertex shader", "fragment shader", GradeOptions()))
+        for scene, pngs in r.images.items():
+            flip_image(pngs["reference"], pngs["student"])  # warm (the native module loads once)
+            started = time.perf_counter()
+            flip_image(pngs["reference"], pngs["student"])
+            times.append(time.perf_counter() - started)
+    return {"scenes": len(times), "median_ms": statistics.median(times) * 1e3, "max_ms": max(times) * 1e3}
+
+
 def floors(ctx, *, quick: bool) -> dict:
     """The three speed floors, each a ratio or rate measured in this run."""
     from .assignments import builtin_assignments, load_assignment, resolve_assignment
-    from .grading import GradeOptions
 
-    options = {"scoring": GradeOptions(images=False, flip=False), "full": GradeOptions()}
+    options = option_sets()
     # the largest assignment: most scenes (ties: most pixels)
     largest = max((resolve_assignment(n) for n in builtin_assignments()),
                   key=lambda a: (len(a.scenes), sum(s.image.width * s.image.height for _, s in a.loaded_scenes)))
@@ -757,7 +784,6 @@ def run(*, quick: bool = False, out: Path | None = None, progress: Callable[[str
 
 def _run(engine, *, quick: bool, out: Path | None, progress: Callable[[str], None], started: float) -> dict:
     from .assignments import resolve_assignment
-    from .grading import GradeOptions
 
     grid = QUICK_GRID if quick else FULL_GRID
     corpus = QUICK_CORPUS if quick else FULL_CORPUS
@@ -808,9 +834,8 @@ def _run(engine, *, quick: bool, out: Path | None, progress: Callable[[str], Non
     special_rows = specialised_vs_all_effects(ctx, assignments, reps=3 if quick else 9)
     section("oracle and specialisation")
     progress("stage shares")
-    shares = stage_shares(sources, assignments, {"full": GradeOptions(),
-                                                  "scoring": GradeOptions(images=False, flip=False)},
-                          runs=1 if quick else 2)
+    shares = stage_shares(sources, assignments, option_sets(), runs=1 if quick else 2)
+    on_demand = flip_on_demand(sources, assignments)
     section("stage shares")
     progress("speed floors")
     floor_data = floors(ctx, quick=quick)
@@ -830,7 +855,7 @@ def _run(engine, *, quick: bool, out: Path | None, progress: Callable[[str], Non
         "scores": {"ground_truth": truth.scores, "ground_truth_mesh": truth_mesh.scores,
                    **{f"{r.axis} {r.settings.value(r.axis) if r.axis != 'default' else ''}".strip(): r.scores
                       for r in results}},
-        "stages": shares, "floors": floor_data,
+        "stages": shares, "flip_on_demand": on_demand, "floors": floor_data,
         "baseline": json.loads(BASELINE.read_text()) if BASELINE.exists() else None,
         "seconds": time.perf_counter() - started, "sections_s": sections,
     }
@@ -993,8 +1018,9 @@ def report(data: dict, *, plot_name: str = "bench.png") -> str:
     lines += ["## Where a grading run's time goes", "",
               "`grade_job` in-process over the corpus at the defaults, warm, with the stage timer of grader.timing "
               "(exclusive times: a comparison inside the diagnosis counts as compare; `render` includes llvmpipe's "
-              "JIT of the student's program at its first draw). `full` is `GradeOptions()` (what `grader batch` "
-              "and the service use: PNGs, FLIP, diagnosis, model matching); `scoring` leaves out PNGs and FLIP.", ""]
+              "JIT of the student's program at its first draw). `default` is `GradeOptions()` (what `grader batch` "
+              "and the service use: scores, diagnosis, model matching and the reference / student / diff PNGs); "
+              "`scoring` leaves out the PNGs; `flip` adds the FLIP map of every scene (`grader batch --flip`).", ""]
     stages = data["stages"]
     names = sorted({k for v in stages.values() for k in v["stages_s"]},
                    key=lambda k: -max(v["stages_s"].get(k, 0) for v in stages.values()))
@@ -1109,20 +1135,22 @@ def _floors_text(data: dict) -> str:
     base = data.get("baseline") or {}
     bf = base.get("floors", {})
     lines = ["## Speed floors", "",
-             "Measured in this run. `scoring` = `GradeOptions(images=False, flip=False)` (scores, diagnosis, model "
-             "matching); `full` = `GradeOptions()` (plus the PNGs and the FLIP map of every scene: what `grader batch` "
-             "and the service use). Before: the same floor code (`python -m grader.bench --floors-only`) run against "
-             f"the engine before the speed work ({base.get('commit', 'n/a')}, {base.get('date', '')}, load "
-             f"{base.get('load', 'n/a')}).", "",
+             "Measured in this run. `default` = `GradeOptions()` (scores, diagnosis, model matching and the "
+             "reference / student / diff PNGs of every scene: what `grader batch` and the service use); `scoring` = "
+             "`GradeOptions(images=False)`; `flip` = `GradeOptions(flip=True)` (plus a FLIP map of every scene: "
+             "`grader batch --flip`). Before: the same floor code (`python -m grader.bench --floors-only`) run "
+             f"against the engine before the speed work ({base.get('commit', 'n/a')}, {base.get('date', '')}, load "
+             f"{base.get('load', 'n/a')}), when the defaults made a FLIP map of every scene: `default` and `flip` "
+             "are compared with those defaults.", "",
              "| floor | options | before | now | target | |", "|---|---|---:|---:|---:|---|"]
     for label in single:
-        before = bf.get("single", {}).get(label, {}).get("max_ratio")
+        before = bf.get("single", {}).get(BASELINE_LABELS.get(label, label), {}).get("max_ratio")
         now = single[label]["max_ratio"]
         lines.append(f"| 1. one submission of `{f['largest_assignment']}` (most scenes) on a warm worker / raw render "
                      f"+ readback of its scenes: worst submission (median {single[label]['median_ratio']:.2f}) | "
                      f"{label} | {'' if before is None else f'{before:.2f}'} | {now:.2f} | <= 2 | {_verdict(now <= 2.0)} |")
     for label in tp:
-        b = bf.get("throughput", {}).get(label, {})
+        b = bf.get("throughput", {}).get(BASELINE_LABELS.get(label, label), {})
         t = tp[label]
         before = (f"{b['cpu_bound_per_s']:.1f} ({b['per_s']:.1f} wall)" if b else "")
         lines.append(f"| 2. submissions/s on 2 cores, `{f['throughput_assignment']}` (10 scenes), 2 workers: CPU time "
@@ -1143,16 +1171,18 @@ def _floors_text(data: dict) -> str:
         for r in v["rows"]:
             lines.append(f"| {r['case']} | {label} | {r['grade_ms']:.0f} | {r['raw_ms']:.0f} | {r['raw_warm_ms']:.0f} "
                          f"| {r['ratio']:.2f} |")
-    full = data["stages"].get("full", {}).get("stages_s", {})
-    fl, png = full.get("flip", 0.0) * 1e3, full.get("png", 0.0) * 1e3
+    flip = data["stages"].get("flip", {}).get("stages_s", {})
+    od = data.get("flip_on_demand") or {}
     lines += ["", "The raw render is what grading cannot avoid: the student's program, freshly compiled, drawn on "
               "every scene and read back once; its first draw includes llvmpipe's JIT of the program (the second "
               "pass shows the draws alone). Grading is compared with it at the same settings, the same worker.", "",
-              f"What the `full` options miss they miss on the feedback images: per submission of the corpus FLIP takes "
-              f"{fl:.0f} ms and PNG encoding {png:.0f} ms (stage table), for every scene, perfect ones included. "
-              "FLIP alone (flip-evaluator, C++, about 0.6 us per pixel, several times a render) already costs more "
-              "than the floors leave: on a 10-scene assignment of 77k-pixel scenes it is ~0.45 s of CPU, so 5 "
-              "submissions/s on 2 cores is out of reach while every scene gets a FLIP map."]
+              "FLIP is why the FLIP map is made on demand: a FLIP map of every scene costs "
+              f"{flip.get('flip', 0.0) * 1e3:.0f} ms per submission of the corpus (stage table), more than the rest "
+              "of a grade (flip-evaluator, C++, about 0.5 us per pixel, several times a render), so with it neither "
+              "floor 1 nor floor 2 is reachable. The defaults leave it out; the service makes a scene's map from its "
+              "stored reference and student PNGs when the student or instructor first opens it ("
+              + (f"{od['median_ms']:.0f} ms a scene, median of {od['scenes']}, worst {od['max_ms']:.0f} ms; "
+                 if od else "") + "kept afterwards), and `grader batch --flip` makes all of them."]
     return "\n".join(lines)
 
 

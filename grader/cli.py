@@ -14,6 +14,7 @@ from ._cli import err_console, reports_errors
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="Grade GPU-lighting shader coursework against reference lighting models.")
 console = Console(soft_wrap=True)
+FLIP_HELP = "also compute each scene's FLIP perceptual error map (flip.png, metrics flip_mean): about 45 ms a scene"
 
 
 
@@ -95,6 +96,7 @@ def grade(
     out: Annotated[Optional[Path], typer.Option("--out", "-o", help="folder for per-scene PNGs")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="print the result object as JSON")] = False,
     timeout: Annotated[float, typer.Option(help="seconds one submission may take")] = 60.0,
+    flip: Annotated[bool, typer.Option("--flip", help=FLIP_HELP)] = False,
 ) -> None:
     """Grade one submission against an assignment (sandboxed), print a table or the JSON result."""
     import json
@@ -109,7 +111,7 @@ def grade(
     prof = load_profile(profile)
     submission = load_submission(path)
     with WorkerPool(1, timeout_s=timeout) as pool:
-        result = grade_submission(submission, a, prof, pool=pool, options=GradeOptions(images=out is not None))
+        result = grade_submission(submission, a, prof, pool=pool, options=GradeOptions(images=out is not None, flip=flip))
     paths = {}
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
@@ -132,12 +134,13 @@ def batch(
     workers: Annotated[Optional[int], typer.Option(min=1, help="sandboxed workers (default: CPUs)")] = None,
     force: Annotated[bool, typer.Option(help="regrade submissions unchanged since the last run")] = False,
     timeout: Annotated[float, typer.Option(min=0.1, help="seconds one submission may take")] = 60.0,
+    flip: Annotated[bool, typer.Option("--flip", help=FLIP_HELP)] = False,
 ) -> None:
     """Grade a class (resumable), write per-student results, exports and an HTML report (docs/batch.md)."""
     from .batch import RichProgress, print_summary, run_batch
 
     summary = run_batch(source, assignment, out, profile_ref=profile, workers=workers, timeout_s=timeout,
-                        force=force, progress=RichProgress(err_console))
+                        force=force, flip=flip, progress=RichProgress(err_console))
     print_summary(summary, console)
 
 

@@ -668,17 +668,27 @@ def _flip_map(reference: PreparedImage, student: PreparedImage) -> np.ndarray:
         if nonfinite.any():
             test = test.copy()
             test[nonfinite] = np.where(ref_img[nonfinite] < 0.5, 1.0, 0.0)
-        flip = np.zeros(reference.shape, dtype=np.float32)
-        lit = _any_plane(ref_img.transpose(2, 0, 1) > 0.0) | _any_plane(test.transpose(2, 0, 1) > 0.0)
-        rows, cols = np.flatnonzero(lit.any(axis=1)), np.flatnonzero(lit.any(axis=0))
-        if rows.size == 0:
-            return flip  # both black: FLIP is 0
-        height, width = reference.shape
-        y0, y1 = max(int(rows[0]) - FLIP_MARGIN_PX, 0), min(int(rows[-1]) + 1 + FLIP_MARGIN_PX, height)
-        x0, x1 = max(int(cols[0]) - FLIP_MARGIN_PX, 0), min(int(cols[-1]) + 1 + FLIP_MARGIN_PX, width)
-        flip[y0:y1, x0:x1] = _flip_evaluate(np.ascontiguousarray(ref_img[y0:y1, x0:x1]),
-                                            np.ascontiguousarray(test[y0:y1, x0:x1]))
-        return flip
+        return flip_screen_map(ref_img, test)
+
+
+def flip_screen_map(reference: np.ndarray, test: np.ndarray) -> np.ndarray:
+    """FLIP (LDR) error map (H, W) float32 of two on-screen images, (H, W, 3) float32 in [0, 1].
+
+    Computed on the block holding every non-black pixel of either image (see FLIP_MARGIN_PX); 0 elsewhere.
+    """
+    if reference.shape != test.shape or reference.ndim != 3 or reference.shape[2] != 3:
+        raise ValueError(f"FLIP needs two (H, W, 3) images of one size, got {reference.shape} and {test.shape}")
+    height, width = reference.shape[:2]
+    flip = np.zeros((height, width), dtype=np.float32)
+    lit = _any_plane(reference.transpose(2, 0, 1) > 0.0) | _any_plane(test.transpose(2, 0, 1) > 0.0)
+    rows, cols = np.flatnonzero(lit.any(axis=1)), np.flatnonzero(lit.any(axis=0))
+    if rows.size == 0:
+        return flip  # both black: FLIP is 0
+    y0, y1 = max(int(rows[0]) - FLIP_MARGIN_PX, 0), min(int(rows[-1]) + 1 + FLIP_MARGIN_PX, height)
+    x0, x1 = max(int(cols[0]) - FLIP_MARGIN_PX, 0), min(int(cols[-1]) + 1 + FLIP_MARGIN_PX, width)
+    flip[y0:y1, x0:x1] = _flip_evaluate(np.ascontiguousarray(reference[y0:y1, x0:x1], dtype=np.float32),
+                                        np.ascontiguousarray(test[y0:y1, x0:x1], dtype=np.float32))
+    return flip
 
 
 def _flip_evaluate(reference: np.ndarray, test: np.ndarray) -> np.ndarray:

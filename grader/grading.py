@@ -17,10 +17,10 @@ from dataclasses import dataclass, field
 from . import __version__
 from .assignments import Assignment
 from .compare import (REFERENCE, STUDENT, STUDENT_PENALISED, Comparison, compare_prepared, difference_box,
-                      error_maps, fit, score_scene, tolerant_mean_bounds)
+                      error_maps, fit, flip_screen_map, score_scene, tolerant_mean_bounds)
 from .compiler import Diagnostic, check_source, compile_program
 from .errors import InputError, ShaderError
-from .images import error_heatmap, flip_heatmap, png_bytes, to_uint8
+from .images import error_heatmap, flip_heatmap, load_png, png_bytes, to_uint8
 from .mistakes import scene_digest
 from .profiles import Profile
 from .render import Frame, Renderer
@@ -30,6 +30,8 @@ from .timing import stage
 
 STATUSES = ("graded", "compile_error", "timeout", "crashed", "invalid")
 IMAGE_KINDS = ("reference", "student", "diff", "flip")
+FLIP_MEAN_KEY = "FLIP mean"
+"""The PNG text chunk of a flip image that holds the map's mean (FLIP's own score of the scene)."""
 
 
 @dataclass(frozen=True)
@@ -49,10 +51,13 @@ class Submission:
 
 @dataclass(frozen=True)
 class GradeOptions:
-    images: bool = True  # encode PNGs (reference, student, diff, flip) per scene
+    images: bool = True  # encode PNGs (reference, student, diff; flip too with `flip`) per scene
     diagnose: bool = True  # render the known-mistake variants and name the best explanation
     match_model: bool = True  # which reference lighting model the student's image matches best
-    flip: bool = True
+    # compute the FLIP map (metrics flip_mean*, the flip PNG) of every scene. Off by default: it costs more than
+    # the rest of a grade together (docs/bench.md); the service and `grader batch --flip` make it from the
+    # reference and student PNGs when asked (flip_image).
+    flip: bool = False
 
 
 @dataclass
@@ -207,8 +212,25 @@ def _scene_images(ref: Frame, stu: Frame, cmp: Comparison, threshold: float,
         images = {"reference": reference_png or png_bytes(to_uint8(ref.rgb)), "student": png_bytes(to_uint8(stu.rgb)),
                   "diff": png_bytes(error_heatmap(cmp.tolerant_error_map, max_error=max(0.25, 4 * threshold)))}
         if cmp.flip_map is not None:
-            images["flip"] = png_bytes(flip_heatmap(cmp.flip_map))
+            images["flip"] = png_bytes(flip_heatmap(cmp.flip_map), text={FLIP_MEAN_KEY: f"{float(cmp.flip_map.mean()):.6g}"})
         return images
+
+
+def flip_image(reference_png: bytes, student_png: bytes) -> tuple[bytes, float]:
+    """The FLIP map of a graded scene made afterwards from its reference and student PNGs: (PNG, mean).
+
+    The PNGs are what the student sees (8-bit, NaN pixels magenta), so this is the FLIP of the images on
+    screen; it differs from the in-grade map (GradeOptions(flip=True)) only by the 8-bit rounding.
+    Raises InputError when either is not a readable PNG or their sizes differ.
+    """
+    reference, _ = load_png(reference_png, name="reference.png")
+    student, _ = load_png(student_png, name="student.png")
+    if reference.shape != student.shape:
+        raise InputError(f"the reference image is {reference.shape[1]}x{reference.shape[0]} px and the student "
+                         f"image {student.shape[1]}x{student.shape[0]} px", file="student.png")
+    flip = flip_screen_map(reference, student)
+    mean = float(flip.mean())
+    return png_bytes(flip_heatmap(flip), text={FLIP_MEAN_KEY: f"{mean:.6g}"}), mean
 
 
 def grade_job(job: GradeJob) -> GradeResult:

@@ -8,12 +8,16 @@ from __future__ import annotations
 
 import io
 import os
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
-from PIL import Image, UnidentifiedImageError
+from PIL import Image, PngImagePlugin, UnidentifiedImageError
 
 from grader.errors import InputError
+
+PNG_LEVEL = 1
+"""zlib compression level of the PNGs written (0-9)."""
 
 NAN_COLOUR_U8 = np.array([255, 0, 255], dtype=np.uint8)
 """Magenta: how a NaN pixel is shown to the student."""
@@ -44,9 +48,16 @@ def to_uint8(rgb: np.ndarray) -> np.ndarray:
     NaN channel becomes magenta so a student can see where the NaNs are.
     """
     rgb = _require_float_rgb(rgb, "rgb")
-    nan_pixels = np.isnan(rgb).any(axis=2)
-    out = np.rint(np.clip(np.nan_to_num(rgb, nan=0.0), 0.0, 1.0) * 255.0).astype(np.uint8)
-    out[nan_pixels] = NAN_COLOUR_U8
+    scaled = np.multiply(rgb, np.float32(255.0), dtype=np.float32)
+    np.clip(scaled, 0.0, 255.0, out=scaled)  # keeps NaN
+    np.rint(scaled, out=scaled)
+    nan = np.isnan(scaled)
+    has_nan = bool(nan.any())
+    if has_nan:
+        scaled[nan] = 0.0
+    out = scaled.astype(np.uint8)
+    if has_nan:
+        out[nan.any(axis=2)] = NAN_COLOUR_U8
     return out
 
 
@@ -64,16 +75,35 @@ def flip_heatmap(flip_map: np.ndarray) -> np.ndarray:
     return _ramp(_normalised(flip_map, 1.0), _MAGMA_STOPS, _MAGMA_RGB)
 
 
-def png_bytes(image_u8: np.ndarray) -> bytes:
-    """Encode a uint8 (H, W), (H, W, 3) or (H, W, 4) image as PNG (deterministic bytes)."""
+def png_bytes(image_u8: np.ndarray, text: dict[str, str] | None = None) -> bytes:
+    """Encode a uint8 (H, W), (H, W, 3) or (H, W, 4) image as PNG (deterministic bytes), with `text` as
+    tEXt chunks (read back by png_text).
+
+    zlib level 1: about half the time of Pillow's default level 6 on renders, for files some 30% larger.
+    """
     image_u8 = np.asarray(image_u8)
     if image_u8.dtype != np.uint8:
         raise ValueError(f"png_bytes needs a uint8 image, got {image_u8.dtype}")
     if not (image_u8.ndim == 2 or (image_u8.ndim == 3 and image_u8.shape[2] in (3, 4))):
         raise ValueError(f"png_bytes needs (H, W), (H, W, 3) or (H, W, 4), got {image_u8.shape}")
+    info = None
+    if text:
+        info = PngImagePlugin.PngInfo()
+        for key, value in text.items():
+            info.add_text(key, value)
     buffer = io.BytesIO()
-    Image.fromarray(np.ascontiguousarray(image_u8)).save(buffer, format="PNG")
+    Image.fromarray(np.ascontiguousarray(image_u8)).save(buffer, format="PNG", compress_level=PNG_LEVEL,
+                                                         pnginfo=info)
     return buffer.getvalue()
+
+
+def png_text(path: str | os.PathLike[str]) -> dict[str, str]:
+    """The tEXt chunks of a PNG file (those before its image data); {} when it has none or is unreadable."""
+    try:
+        with Image.open(path) as image:
+            return {k: v for k, v in getattr(image, "text", {}).items() if isinstance(v, str)}
+    except (OSError, UnidentifiedImageError, ValueError):
+        return {}
 
 
 def save_png(path: str | os.PathLike[str], image_u8: np.ndarray) -> None:
@@ -81,14 +111,18 @@ def save_png(path: str | os.PathLike[str], image_u8: np.ndarray) -> None:
     Path(path).write_bytes(png_bytes(image_u8))
 
 
-def load_png(path: str | os.PathLike[str]) -> tuple[np.ndarray, np.ndarray]:
-    """Read a PNG -> (rgb float32 (H, W, 3) in [0, 1], coverage bool (H, W)).
+def load_png(path: str | os.PathLike[str] | bytes, *, name: str | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Read a PNG (a file, or the file's bytes) -> (rgb float32 (H, W, 3) in [0, 1], coverage bool (H, W)).
 
     Coverage is alpha > 0 when the PNG has alpha (including palette transparency), else all True.
-    16-bit greyscale is scaled by 1/65535. Unreadable or non-PNG files raise InputError(file=path).
+    16-bit greyscale is scaled by 1/65535. Unreadable or non-PNG data raise InputError(file=name or path).
     """
+    if isinstance(path, bytes):
+        source, path = io.BytesIO(path), name or "PNG data"
+    else:
+        source = path
     try:
-        with Image.open(path) as image:
+        with Image.open(source) as image:
             if image.format != "PNG":
                 raise InputError(f"not a PNG image (found {image.format or 'unknown format'})",
                                  file=str(path))
@@ -96,7 +130,9 @@ def load_png(path: str | os.PathLike[str]) -> tuple[np.ndarray, np.ndarray]:
             return _decode(image)
     except InputError:
         raise
-    except (OSError, UnidentifiedImageError, ValueError, Image.DecompressionBombError) as exc:
+    except UnidentifiedImageError as exc:
+        raise InputError("not a PNG image (unrecognised format)", file=str(path)) from exc
+    except (OSError, ValueError, Image.DecompressionBombError) as exc:
         raise InputError(f"cannot read PNG: {exc}", file=str(path)) from exc
 
 
@@ -123,15 +159,38 @@ def _require_float_rgb(rgb: np.ndarray, name: str) -> np.ndarray:
 
 
 def _normalised(values: np.ndarray, max_value: float) -> np.ndarray:
-    values = np.asarray(values, dtype=np.float64)
+    """values / max_value clipped to [0, 1] as float32; NaN -> 1 (shown as the largest error)."""
+    values = np.asarray(values)
     if values.ndim != 2:
         raise ValueError(f"error map must be (H, W), got {values.shape}")
     if not (np.isfinite(max_value) and max_value > 0):
         raise ValueError(f"max value must be finite and > 0, got {max_value}")
-    return np.clip(np.nan_to_num(values / max_value, nan=1.0), 0.0, 1.0)
+    t = np.divide(values, np.float32(max_value), dtype=np.float32)
+    np.clip(t, 0.0, 1.0, out=t)  # keeps NaN
+    nan = np.isnan(t)
+    if nan.any():
+        t[nan] = 1.0
+    return t
+
+
+_RAMP_STEPS = 1 << 16
+
+
+@lru_cache(maxsize=None)
+def _ramp_table(stops: tuple[float, ...], colours: tuple[tuple[float, float, float], ...]) -> np.ndarray:
+    """(_RAMP_STEPS, 3) uint8: the ramp at t = i / (_RAMP_STEPS - 1)."""
+    t = np.linspace(0.0, 1.0, _RAMP_STEPS)
+    rgb = np.stack([np.interp(t, stops, [c[k] for c in colours]) for k in range(3)], axis=1)
+    return np.rint(rgb * 255.0).astype(np.uint8)
 
 
 def _ramp(t: np.ndarray, stops: np.ndarray, colours: np.ndarray) -> np.ndarray:
-    """t in [0, 1] (H, W) -> uint8 (H, W, 3), piecewise-linear between the colour stops."""
-    channels = [np.interp(t, stops, colours[:, c]) for c in range(3)]
-    return np.rint(np.stack(channels, axis=2) * 255.0).astype(np.uint8)
+    """t in [0, 1] (H, W) float32 -> uint8 (H, W, 3), piecewise-linear between the colour stops.
+
+    A lookup in a 65536-entry table: within 1/65535 of t of the exact ramp (at most one unit of 255
+    where the exact value sits that close to a rounding boundary), and exact at the stops.
+    """
+    table = _ramp_table(tuple(map(float, stops)), tuple(tuple(map(float, c)) for c in colours))
+    index = np.multiply(t, np.float32(_RAMP_STEPS - 1), dtype=np.float32)
+    np.rint(index, out=index)
+    return table[index.astype(np.intp)]

@@ -72,14 +72,17 @@ def test_quick_run_measures_the_floors_and_stages(quick_run):
     out = quick_run
     data = json.loads((out / "bench.json").read_text())
     floors = data["floors"]
-    for label in ("scoring", "full"):
+    for label in ("default", "scoring", "flip"):
         assert floors["single"][label]["max_ratio"] > 0
         assert all(r["status"] == "graded" for r in floors["single"][label]["rows"])
         assert floors["throughput"][label]["per_s"] > 0
     assert floors["comparator"]["ratio"] > 0
-    stages = data["stages"]["full"]["stages_s"]
-    for name in ("compile", "render", "readback", "compare", "diagnosis", "png", "flip"):
-        assert name in stages, name
+    stages = {label: data["stages"][label]["stages_s"] for label in ("default", "scoring", "flip")}
+    for name in ("compile", "render", "readback", "compare", "diagnosis", "png"):
+        assert name in stages["default"], name
+    assert "flip" not in stages["default"] and "png" not in stages["scoring"] and stages["flip"]["flip"] > 0
+    on_demand = data["flip_on_demand"]
+    assert on_demand["scenes"] > 0 and 0 < on_demand["median_ms"] <= on_demand["max_ms"]
     assert all(o["max_diff"] < 0.01 for o in data["oracle"]), "the oracle and the GPU reference agree"
     assert all(s["max_diff"] < 1e-4 for s in data["specialisation"]), "specialisation does not change the image"
 

@@ -24,7 +24,9 @@ import numpy as np
 import pytest
 
 from grader.assignments import Assignment, builtin_assignments, resolve_assignment
-from grader.grading import GradeOptions, GradeResult, grade
+from grader.errors import InputError
+from grader.grading import GradeOptions, GradeResult, flip_image, grade
+from grader.images import png_bytes
 from grader.mistakes import MISTAKES_BY_ID
 from grader.profiles import load_profile
 from grader.submissions import load_submission
@@ -223,6 +225,37 @@ def test_nan_output_is_scored_not_fatal():
             assert any("NaN" in note for note in s["notes"])
     json.dumps(result.to_dict(), allow_nan=False)  # the result object stays valid JSON
     assert set(result.images) == {s["name"] for s in result.scenes}
+
+
+@pytest.mark.parametrize("case", [WRITES_NAN, ("phong-shading", "no-fragment-renormalize", "pv227"),
+                                  ("phong-shading", "correct-pv227", "pv227")], ids=lambda c: c[1])
+def test_flip_made_afterwards_from_the_pngs_matches_the_in_grade_flip(case):
+    """What the service makes on demand (flip_image) is the in-grade FLIP of the images on screen."""
+    result = _grade(*case, options=GradeOptions(images=True, flip=True))
+    assert result.status == "graded", _summary(result)
+    for s in result.scenes:
+        pngs = result.images[s["name"]]
+        png, mean = flip_image(pngs["reference"], pngs["student"])
+        assert png.startswith(b"\x89PNG")
+        if s["metrics"]["nan_pixels"]:  # magenta on screen vs the farthest colour in the grade: both large
+            assert mean > 0.05 and s["metrics"]["flip_mean"] > 0.05
+        else:
+            assert mean == pytest.approx(s["metrics"]["flip_mean"], abs=1e-4), s["name"]  # measured: <= 3e-5
+    assert default_options_leave_flip_out(result.scenes[0]["name"], case)
+
+
+def default_options_leave_flip_out(scene: str, case) -> bool:
+    result = _grade(*case, options=GradeOptions())
+    s = next(s for s in result.scenes if s["name"] == scene)
+    return s["metrics"]["flip_mean"] is None and set(result.images[scene]) == {"reference", "student", "diff"}
+
+
+def test_flip_image_names_a_bad_png():
+    good = png_bytes(np.zeros((4, 4, 3), np.uint8))
+    with pytest.raises(InputError, match="student.png"):
+        flip_image(good, b"not a png")
+    with pytest.raises(InputError, match="4x4 px and the student image 5x4 px"):
+        flip_image(good, png_bytes(np.zeros((4, 5, 3), np.uint8)))
 
 
 # --- the sandbox --------------------------------------------------------------------------------------------

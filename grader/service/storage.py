@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 import re
 import shutil
+import threading
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -47,6 +48,20 @@ class ImageStore:
                 os.replace(tmp, target)
                 stored.append(StoredImage(scene, kind, str(target.relative_to(self.data_dir)), relative, len(data)))
         return stored
+
+    def write_beside(self, sibling: str, kind: str, data: bytes) -> str:
+        """Write one more PNG of a scene into the folder of its image `sibling` (a stored path); return its path.
+
+        Written under a unique temporary name and renamed, so concurrent writers of the same image each leave
+        a whole file."""
+        target = self.path(sibling).with_name(f"{_safe(kind)}.png")
+        tmp = target.with_name(f"{target.stem}.{os.getpid()}.{threading.get_ident()}.tmp")
+        with open(tmp, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, target)
+        return str(target.relative_to(self.data_dir.resolve()))
 
     def remove(self, submission_id: str) -> None:
         """Delete every image of a submission (for one whose result never committed)."""

@@ -105,6 +105,7 @@ def test_student_and_instructor_use_the_page(server, unique, page: Page):
     visible.get_by_role("button", name="Show FLIP map").click()
     expect(visible.locator(".shot-diff img")).to_have_attribute("data-kind", "flip")
     images_loaded(page, "#detail .shot-diff")
+    expect(visible.locator(".shot-diff figcaption")).to_contain_text("FLIP perceptual map, mean ")  # made on demand
     visible.get_by_text("Compare: slide or flip").click()
     slider = visible.get_by_label("Reference ⟷ yours")
     expect(slider).to_be_visible()

@@ -112,7 +112,7 @@ def test_sigkill_with_queued_and_running_then_restart_grades_all_exactly_once(da
         assert per_submission == Counter({sid: 1 for sid in [slow, *quick]})
         assert s.scalar(select(func.count()).where(Submission.status.in_(("queued", "running")))) == 0
         images = s.execute(select(ImageFile.submission_id, ImageFile.scene, ImageFile.kind)).all()
-        assert len(images) == len(set(images)) == 3 * 2 * 4  # 3 graded x 2 scenes x 4 kinds
+        assert len(images) == len(set(images)) == 3 * 2 * 3  # 3 graded x 2 scenes x 3 kinds (flip: on demand)
     db.dispose()
 
 

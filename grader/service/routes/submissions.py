@@ -7,7 +7,7 @@ import re
 import threading
 import uuid
 from dataclasses import dataclass
-from pathlib import PurePath
+from pathlib import Path, PurePath
 from typing import Annotated, Any
 from urllib.parse import quote
 
@@ -15,9 +15,13 @@ from fastapi import APIRouter, Depends, Query, Request, Response
 from fastapi.responses import FileResponse
 from pydantic import ValidationError
 from sqlalchemy import and_, func, or_, select
+from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 from starlette.datastructures import UploadFile
 
+from ...errors import InputError
+from ...grading import FLIP_MEAN_KEY, flip_image
+from ...images import png_text
 from .. import catalog
 from ..deps import PrincipalDep, ServicesDep, SessionDep, SettingsDep
 from ..errors import APIError
@@ -235,8 +239,11 @@ def present_result(data: dict, submission_id: str, *, instructor: bool) -> dict:
             scenes.append({"name": f"hidden-{hidden}", "score": scene.get("score"), "weight": scene.get("weight"),
                            "visibility": "hidden", "metrics": None, "diagnosis": None, "notes": [], "images": {}})
         else:
+            kinds = list(scene.get("images") or {})
+            if "reference" in kinds and "student" in kinds and "flip" not in kinds:
+                kinds.append("flip")  # made when first asked for (get_image)
             scenes.append({**scene, "images": {kind: _image_url(submission_id, scene["name"], kind)
-                                               for kind in (scene.get("images") or {})}})
+                                               for kind in kinds}})
     return {**data, "scenes": scenes}
 
 
@@ -268,7 +275,10 @@ def get_submission(submission_id: str, principal: PrincipalDep, session: Session
             responses={200: {"content": {"image/png": {}}, "description": "the PNG"}, **_pick(401, 404)})
 def get_image(submission_id: str, scene: str, image: ImageKind, principal: PrincipalDep,
               session: SessionDep, services: ServicesDep) -> FileResponse:
-    """Fetch one scene image of a graded submission: reference, student, diff or flip."""
+    """Fetch one scene image of a graded submission: reference, student, diff or flip.
+
+    The flip image (the FLIP perceptual error map) is made from the reference and student images the first
+    time it is asked for, then kept; its response carries the map's mean in `X-FLIP-Mean`."""
     sub = _visible_submission(session, principal, submission_id)
     missing = APIError(404, f"no {image} image of scene '{shown(scene)}' in this submission", field="scene")
     if sub.result is None:
@@ -276,12 +286,43 @@ def get_image(submission_id: str, scene: str, image: ImageKind, principal: Princ
     visibility = {s.get("name"): s.get("visibility") for s in sub.result.data.get("scenes", [])}
     if scene not in visibility or (visibility[scene] == "hidden" and not principal.is_instructor):
         raise missing
-    row = session.scalar(select(ImageFile).where(ImageFile.submission_id == sub.id, ImageFile.scene == scene,
-                                                 ImageFile.kind == image))
-    path = services.store.path(row.path) if row is not None else None
-    if path is None or not path.is_file():
+    path = _image_path(session, services, sub.id, scene, image)
+    if path is None and image == "flip":
+        path = _make_flip(services, sub.id, scene,
+                          _image_path(session, services, sub.id, scene, "reference"),
+                          _image_path(session, services, sub.id, scene, "student"))
+    if path is None:
         raise missing
-    return FileResponse(path, media_type="image/png", headers={"Cache-Control": "private, max-age=86400"})
+    headers = {"Cache-Control": "private, max-age=86400"}
+    if image == "flip" and (mean := png_text(path).get(FLIP_MEAN_KEY)) is not None:
+        headers["X-FLIP-Mean"] = mean
+    return FileResponse(path, media_type="image/png", headers=headers)
+
+
+def _image_path(session: Session, services, submission_id: str, scene: str, kind: str) -> Path | None:
+    row = session.scalar(select(ImageFile).where(ImageFile.submission_id == submission_id, ImageFile.scene == scene,
+                                                 ImageFile.kind == kind))
+    path = services.store.path(row.path) if row is not None else None
+    return path if path is not None and path.is_file() else None
+
+
+def _make_flip(services, submission_id: str, scene: str, reference: Path | None, student: Path | None) -> Path | None:
+    """Make, store and record a scene's FLIP map from its stored reference and student PNGs (None: not both
+    there). Two requests at once may both make it: each file write is whole and the unique row is kept once."""
+    if reference is None or student is None:
+        return None
+    try:
+        png, _mean = flip_image(reference.read_bytes(), student.read_bytes())
+    except InputError as err:
+        raise APIError(404, f"no flip image of scene '{shown(scene)}': {err}", field="scene") from err
+    relative = services.store.write_beside(str(student.relative_to(services.store.data_dir.resolve())), "flip", png)
+    try:
+        with services.db.write() as s:
+            s.add(ImageFile(submission_id=submission_id, scene=scene, kind="flip", path=relative,
+                            size_bytes=len(png)))
+    except IntegrityError:
+        pass  # made by a request at the same time; the file is the same image
+    return services.store.path(relative)
 
 
 @router.get("", response_model=SubmissionPage, responses=_pick(401))

@@ -25,6 +25,7 @@
     detailId: null,
     detail: null,
     blobs: new Map(), // image URL -> blob: URL (of the open submission)
+    headers: new Map(), // image URL -> its response headers
     pollTimer: null,
     polling: false,
   };
@@ -328,6 +329,7 @@
   function releaseBlobs() {
     for (const url of state.blobs.values()) URL.revokeObjectURL(url);
     state.blobs.clear();
+    state.headers.clear();
   }
 
   async function showDetail(id) {
@@ -537,18 +539,21 @@
     return card;
   }
 
-  function loadImage(img, url) {
+  // onHeaders(headers) is called once per URL with the response headers (the FLIP map's mean is one).
+  function loadImage(img, url, onHeaders) {
     if (!url) return;
     const show = (blobUrl) => { img.src = blobUrl; };
-    if (state.blobs.has(url)) { show(state.blobs.get(url)); return; }
+    if (state.blobs.has(url)) { show(state.blobs.get(url)); if (onHeaders) onHeaders(state.headers.get(url)); return; }
     const owner = state.detailId;
     api(url, { raw: true })
-      .then((response) => response.blob())
-      .then((blob) => {
+      .then((response) => response.blob().then((blob) => [blob, response.headers]))
+      .then(([blob, headers]) => {
         if (owner !== state.detailId) return;
         const blobUrl = state.blobs.get(url) || URL.createObjectURL(blob);
         state.blobs.set(url, blobUrl);
+        state.headers.set(url, headers);
         show(blobUrl);
+        if (onHeaders) onHeaders(headers);
       })
       .catch((err) => {
         img.alt = `${img.alt} (could not be loaded: ${err.message})`;
@@ -579,7 +584,12 @@
           toggle.textContent = flip ? "Show error heatmap" : "Show FLIP map";
           caption.firstChild.textContent = flip ? "Difference (FLIP perceptual map)" : "Difference (error heatmap)";
           diffImg.dataset.kind = flip ? "flip" : "diff";
-          loadImage(diffImg, flip ? images.flip : images.diff);
+          loadImage(diffImg, flip ? images.flip : images.diff, (headers) => {
+            const mean = flip && headers ? headers.get("X-FLIP-Mean") : null;
+            if (mean !== null && diffImg.dataset.kind === "flip") {
+              caption.firstChild.textContent = `Difference (FLIP perceptual map, mean ${Number(mean).toPrecision(3)})`;
+            }
+          });
         },
       }, "Show FLIP map");
       caption.append(" ", toggle);
@@ -625,7 +635,7 @@
       ["Pixels over the threshold", pct(m.fraction_over_threshold)],
       ["Mean error (edge tolerant)", num(m.tolerant_mean_error)],
       ["Largest error (edge tolerant)", num(m.tolerant_max_error)],
-      ["Mean FLIP", num(m.flip_mean)],
+      ...(m.flip_mean === null || m.flip_mean === undefined ? [] : [["Mean FLIP", num(m.flip_mean)]]),
       ["Silhouette mismatch", pct(m.tolerant_coverage_mismatch_fraction ?? m.coverage_mismatch_fraction)],
       ["NaN / Inf pixels", `${m.nan_pixels ?? 0} / ${m.inf_pixels ?? 0}`],
     ];

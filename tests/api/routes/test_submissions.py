@@ -41,6 +41,36 @@ def test_correct_submission_is_graded_with_result_object_and_images(any_server, 
         assert image.content.startswith(PNG)
 
 
+def test_flip_map_is_made_on_first_request_from_the_stored_images_then_kept(any_server, unique):
+    student = any_server.client(new_student(any_server, unique()))
+    correct, wrong = (wait_done(student, submit(student, "diffuse", case, profile="uniforms"))
+                      for case in ("correct-uniforms", "light-direction-reversed"))
+    assert correct["score"] == 100.0 and wrong["score"] < 50.0
+    means = {}
+    for detail in (correct, wrong):
+        scene = next(s for s in detail["result"]["scenes"] if s["visibility"] == "visible")
+        assert scene["metrics"]["flip_mean"] is None  # not part of the grade
+        flip_files = list(any_server.data_dir.glob(f"images/{detail['id']}/*/{scene['name']}/flip.png"))
+        assert flip_files == []
+        first = student.get(scene["images"]["flip"])
+        assert first.status_code == 200 and first.content.startswith(PNG)
+        assert len(list(any_server.data_dir.glob(f"images/{detail['id']}/*/{scene['name']}/flip.png"))) == 1
+        again = student.get(scene["images"]["flip"])
+        assert again.status_code == 200 and again.content == first.content
+        assert again.headers["x-flip-mean"] == first.headers["x-flip-mean"]
+        means[detail["id"]] = float(first.headers["x-flip-mean"])
+    assert means[correct["id"]] < 0.01 < means[wrong["id"]]
+
+
+def test_no_flip_map_without_a_render(any_server, unique):
+    student = any_server.client(new_student(any_server, unique()))
+    detail = wait_done(student, submit(student, "phong-shading", "compile-error", profile="uniforms"))
+    assert detail["result"]["scenes"] == []
+    scene = student.get("/api/assignments/phong-shading").json()["scenes"][0]["name"]
+    r = student.get(f"/api/submissions/{detail['id']}/scenes/{scene}/flip.png")
+    assert r.status_code == 404 and "flip" in r.json()["detail"]
+
+
 def test_multipart_upload_with_profile_and_file_names(server, unique):
     student = server.client(new_student(server, unique()))
     folder = STUDENTS / "ambient" / "correct-uniforms"

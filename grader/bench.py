@@ -761,7 +761,7 @@ def floors(ctx, *, quick: bool) -> dict:
     cases = [Case(largest.name, p.name) for p in sorted((STUDENTS / largest.name).iterdir())]
     if quick:
         cases = [c for c in cases if c.case == "shininess-ignored"] or cases[:1]
-    single = floor_single(_load(cases), largest, options, reps=1 if quick else 5)
+    single = floor_single(_load(cases), largest, options, reps=1 if quick else 7)
     ten = load_assignment(TEN_SCENES)
     throughput = floor_throughput(_load(THROUGHPUT_CASES[:2] if quick else THROUGHPUT_CASES), ten, options,
                                   batches=1 if quick else 4)

@@ -219,7 +219,8 @@ def _fit_images(data: dict, specs, result, images, max_bytes: int) -> bool:
 def _scaled(png: bytes):
     """The PNG, then halved, quartered, ... down to MIN_IMAGE_WIDTH_PX: (bytes, factor)."""
     yield png, 1
-    with Image.open(io.BytesIO(png)) as image:
+    with Image.open(io.BytesIO(png)) as opened:
+        image = opened.convert("RGB") if opened.mode == "P" else opened  # heatmaps: box-filter colours, not indices
         image.load()
         factor = 2
         while image.width // factor >= MIN_IMAGE_WIDTH_PX:

@@ -13,14 +13,15 @@ import time
 import weakref
 from dataclasses import dataclass, field
 
+import numpy as np
 
 from . import __version__
 from .assignments import Assignment
 from .compare import (REFERENCE, STUDENT, STUDENT_PENALISED, Comparison, compare_prepared, difference_box,
-                      error_maps, fit, flip_screen_map, score_scene, tolerant_mean_bounds)
+                      error_maps, fit, flip_screen_map, score_scene, tolerant_map, tolerant_mean_bounds)
 from .compiler import Diagnostic, check_source, compile_program
 from .errors import InputError, ShaderError
-from .images import error_heatmap, flip_heatmap, load_png, png_bytes, to_uint8
+from .images import error_heatmap_png, flip_heatmap_png, load_png, png_bytes, to_uint8
 from .mistakes import scene_digest
 from .profiles import Profile
 from .render import Frame, Renderer
@@ -210,9 +211,9 @@ def _scene_images(ref: Frame, stu: Frame, cmp: Comparison, threshold: float,
                   reference_png: bytes | None = None) -> dict[str, bytes]:
     with stage("png"):
         images = {"reference": reference_png or png_bytes(to_uint8(ref.rgb)), "student": png_bytes(to_uint8(stu.rgb)),
-                  "diff": png_bytes(error_heatmap(cmp.tolerant_error_map, max_error=max(0.25, 4 * threshold)))}
+                  "diff": error_heatmap_png(cmp.tolerant_error_map, max_error=max(0.25, 4 * threshold))}
         if cmp.flip_map is not None:
-            images["flip"] = png_bytes(flip_heatmap(cmp.flip_map), text={FLIP_MEAN_KEY: f"{float(cmp.flip_map.mean()):.6g}"})
+            images["flip"] = flip_heatmap_png(cmp.flip_map, text={FLIP_MEAN_KEY: f"{float(cmp.flip_map.mean()):.6g}"})
         return images
 
 
@@ -230,7 +231,7 @@ def flip_image(reference_png: bytes, student_png: bytes) -> tuple[bytes, float]:
                          f"image {student.shape[1]}x{student.shape[0]} px", file="student.png")
     flip = flip_screen_map(reference, student)
     mean = float(flip.mean())
-    return png_bytes(flip_heatmap(flip), text={FLIP_MEAN_KEY: f"{mean:.6g}"}), mean
+    return flip_heatmap_png(flip, text={FLIP_MEAN_KEY: f"{mean:.6g}"}), mean
 
 
 def grade_job(job: GradeJob) -> GradeResult:
@@ -371,19 +372,46 @@ class _ModelMatch:
         return min(totals, key=totals.get)
 
 
+#: A model's reference that differs from the graded one over at most this share of the image has its error
+#: computed at once (in that window); over more, it gets cheap bounds first (_ModelMatch).
+EXACT_WINDOW_SHARE = 0.25
+
+
 def _add_model_errors(matcher: _ModelMatch, cache: _WorkerCache, scene: Scene, stu: Frame, ref: Frame,
                       cmp: Comparison, tol) -> None:
     """The student's edge-tolerant mean error against the reference of every lighting model that makes a
-    difference for the scene (compared as compare() does by default: NaN and Inf fail)."""
+    difference for the scene (compared as compare() does by default: NaN and Inf fail).
+
+    Another model's reference mostly looks like the graded one (Phong and Blinn-Phong differ in the
+    highlights): outside the window where the two differ (grader.compare.difference_box) the student's
+    tolerant map against it is the one against the graded reference, so only the window is compared."""
     student = stu.prepared(STUDENT)
+    graded = ref.prepared(REFERENCE)
+    base: list[np.ndarray] = []  # the student's tolerant map against the graded reference, when first needed
+
+    def windowed(p, box) -> float:
+        if not base:
+            base.append(tolerant_map(graded, student))
+        tolerant = base[0].copy()
+        y0, y1, x0, x1 = box
+        tolerant[y0:y1, x0:x1] = tolerant_map(p, student, box)
+        return fit(p, student, threshold=tol.threshold, tolerant=tolerant).tolerant_mean_error
+
+    height, width = graded.shape
     for m in all_models(scene.effects):
         frame = cache.reference(scene, m)
         if frame is ref and not tol.penalise_out_of_range:
             matcher.add(str(m), exact=cmp.metrics.tolerant_mean_error)  # this very comparison gave the score
             continue
         prepared = frame.prepared(REFERENCE)
-        matcher.add(str(m), bounds=tolerant_mean_bounds(prepared, student),
-                    compute=lambda p=prepared: fit(p, student, threshold=tol.threshold).tolerant_mean_error)
+        box = difference_box(prepared, graded)
+        if box is None:  # looks exactly like the graded reference
+            matcher.add(str(m), exact=fit(graded, student, threshold=tol.threshold).tolerant_mean_error)
+        elif (box[1] - box[0]) * (box[3] - box[2]) <= EXACT_WINDOW_SHARE * height * width:
+            matcher.add(str(m), exact=windowed(prepared, box))
+        else:
+            matcher.add(str(m), bounds=tolerant_mean_bounds(prepared, student),
+                        compute=lambda p=prepared, b=box: windowed(p, b))
 
 
 def _reference_png(cache: _WorkerCache, ref: Frame) -> bytes:

@@ -8,11 +8,13 @@ from __future__ import annotations
 
 import io
 import os
+import struct
+import zlib
 from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
-from PIL import Image, PngImagePlugin, UnidentifiedImageError
+from PIL import Image, UnidentifiedImageError
 
 from grader.errors import InputError
 
@@ -64,37 +66,69 @@ def to_uint8(rgb: np.ndarray) -> np.ndarray:
 def error_heatmap(error_map: np.ndarray, max_error: float = 0.25) -> np.ndarray:
     """(H, W) error in display units -> uint8 (H, W, 3): black (no error), red, yellow, white.
 
-    Linear in error / max_error; white means error >= max_error (display units); NaN shows as
-    maximal error.
+    Linear in error / max_error (in RAMP_LEVELS steps); white means error >= max_error (display units); NaN
+    shows as maximal error.
     """
-    return _ramp(_normalised(error_map, max_error), _HOT_STOPS, _HOT_RGB)
+    return _hot()[_levels(_normalised(error_map, max_error))]
 
 
 def flip_heatmap(flip_map: np.ndarray) -> np.ndarray:
     """(H, W) FLIP error in 0..1 -> uint8 (H, W, 3) with a magma-like ramp (dark = no error)."""
-    return _ramp(_normalised(flip_map, 1.0), _MAGMA_STOPS, _MAGMA_RGB)
+    return _magma()[_levels(_normalised(flip_map, 1.0))]
 
 
-def png_bytes(image_u8: np.ndarray, text: dict[str, str] | None = None) -> bytes:
-    """Encode a uint8 (H, W), (H, W, 3) or (H, W, 4) image as PNG (deterministic bytes), with `text` as
-    tEXt chunks (read back by png_text).
+def error_heatmap_png(error_map: np.ndarray, max_error: float = 0.25) -> bytes:
+    """error_heatmap() as a palette PNG (the same pixels; a third of the data to compress)."""
+    return png_bytes(_levels(_normalised(error_map, max_error)), palette=_hot())
 
-    zlib level 1: about half the time of Pillow's default level 6 on renders, for files some 30% larger.
+
+def flip_heatmap_png(flip_map: np.ndarray, text: dict[str, str] | None = None) -> bytes:
+    """flip_heatmap() as a palette PNG, with `text` chunks."""
+    return png_bytes(_levels(_normalised(flip_map, 1.0)), palette=_magma(), text=text)
+
+
+def png_bytes(image_u8: np.ndarray, text: dict[str, str] | None = None, palette: np.ndarray | None = None) -> bytes:
+    """Encode a uint8 (H, W) grey, (H, W, 3) RGB or (H, W, 4) RGBA image as PNG (deterministic bytes); with
+    `palette` ((N, 3) uint8, N <= 256) an (H, W) image is palette indices. `text`: tEXt chunks (png_text).
+
+    Written here rather than by Pillow: every row "Up"-filtered (one numpy subtraction; renders are smooth
+    vertically) and zlib level PNG_LEVEL, which takes about half the time of Pillow's level 1 for files of
+    the same size (docs/bench.md: PNG encoding is a stage of every grade).
     """
     image_u8 = np.asarray(image_u8)
     if image_u8.dtype != np.uint8:
         raise ValueError(f"png_bytes needs a uint8 image, got {image_u8.dtype}")
     if not (image_u8.ndim == 2 or (image_u8.ndim == 3 and image_u8.shape[2] in (3, 4))):
         raise ValueError(f"png_bytes needs (H, W), (H, W, 3) or (H, W, 4), got {image_u8.shape}")
-    info = None
-    if text:
-        info = PngImagePlugin.PngInfo()
-        for key, value in text.items():
-            info.add_text(key, value)
-    buffer = io.BytesIO()
-    Image.fromarray(np.ascontiguousarray(image_u8)).save(buffer, format="PNG", compress_level=PNG_LEVEL,
-                                                         pnginfo=info)
-    return buffer.getvalue()
+    height, width = image_u8.shape[:2]
+    if height == 0 or width == 0:
+        raise ValueError(f"png_bytes needs a non-empty image, got {image_u8.shape}")
+    channels = 1 if image_u8.ndim == 2 else image_u8.shape[2]
+    chunks = []
+    if palette is not None:
+        palette = np.asarray(palette)
+        if channels != 1 or palette.dtype != np.uint8 or palette.ndim != 2 or palette.shape[1] != 3 \
+                or not 1 <= len(palette) <= 256 or int(image_u8.max()) >= len(palette):
+            raise ValueError("a palette is (N <= 256, 3) uint8 and the image (H, W) indices below N")
+        chunks.append((b"PLTE", palette.tobytes()))
+    colour_type = 3 if palette is not None else {1: 0, 3: 2, 4: 6}[channels]
+    header = struct.pack(">IIBBBBB", width, height, 8, colour_type, 0, 0, 0)
+    for key, value in (text or {}).items():
+        chunks.append((b"tEXt", key.encode("latin-1") + b"\0" + value.encode("latin-1")))
+    flat = image_u8.reshape(height, width * channels)
+    rows = np.empty((height, width * channels + 1), dtype=np.uint8)
+    rows[0, 0], rows[1:, 0] = 0, 2  # filter type: none for the first row, Up below it
+    rows[0, 1:] = flat[0]
+    np.subtract(flat[1:], flat[:-1], out=rows[1:, 1:])  # wraps modulo 256, as PNG's filters do
+    chunks.append((b"IDAT", zlib.compress(rows.tobytes(), PNG_LEVEL)))
+    out = [b"\x89PNG\r\n\x1a\n", _png_chunk(b"IHDR", header)]
+    out += [_png_chunk(tag, data) for tag, data in chunks]
+    out.append(_png_chunk(b"IEND", b""))
+    return b"".join(out)
+
+
+def _png_chunk(tag: bytes, data: bytes) -> bytes:
+    return struct.pack(">I", len(data)) + tag + data + struct.pack(">I", zlib.crc32(tag + data) & 0xFFFFFFFF)
 
 
 def png_text(path: str | os.PathLike[str]) -> dict[str, str]:
@@ -173,24 +207,31 @@ def _normalised(values: np.ndarray, max_value: float) -> np.ndarray:
     return t
 
 
-_RAMP_STEPS = 1 << 16
+RAMP_LEVELS = 256
+"""Steps of the heatmap colour ramps (what a palette PNG holds)."""
+
+
+def _levels(t: np.ndarray) -> np.ndarray:
+    """t in [0, 1] float32 -> ramp index 0 .. RAMP_LEVELS - 1 (uint8), rounded to nearest."""
+    index = np.multiply(t, np.float32(RAMP_LEVELS - 1), dtype=np.float32)
+    np.rint(index, out=index)
+    return index.astype(np.uint8)
+
+
+def _ramp(stops: np.ndarray, colours: np.ndarray) -> np.ndarray:
+    """(RAMP_LEVELS, 3) uint8: piecewise-linear between the colour stops, read-only."""
+    t = np.linspace(0.0, 1.0, RAMP_LEVELS)
+    rgb = np.stack([np.interp(t, stops, colours[:, k]) for k in range(3)], axis=1)
+    table = np.rint(rgb * 255.0).astype(np.uint8)
+    table.flags.writeable = False
+    return table
 
 
 @lru_cache(maxsize=None)
-def _ramp_table(stops: tuple[float, ...], colours: tuple[tuple[float, float, float], ...]) -> np.ndarray:
-    """(_RAMP_STEPS, 3) uint8: the ramp at t = i / (_RAMP_STEPS - 1)."""
-    t = np.linspace(0.0, 1.0, _RAMP_STEPS)
-    rgb = np.stack([np.interp(t, stops, [c[k] for c in colours]) for k in range(3)], axis=1)
-    return np.rint(rgb * 255.0).astype(np.uint8)
+def _hot() -> np.ndarray:
+    return _ramp(_HOT_STOPS, _HOT_RGB)
 
 
-def _ramp(t: np.ndarray, stops: np.ndarray, colours: np.ndarray) -> np.ndarray:
-    """t in [0, 1] (H, W) float32 -> uint8 (H, W, 3), piecewise-linear between the colour stops.
-
-    A lookup in a 65536-entry table: within 1/65535 of t of the exact ramp (at most one unit of 255
-    where the exact value sits that close to a rounding boundary), and exact at the stops.
-    """
-    table = _ramp_table(tuple(map(float, stops)), tuple(tuple(map(float, c)) for c in colours))
-    index = np.multiply(t, np.float32(_RAMP_STEPS - 1), dtype=np.float32)
-    np.rint(index, out=index)
-    return table[index.astype(np.intp)]
+@lru_cache(maxsize=None)
+def _magma() -> np.ndarray:
+    return _ramp(_MAGMA_STOPS, _MAGMA_RGB)

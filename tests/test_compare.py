@@ -3,16 +3,19 @@
 from __future__ import annotations
 
 import dataclasses
+import io
 import json
 import math
 
 import numpy as np
 import pytest
+from PIL import Image
 
 from grader.compare import (DEFAULT_THRESHOLD, Metrics, compare, coverage_mismatch, score_scene,
                             tolerant_coverage_mismatch, tolerant_error)
 from grader.errors import InputError
-from grader.images import (error_heatmap, flip_heatmap, load_png, png_bytes, save_png, to_uint8)
+from grader.images import (error_heatmap, error_heatmap_png, flip_heatmap, flip_heatmap_png, load_png, png_bytes,
+                           save_png, to_uint8)
 
 SIZE = 64
 
@@ -464,6 +467,35 @@ def test_png_without_alpha_is_fully_covered(tmp_path):
     assert coverage.all()
     np.testing.assert_array_equal(to_uint8(rgb), image)
     assert png_bytes(image) == png_bytes(image)
+
+
+@pytest.mark.parametrize("shape", [(1, 1), (7, 5), (6, 9, 3), (3, 4, 4), (1, 300, 3), (300, 1, 3)])
+def test_png_bytes_round_trips_through_pillow(shape):
+    rng = np.random.default_rng(sum(shape))
+    image = rng.integers(0, 256, size=shape, dtype=np.uint8)
+    image[: shape[0] // 2] = np.minimum(image[: shape[0] // 2], 3)  # runs and wrap-around differences
+    with Image.open(io.BytesIO(png_bytes(image, text={"FLIP mean": "0.125", "note": "a b"}))) as png:
+        assert png.mode == {1: "L", 3: "RGB", 4: "RGBA"}[1 if len(shape) == 2 else shape[2]]
+        assert png.text == {"FLIP mean": "0.125", "note": "a b"}
+        np.testing.assert_array_equal(np.asarray(png), image)
+
+
+def test_heatmap_pngs_hold_exactly_the_heatmaps():
+    rng = np.random.default_rng(3)
+    error = rng.random((40, 30), dtype=np.float32) * 0.4
+    error[0, 0], error[1, 1] = np.nan, -1.0
+    for png, image in ((error_heatmap_png(error, max_error=0.25), error_heatmap(error, max_error=0.25)),
+                       (flip_heatmap_png(error), flip_heatmap(error))):
+        with Image.open(io.BytesIO(png)) as decoded:
+            assert decoded.mode == "P"
+            np.testing.assert_array_equal(np.asarray(decoded.convert("RGB")), image)
+
+
+def test_png_bytes_rejects_bad_palettes_and_empty_images():
+    with pytest.raises(ValueError, match="palette"):
+        png_bytes(np.full((2, 2), 5, np.uint8), palette=np.zeros((5, 3), np.uint8))
+    with pytest.raises(ValueError, match="non-empty"):
+        png_bytes(np.zeros((0, 4, 3), np.uint8))
 
 
 def test_png_bytes_rejects_float_images():

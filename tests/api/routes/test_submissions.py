@@ -52,8 +52,11 @@ def test_flip_map_is_made_on_first_request_from_the_stored_images_then_kept(any_
         assert scene["metrics"]["flip_mean"] is None  # not part of the grade
         flip_files = list(any_server.data_dir.glob(f"images/{detail['id']}/*/{scene['name']}/flip.png"))
         assert flip_files == []
-        first = student.get(scene["images"]["flip"])
+        with ThreadPoolExecutor(4) as pool:  # first asked for by several requests at once
+            answers = list(pool.map(lambda _: student.get(scene["images"]["flip"]), range(4)))
+        first = answers[0]
         assert first.status_code == 200 and first.content.startswith(PNG)
+        assert all(a.status_code == 200 and a.content == first.content for a in answers)
         assert len(list(any_server.data_dir.glob(f"images/{detail['id']}/*/{scene['name']}/flip.png"))) == 1
         again = student.get(scene["images"]["flip"])
         assert again.status_code == 200 and again.content == first.content

@@ -24,14 +24,26 @@ from .tomlfile import read_toml
 
 SCENES_DIR = Path(__file__).resolve().parent.parent / "scenes"
 
-Vec3 = tuple[float, float, float]
+FLOAT32_MAX = float(np.finfo(np.float32).max)
+
+
+def _float32(value: float) -> float:
+    if not abs(value) <= FLOAT32_MAX:
+        raise ValueError(f"{value:g} is outside the float32 range (|x| <= {FLOAT32_MAX:.4g}) the shaders receive")
+    return value
+
+
+GLFloat = Annotated[float, AfterValidator(_float32)]
+"""A number the shaders receive as a float32: finite (no inf or nan, which TOML can write; see _Strict) and in
+its range."""
+Vec3 = tuple[GLFloat, GLFloat, GLFloat]
 Colour = Annotated[tuple[
-    Annotated[float, Field(ge=0.0)], Annotated[float, Field(ge=0.0)], Annotated[float, Field(ge=0.0)]
+    Annotated[GLFloat, Field(ge=0.0)], Annotated[GLFloat, Field(ge=0.0)], Annotated[GLFloat, Field(ge=0.0)]
 ], Field(description="linear RGB, each channel >= 0 (sums may exceed 1)")]
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 class Effect(str, Enum):
@@ -106,9 +118,9 @@ class Camera(_Strict):
     eye: Vec3 = (0.0, 0.0, 5.0)
     target: Vec3 = (0.0, 0.0, 0.0)
     up: Vec3 = (0.0, 1.0, 0.0)
-    fov_y_deg: float = Field(45.0, gt=0.0, lt=180.0)
-    near: float = Field(0.1, gt=0.0)
-    far: float = Field(100.0, gt=0.0)
+    fov_y_deg: GLFloat = Field(45.0, gt=0.0, lt=180.0)
+    near: GLFloat = Field(0.1, gt=0.0)
+    far: GLFloat = Field(100.0, gt=0.0)
 
     @model_validator(mode="after")
     def _check(self) -> "Camera":
@@ -160,22 +172,22 @@ class PawnMesh(_Strict):
 
 class PlaneMesh(_Strict):
     kind: Literal["plane"]
-    size: float = Field(2.0, gt=0.0)
+    size: GLFloat = Field(2.0, gt=0.0)
     tessellation: int = Field(1, ge=1, le=2048, description="quads per side")
     normals: Literal["smooth", "faceted"] = "smooth"
 
 
 class CubeMesh(_Strict):
     kind: Literal["cube"]
-    size: float = Field(2.0, gt=0.0)
+    size: GLFloat = Field(2.0, gt=0.0)
     tessellation: int = Field(1, ge=1, le=512, description="quads per face side")
     normals: Literal["smooth", "faceted"] = "faceted"
 
 
 class TorusMesh(_Strict):
     kind: Literal["torus"]
-    major_radius: float = Field(1.0, gt=0.0)
-    minor_radius: float = Field(0.35, gt=0.0)
+    major_radius: GLFloat = Field(1.0, gt=0.0)
+    minor_radius: GLFloat = Field(0.35, gt=0.0)
     tessellation: int = Field(32, ge=3, le=2048)
     normals: Literal["smooth", "faceted"] = "smooth"
 
@@ -198,7 +210,7 @@ class Material(_Strict):
     ambient: Colour = (0.2, 0.2, 0.2)
     diffuse: Colour = (0.8, 0.8, 0.8)
     specular: Colour = (0.0, 0.0, 0.0)
-    shininess: float = Field(32.0, ge=0.0, le=1e6, description="Phong exponent s; 0 means factor 1 where lit")
+    shininess: GLFloat = Field(32.0, ge=0.0, le=1e6, description="Phong exponent s; 0 means factor 1 where lit")
 
 
 class Transform(_Strict):
@@ -252,9 +264,9 @@ class Light(_Strict):
     specular: Colour = (1.0, 1.0, 1.0)
     spot_direction: Vec3 | None = Field(None, description="spot only: world-space direction the cone points")
     spot_cutoff_deg: float | None = Field(None, gt=0.0, le=90.0, description="spot only: cone half-angle")
-    spot_exponent: float = Field(0.0, ge=0.0, le=1e4)
+    spot_exponent: GLFloat = Field(0.0, ge=0.0, le=1e4)
     attenuation: tuple[
-        Annotated[float, Field(ge=0.0)], Annotated[float, Field(ge=0.0)], Annotated[float, Field(ge=0.0)]
+        Annotated[GLFloat, Field(ge=0.0)], Annotated[GLFloat, Field(ge=0.0)], Annotated[GLFloat, Field(ge=0.0)]
     ] = Field((1.0, 0.0, 0.0), description="(constant, linear, quadratic): 1 / (k0 + k1 d + k2 d^2)")
 
     @model_validator(mode="after")

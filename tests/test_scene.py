@@ -40,6 +40,19 @@ def test_every_builtin_scene_loads():
     ({"objects": [SPHERE], "lights": [{**SUN, "spot_cutoff_deg": 120}]}, "lights[0].spot_cutoff_deg", "90"),
     ({"objects": [SPHERE], "colour": 1}, "colour", "Extra inputs"),
     ({"objects": []}, "objects", "at least 1"),
+    # what the shaders get as float32 must be a finite float32: TOML writes inf and nan, 1e39 overflows to inf
+    ({"objects": [SPHERE], "lights": [{**SUN, "to_light": [math.inf, 0, 1]}]}, "lights[0].to_light[0]", "finite"),
+    ({"objects": [SPHERE], "lights": [{**SUN, "to_light": [math.nan, 0, 1]}]}, "lights[0].to_light[0]", "finite"),
+    ({"objects": [SPHERE], "lights": [{"type": "point", "position": [0, 1e39, 0]}]}, "lights[0].position[1]",
+     "float32 range"),
+    ({"objects": [SPHERE], "camera": {"far": 1e39}}, "camera.far", "float32 range"),
+    ({"objects": [{"mesh": {"kind": "sphere"}, "transform": {"translate": [0, 0, -math.inf]}}]},
+     "objects[0].transform.translate[2]", "finite"),
+    ({"objects": [{"mesh": {"kind": "sphere"}, "material": {"diffuse": [1, math.nan, 1]}}]},
+     "objects[0].material.diffuse[1]", "finite"),
+    ({"objects": [{"mesh": {"kind": "inline", "positions": [[0, 0, 0], [1, 0, 0], [0, 4e38, 0]],
+                            "normals": [[0, 0, 1]] * 3, "indices": [[0, 1, 2]]}}]},
+     "objects[0].mesh.positions[2][1]", "float32 range"),
 ])
 def test_bad_scene_names_file_and_field(data, field, words):
     with pytest.raises(SceneError) as err:

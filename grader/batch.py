@@ -61,6 +61,7 @@ MANIFEST = "manifest.json"
 MAX_ARCHIVE_MEMBERS = 50_000
 MAX_SHADER_FILE_BYTES = 2**20          # one shader file (the compiler's own limit, 64 KiB, is checked later)
 MAX_ARCHIVE_BYTES = 256 * 2**20        # every extracted file together
+MAX_STUDENT_ZIP_BYTES = 64 * 2**20     # one student's own zip inside a class zip
 SHADER_SUFFIXES = (".vert", ".frag", ".glsl")
 
 
@@ -90,19 +91,51 @@ def _natural(name: str) -> list:
 
 def _load_student(folder: Path, extraction_problem: str | None = None) -> Student:
     student = Student(folder.name, folder)
+    where = ""
     try:
         if extraction_problem:
             raise InputError(extraction_problem)
-        for path in find_shaders(folder):
-            size = path.stat().st_size
-            if size > MAX_SHADER_FILE_BYTES:
-                raise InputError(f"{path.name} is {size} bytes, over the {MAX_SHADER_FILE_BYTES}-byte limit for "
-                                 f"a shader file; not read")
-        student.submission = load_submission(folder)
+        with tempfile.TemporaryDirectory(prefix="grader-student-") as tmp:
+            root, where = _submission_root(folder, Path(tmp))
+            for path in find_shaders(root):
+                size = path.stat().st_size
+                if size > MAX_SHADER_FILE_BYTES:
+                    raise InputError(f"{path.name} is {size} bytes, over the {MAX_SHADER_FILE_BYTES}-byte limit "
+                                     f"for a shader file; not read")
+            student.submission = load_submission(root)
     except InputError as err:
         # name the student's folder, not wherever the class happens to be (a zip's temporary folder)
-        student.problem = InputError(err.detail, file=folder.name)
+        student.problem = InputError(f"{where}{err.detail}", file=folder.name)
     return student
+
+
+def _submission_root(folder: Path, tmp: Path) -> tuple[Path, str]:
+    """Where a student's shaders are: their folder, or below it through folders that hold nothing else
+    (``alice/lab3/...``) and at most one zip the student handed in (``alice/lab3.zip``, extracted below `tmp`
+    under the rules of :func:`safe_extract`). Also a prefix naming that path for messages ("in lab3.zip: ")."""
+    root, path, unzipped = folder, PurePosixPath(), False
+    while not _has_shaders(root):
+        entries = [p for p in root.iterdir() if not _ignored(p.name)]
+        folders = [p for p in entries if p.is_dir()]
+        zips = sorted((p for p in entries if p.is_file() and p.suffix.lower() == ".zip"), key=lambda p: p.name)
+        if len(folders) == 1 and not zips:
+            root, path = folders[0], path / folders[0].name
+        elif len(zips) == 1 and not folders and not unzipped:
+            dest = tmp / "unzipped"
+            try:
+                left_out = safe_extract(zips[0], dest)
+            except BatchError as err:
+                raise InputError(f"{path / zips[0].name}: {err.detail}") from None
+            if left_out:
+                raise InputError(f"{path / zips[0].name}: " + "; ".join(left_out.values()))
+            root, path, unzipped = dest, path / zips[0].name, True
+            dest.mkdir(exist_ok=True)
+        elif len(zips) > 1 and not unzipped:
+            raise InputError(f"no shaders{'' if not path.parts else f' in {path}'}, and several zips "
+                             f"({', '.join(z.name for z in zips)}): hand in one")
+        else:
+            break
+    return root, (f"in {path}: " if path.parts else "")
 
 
 def discover(root: Path, extraction_problems: dict[str, str] | None = None, *,
@@ -138,15 +171,16 @@ def _member_path(name: str) -> PurePosixPath | None:
 
 
 def safe_extract(archive: Path, dest: Path, *, max_members: int = MAX_ARCHIVE_MEMBERS,
-                 max_file_bytes: int = MAX_SHADER_FILE_BYTES,
-                 max_total_bytes: int = MAX_ARCHIVE_BYTES) -> dict[PurePosixPath, str]:
-    """Extract a class archive's shader files below `dest`; returns the members left out, with why.
+                 max_file_bytes: int = MAX_SHADER_FILE_BYTES, max_total_bytes: int = MAX_ARCHIVE_BYTES,
+                 nested_zips: bool = False) -> dict[PurePosixPath, str]:
+    """Extract an archive's shader files (and with `nested_zips` its zips, for a class archive of students'
+    own zips) below `dest`; returns the members left out, with why.
 
     Refused as a whole (BatchError): an unreadable archive, more than `max_members` entries, any member with
-    an absolute path or a `..` component, shader files adding up to more than `max_total_bytes`, a member
+    an absolute path or a `..` component, extracted files adding up to more than `max_total_bytes`, a member
     that decompresses to more than it declares. Left out (and reported for its student): a shader file over
-    `max_file_bytes`, symbolic links. Ignored: other files, hidden files, `__MACOSX/`. Only regular files
-    are written, each created anew (a repeated member name is refused).
+    `max_file_bytes`, a zip over MAX_STUDENT_ZIP_BYTES, symbolic links. Ignored: other files, hidden files,
+    `__MACOSX/`. Only regular files are written, each created anew (a repeated member name is refused).
     """
     try:
         zf = zipfile.ZipFile(archive)
@@ -161,21 +195,24 @@ def safe_extract(archive: Path, dest: Path, *, max_members: int = MAX_ARCHIVE_ME
         planned = []
         for info in infos:
             rel = _member_path(info.filename)
-            if rel is None or rel.suffix.lower() not in SHADER_SUFFIXES:
+            suffix = rel.suffix.lower() if rel is not None else ""
+            if rel is None or not (suffix in SHADER_SUFFIXES or (nested_zips and suffix == ".zip")):
                 continue
+            limit, what = (MAX_STUDENT_ZIP_BYTES, "a student's zip") if suffix == ".zip" else \
+                (max_file_bytes, "a shader file")
             if stat.S_ISLNK(info.external_attr >> 16):
                 left_out[rel] = f"{rel.name} is a symbolic link; not extracted"
-            elif info.file_size > max_file_bytes:
-                left_out[rel] = (f"{rel.name} is {info.file_size} bytes, over the {max_file_bytes}-byte limit "
-                                 f"for a shader file; not extracted")
+            elif info.file_size > limit:
+                left_out[rel] = (f"{rel.name} is {info.file_size} bytes, over the {limit}-byte limit for {what}; "
+                                 f"not extracted")
             else:
-                planned.append((info, rel))
-        total = sum(info.file_size for info, _ in planned)
+                planned.append((info, rel, limit))
+        total = sum(info.file_size for info, _, _ in planned)
         if total > max_total_bytes:
             raise BatchError(f"the archive's shader files add up to {total} bytes, over the limit of "
                              f"{max_total_bytes}", file=str(archive))
         written = 0
-        for info, rel in planned:
+        for info, rel, limit in planned:
             target = dest.joinpath(*rel.parts)
             try:
                 target.parent.mkdir(parents=True, exist_ok=True)
@@ -184,7 +221,7 @@ def safe_extract(archive: Path, dest: Path, *, max_members: int = MAX_ARCHIVE_ME
                     while chunk := src.read(65536):
                         size += len(chunk)
                         written += len(chunk)
-                        if size > info.file_size or size > max_file_bytes or written > max_total_bytes:
+                        if size > info.file_size or size > limit or written > max_total_bytes:
                             raise BatchError(f"unsafe archive: member '{info.filename}' decompresses to more "
                                              f"than its declared {info.file_size} bytes", file=str(archive))
                         dst.write(chunk)
@@ -212,7 +249,7 @@ def open_class(source: Path, *, exclude: Path | None = None) -> Iterator[list[St
     if not zipfile.is_zipfile(source):
         raise BatchError("not a folder of student folders nor a zip archive of them", file=str(source))
     with tempfile.TemporaryDirectory(prefix="grader-batch-") as tmp:
-        left_out = safe_extract(source, Path(tmp))
+        left_out = safe_extract(source, Path(tmp), nested_zips=True)
         root, prefix = Path(tmp), PurePosixPath()
         while True:
             entries = [p for p in root.iterdir() if not _ignored(p.name)]

@@ -397,6 +397,53 @@ def _zip(path: Path, files: dict[str, bytes | str]) -> Path:
     return path
 
 
+def _zip_bytes(files: dict[str, bytes | str]) -> bytes:
+    buffer = io.BytesIO()
+    with zipfile.ZipFile(buffer, "w", zipfile.ZIP_DEFLATED) as zf:
+        for name, data in files.items():
+            zf.writestr(name, data)
+    return buffer.getvalue()
+
+
+def test_students_own_zips_and_lone_subfolders_are_looked_into(tmp_path):
+    """What an LMS download gives: a folder per student holding the zip they uploaded, or one folder."""
+    vs, fs = (CORRECT / "vertex.glsl").read_text(), (CORRECT / "fragment.glsl").read_text()
+    old, new = EDITS["light-direction-reversed"]
+    root = tmp_path / "class"
+    for student, files in {
+        "anna": {"lab3.zip": _zip_bytes({"lab3/lab.vert": vs, "lab3/lab.frag": fs, "lab3/shot.png": b"\x89PNG",
+                                         "__MACOSX/lab3/._lab.vert": b"junk"})},
+        "ben": {"handin/project/vertex.glsl": vs.replace(old, new), "handin/project/fragment.glsl": fs},
+        "cleo": {"a.zip": _zip_bytes({"vertex.glsl": vs, "fragment.glsl": fs}), "b.zip": _zip_bytes({})},
+        "dan": {"lab3.zip": b"this is not a zip"},
+        "eva": {"lab3.zip": _zip_bytes({"vertex.glsl": vs})},
+        "fred": {"outer.zip": _zip_bytes({"inner.zip": _zip_bytes({"vertex.glsl": vs, "fragment.glsl": fs})})},
+    }.items():
+        for name, data in files.items():
+            (root / student / name).parent.mkdir(parents=True, exist_ok=True)
+            (root / student / name).write_bytes(data.encode() if isinstance(data, str) else data)
+    out = tmp_path / "out"
+    result, _ = _run(str(root), "--out", str(out))
+    assert result.exit_code == 0, result.output
+    assert _result(out, "anna")["score"] == 100.0
+    assert _result(out, "ben")["scenes"][0]["diagnosis"]["mistake_id"] == "light-direction-reversed"
+    messages = {s: _result(out, s)["message"] for s in ("cleo", "dan", "eva", "fred")}
+    assert all(_result(out, s)["status"] == "invalid" for s in messages)
+    assert messages["cleo"] == "cleo: no shaders, and several zips (a.zip, b.zip): hand in one"
+    assert messages["dan"].startswith("dan: lab3.zip: not a readable zip archive")
+    assert messages["eva"].startswith("eva: in lab3.zip: no fragment shader")
+    assert messages["fred"].startswith("fred: in outer.zip: no vertex shader")  # one level of zip only
+
+    # the same class as one zip of the folders (the students' zips inside it) grades the same
+    archive = _zip(tmp_path / "class.zip", {str(p.relative_to(tmp_path)): p.read_bytes()
+                                            for p in sorted(root.rglob("*")) if p.is_file()})
+    zipped, _ = _run(str(archive), "--out", str(tmp_path / "out-zip"))
+    assert zipped.exit_code == 0, zipped.output
+    for student in ("anna", "ben", "cleo", "dan", "eva", "fred"):
+        a, b = _result(out, student), _result(tmp_path / "out-zip", student)
+        assert (a["status"], a["score"], a["message"]) == (b["status"], b["score"], b["message"]), student
+
+
 def test_a_zip_of_student_folders_grades_and_force_regrades(tmp_path):
     vs, fs = (CORRECT / "vertex.glsl").read_text(), (CORRECT / "fragment.glsl").read_text()
     old, new = EDITS["light-direction-reversed"]

@@ -646,9 +646,14 @@ def floor_single(sources: list[_Source], assignment, options: dict[str, object],
                     warms.append(outcome.value[1])
                 rows.append({"case": s.case.label, "status": r.status, "grade_ms": statistics.median(grades) * 1e3,
                              "raw_ms": statistics.median(raws) * 1e3, "raw_warm_ms": statistics.median(warms) * 1e3,
-                             "ratio": statistics.median(grades) / statistics.median(raws)})
-            out[label] = {"rows": rows, "median_ratio": statistics.median(r["ratio"] for r in rows),
-                          "max_ratio": max(r["ratio"] for r in rows)}
+                             "grade_min_ms": min(grades) * 1e3, "raw_min_ms": min(raws) * 1e3,
+                             "ratio": statistics.median(grades) / statistics.median(raws),
+                             "ratio_min": min(grades) / min(raws)})
+            # The verdict: the fastest of the interleaved runs each (on a shared machine a slower run is another
+            # process's doing); the ratio of the medians beside it.
+            out[label] = {"rows": rows, "median_ratio": statistics.median(r["ratio_min"] for r in rows),
+                          "max_ratio": max(r["ratio_min"] for r in rows),
+                          "max_ratio_of_medians": max(r["ratio"] for r in rows)}
     return out
 
 
@@ -1147,8 +1152,9 @@ def _floors_text(data: dict) -> str:
         before = bf.get("single", {}).get(BASELINE_LABELS.get(label, label), {}).get("max_ratio")
         now = single[label]["max_ratio"]
         lines.append(f"| 1. one submission of `{f['largest_assignment']}` (most scenes) on a warm worker / raw render "
-                     f"+ readback of its scenes: worst submission (median {single[label]['median_ratio']:.2f}) | "
-                     f"{label} | {'' if before is None else f'{before:.2f}'} | {now:.2f} | <= 2 | {_verdict(now <= 2.0)} |")
+                     f"+ readback of its scenes: worst submission (median submission {single[label]['median_ratio']:.2f};"
+                     f" worst ratio of medians {single[label]['max_ratio_of_medians']:.2f}) | {label} | "
+                     f"{'' if before is None else f'{before:.2f}'} | {now:.2f} | <= 2 | {_verdict(now <= 2.0)} |")
     for label in tp:
         b = bf.get("throughput", {}).get(BASELINE_LABELS.get(label, label), {})
         t = tp[label]
@@ -1165,12 +1171,17 @@ def _floors_text(data: dict) -> str:
     lines += ["", "Floor 2 is judged on CPU time: 2 cores divided by the CPU seconds a submission takes (the workers' "
               "processes, llvmpipe's threads included, plus the parent's dispatching) is the rate when nothing "
               "else runs; the wall rate of this run is shown next to it and drops with the machine's other load.",
-              "", "Floor 1 per submission (ms, medians):", "",
-              "| submission | options | grade | raw: first draws | raw: again | ratio |", "|---|---|---:|---:|---:|---:|"]
+              "", "Floor 1 is judged on the fastest of each submission's interleaved runs, grade and raw render alike: "
+              "noise from the machine's other work only ever adds time, and a median of a few runs still picks it up "
+              "(in one run `scoring`, a subset of `default`'s work, came out slower than `default` on the medians). "
+              "Before: ratios of medians (the estimator then).", "",
+              "Floor 1 per submission (ms; medians, fastest in parentheses):", "",
+              "| submission | options | grade | raw: first draws | raw: again | ratio (of medians) |",
+              "|---|---|---:|---:|---:|---:|"]
     for label, v in single.items():
         for r in v["rows"]:
-            lines.append(f"| {r['case']} | {label} | {r['grade_ms']:.0f} | {r['raw_ms']:.0f} | {r['raw_warm_ms']:.0f} "
-                         f"| {r['ratio']:.2f} |")
+            lines.append(f"| {r['case']} | {label} | {r['grade_ms']:.0f} ({r['grade_min_ms']:.0f}) | {r['raw_ms']:.0f} "
+                         f"({r['raw_min_ms']:.0f}) | {r['raw_warm_ms']:.0f} | {r['ratio_min']:.2f} ({r['ratio']:.2f}) |")
     flip = data["stages"].get("flip", {}).get("stages_s", {})
     od = data.get("flip_on_demand") or {}
     lines += ["", "The raw render is what grading cannot avoid: the student's program, freshly compiled, drawn on "

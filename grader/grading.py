@@ -213,7 +213,8 @@ def _scene_images(ref: Frame, stu: Frame, cmp: Comparison, threshold: float,
         images = {"reference": reference_png or png_bytes(to_uint8(ref.rgb)), "student": png_bytes(to_uint8(stu.rgb)),
                   "diff": error_heatmap_png(cmp.tolerant_error_map, max_error=max(0.25, 4 * threshold))}
         if cmp.flip_map is not None:
-            images["flip"] = flip_heatmap_png(cmp.flip_map, text={FLIP_MEAN_KEY: f"{float(cmp.flip_map.mean()):.6g}"})
+            mean = float(cmp.flip_map.mean())
+            images["flip"] = flip_heatmap_png(cmp.flip_map, text={FLIP_MEAN_KEY: f"{mean:.6g}"})
         return images
 
 
@@ -387,12 +388,13 @@ def _add_model_errors(matcher: _ModelMatch, cache: _WorkerCache, scene: Scene, s
     tolerant map against it is the one against the graded reference, so only the window is compared."""
     student = stu.prepared(STUDENT)
     graded = ref.prepared(REFERENCE)
-    base: list[np.ndarray] = []  # the student's tolerant map against the graded reference, when first needed
+    base: np.ndarray | None = None  # the student's tolerant map against the graded reference, when first needed
 
     def windowed(p, box) -> float:
-        if not base:
-            base.append(tolerant_map(graded, student))
-        tolerant = base[0].copy()
+        nonlocal base
+        if base is None:
+            base = tolerant_map(graded, student)
+        tolerant = base.copy()
         y0, y1, x0, x1 = box
         tolerant[y0:y1, x0:x1] = tolerant_map(p, student, box)
         return fit(p, student, threshold=tol.threshold, tolerant=tolerant).tolerant_mean_error

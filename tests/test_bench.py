@@ -74,6 +74,9 @@ def test_quick_run_measures_the_floors_and_stages(quick_run):
     floors = data["floors"]
     for label in ("default", "scoring", "flip"):
         assert floors["single"][label]["max_ratio"] > 0
+        for row in floors["single"][label]["rows"]:  # the verdict's fastest runs are among the medians' runs
+            assert row["grade_min_ms"] <= row["grade_ms"] and row["raw_min_ms"] <= row["raw_ms"]
+            assert row["ratio_min"] == pytest.approx(row["grade_min_ms"] / row["raw_min_ms"])
         assert all(r["status"] == "graded" for r in floors["single"][label]["rows"])
         assert floors["throughput"][label]["per_s"] > 0
     assert floors["comparator"]["ratio"] > 0

@@ -1176,7 +1176,7 @@ def _floors_text(data: dict) -> str:
               "(in one run `scoring`, a subset of `default`'s work, came out slower than `default` on the medians). "
               "Before: ratios of medians (the estimator then).", "",
               "Floor 1 per submission (ms; medians, fastest in parentheses):", "",
-              "| submission | options | grade | raw: first draws | raw: again | ratio (of medians) |",
+              "| submission | options | grade | raw: first draws | raw: again | ratio: fastest (medians) |",
               "|---|---|---:|---:|---:|---:|"]
     for label, v in single.items():
         for r in v["rows"]:

@@ -122,6 +122,7 @@ def _submission_root(folder: Path, tmp: Path) -> tuple[Path, str]:
             root, path = folders[0], path / folders[0].name
         elif len(zips) == 1 and not folders and not unzipped:
             dest = tmp / "unzipped"
+            dest.mkdir()
             try:
                 left_out = safe_extract(zips[0], dest)
             except BatchError as err:
@@ -129,7 +130,6 @@ def _submission_root(folder: Path, tmp: Path) -> tuple[Path, str]:
             if left_out:
                 raise InputError(f"{path / zips[0].name}: " + "; ".join(left_out.values()))
             root, path, unzipped = dest, path / zips[0].name, True
-            dest.mkdir(exist_ok=True)
         elif len(zips) > 1 and not unzipped:
             raise InputError(f"no shaders{'' if not path.parts else f' in {path}'}, and several zips "
                              f"({', '.join(z.name for z in zips)}): hand in one")
@@ -209,7 +209,7 @@ def safe_extract(archive: Path, dest: Path, *, max_members: int = MAX_ARCHIVE_ME
                 planned.append((info, rel, limit))
         total = sum(info.file_size for info, _, _ in planned)
         if total > max_total_bytes:
-            raise BatchError(f"the archive's shader files add up to {total} bytes, over the limit of "
+            raise BatchError(f"the archive's files to extract add up to {total} bytes, over the limit of "
                              f"{max_total_bytes}", file=str(archive))
         written = 0
         for info, rel, limit in planned:

@@ -14,7 +14,7 @@ from ._cli import err_console, reports_errors
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="Grade GPU-lighting shader coursework against reference lighting models.")
 console = Console(soft_wrap=True)
-FLIP_HELP = "also compute each scene's FLIP perceptual error map (flip.png, metrics flip_mean): about 45 ms a scene"
+FLIP_HELP = "also compute each scene's FLIP perceptual error map (flip.png, metrics flip_mean): ~25 ms a scene"
 
 
 
@@ -111,7 +111,8 @@ def grade(
     prof = load_profile(profile)
     submission = load_submission(path)
     with WorkerPool(1, timeout_s=timeout) as pool:
-        result = grade_submission(submission, a, prof, pool=pool, options=GradeOptions(images=out is not None, flip=flip))
+        result = grade_submission(submission, a, prof, pool=pool,
+                                  options=GradeOptions(images=out is not None, flip=flip))
     paths = {}
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)

@@ -213,9 +213,14 @@ def _scene_images(ref: Frame, stu: Frame, cmp: Comparison, threshold: float,
         images = {"reference": reference_png or png_bytes(to_uint8(ref.rgb)), "student": png_bytes(to_uint8(stu.rgb)),
                   "diff": error_heatmap_png(cmp.tolerant_error_map, max_error=max(0.25, 4 * threshold))}
         if cmp.flip_map is not None:
-            mean = float(cmp.flip_map.mean())
-            images["flip"] = flip_heatmap_png(cmp.flip_map, text={FLIP_MEAN_KEY: f"{mean:.6g}"})
+            images["flip"] = _flip_png(cmp.flip_map)[0]
         return images
+
+
+def _flip_png(flip_map) -> tuple[bytes, float]:
+    """The flip image of a FLIP map, its mean in the FLIP_MEAN_KEY text chunk: (PNG, mean)."""
+    mean = float(flip_map.mean())
+    return flip_heatmap_png(flip_map, text={FLIP_MEAN_KEY: f"{mean:.6g}"}), mean
 
 
 def flip_image(reference_png: bytes, student_png: bytes) -> tuple[bytes, float]:
@@ -230,9 +235,7 @@ def flip_image(reference_png: bytes, student_png: bytes) -> tuple[bytes, float]:
     if reference.shape != student.shape:
         raise InputError(f"the reference image is {reference.shape[1]}x{reference.shape[0]} px and the student "
                          f"image {student.shape[1]}x{student.shape[0]} px", file="student.png")
-    flip = flip_screen_map(reference, student)
-    mean = float(flip.mean())
-    return flip_heatmap_png(flip, text={FLIP_MEAN_KEY: f"{mean:.6g}"}), mean
+    return _flip_png(flip_screen_map(reference, student))
 
 
 def grade_job(job: GradeJob) -> GradeResult:

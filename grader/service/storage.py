@@ -40,27 +40,15 @@ class ImageStore:
             for kind, data in kinds.items():
                 relative = f"{_safe(scene)}/{_safe(kind)}.png"
                 target = folder / relative
-                tmp = target.with_suffix(".tmp")
-                with open(tmp, "wb") as f:
-                    f.write(data)
-                    f.flush()
-                    os.fsync(f.fileno())
-                os.replace(tmp, target)
+                _write_whole(target, data)
                 stored.append(StoredImage(scene, kind, str(target.relative_to(self.data_dir)), relative, len(data)))
         return stored
 
-    def write_beside(self, sibling: str, kind: str, data: bytes) -> str:
-        """Write one more PNG of a scene into the folder of its image `sibling` (a stored path); return its path.
-
-        Written under a unique temporary name and renamed, so concurrent writers of the same image each leave
-        a whole file."""
-        target = self.path(sibling).with_name(f"{_safe(kind)}.png")
-        tmp = target.with_name(f"{target.stem}.{os.getpid()}.{threading.get_ident()}.tmp")
-        with open(tmp, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, target)
+    def write_beside(self, sibling: Path, kind: str, data: bytes) -> str:
+        """Write one more PNG of a scene into the folder of its stored image `sibling` (a path from `path()`);
+        return the new image's path relative to the data folder."""
+        target = sibling.with_name(f"{_safe(kind)}.png")
+        _write_whole(target, data)
         return str(target.relative_to(self.data_dir.resolve()))
 
     def remove(self, submission_id: str) -> None:
@@ -73,3 +61,14 @@ class ImageStore:
         if not path.is_relative_to(self.data_dir.resolve()):
             raise ValueError(f"image path escapes the data folder: {relative}")
         return path
+
+
+def _write_whole(target: Path, data: bytes) -> None:
+    """Write `target` through a temporary file unique to this thread, fsynced and renamed over it: readers
+    and concurrent writers of the same image only ever see a whole file."""
+    tmp = target.with_name(f"{target.name}.{os.getpid()}.{threading.get_ident()}.tmp")
+    with open(tmp, "wb") as f:
+        f.write(data)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, target)

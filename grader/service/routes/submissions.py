@@ -315,7 +315,7 @@ def _make_flip(services, submission_id: str, scene: str, reference: Path | None,
         png, _mean = flip_image(reference.read_bytes(), student.read_bytes())
     except InputError as err:
         raise APIError(404, f"no flip image of scene '{shown(scene)}': {err}", field="scene") from err
-    relative = services.store.write_beside(str(student.relative_to(services.store.data_dir.resolve())), "flip", png)
+    relative = services.store.write_beside(student, "flip", png)
     try:
         with services.db.write() as s:
             s.add(ImageFile(submission_id=submission_id, scene=scene, kind="flip", path=relative,

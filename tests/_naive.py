@@ -22,9 +22,9 @@ import shutil
 from collections.abc import Iterable
 from pathlib import Path
 
-from grader.render import Frame, Renderer, bind_reference_object, bind_scene_uniforms
-from grader.scene import LightingModel, Scene
-from grader.shaders import REFERENCE_DIR, reference_defines
+from grader.engine.render import Frame, Renderer, bind_reference_object, bind_scene_uniforms
+from grader.engine.shaders import REFERENCE_DIR, reference_defines
+from grader.spec.scene import LightingModel, Scene
 
 # form -> (kind, target, replacement): "body" replaces the body of the named function, "text" a literal.
 FORMS: dict[str, tuple[str, str, str]] = {

@@ -12,9 +12,9 @@ import time
 
 import numpy as np
 
-from grader.compiler import compile_program
-from grader.sandbox import worker_state
-from grader.scene import resolve_scene
+from grader.engine.compiler import compile_program
+from grader.sandbox.pool import worker_state
+from grader.spec.scene import resolve_scene
 
 FULLSCREEN_VS = """#version 430 core
 in vec2 corner;

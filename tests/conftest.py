@@ -5,13 +5,13 @@ from __future__ import annotations
 import moderngl
 import pytest
 
-from grader.gl import create_context
-from grader.render import Renderer
+from grader.engine.gl import create_context
+from grader.engine.render import Renderer
 
 
 @pytest.fixture(scope="session")
 def ctx() -> moderngl.Context:
-    """The session's GL context (made by grader.gl.create_context, the only place contexts are made)."""
+    """The session's GL context (made by grader.engine.gl.create_context, the only place contexts are made)."""
     context = create_context()
     yield context
     context.release()

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from grader.assignments import AssignmentError, builtin_assignments, load_assignment, resolve_assignment
+from grader.spec.assignments import AssignmentError, builtin_assignments, load_assignment, resolve_assignment
 
 EXPECTED = {"ambient", "diffuse", "flat", "ambient-diffuse", "specular-phong", "specular-blinn-phong",
             "phong-shading", "point-light", "spot-light", "normal-matrix", "multiple-lights"}

@@ -24,11 +24,11 @@ import pytest
 from PIL import Image
 from typer.testing import CliRunner
 
-from grader import batch, exports
-from grader.assignments import resolve_assignment
-from grader.cli import app
-from grader.insights import normalise_glsl, source_fingerprint
-from grader.profiles import load_profile
+from grader.classroom import batch, exports
+from grader.classroom.insights import normalise_glsl, source_fingerprint
+from grader.cli.main import app
+from grader.interface.profiles import load_profile
+from grader.spec.assignments import resolve_assignment
 
 STUDENTS = Path(__file__).resolve().parent / "students"
 CORRECT = STUDENTS / "diffuse" / "correct-pv227"

@@ -11,10 +11,8 @@ from pathlib import Path
 import pytest
 from PIL import Image
 
-from grader.bench import (DEFAULT, FULL_GRID, QUICK_GRID, PointResult, Settings, errors, pareto_front,
-                          scene_at)
-from grader.scene import resolve_scene
-
+from grader.bench.run import DEFAULT, FULL_GRID, QUICK_GRID, PointResult, Settings, errors, pareto_front, scene_at
+from grader.spec.scene import resolve_scene
 
 
 @pytest.fixture(scope="module")

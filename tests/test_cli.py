@@ -6,7 +6,7 @@ import numpy as np
 from PIL import Image
 from typer.testing import CliRunner
 
-from grader.cli import app
+from grader.cli.main import app
 
 runner = CliRunner()
 

@@ -11,11 +11,26 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from grader.compare import (DEFAULT_THRESHOLD, Metrics, compare, coverage_mismatch, score_scene,
-                            tolerant_coverage_mismatch, tolerant_error)
-from grader.errors import InputError
-from grader.images import (error_heatmap, error_heatmap_png, flip_heatmap, flip_heatmap_png, load_png, png_bytes,
-                           save_png, to_uint8)
+from grader.core.errors import InputError
+from grader.imaging.compare import (
+    DEFAULT_THRESHOLD,
+    Metrics,
+    compare,
+    coverage_mismatch,
+    score_scene,
+    tolerant_coverage_mismatch,
+    tolerant_error,
+)
+from grader.imaging.images import (
+    error_heatmap,
+    error_heatmap_png,
+    flip_heatmap,
+    flip_heatmap_png,
+    load_png,
+    png_bytes,
+    save_png,
+    to_uint8,
+)
 
 SIZE = 64
 
@@ -540,7 +555,7 @@ def _pairs():
 
 @pytest.mark.parametrize("penalise", [False, True])
 def test_compare_prepared_and_fit_equal_compare(penalise):
-    from grader.compare import STUDENT, STUDENT_PENALISED, compare_prepared, fit, prepare
+    from grader.imaging.compare import STUDENT, STUDENT_PENALISED, compare_prepared, fit, prepare
 
     for ref, ref_cov, stu, stu_cov in _pairs():
         want = compare(ref, ref_cov, stu, stu_cov, penalise_out_of_range=penalise)
@@ -556,7 +571,7 @@ def test_compare_prepared_and_fit_equal_compare(penalise):
 
 
 def test_windowed_error_maps_are_blocks_of_the_full_maps():
-    from grader.compare import STUDENT, error_maps, prepare
+    from grader.imaging.compare import STUDENT, error_maps, prepare
 
     for ref, ref_cov, stu, stu_cov in _pairs():
         r, s = prepare(ref, ref_cov), prepare(stu, stu_cov, STUDENT)
@@ -571,7 +586,7 @@ def test_windowed_error_maps_are_blocks_of_the_full_maps():
 
 
 def test_difference_box_bounds_where_a_third_image_can_tell_two_apart():
-    from grader.compare import STUDENT, difference_box, prepare, tolerant_map
+    from grader.imaging.compare import STUDENT, difference_box, prepare, tolerant_map
 
     a, cov = shaded_disk()
     b = a.copy()
@@ -590,7 +605,7 @@ def test_difference_box_bounds_where_a_third_image_can_tell_two_apart():
 
 
 def test_tolerant_lower_bound_brackets_the_tolerant_error():
-    from grader.compare import STUDENT, fit, prepare, tolerant_lower_bound, tolerant_map, tolerant_mean_bounds
+    from grader.imaging.compare import STUDENT, fit, prepare, tolerant_lower_bound, tolerant_map, tolerant_mean_bounds
 
     for ref, ref_cov, stu, stu_cov in _pairs():
         r, s = prepare(ref, ref_cov), prepare(stu, stu_cov, STUDENT)

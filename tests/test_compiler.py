@@ -1,4 +1,4 @@
-"""grader.compiler on the real driver (Mesa llvmpipe through EGL): source limits, log parsing, compiling."""
+"""grader.engine.compiler on the real driver (Mesa llvmpipe through EGL): source limits, log parsing, compiling."""
 
 from __future__ import annotations
 
@@ -8,9 +8,17 @@ import uuid
 import moderngl
 import pytest
 
-from grader.compiler import (MESA_CORE_GLSL_VERSIONS, Diagnostic, check_source, compile_program, compile_stage,
-                             parse_log, parse_moderngl_error, supported_glsl_versions)
-from grader.errors import InputError, ShaderError
+from grader.core.errors import InputError, ShaderError
+from grader.engine.compiler import (
+    MESA_CORE_GLSL_VERSIONS,
+    Diagnostic,
+    check_source,
+    compile_program,
+    compile_stage,
+    parse_log,
+    parse_moderngl_error,
+    supported_glsl_versions,
+)
 
 VS = """#version 430 core
 in vec3 position;
@@ -133,7 +141,7 @@ def test_warnings_of_successful_compiles_are_returned(gl):
 
 
 def test_the_same_source_warns_every_time(gl):
-    # grader.gl.create_context disables Mesa's shader cache, so a resubmitted shader gets its warnings again
+    # grader.engine.gl.create_context disables Mesa's shader cache, so a resubmitted shader gets its warnings again
     fs = FS.replace("void main() {\n", "void main() {\n    float unset;\n    color.a = unset;\n")
     for _ in range(2):
         program, diagnostics = compile_program(gl, VS, fs)

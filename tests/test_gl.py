@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from grader.errors import GLUnavailableError
-from grader.gl import create_context, describe
+from grader.core.errors import GLUnavailableError
+from grader.engine.gl import create_context, describe
 
 
 def test_headless_context_is_core_430_or_newer(ctx):

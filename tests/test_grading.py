@@ -23,13 +23,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from grader.assignments import Assignment, builtin_assignments, resolve_assignment
-from grader.errors import InputError
-from grader.grading import GradeOptions, GradeResult, flip_image, grade
-from grader.images import png_bytes
-from grader.mistakes import MISTAKES_BY_ID
-from grader.profiles import load_profile
-from grader.submissions import load_submission
+from grader.core.errors import InputError
+from grader.grading.mistakes import MISTAKES_BY_ID
+from grader.grading.pipeline import GradeOptions, GradeResult, flip_image, grade
+from grader.grading.submissions import load_submission
+from grader.imaging.images import png_bytes
+from grader.interface.profiles import load_profile
+from grader.spec.assignments import Assignment, builtin_assignments, resolve_assignment
 
 STUDENTS = Path(__file__).resolve().parent / "students"
 
@@ -124,7 +124,7 @@ def _summary(result: GradeResult) -> str:
 @pytest.fixture(scope="module")
 def pool():
     """One sandbox worker with a short wall-clock limit, shared by the tests that need the sandbox."""
-    from grader.sandbox import WorkerPool
+    from grader.sandbox.pool import WorkerPool
 
     with WorkerPool(workers=1, timeout_s=SANDBOX_TIMEOUT_S) as p:
         yield p
@@ -299,7 +299,7 @@ def test_worker_killed_mid_render_is_crashed_and_the_pool_carries_on(pool):
 def test_model_match_decides_like_the_exact_sums_and_computes_little():
     import random
 
-    from grader.grading import _ModelMatch
+    from grader.grading.pipeline import _ModelMatch
 
     rng = random.Random(5)
     for trial in range(200):
@@ -324,10 +324,10 @@ def test_model_match_decides_like_the_exact_sums_and_computes_little():
 
 
 def test_matched_model_equals_the_brute_force_argmin():
-    from grader.compare import compare
-    from grader.grading import _add_model_errors, _cache, _closest_reference, _ModelMatch, _WorkerCache
-    from grader.render import Frame
-    from grader.scene import LightingModel, all_models
+    from grader.engine.render import Frame
+    from grader.grading.pipeline import _add_model_errors, _cache, _closest_reference, _ModelMatch, _WorkerCache
+    from grader.imaging.compare import compare
+    from grader.spec.scene import LightingModel, all_models
 
     a = resolve_assignment("specular-phong")
     cache = _WorkerCache(_cache().renderer)  # the renderer grade() uses here: one GL context for this file

@@ -32,13 +32,20 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from grader.render import Frame, Renderer, scene_matrices
-from grader.scene import (SCENES_DIR, LightingModel, Scene, Shading, SpecularModel, all_models, load_scene,
-                          parse_scene)
-from grader.shaders import REFERENCE_DIR
-
 from _naive import naive_shaders, render_files
+
+from grader.engine.render import Frame, Renderer, scene_matrices
+from grader.engine.shaders import REFERENCE_DIR
+from grader.spec.scene import (
+    SCENES_DIR,
+    LightingModel,
+    Scene,
+    Shading,
+    SpecularModel,
+    all_models,
+    load_scene,
+    parse_scene,
+)
 
 HARD_DIR = SCENES_DIR / "hard"
 PATHS: dict[str, Path] = {p.stem: p for p in sorted(HARD_DIR.glob("*.toml"))}

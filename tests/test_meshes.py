@@ -7,9 +7,9 @@ from collections import Counter
 import numpy as np
 import pytest
 
-from grader import meshes
-from grader.errors import InputError
-from grader.meshes import Mesh, cube, faceted, from_arrays, pawn, plane, sphere, torus
+from grader.core.errors import InputError
+from grader.engine import meshes
+from grader.engine.meshes import Mesh, cube, faceted, from_arrays, pawn, plane, sphere, torus
 
 SMOOTH = {
     "sphere(2,3)": lambda: sphere(2, 3),

@@ -7,13 +7,19 @@ import re
 import numpy as np
 import pytest
 
-from grader.compare import DEFAULT_THRESHOLD, compare, score_scene
-from grader.diagnosis import Diagnosis, diagnose, match_model, variant_frame
-from grader.mistakes import (MISTAKES, MISTAKES_BY_ID, applicable_mistakes, get_mistake, render_mistake,
-                             variant_key)
-from grader.render import Frame
-from grader.scene import LightingModel, Shading, SpecularModel, parse_scene, resolve_scene
-from grader.shaders import REFERENCE_DIR, reference_defines
+from grader.engine.render import Frame
+from grader.engine.shaders import REFERENCE_DIR, reference_defines
+from grader.grading.diagnosis import Diagnosis, diagnose, match_model, variant_frame
+from grader.grading.mistakes import (
+    MISTAKES,
+    MISTAKES_BY_ID,
+    applicable_mistakes,
+    get_mistake,
+    render_mistake,
+    variant_key,
+)
+from grader.imaging.compare import DEFAULT_THRESHOLD, compare, score_scene
+from grader.spec.scene import LightingModel, Shading, SpecularModel, parse_scene, resolve_scene
 
 #: The built-in scene on which each mistake is measured and diagnosed (under the scene's own model).
 TARGETS = {
@@ -293,8 +299,8 @@ def test_diagnosis_survives_small_differences(gl, renderer, mistake_id):
 
 
 def _diagnose_by_the_rule(renderer, scene, student: Frame, reference: Frame):
-    """grader.diagnosis's rule, computed the slow way (every variant compared in full with compare())."""
-    from grader.diagnosis import ALTERNATIVE_SLACK, ERROR_RATIO, MAX_VARIANT_FRACTION, PASS_FRACTION
+    """grader.grading.diagnosis's rule, computed the slow way (every variant compared in full with compare())."""
+    from grader.grading.diagnosis import ALTERNATIVE_SLACK, ERROR_RATIO, MAX_VARIANT_FRACTION, PASS_FRACTION
 
     def screen(frame):
         return np.nan_to_num(frame.rgb, nan=0.0, posinf=1.0, neginf=0.0)

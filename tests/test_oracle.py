@@ -1,4 +1,4 @@
-"""grader.oracle on its own: `shade` against values computed by hand (no GL), and the analytic sphere ray cast."""
+"""grader.engine.oracle on its own: `shade` against values computed by hand (no GL), and the analytic sphere ray cast."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from grader import oracle
-from grader.scene import Effect, LightingModel, Material, parse_scene
+from grader.engine import oracle
+from grader.spec.scene import Effect, LightingModel, Material, parse_scene
 
 PHONG = LightingModel.parse("phong/phong")
 BLINN = LightingModel.parse("phong/blinn-phong")

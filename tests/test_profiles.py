@@ -11,13 +11,19 @@ import moderngl
 import numpy as np
 import pytest
 
-from grader import std140
-from grader.compiler import compile_program
-from grader.errors import InputError
-from grader.geometry import object_geometry
-from grader.profiles import (VOCABULARY, ProfileError, builtin_profile_paths, load_profile, load_profile_file,
-                             parse_profile)
-from grader.scene import parse_scene, resolve_scene
+from grader.core.errors import InputError
+from grader.engine.compiler import compile_program
+from grader.engine.geometry import object_geometry
+from grader.interface import std140
+from grader.interface.profiles import (
+    VOCABULARY,
+    ProfileError,
+    builtin_profile_paths,
+    load_profile,
+    load_profile_file,
+    parse_profile,
+)
+from grader.spec.scene import parse_scene, resolve_scene
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -491,7 +497,7 @@ def test_lights_past_the_scenes_are_dark_and_light_count_follows_the_reference(g
             w = binder.block_values["PhongLightsData"]
     finally:
         program.release()
-    assert w["lights_count"] == [1]  # grader.scene.active_light_count: the reference's rule
+    assert w["lights_count"] == [1]  # grader.spec.scene.active_light_count: the reference's rule
     np.testing.assert_allclose(w["lights[1].position"][0], (1, 2, 3, 1))  # every scene light is written
     for i in range(2, 8):
         assert np.all(np.asarray(w[f"lights[{i}].diffuse"][0]) == 0)

@@ -1,6 +1,6 @@
-"""The reference shaders proven against the float64 oracle (grader.oracle), on every built-in scene.
+"""The reference shaders proven against the float64 oracle (grader.engine.oracle), on every built-in scene.
 
-For every scene of grader.scene.builtin_scene_paths() (scenes/*.toml and scenes/hard/*.toml, whatever is
+For every scene of grader.spec.scene.builtin_scene_paths() (scenes/*.toml and scenes/hard/*.toml, whatever is
 there when the tests are collected) and every lighting model that applies to it:
 
 - the reference's float32 framebuffer holds no NaN or Inf and nothing outside [0, 1];
@@ -19,11 +19,10 @@ from functools import lru_cache
 import numpy as np
 import pytest
 
-from grader import oracle
-from grader.errors import SceneError
-from grader.render import Frame, Renderer
-from grader.scene import (SCENES_DIR, LightingModel, Scene, Shading, all_models, builtin_scene_paths,
-                          load_scene)
+from grader.core.errors import SceneError
+from grader.engine import oracle
+from grader.engine.render import Frame, Renderer
+from grader.spec.scene import SCENES_DIR, LightingModel, Scene, Shading, all_models, builtin_scene_paths, load_scene
 
 TOLERANCE = 1.0 / 255.0
 #: The oracle may leave at most this share of the covered pixels undecided (it must not hide a scene). The

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from grader.render import Frame, Renderer
-from grader.scene import builtin_scene_paths, load_scene, parse_scene
+from grader.engine.render import Frame, Renderer
+from grader.spec.scene import builtin_scene_paths, load_scene, parse_scene
 
 QUAD_VS = """#version 430 core
 layout(location = 0) in vec3 position;
@@ -125,7 +125,7 @@ def test_eight_bit_colour_is_the_float_image_quantised(ctx):
 
 
 def test_samples_beyond_the_msaa_maximum_are_supersampled(ctx):
-    from grader.render import sampling
+    from grader.engine.render import sampling
 
     assert sampling(0, 4) == (0, 1) and sampling(1, 4) == (0, 1) and sampling(4, 4) == (4, 1)
     assert sampling(16, 4) == (4, 2) and sampling(8, 4) == (2, 2) and sampling(9, 4) == (0, 3)

@@ -1,4 +1,4 @@
-"""grader.sandbox with real worker processes and real GL contexts (Mesa llvmpipe through EGL)."""
+"""grader.sandbox.pool with real worker processes and real GL contexts (Mesa llvmpipe through EGL)."""
 
 from __future__ import annotations
 
@@ -11,10 +11,10 @@ import threading
 import time
 from pathlib import Path
 
+import _sandbox_jobs as jobs
 import pytest
 
-import _sandbox_jobs as jobs
-from grader.sandbox import Outcome, WorkerPool, worker_state
+from grader.sandbox.pool import Outcome, WorkerPool, worker_state
 
 TIMEOUT_S = 3.0   # for the jobs that are meant to time out
 SLACK_S = 60.0    # for every other job: generous, so a loaded CI machine cannot turn a render into a timeout
@@ -265,7 +265,7 @@ def test_workers_die_with_the_pool_process(tmp_path):
         import os, signal, sys, threading, time
         sys.path[:0] = {[str(Path(jobs.__file__).parent), str(Path.cwd())]!r}
         import _sandbox_jobs as jobs
-        from grader.sandbox import WorkerPool
+        from grader.sandbox.pool import WorkerPool
         pool = WorkerPool(workers=2, timeout_s=60)
         pids = pool.map(jobs.identity_and_pid, [0, 1])
         threading.Thread(target=pool.map, args=(jobs.render_fragment, [(jobs.HANG_FS, (160, 120))] * 2),

@@ -7,9 +7,16 @@ import math
 import numpy as np
 import pytest
 
-from grader.errors import SceneError
-from grader.scene import (Effect, LightingModel, all_models, builtin_scene_paths, load_scene, parse_scene,
-                          resolve_scene)
+from grader.core.errors import SceneError
+from grader.spec.scene import (
+    Effect,
+    LightingModel,
+    all_models,
+    builtin_scene_paths,
+    load_scene,
+    parse_scene,
+    resolve_scene,
+)
 
 SPHERE = {"mesh": {"kind": "sphere"}}
 SUN = {"type": "directional", "to_light": [0, 0, 1]}

@@ -5,8 +5,8 @@ from __future__ import annotations
 import moderngl
 import pytest
 
-from grader.scene import LightingModel, load_scene, builtin_scene_paths, parse_scene
-from grader.shaders import REFERENCE_DIR, ProgramCache, all_effects_defines, preprocess, reference_defines
+from grader.engine.shaders import REFERENCE_DIR, ProgramCache, all_effects_defines, preprocess, reference_defines
+from grader.spec.scene import LightingModel, builtin_scene_paths, load_scene, parse_scene
 
 PHONG = LightingModel.parse("phong/blinn-phong")
 

@@ -9,16 +9,16 @@ from contextlib import asynccontextmanager
 from fastapi import FastAPI
 from starlette.concurrency import run_in_threadpool
 
-from .. import __version__
-from . import catalog
-from .config import Settings, instructor_token, load_settings
-from .db import Database
-from .deps import Services
-from .errors import install_handlers
-from .limits import BodySizeLimit, RateLimiter
-from .queue import GradingQueue
-from .routes import assignments, health, me, pages, profiles, students, submissions
-from .storage import ImageStore
+from grader import __version__
+from grader.service import catalog
+from grader.service.config import Settings, instructor_token, load_settings
+from grader.service.db import Database
+from grader.service.deps import Services
+from grader.service.errors import install_handlers
+from grader.service.limits import BodySizeLimit, RateLimiter
+from grader.service.queue import GradingQueue
+from grader.service.routes import assignments, health, me, pages, profiles, students, submissions
+from grader.service.storage import ImageStore
 
 log = logging.getLogger("grader.service")
 

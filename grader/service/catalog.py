@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from functools import lru_cache
 
-from ..assignments import Assignment, builtin_assignments, resolve_assignment
-from ..profiles import DEFAULT_PROFILE, Profile, builtin_profile_paths, load_profile
+from grader.interface.profiles import DEFAULT_PROFILE, Profile, builtin_profile_paths, load_profile
+from grader.spec.assignments import Assignment, builtin_assignments, resolve_assignment
 
 __all__ = ["DEFAULT_PROFILE", "assignment", "assignment_names", "profile", "profile_names"]
 

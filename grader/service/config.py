@@ -10,7 +10,7 @@ from pathlib import Path
 from pydantic import Field, SecretStr, ValidationError
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
-from ..errors import InputError
+from grader.core.errors import InputError
 
 #: File in the data folder holding the instructor token generated at first start (mode 0600).
 INSTRUCTOR_TOKEN_FILE = "instructor_token"

@@ -5,9 +5,9 @@ from __future__ import annotations
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from ..errors import InputError
-from .models import Student
-from .security import hash_token, new_token
+from grader.core.errors import InputError
+from grader.service.models import Student
+from grader.service.security import hash_token, new_token
 
 
 class DuplicateStudentError(InputError):

@@ -16,7 +16,7 @@ from sqlalchemy import create_engine, event
 from sqlalchemy.engine import Engine, make_url
 from sqlalchemy.orm import Session, sessionmaker
 
-from .models import Base
+from grader.service.models import Base
 
 SQLITE_BUSY_TIMEOUT_MS = 30_000
 #: Connections: enough for every request thread (anyio's 40 by default) plus the grading threads; each

@@ -11,14 +11,14 @@ from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from .config import Settings
-from .db import Database
-from .errors import APIError
-from .limits import RateLimiter
-from .models import Student
-from .queue import GradingQueue
-from .security import Principal, hash_token, same_token
-from .storage import ImageStore
+from grader.service.config import Settings
+from grader.service.db import Database
+from grader.service.errors import APIError
+from grader.service.limits import RateLimiter
+from grader.service.models import Student
+from grader.service.queue import GradingQueue
+from grader.service.security import Principal, hash_token, same_token
+from grader.service.storage import ImageStore
 
 
 @dataclass

@@ -9,7 +9,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from .text import shown
+from grader.service.text import shown
 
 log = logging.getLogger("grader.service")
 

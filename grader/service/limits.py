@@ -8,7 +8,7 @@ import threading
 import time
 from collections import deque
 
-from .errors import APIError
+from grader.service.errors import APIError
 
 WINDOW_S = 60.0
 

@@ -1,5 +1,5 @@
 """The durable grading queue: submissions wait in the database; grading threads in the server process claim
-them one at a time and grade them in the engine's sandboxed workers (grader.sandbox.WorkerPool), never in a
+them one at a time and grade them in the engine's sandboxed workers (grader.sandbox.pool.WorkerPool), never in a
 request or the event loop.
 
 Life of a submission: `queued` (committed by the POST before it answers) -> `running` (claimed by a
@@ -29,13 +29,14 @@ from dataclasses import dataclass
 from sqlalchemy import func, select, update
 from sqlalchemy.exc import IntegrityError
 
-from ..grading import GradeOptions, GradeResult, Submission as EngineSubmission, grade
-from ..sandbox import WorkerPool, WorkerStartError
-from . import catalog
-from .config import Settings
-from .db import Database
-from .models import ImageFile, Result, Submission, utcnow
-from .storage import ImageStore
+from grader.grading.pipeline import GradeOptions, GradeResult, grade
+from grader.grading.pipeline import Submission as EngineSubmission
+from grader.sandbox.pool import WorkerPool, WorkerStartError
+from grader.service import catalog
+from grader.service.config import Settings
+from grader.service.db import Database
+from grader.service.models import ImageFile, Result, Submission, utcnow
+from grader.service.storage import ImageStore
 
 log = logging.getLogger("grader.service.queue")
 

@@ -8,7 +8,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, StringConstraints
 
-from .models import STATUSES
+from grader.service.models import STATUSES
 
 Status = Literal[STATUSES]  # type: ignore[valid-type]
 ImageKind = Literal["reference", "student", "diff", "flip"]

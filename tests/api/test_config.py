@@ -6,7 +6,7 @@ import stat
 
 import pytest
 
-from grader.errors import InputError
+from grader.core.errors import InputError
 from grader.service.config import INSTRUCTOR_TOKEN_FILE, instructor_token, load_settings
 
 from ._server import Server

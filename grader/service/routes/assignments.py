@@ -4,11 +4,11 @@ from __future__ import annotations
 
 from fastapi import APIRouter
 
-from .. import catalog
-from ..deps import OptionalPrincipalDep
-from ..errors import APIError
-from ..schemas import AssignmentDetail, AssignmentScene, AssignmentSummary
-from ..text import shown
+from grader.service import catalog
+from grader.service.deps import OptionalPrincipalDep
+from grader.service.errors import APIError
+from grader.service.schemas import AssignmentDetail, AssignmentScene, AssignmentSummary
+from grader.service.text import shown
 
 router = APIRouter(prefix="/api/assignments", tags=["assignments"])
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from fastapi import APIRouter
 
-from ..deps import ServicesDep
-from ..schemas import Health
+from grader.service.deps import ServicesDep
+from grader.service.schemas import Health
 
 router = APIRouter(tags=["health"])
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from fastapi import APIRouter
 
-from ..deps import PrincipalDep
-from ..schemas import Me
+from grader.service.deps import PrincipalDep
+from grader.service.schemas import Me
 
 router = APIRouter(prefix="/api/me", tags=["me"])
 

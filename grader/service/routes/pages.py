@@ -13,7 +13,7 @@ from pathlib import Path
 from fastapi import APIRouter
 from fastapi.responses import FileResponse
 
-from ..errors import APIError
+from grader.service.errors import APIError
 
 router = APIRouter(include_in_schema=False)
 

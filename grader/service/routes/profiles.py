@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from fastapi import APIRouter
 
-from .. import catalog
-from ..schemas import ProfileInfo
+from grader.service import catalog
+from grader.service.schemas import ProfileInfo
 
 router = APIRouter(prefix="/api/profiles", tags=["profiles"])
 

@@ -6,11 +6,11 @@ from fastapi import APIRouter
 from sqlalchemy import select
 from sqlalchemy.exc import IntegrityError
 
-from .. import crud
-from ..deps import InstructorDep, ServicesDep, SessionDep
-from ..errors import APIError
-from ..models import Student
-from ..schemas import StudentCreate, StudentInfo, StudentWithToken
+from grader.service import crud
+from grader.service.deps import InstructorDep, ServicesDep, SessionDep
+from grader.service.errors import APIError
+from grader.service.models import Student
+from grader.service.schemas import StudentCreate, StudentInfo, StudentWithToken
 
 router = APIRouter(prefix="/api/students", tags=["students"])
 

@@ -19,16 +19,23 @@ from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 from starlette.datastructures import UploadFile
 
-from ...errors import InputError
-from ...grading import FLIP_MEAN_KEY, flip_image
-from ...images import png_text
-from .. import catalog
-from ..deps import PrincipalDep, ServicesDep, SessionDep, SettingsDep
-from ..errors import APIError
-from ..models import PENDING_STATUSES, ImageFile, Student, Submission
-from ..schemas import ImageKind, Status, SubmissionAccepted, SubmissionCreate, SubmissionDetail, SubmissionPage
-from ..security import Principal
-from ..text import shown
+from grader.core.errors import InputError
+from grader.grading.pipeline import FLIP_MEAN_KEY, flip_image
+from grader.imaging.images import png_text
+from grader.service import catalog
+from grader.service.deps import PrincipalDep, ServicesDep, SessionDep, SettingsDep
+from grader.service.errors import APIError
+from grader.service.models import PENDING_STATUSES, ImageFile, Student, Submission
+from grader.service.schemas import (
+    ImageKind,
+    Status,
+    SubmissionAccepted,
+    SubmissionCreate,
+    SubmissionDetail,
+    SubmissionPage,
+)
+from grader.service.security import Principal
+from grader.service.text import shown
 
 router = APIRouter(prefix="/api/submissions", tags=["submissions"])
 

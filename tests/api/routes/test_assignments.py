@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from grader.assignments import builtin_assignments
-from grader.profiles import builtin_profile_paths
+from grader.interface.profiles import builtin_profile_paths
+from grader.spec.assignments import builtin_assignments
 
 
 def test_list_assignments(server):

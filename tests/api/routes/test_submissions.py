@@ -8,7 +8,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import pytest
 
-from grader.grading import GradeResult
+from grader.grading.pipeline import GradeResult
 
 from .._server import STUDENTS, new_student, shaders, submit, wait_done
 

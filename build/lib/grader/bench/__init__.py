@@ -1,0 +1,1 @@
+"""`grader bench`: what accuracy costs in time, over a corpus passed in."""

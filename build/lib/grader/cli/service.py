@@ -1,0 +1,111 @@
+"""`grader serve` and `grader students ...`: the service's commands (added to grader.cli.main's app)."""
+
+from __future__ import annotations
+
+import copy
+from typing import Annotated, Optional
+
+import typer
+
+from grader.cli.errors import reports_errors
+
+students_app = typer.Typer(no_args_is_help=True, help="Manage the service's students and their tokens "
+                                                       "(in the database GRADER_DATABASE_URL names).")
+
+
+
+
+def _database():
+    from grader.service.config import load_settings
+    from grader.service.db import Database
+
+    db = Database(load_settings().resolved_database_url)
+    db.create_all()
+    return db
+
+
+def _valid_name(name: str) -> str:
+    from pydantic import ValidationError
+
+    from grader.core.errors import InputError
+    from grader.service.schemas import StudentCreate
+
+    try:
+        return StudentCreate(name=name).name
+    except ValidationError as err:
+        raise InputError(err.errors()[0]["msg"], field="NAME") from None
+
+
+@students_app.command("add")
+@reports_errors
+def add_student(name: Annotated[str, typer.Argument(help="the student's name (unique)")]) -> None:
+    """Create a student and print their token (shown only this once)."""
+    from grader.service import crud
+
+    db = _database()
+    try:
+        with db.write() as session:
+            student, token = crud.create_student(session, _valid_name(name))
+            typer.echo(f"student '{student.name}' (id {student.id}) created; their token (shown only now):")
+            typer.echo(token)
+    finally:
+        db.dispose()
+
+
+@students_app.command("token")
+@reports_errors
+def replace_token(name: Annotated[str, typer.Argument(help="the student's name")]) -> None:
+    """Give a student a new token (the old one stops working) and print it."""
+    from grader.core.errors import InputError
+    from grader.service import crud
+
+    db = _database()
+    try:
+        with db.write() as session:
+            student = crud.student_by_name(session, name)
+            if student is None:
+                raise InputError(f"no student named '{name}'", field="NAME")
+            token = crud.new_student_token(session, student)
+            typer.echo(f"new token for '{student.name}' (shown only now):")
+            typer.echo(token)
+    finally:
+        db.dispose()
+
+
+@students_app.command("list")
+@reports_errors
+def list_students() -> None:
+    """List the students (names, ids, when created)."""
+    from sqlalchemy import select
+
+    from grader.service.models import Student
+
+    db = _database()
+    try:
+        with db.session() as session:
+            for s in session.scalars(select(Student).order_by(Student.name)):
+                typer.echo(f"{s.id}\t{s.name}\t{s.created_at:%Y-%m-%d %H:%M}")
+    finally:
+        db.dispose()
+
+
+def log_config() -> dict:
+    """uvicorn's logging setup, with the service's own loggers (`grader.*`) on its default handler."""
+    from uvicorn.config import LOGGING_CONFIG
+
+    config = copy.deepcopy(LOGGING_CONFIG)
+    config["loggers"]["grader"] = {"handlers": ["default"], "level": "INFO", "propagate": False}
+    return config
+
+
+def serve(host: Optional[str] = None, port: Optional[int] = None) -> None:
+    """Run the service with uvicorn until SIGINT/SIGTERM (settings: GRADER_* environment variables)."""
+    import uvicorn
+
+    from grader.service.app import create_app
+    from grader.service.config import load_settings
+
+    settings = load_settings()
+    app = create_app(settings)
+    uvicorn.run(app, host=host or settings.host, port=port or settings.port, log_config=log_config(),
+                timeout_graceful_shutdown=10)

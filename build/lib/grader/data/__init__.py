@@ -1,0 +1,1 @@
+"""Package data: scenes, assignments, profiles, shaders (read through grader.core.resources)."""

@@ -1,0 +1,21 @@
+#version 430 core
+// Oracle pass for per-vertex lighting (flat, Gouraud): the colours are computed per vertex in numpy
+// float64 (grader/oracle.py); GL only interpolates them (or, with ORACLE_FLAT, picks the provoking
+// vertex's). `vertex_data.a` carries how much the vertex's colour could change if a float comparison
+// near its threshold went the other way (see oracle.render).
+
+in vec3 world_position;
+in vec4 vertex_data;  // rgb: colour, a: undecided amount
+
+uniform mat4 u_view_projection;  // world -> clip
+
+#ifdef ORACLE_FLAT
+flat out vec4 v_data;
+#else
+out vec4 v_data;
+#endif
+
+void main() {
+    v_data = vertex_data;
+    gl_Position = u_view_projection * vec4(world_position, 1.0);
+}

@@ -1,0 +1,16 @@
+#version 430 core
+// Oracle G-buffer pass, fragment stage: interpolated world position (+ object index) and world normal,
+// written unchanged to float32 attachments. No lighting happens on the GPU.
+
+in vec3 v_position;
+in vec3 v_normal;
+
+uniform float u_object;  // index of the object in the scene, read back to pick its material
+
+layout(location = 0) out vec4 out_position;
+layout(location = 1) out vec4 out_normal;
+
+void main() {
+    out_position = vec4(v_position, u_object);
+    out_normal = vec4(v_normal, 0.0);
+}

@@ -1,0 +1,38 @@
+#version 430 core
+// Reference vertex stage. SHADING_FLAT / SHADING_GOURAUD light here; SHADING_PHONG passes P and N on.
+// Mistake hooks (see lighting.glsl): MISTAKE_MODEL_MATRIX_NORMALS, MISTAKE_NO_VERTEX_RENORMALIZE.
+#include "lighting.glsl"
+
+layout(location = 0) in vec4 position;  // object space
+layout(location = 1) in vec3 normal;    // object space
+
+uniform mat4 u_model;            // object -> world
+uniform mat3 u_model_it;         // inverse transpose of the upper 3x3 of u_model (the normal matrix)
+uniform mat4 u_view_projection;  // world -> clip
+
+#if defined(SHADING_FLAT)
+flat out vec3 v_colour;
+#elif defined(SHADING_GOURAUD)
+out vec3 v_colour;
+#else
+out vec3 v_position_world;
+out vec3 v_normal_world;
+#endif
+
+void main() {
+    vec4 P = u_model * position;
+#if defined(MISTAKE_MODEL_MATRIX_NORMALS)
+    vec3 N = safe_normalize(mat3(u_model) * normal);
+#elif defined(MISTAKE_NO_VERTEX_RENORMALIZE)
+    vec3 N = u_model_it * normal;
+#else
+    vec3 N = safe_normalize(u_model_it * normal);  // renormalised after the normal matrix
+#endif
+    gl_Position = u_view_projection * P;
+#if defined(SHADING_FLAT) || defined(SHADING_GOURAUD)
+    v_colour = shade(P.xyz / P.w, N);
+#else
+    v_position_world = P.xyz / P.w;
+    v_normal_world = N;
+#endif
+}

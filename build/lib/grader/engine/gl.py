@@ -1,0 +1,44 @@
+"""The one place that creates OpenGL contexts.
+
+Headless by default: EGL (Mesa llvmpipe on machines without a GPU, the vendor driver where one exists).
+A missing driver is an error that names what to install; it is never silently skipped.
+"""
+
+from __future__ import annotations
+
+import os
+
+import moderngl
+
+from grader.core.errors import GLUnavailableError
+
+REQUIRED_GL_VERSION = 430  # core profile; the pv227 interface needs GLSL 4.30
+
+_INSTALL_HINT = (
+    "install Mesa's EGL and software rasteriser (Debian/Ubuntu: apt-get install libegl1 libegl-mesa0 "
+    "libgl1-mesa-dri) or a GPU driver that provides EGL"
+)
+
+
+def create_context(*, require: int = REQUIRED_GL_VERSION) -> moderngl.Context:
+    """Create a standalone headless GL context.
+
+    The backend is EGL unless GRADER_GL_BACKEND names another glcontext backend (e.g. "x11" for a display).
+    """
+    backend = os.environ.get("GRADER_GL_BACKEND", "egl")
+    # Mesa's on-disk shader cache skips compiling sources it has seen, and with it their warnings: a grader
+    # must report the same diagnostics every time. Set MESA_SHADER_CACHE_DISABLE=false to opt back in.
+    os.environ.setdefault("MESA_SHADER_CACHE_DISABLE", "true")
+    try:
+        ctx = moderngl.create_standalone_context(backend=backend, require=require)
+    except Exception as exc:  # glcontext raises plain Exceptions with driver text
+        raise GLUnavailableError(
+            f"cannot create an OpenGL {require // 100}.{require % 100 // 10} core context with the "
+            f"'{backend}' backend ({exc}); {_INSTALL_HINT}"
+        ) from exc
+    return ctx
+
+
+def describe(ctx: moderngl.Context) -> dict[str, str]:
+    """Vendor, renderer and version strings of a context (for reports and cache keys)."""
+    return {k: str(ctx.info.get(k, "")) for k in ("GL_VENDOR", "GL_RENDERER", "GL_VERSION")}

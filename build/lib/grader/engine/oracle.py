@@ -1,0 +1,420 @@
+"""The float64 oracle: the lecture's lighting equations in numpy, independent of the reference GLSL.
+
+What the GPU does here is rasterisation and interpolation only; every lighting equation is evaluated in
+numpy float64 by :func:`shade`, written from the specification (issue 2, "Reference shaders"):
+
+- L = normalize(light.position.xyz - P * light.position.w) (w = 0: directional, xyz points to the light),
+  V = normalize(eye - P) (local viewer);
+- diffuse = max(N.L, 0);
+- Phong: R = -L + 2 (N.L) N, factor = max(R.V, 0)^s; Blinn-Phong: H = normalize(L + V),
+  factor = max(N.H, 0)^s; the specular term is 0 wherever N.L <= 0;
+- spot (`spot` lights, with Effect.SPOT): c = dot(-L, normalize(spot_direction)),
+  c > cos(cutoff) ? c^exponent : 0, scaling diffuse and specular;
+- attenuation (point and spot, with Effect.ATTENUATION): 1 / (k0 + k1 d + k2 d^2), scaling ambient,
+  diffuse and specular;
+- colour = Ma (global_ambient + sum light ambient) + Md sum diffuse + Ms sum specular, clamped to [0, 1];
+  only the terms in `scene.effects` are computed, over the first `active_light_count(scene)` lights.
+
+Where the maths is undefined the oracle defines it as the reference does: normalize(0) = 0 (a zero normal
+gets ambient only), x^0 = 1 where lit (also for x = 0), x^s = 0 for x <= 0 and s > 0, and the attenuation
+denominator is floored at 1e-30. Vectors are normalised in a stable form (divided by their largest
+component first), so neither huge nor tiny vectors overflow or underflow.
+
+Three ways to get an image:
+
+- :func:`render`: the scene's meshes, any lighting model. Phong shading: a G-buffer pass
+  (grader/glsl/oracle_gbuffer.*) interpolates world position and normal, computed per vertex in float64
+  and fed as attributes, and numpy shades each pixel. Flat and Gouraud: numpy shades each vertex and
+  grader/glsl/oracle_colour.* interpolates the colours (or, flat, lets GL pick the provoking vertex's).
+- :func:`raycast_spheres`: analytic ground truth for scenes made of spheres only, no tessellation.
+- :func:`shade` on its own, for any points and normals.
+
+Each image comes with `undecided` pixels: those whose value hinges on a comparison that float32 (the GPU)
+and float64 (the oracle) may decide differently. See :func:`render`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from grader.engine.geometry import ObjectGeometry, object_geometry
+from grader.engine.render import Renderer, scene_matrices, set_uniform
+from grader.spec.scene import Effect, LightingModel, Material, Scene, SceneObject, Shading, SpecularModel, active_light_count
+from grader.engine.shaders import INTERNAL_DIR
+
+#: A comparison a > b is "near" its threshold when |a - b| < NEAR * scale, where `scale` is the size its
+#: float32 rounding error is proportional to (see _lighting): ~1 for ordinary geometry, so "within 1e-5";
+#: 0 only when every term is exactly 0 (e.g. N.L for a plane grazed by an axis-aligned light, or a spot
+#: cosine of exactly 0 against a 90 degree cutoff), which float32 reproduces exactly. float32 rounding of
+#: these values is ~1e-7, so the band is ~100 times wider than needed.
+NEAR = 1e-5
+#: A pixel is undecided when flipping its near comparisons changes its colour by more than this.
+CHANGE = 1e-5
+
+_ATTENUATION_FLOOR = 1e-30
+
+
+@dataclass(frozen=True)
+class OracleFrame:
+    """`colour` (H, W, 3) float64, `coverage` and `undecided` (H, W) bool; row 0 at the top."""
+
+    colour: np.ndarray
+    coverage: np.ndarray
+    undecided: np.ndarray
+
+
+# --- numerics ----------------------------------------------------------------------------------------------
+
+def normalize(v: np.ndarray) -> np.ndarray:
+    """Unit vectors along the rows of `v` (..., 3), float64; zero (and non-finite) rows map to zero.
+
+    Stable: each row is divided by its largest absolute component before squaring, so |v| ~ 1e±200 works.
+    """
+    v = np.asarray(v, dtype=np.float64)
+    m = np.max(np.abs(v), axis=-1, keepdims=True)
+    ok = (m > 0) & np.isfinite(m)
+    s = np.divide(v, m, out=np.zeros_like(v), where=ok)
+    n = np.sqrt(np.sum(s * s, axis=-1, keepdims=True))  # in [1, sqrt(3)] where ok
+    return np.divide(s, n, out=np.zeros_like(v), where=ok)
+
+
+def length(v: np.ndarray) -> np.ndarray:
+    """|v| along the last axis (...,), stable like :func:`normalize`; 0 for zero rows."""
+    v = np.asarray(v, dtype=np.float64)
+    m = np.max(np.abs(v), axis=-1, keepdims=True)
+    ok = m > 0
+    s = np.divide(v, m, out=np.zeros_like(v), where=ok)
+    return (m * np.sqrt(np.sum(s * s, axis=-1, keepdims=True)))[..., 0]
+
+
+def power(x: np.ndarray, s: float) -> np.ndarray:
+    """x^s with the reference's definitions: 1 for s = 0 (any x), 0 for x <= 0 and s > 0."""
+    x = np.asarray(x, dtype=np.float64)
+    if not s > 0:
+        return np.ones_like(x)
+    out = np.zeros_like(x)
+    pos = x > 0
+    out[pos] = x[pos] ** s
+    return out
+
+
+def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.einsum("...i,...i->...", a, b)
+
+
+# --- lighting ----------------------------------------------------------------------------------------------
+
+def _lighting(scene: Scene, model: LightingModel, P: np.ndarray, N: np.ndarray, material: Material,
+              flip: tuple[str, int] | None = None, near: float = NEAR
+              ) -> tuple[np.ndarray, list[tuple[str, int, np.ndarray]]]:
+    """Colours (N, 3) and the comparisons near their thresholds, as (kind, light index, mask).
+
+    `flip = (kind, i)` inverts comparison `kind` ("spot": c > cos(cutoff); "lit": N.L > 0 for the specular
+    term) of light i at every point: the value the other side of the threshold would give.
+    """
+    effects = scene.effects
+    P = np.asarray(P, dtype=np.float64).reshape(-1, 3)
+    N = np.asarray(N, dtype=np.float64).reshape(-1, 3)
+    n = P.shape[0]
+    eye = np.asarray(scene.camera.eye, dtype=np.float64)
+    V = normalize(eye - P)
+
+    ambient = np.broadcast_to(np.asarray(scene.global_ambient, np.float64), (n, 3)).copy()
+    diffuse = np.zeros((n, 3))
+    specular = np.zeros((n, 3))
+    close: list[tuple[str, int, np.ndarray]] = []
+    shininess = float(material.shininess)
+
+    for i, light in enumerate(scene.lights[: active_light_count(scene)]):
+        position = np.asarray(light.position_w, dtype=np.float64)
+        to_light = position[:3] - P * position[3]
+        L = normalize(to_light)
+        # The rounding scale of each component of L: to_light_i = pos_i - P_i w is off by
+        # ~eps (|pos_i| + |P_i w|), relative to |to_light| (this bounds |L_i| from above). A component that
+        # is exactly 0 with exact inputs (a vertex in the plane of an axis-aligned light) stays exactly 0 in
+        # float32 too. Dot products with L are then off by ~eps * sum_i |X_i| * l_scale_i.
+        with np.errstate(divide="ignore", invalid="ignore"):
+            l_scale = (np.abs(position[:3]) + np.abs(P * position[3])) / length(to_light)[:, None]
+        l_scale = np.where(np.isfinite(l_scale), l_scale, np.inf)
+
+        factor = np.ones(n)
+        if Effect.ATTENUATION in effects and light.type != "directional":
+            k0, k1, k2 = light.attenuation
+            d = length(to_light)
+            factor = 1.0 / np.maximum(k0 + k1 * d + k2 * d * d, _ATTENUATION_FLOOR)
+        ambient += factor[:, None] * np.asarray(light.ambient, np.float64)
+
+        if Effect.SPOT in effects and light.type == "spot":
+            axis = normalize(np.asarray(light.spot_direction, np.float64))
+            c = _dot(-L, axis)
+            cos_cutoff = light.spot_cos_cutoff
+            inside = c > cos_cutoff
+            # rounding scale of c and of cos(cutoff); ~1 unless every term of c is (exactly) tiny
+            scale = _dot(np.abs(axis), l_scale) + abs(cos_cutoff)
+            close.append(("spot", i, np.abs(c - cos_cutoff) < near * scale))
+            if flip == ("spot", i):
+                inside = ~inside
+            factor = factor * np.where(inside, power(c, light.spot_exponent), 0.0)
+
+        n_dot_l = _dot(N, L)
+        diffuse += (factor * np.maximum(n_dot_l, 0.0))[:, None] * np.asarray(light.diffuse, np.float64)
+
+        if Effect.SPECULAR in effects:
+            lit = n_dot_l > 0.0
+            # rounding of N.L is relative to the size of its terms: N.L = 0 with every term exactly 0
+            # (a normal perpendicular to an axis-aligned light) is decided in float32 too
+            close.append(("lit", i, np.abs(n_dot_l) < near * _dot(np.abs(N), l_scale)))
+            if flip == ("lit", i):
+                lit = ~lit
+            if model.specular is SpecularModel.PHONG:
+                R = -L + 2.0 * n_dot_l[:, None] * N
+                cos_beta = _dot(R, V)
+            else:
+                H = normalize(L + V)
+                cos_beta = _dot(N, H)
+            s = np.where(lit, factor * power(np.maximum(cos_beta, 0.0), shininess), 0.0)
+            specular += s[:, None] * np.asarray(light.specular, np.float64)
+
+    colour = np.zeros((n, 3))
+    if Effect.AMBIENT in effects:
+        colour += np.asarray(material.ambient, np.float64) * ambient
+    if Effect.DIFFUSE in effects:
+        colour += np.asarray(material.diffuse, np.float64) * diffuse
+    if Effect.SPECULAR in effects:
+        colour += np.asarray(material.specular, np.float64) * specular
+    return np.clip(colour, 0.0, 1.0), close
+
+
+def shade(scene: Scene, model: LightingModel | None, P_world: np.ndarray, N_world: np.ndarray,
+          material: Material) -> np.ndarray:
+    """Lit colour (N, 3) float64 in [0, 1] of world-space points `P_world` (N, 3) with unit (or zero)
+    world-space normals `N_world` (N, 3), for `material` under the scene's lights and effects."""
+    return _lighting(scene, model or scene.default_model, P_world, N_world, material)[0]
+
+
+def shade_with_margin(scene: Scene, model: LightingModel | None, P_world: np.ndarray, N_world: np.ndarray,
+                      material: Material, *, near: float = NEAR) -> tuple[np.ndarray, np.ndarray]:
+    """Colours (N, 3) as :func:`shade`, and (N,) how much each could change if its comparisons that lie
+    within `near` of their threshold went the other way: the sum over those comparisons of the max-channel
+    change that flipping it alone causes (0 where no comparison is near)."""
+    model = model or scene.default_model
+    colour, close = _lighting(scene, model, P_world, N_world, material, near=near)
+    amount = np.zeros(colour.shape[0])
+    P = np.asarray(P_world, np.float64).reshape(-1, 3)
+    N = np.asarray(N_world, np.float64).reshape(-1, 3)
+    for kind, i, mask in close:
+        if mask.any():
+            alt, _ = _lighting(scene, model, P[mask], N[mask], material, flip=(kind, i))
+            amount[mask] += np.abs(alt - colour[mask]).max(axis=1)
+    return colour, amount
+
+
+# --- rendering through the rasteriser ----------------------------------------------------------------------
+
+def _world_vertices(geometry: ObjectGeometry) -> tuple[np.ndarray, np.ndarray]:
+    """World positions (model @ p) and unit world normals (normalize(model_it @ n)), float64."""
+    p = geometry.mesh.positions.astype(np.float64)
+    n = geometry.mesh.normals.astype(np.float64)
+    P = p @ geometry.model[:3, :3].T + geometry.model[:3, 3]
+    return P, normalize(n @ geometry.model_it.T)
+
+
+def _per_object(scene: Scene, arrays: list[list[np.ndarray]], names: list[tuple[str, str]]):
+    """An `extra_buffers` callback for Renderer.draw_objects that feeds object k its arrays (float32)."""
+    keys = [object_geometry(obj).key for obj in scene.objects]
+    state = {"k": 0}
+
+    def extra(renderer: Renderer, geometry: ObjectGeometry):
+        k = state["k"]
+        state["k"] += 1
+        assert geometry.key == keys[k], "draw_objects drew the objects out of scene order"
+        return [(renderer.ctx.buffer(np.ascontiguousarray(a, dtype=np.float32).tobytes()), fmt, name)
+                for a, (fmt, name) in zip(arrays[k], names)]
+
+    return extra
+
+
+def _bind_object_index(scene: Scene):
+    index = {id(obj): k for k, obj in enumerate(scene.objects)}
+
+    def bind(program, obj: SceneObject, geometry: ObjectGeometry) -> None:
+        set_uniform(program, "u_object", float(index[id(obj)]))
+
+    return bind
+
+
+def render(renderer: Renderer, scene: Scene, model: LightingModel | None = None, *,
+           size: tuple[int, int] | None = None) -> OracleFrame:
+    """The oracle image of `scene` with lighting `model` (default: the scene's), at `size` (default: the
+    scene's image size), rasterised by GL, lit by :func:`shade`.
+
+    Phong shading: a float32 G-buffer holds each pixel's interpolated world position and normal (per-vertex
+    values computed in float64: model @ p and normalize(model_it @ n)); numpy renormalises the normal and
+    shades every covered pixel in float64.
+
+    Flat and Gouraud: numpy shades every vertex (world position, renormalised world normal) in float64; GL
+    interpolates those colours, or with `flat` interpolation takes the provoking vertex's (GL's default:
+    the last vertex of each triangle), exactly the per-vertex/pixel relation of the reference.
+
+    `undecided` marks pixels whose colour depends on a comparison that float32 and float64 rounding can
+    decide differently: the spot test c > cos(cutoff), or, where a specular term switches on or off, the
+    guard N.L > 0, when its two sides are within NEAR (1e-5) times the scale of their rounding error (see
+    NEAR: ~1 normally; 0 when every term is exactly 0, as for a plane grazed by an axis-aligned light,
+    which float32 decides exactly as float64 does).
+
+    Phong shading: pixels where such a comparison is near and flipping it changes the colour by more than
+    CHANGE. Flat and Gouraud: the alternative is rendered alongside the colours — every vertex with a
+    near comparison is forced to the other side, and the per-vertex difference |alternative - colour|
+    (max channel, summed over its near comparisons, each flipped alone) is interpolated (Gouraud) or taken
+    from the provoking vertex (flat) like the colour itself; pixels where it exceeds CHANGE are undecided.
+    Carrying the difference rather than the alternative colour keeps flips at several vertices of one
+    triangle from cancelling; pixels of triangles whose flip changes nothing stay decided.
+    """
+    model = model or scene.default_model
+    size = size or (scene.image.width, scene.image.height)
+    w, h = size
+    view_projection = scene_matrices(scene, size)["view_projection"]
+    geometries = [object_geometry(obj) for obj in scene.objects]
+    vertices = [_world_vertices(g) for g in geometries]
+
+    if model.shading is Shading.PHONG:
+        program = renderer.programs.get(INTERNAL_DIR / "oracle_gbuffer.vert", INTERNAL_DIR / "oracle_gbuffer.frag")
+        extra = _per_object(scene, [list(v) for v in vertices],
+                            [("3f", "world_position"), ("3f", "world_normal")])
+        set_uniform(program, "u_view_projection", view_projection)
+        with renderer.target(size, outputs=2) as read:
+            renderer.draw_objects(scene, program, _bind_object_index(scene),
+                                  extra_buffers=lambda g: extra(renderer, g))
+            (gpos, gnormal), coverage = read()
+        colour = np.zeros((h, w, 3))
+        undecided = np.zeros((h, w), bool)
+        object_index = np.rint(gpos[..., 3]).astype(np.int64)
+        for k, obj in enumerate(scene.objects):
+            sel = coverage & (object_index == k)
+            if not sel.any():
+                continue
+            P = gpos[sel][:, :3].astype(np.float64)
+            N = normalize(gnormal[sel][:, :3].astype(np.float64))
+            c, amount = shade_with_margin(scene, model, P, N, obj.material)
+            colour[sel] = c
+            undecided[sel] = amount > CHANGE
+        return OracleFrame(colour, coverage, undecided)
+
+    data = []
+    for obj, (P, N) in zip(scene.objects, vertices):
+        c, amount = shade_with_margin(scene, model, P, N, obj.material)
+        data.append([P, np.concatenate([c, amount[:, None]], axis=1)])
+    defines = {"ORACLE_FLAT": ""} if model.shading is Shading.FLAT else {}
+    program = renderer.programs.get(INTERNAL_DIR / "oracle_colour.vert", INTERNAL_DIR / "oracle_colour.frag",
+                                    defines)
+    extra = _per_object(scene, data, [("3f", "world_position"), ("4f", "vertex_data")])
+    set_uniform(program, "u_view_projection", view_projection)
+    with renderer.target(size, outputs=1) as read:
+        renderer.draw_objects(scene, program, lambda *_: None, extra_buffers=lambda g: extra(renderer, g))
+        (out,), coverage = read()
+    # the exact interpolation of colours in [0, 1] is in [0, 1]; llvmpipe's float32 attribute plane
+    # equations overshoot by up to ~1e-4 where colours change fast (measured: 1.000109, specular-torus)
+    colour = np.where(coverage[..., None], np.clip(out[..., :3].astype(np.float64), 0.0, 1.0), 0.0)
+    undecided = coverage & (out[..., 3] > CHANGE)
+    return OracleFrame(colour, coverage, undecided)
+
+
+# --- analytic spheres --------------------------------------------------------------------------------------
+
+def raycast_spheres(scene: Scene, model: LightingModel | None = None, *,
+                    size: tuple[int, int] | None = None, near: float = NEAR, grazing: float = 0.0
+                    ) -> OracleFrame:
+    """Analytic per-pixel (Phong-shaded) image of a scene whose objects are all smooth spheres.
+
+    One ray per pixel centre, from the near plane to the far plane of the camera of `scene_matrices`
+    (so the near/far clipping matches the rasteriser's); each sphere is the unit sphere in object space
+    under any affine model matrix: the ray is intersected in object space, the nearest hit in [near, far]
+    wins, the world normal is normalize(model_it @ p_object) and the pixel is lit by :func:`shade`.
+    `undecided` as in :func:`render` (Phong shading), with `near` in place of NEAR: comparing against a
+    tessellated sphere, whose normals and positions are off by far more than rounding, needs a wider band
+    around the discontinuities (the terminator with a specular term, the spot's edge); and `grazing`:
+    pixels where the surface is seen at N.V < `grazing`, and their 8 neighbours, are undecided too (near a
+    silhouette a tessellated surface's sag moves the hit point along the surface by sag * tan(view angle),
+    and the silhouette of an occluder moves over what lies behind it). The lighting
+    model's shading frequency is ignored (the ground truth is per pixel); its specular model is used.
+
+    Raises ValueError if an object is not a sphere with smooth normals (a faceted sphere is not a sphere).
+    """
+    for obj in scene.objects:
+        if obj.mesh.kind != "sphere" or obj.mesh.normals != "smooth":
+            what = obj.mesh.kind if obj.mesh.kind != "sphere" else "faceted sphere"
+            raise ValueError(f"raycast_spheres: scene '{scene.name}' has a {what} object "
+                             f"({obj.name or 'unnamed'}); only smooth spheres have an analytic form")
+    model = model or scene.default_model
+    w, h = size or (scene.image.width, scene.image.height)
+    inv_vp = np.linalg.inv(scene_matrices(scene, (w, h))["view_projection"])
+
+    ys, xs = np.mgrid[0:h, 0:w].astype(np.float64)
+    ndc_x = (2.0 * (xs + 0.5) / w - 1.0).ravel()
+    ndc_y = (1.0 - 2.0 * (ys + 0.5) / h).ravel()
+
+    def unproject(z: float) -> np.ndarray:
+        clip = np.stack([ndc_x, ndc_y, np.full_like(ndc_x, z), np.ones_like(ndc_x)], axis=1)
+        world = clip @ inv_vp.T
+        return world[:, :3] / world[:, 3:4]
+
+    origin = unproject(-1.0)  # on the near plane
+    direction = unproject(1.0) - origin  # to the far plane: t in [0, 1] spans the view volume
+
+    best_t = np.full(origin.shape[0], np.inf)
+    best_k = np.full(origin.shape[0], -1)
+    hits = []
+    for k, obj in enumerate(scene.objects):
+        g = object_geometry(obj)
+        inv_model = np.linalg.inv(g.model)
+        o = origin @ inv_model[:3, :3].T + inv_model[:3, 3]
+        d = direction @ inv_model[:3, :3].T
+        a = _dot(d, d)
+        b = 2.0 * _dot(o, d)
+        c = _dot(o, o) - 1.0
+        disc = b * b - 4.0 * a * c
+        hit = disc >= 0
+        root = np.sqrt(np.where(hit, disc, 0.0))
+        q = -0.5 * (b + np.copysign(root, b))  # stable roots: q / a and c / q
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t1, t2 = q / a, np.where(q != 0, c / q, np.inf)
+        lo, hi = np.minimum(t1, t2), np.maximum(t1, t2)
+        t = np.where((lo >= 0) & (lo <= 1), lo, np.where((hi >= 0) & (hi <= 1), hi, np.inf))
+        t = np.where(hit, t, np.inf)
+        closer = t < best_t
+        best_t[closer], best_k[closer] = t[closer], k
+        hits.append((o, d, g))
+
+    colour = np.zeros((h * w, 3))
+    undecided = np.zeros(h * w, bool)
+    graze = np.zeros(h * w, bool)
+    eye = np.asarray(scene.camera.eye, np.float64)
+    for k, obj in enumerate(scene.objects):
+        sel = best_k == k
+        if not sel.any():
+            continue
+        o, d, g = hits[k]
+        t = best_t[sel][:, None]
+        p_object = o[sel] + t * d[sel]
+        P = origin[sel] + t * direction[sel]
+        N = normalize(normalize(p_object) @ g.model_it.T)
+        c, amount = shade_with_margin(scene, model, P, N, obj.material, near=near)
+        colour[sel] = c
+        undecided[sel] = amount > CHANGE
+        graze[sel] = _dot(N, normalize(eye - P)) < grazing
+    coverage = (best_k >= 0).reshape(h, w)
+    undecided = undecided.reshape(h, w) | (_dilate(graze.reshape(h, w)) & coverage)
+    return OracleFrame(colour.reshape(h, w, 3), coverage, undecided)
+
+
+def _dilate(mask: np.ndarray) -> np.ndarray:
+    """`mask` grown by one pixel (3x3)."""
+    p = np.pad(mask, 1)
+    h, w = mask.shape
+    return np.logical_or.reduce([p[dy:dy + h, dx:dx + w] for dy in range(3) for dx in range(3)])
+
+
+__all__ = ["OracleFrame", "shade", "shade_with_margin", "render", "raycast_spheres", "normalize", "length",
+           "power", "NEAR", "CHANGE"]

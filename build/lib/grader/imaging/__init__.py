@@ -1,0 +1,1 @@
+"""Image maths: small pure numpy functions (comparison, metrics, PNGs). No GL."""

@@ -1,0 +1,678 @@
+"""Worker processes for jobs that touch untrusted GLSL: wall-clock timeouts, a memory limit, crash isolation.
+
+A student's shader can loop (practically) forever, make the driver allocate without bound, or crash it. So
+every compile and render of student code runs in a `WorkerPool` worker, a separate process with its own GL
+context; the caller gets an `Outcome` whatever happens and the pool carries on with fresh workers::
+
+    with WorkerPool(workers=2, timeout_s=5.0) as pool:
+        outcome = pool.run(grade_scene, job)           # blocks; never raises for what the job does
+        outcomes = pool.map(grade_scene, jobs)         # up to `workers` at once, outcomes in input order
+
+`fn` must be a module-level function (it is sent by qualified name, like multiprocessing's); `arg` and the
+return value must be picklable. Expected failures (e.g. a `ShaderError` with diagnostics) are best returned as
+values: an exception that escapes `fn` comes back only as text (`error_type`, `message`, `traceback`).
+
+Outcome statuses:
+- ``ok``: `value` is what `fn` returned.
+- ``error``: `fn` raised; the worker survives and is reused.
+- ``timeout``: no result within the wall-clock limit (enforced by the parent): the worker's whole process group
+  is SIGKILLed and replaced.
+- ``crashed``: the worker died (any signal, ``os._exit``, a segfault in the driver) or ran out of memory (a
+  ``MemoryError`` under the limit, or a death whose stderr says so); it is replaced.
+
+Workers import `preload` (default: grader.engine.render, i.e. numpy, moderngl and the scene model) before they report
+ready, so no job's timeout pays for imports. Inside a job, `worker_state()` gives the worker's long-lived state: ``.ctx`` (a GL context made on first use by
+`grader.engine.gl.create_context`, the one place contexts are made, and kept warm for later jobs), ``.renderer`` (a
+`grader.engine.render.Renderer` on it, with its program cache) and ``.cache`` (a dict jobs may fill, e.g. compiled
+programs keyed by source). It is per process and only exists inside a worker.
+
+Worker processes:
+- started with multiprocessing's "spawn" method (a fresh interpreter; never a fork of a process holding a GL
+  context), from a dedicated thread of the pool, and put in their own process group (a terminal's Ctrl-C does
+  not reach them; a timeout kills the group, so anything a job started dies with it);
+- stdin is /dev/null; stdout and stderr (Mesa's warnings, tracebacks from `faulthandler` on a crash) go to a
+  per-worker unlinked temporary file whose text for each job is in `Outcome.stderr` (last 8 KB), never into the
+  parent's output. ``GRADER_WORKER_STDERR=1`` (read when a worker starts) sends them to the parent's stderr;
+- killed when the pool's process dies, even in the middle of a draw call (PR_SET_PDEATHSIG, Linux; elsewhere a
+  watchdog thread, which cannot run while a job holds the GIL in a driver call: moderngl's draws do), and exit
+  when the pool closes their pipe; core dumps are off (RLIMIT_CORE = 0).
+
+Memory limit: ``RLIMIT_DATA``, not ``RLIMIT_AS``. llvmpipe's address space is mostly reservations that never
+become memory: each of its rasteriser threads gets a glibc malloc arena (64 MiB of address space) and a stack,
+and LLVM, libgallium and the Python extensions map hundreds of MiB of shared code. Measured (Mesa 22.3, after
+one small render, VmSize / VmData): 727 / 156 MiB with the default threads of a 2-CPU machine, 1.42 GiB / 246
+MiB with ``LP_NUM_THREADS=8``, 1.80 GiB / 630 MiB with 32. So an RLIMIT_AS small enough to mean anything breaks
+context creation on big machines, while RLIMIT_DATA (private writable mappings: heap, anonymous mmap, thread
+stacks; Linux >= 4.7) counts what a runaway allocation actually grows. Over the limit, malloc/mmap fail: numpy raises MemoryError,
+Mesa reports GL_OUT_OF_MEMORY (a 4 GiB buffer or texture), LLVM aborts ("LLVM ERROR: out of memory").
+
+Threads: llvmpipe starts one rasteriser thread per CPU in every worker by default; ``lp_num_threads``
+sets ``LP_NUM_THREADS`` in the workers (0 = render on the calling thread; None = leave the environment as it
+is). With several workers on a small machine, ``lp_num_threads = cpus // workers`` avoids oversubscription.
+``OPENBLAS_NUM_THREADS`` and ``OMP_NUM_THREADS`` default to 1 in workers (unless set): each OpenBLAS thread
+reserves ~40 MiB of buffers that RLIMIT_DATA counts, one per CPU, for matrix products jobs do not need.
+
+Infinite loops on llvmpipe: gallivm stops every shader invocation after 65535 loop iterations in total (all
+loops together, nested or not: LP_MAX_TGSI_LOOP_ITERATIONS), so ``while (true) {}`` ends, with undefined
+output, after ~0.7 s for a 256x256 full-screen draw. A loop with real work in its body is still effectively
+endless: 65535 iterations of 32 ``sin()`` take ~6 ms per fragment, minutes for a scene. GPU drivers have no
+such cap (a real hang, until the timeout or the driver's watchdog). Either way the timeout is what bounds it.
+
+Thread safety: `run` and `map` may be called from several threads (e.g. a web server's thread pool); each
+call checks out free workers for itself. `close()` kills every worker, including ones running jobs (a job in
+flight comes back ``crashed``, jobs of that call not yet started raise RuntimeError).
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import ctypes
+import fcntl
+import importlib
+import multiprocessing
+import multiprocessing.connection
+import os
+import pickle
+import resource
+import signal
+import sys
+import tempfile
+import threading
+import time
+import traceback as traceback_module
+import weakref
+from collections import deque
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from multiprocessing import reduction
+from typing import Any, Literal
+
+from grader.core.errors import GraderError
+
+__all__ = ["Outcome", "WorkerPool", "WorkerStartError", "WorkerState", "worker_state"]
+
+Status = Literal["ok", "timeout", "crashed", "error"]
+
+#: How long a new worker may take to import and report ready (not part of any job's timeout).
+START_TIMEOUT_S = 60.0
+#: How much of a job's worker output `Outcome.stderr` keeps (its end).
+STDERR_TAIL_BYTES = 8192
+_OOM_MARKERS = ("out of memory", "cannot allocate memory", "std::bad_alloc", "memoryerror")
+
+
+class WorkerStartError(GraderError):
+    """A sandbox worker process could not start (the message includes what it wrote to stderr)."""
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """What became of one job. `message` is a sentence for people ("" when ok)."""
+
+    status: Status
+    value: Any = None                # fn's return value when status == "ok"
+    message: str = ""
+    duration_s: float = 0.0          # wall clock, measured by the parent from sending the job to its end
+    error_type: str | None = None    # the exception's class ("ValueError", "grader.core.errors.ShaderError")
+    traceback: str | None = None     # the worker's traceback text for an exception
+    stderr: str = ""                 # what the worker wrote to stdout/stderr during the job (its last 8 KB)
+    pid: int | None = None           # the worker process that ran the job
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "ok"
+
+
+# =============================================================================================== worker side
+
+class WorkerState:
+    """Long-lived per-worker state for jobs; see the module docstring. Get it with `worker_state()`."""
+
+    def __init__(self) -> None:
+        self._ctx = None
+        self._renderer = None
+        self.cache: dict[Any, Any] = {}
+        self.jobs_run = 0            # jobs this worker has started, including the current one
+
+    @property
+    def ctx(self):
+        """The worker's moderngl context, created on first use and kept for every later job."""
+        if self._ctx is None:
+            from grader.engine.gl import create_context
+            self._ctx = create_context()
+        return self._ctx
+
+    @property
+    def renderer(self):
+        """A `grader.engine.render.Renderer` on `ctx` (its program cache lives as long as the worker)."""
+        if self._renderer is None:
+            from grader.engine.render import Renderer
+            self._renderer = Renderer(self.ctx)
+        return self._renderer
+
+
+_state: WorkerState | None = None
+
+
+def worker_state() -> WorkerState:
+    """The current worker's `WorkerState`. Only inside a `WorkerPool` job (a second GL context in the
+    caller's process is exactly what the pool exists to avoid), else RuntimeError."""
+    if _state is None:
+        raise RuntimeError("worker_state() is only available inside a job run by a grader.sandbox.pool.WorkerPool")
+    return _state
+
+
+@dataclass(frozen=True)
+class _WorkerConfig:
+    parent_pid: int
+    memory_limit_bytes: int | None
+    lp_num_threads: int | None
+    preload: tuple[str, ...]
+
+
+class _InheritedFd:
+    """An fd passed to a spawned child under the same number (multiprocessing's own mechanism for pipes)."""
+
+    def __init__(self, fd: int) -> None:
+        self.fd = fd
+
+    def __reduce__(self):
+        return _InheritedFd._rebuild, (reduction.DupFd(self.fd),)
+
+    @staticmethod
+    def _rebuild(dup) -> int:
+        return dup.detach()
+
+
+def _die_with_parent(parent_pid: int) -> None:
+    """SIGKILL this process when the thread that spawned it (the pool's spawner thread) ends."""
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        if libc.prctl(1, int(signal.SIGKILL), 0, 0, 0) != 0:  # PR_SET_PDEATHSIG
+            raise OSError(ctypes.get_errno(), "prctl(PR_SET_PDEATHSIG) failed")
+    except (OSError, AttributeError):
+        def watch() -> None:  # fallback: runs whenever the job's thread releases the GIL
+            while os.getppid() == parent_pid:
+                time.sleep(0.5)
+            os._exit(70)
+        threading.Thread(target=watch, name="parent-watchdog", daemon=True).start()
+    if os.getppid() != parent_pid:  # the parent died before prctl took effect
+        os._exit(70)
+
+
+def _worker_setup(log_fd: int | None, config: _WorkerConfig) -> None:
+    devnull = os.open(os.devnull, os.O_RDONLY)
+    os.dup2(devnull, 0)
+    os.close(devnull)
+    if log_fd is not None:
+        os.dup2(log_fd, 1)
+        os.dup2(log_fd, 2)
+        os.close(log_fd)
+    else:
+        os.dup2(2, 1)  # debugging: everything to the parent's stderr, never its stdout
+    try:
+        os.setpgid(0, 0)
+    except OSError:
+        pass
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _die_with_parent(config.parent_pid)
+
+    import faulthandler
+    faulthandler.enable()  # a segfault in the driver leaves a Python traceback in Outcome.stderr
+
+    resource.setrlimit(resource.RLIMIT_CORE, (0, 0))
+    if config.memory_limit_bytes is not None:
+        _, hard = resource.getrlimit(resource.RLIMIT_DATA)
+        limit = config.memory_limit_bytes if hard == resource.RLIM_INFINITY else min(hard, config.memory_limit_bytes)
+        resource.setrlimit(resource.RLIMIT_DATA, (limit, limit))
+    if config.lp_num_threads is not None:
+        os.environ["LP_NUM_THREADS"] = str(config.lp_num_threads)
+    for name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS"):
+        os.environ.setdefault(name, "1")
+
+
+def _exception_name(exc: BaseException) -> str:
+    cls = type(exc)
+    return cls.__qualname__ if cls.__module__ == "builtins" else f"{cls.__module__}.{cls.__qualname__}"
+
+
+def _run_job(data: bytes, fallback: bytes) -> bytes:
+    """Run one pickled (fn, arg) and return the pickled reply; never raises."""
+    try:
+        try:
+            fn, arg = pickle.loads(data)
+            _state.jobs_run += 1
+            value = fn(arg)
+        except BaseException as exc:  # noqa: BLE001 - report everything, SystemExit included
+            return pickle.dumps(("error", _exception_name(exc), str(exc), traceback_module.format_exc(),
+                                 isinstance(exc, MemoryError)), protocol=pickle.HIGHEST_PROTOCOL)
+        try:
+            return pickle.dumps(("ok", value), protocol=pickle.HIGHEST_PROTOCOL)
+        except BaseException as exc:  # noqa: BLE001
+            return pickle.dumps(("error", _exception_name(exc), f"the job's return value cannot be sent back "
+                                 f"to the caller: {exc}", traceback_module.format_exc(),
+                                 isinstance(exc, MemoryError)), protocol=pickle.HIGHEST_PROTOCOL)
+    except BaseException:  # noqa: BLE001 - e.g. MemoryError while formatting the error itself
+        return fallback
+
+
+def _worker_main(conn, log_fd: int | None, config: _WorkerConfig) -> None:
+    """Entry point of a worker process: set up, report ready, then run jobs until the pipe closes."""
+    global _state
+    started = time.perf_counter()
+    _worker_setup(log_fd, config)
+    for module in config.preload:  # before "ready", so no job's timeout pays for the imports
+        importlib.import_module(module)
+    _state = WorkerState()
+    fallback = pickle.dumps(("error", "MemoryError", "no memory left to report the job's result", "", True))
+    conn.send_bytes(pickle.dumps(("ready", os.getpid(), time.perf_counter() - started)))
+    while True:
+        try:
+            data = conn.recv_bytes()
+        except (EOFError, OSError):
+            break
+        reply = _run_job(data, fallback)
+        sys.stdout.flush()
+        sys.stderr.flush()
+        try:
+            conn.send_bytes(reply)
+        except OSError:
+            break
+    # Skip interpreter teardown: destroying a GL context at exit is slow and has nothing left to save.
+    os._exit(0)
+
+
+# =============================================================================================== parent side
+
+def _format_bytes(n: int) -> str:
+    """1.5 GiB, 4.0 GiB, 512 MiB."""
+    return f"{n / 2**30:.1f} GiB" if n >= 2**30 else f"{n / 2**20:.0f} MiB"
+
+
+def _signal_name(number: int) -> str:
+    try:
+        return signal.Signals(number).name
+    except ValueError:
+        return "unknown signal"
+
+
+class _Worker:
+    """The parent's handle on one worker process. Used by one pool call at a time (see WorkerPool._checkout)."""
+
+    STARTING, IDLE, BUSY, DEAD = "starting", "idle", "busy", "dead"
+
+    def __init__(self, mp_context, spawner: concurrent.futures.Executor, config: _WorkerConfig) -> None:
+        self._mp = mp_context
+        self._spawner = spawner
+        self._config = config
+        self.state = self.DEAD
+        self.process = None
+        self.conn = None
+        self.pid: int | None = None
+        self.log_fd: int | None = None
+        self.start_deadline = 0.0
+        self.startup_s: float | None = None  # the worker's own setup time (after interpreter start)
+        self.spawned_at = 0.0
+        self.ready_after_s: float | None = None  # from Process.start() to its ready message
+
+    # --- lifecycle -------------------------------------------------------------------------------------
+
+    def start(self) -> None:
+        """Launch a fresh process (non-blocking; it reports ready on its pipe)."""
+        self.stop()
+        capture = os.environ.get("GRADER_WORKER_STDERR", "") in ("", "0")
+        if capture:
+            fd, path = tempfile.mkstemp(prefix="grader-worker-", suffix=".log")
+            os.unlink(path)  # nothing left behind, whatever happens to either process
+            fcntl.fcntl(fd, fcntl.F_SETFL, fcntl.fcntl(fd, fcntl.F_GETFL) | os.O_APPEND)
+            self.log_fd = fd
+        parent_conn, child_conn = self._mp.Pipe(duplex=True)
+        process = self._mp.Process(target=_worker_main, name="grader-sandbox-worker", daemon=True,
+                                   args=(child_conn, _InheritedFd(self.log_fd) if capture else None, self._config))
+        # Spawned from the pool's long-lived spawner thread: PR_SET_PDEATHSIG fires when the spawning *thread*
+        # ends, and a caller's thread (a web server's pool thread) may end long before the pool does.
+        self.spawned_at = time.monotonic()
+        try:
+            self._spawner.submit(process.start).result()
+        except BaseException:
+            parent_conn.close()
+            self.stop()
+            raise
+        finally:
+            child_conn.close()
+        self.process, self.conn, self.pid = process, parent_conn, process.pid
+        self.state = self.STARTING
+        self.start_deadline = time.monotonic() + START_TIMEOUT_S
+
+    def kill(self) -> None:
+        """SIGKILL the worker's process group (the worker and anything a job started); does not reap."""
+        process = self.process
+        if process is not None and process.exitcode is None:
+            # exitcode None: alive, or a zombie not yet reaped, so its pid (= its process group id) is still ours
+            for kill in (lambda: os.killpg(process.pid, signal.SIGKILL), process.kill):
+                try:
+                    kill()
+                except (ProcessLookupError, PermissionError):
+                    pass
+
+    def stop(self) -> None:
+        """Kill the worker, reap it and release its pipe and output file; idempotent."""
+        self.kill()
+        process, self.process = self.process, None
+        if process is not None:
+            process.join(5.0)
+            if process.exitcode is not None:
+                process.close()
+        if self.conn is not None:
+            self.conn.close()
+            self.conn = None
+        if self.log_fd is not None:
+            os.close(self.log_fd)
+            self.log_fd = None
+        self.state = self.DEAD
+
+    def exit_description(self) -> str:
+        """'died (signal 9: SIGKILL)' or 'exited unexpectedly (exit code 3)' for a process that has ended."""
+        self.process.join(5.0)
+        code = self.process.exitcode
+        if code is None:
+            return "stopped responding"
+        if code < 0:
+            return f"died (signal {-code}: {_signal_name(-code)})"
+        return f"exited unexpectedly (exit code {code})"
+
+    # --- output ---------------------------------------------------------------------------------------
+
+    def clear_output(self) -> None:
+        if self.log_fd is not None:
+            os.ftruncate(self.log_fd, 0)
+
+    def read_output(self) -> str:
+        if self.log_fd is None:
+            return ""
+        size = os.fstat(self.log_fd).st_size
+        start = max(0, size - STDERR_TAIL_BYTES)
+        return os.pread(self.log_fd, size - start, start).decode("utf-8", "replace")
+
+    # --- messages -------------------------------------------------------------------------------------
+
+    def readable(self) -> bool:
+        try:
+            return self.conn.poll()
+        except (OSError, EOFError):
+            return True
+
+    def receive(self) -> bytes | None:
+        """The next message, or None if the worker died (EOF or a torn message)."""
+        try:
+            return self.conn.recv_bytes()
+        except (EOFError, OSError):
+            return None
+
+    def alive(self) -> bool:
+        return self.process is not None and self.process.is_alive()
+
+    def start_failure(self, reason: str) -> WorkerStartError:
+        output = self.read_output().strip()
+        self.stop()
+        hint = (f"; its output:\n{output}" if output else
+                "; nothing was captured: an error while the new interpreter re-imports the parent's main script "
+                "goes to the parent's stderr (a script that makes a pool must guard its top-level code with "
+                "`if __name__ == '__main__':`)")
+        return WorkerStartError(f"a sandbox worker process could not start: {reason}{hint}")
+
+
+@dataclass
+class _Job:
+    index: int
+    data: bytes
+    timeout_s: float
+    started: float = 0.0
+    deadline: float = 0.0
+
+
+def _kill_all(workers: list[_Worker], spawner: concurrent.futures.ThreadPoolExecutor) -> None:
+    for w in workers:
+        w.stop()
+    spawner.shutdown(wait=False)
+
+
+class WorkerPool:
+    """A small pool of sandbox worker processes; see the module docstring.
+
+    `workers` processes start at construction (in the background; the first job waits for its worker to be
+    ready). `timeout_s` is the default wall-clock limit per job; `memory_limit_bytes` the RLIMIT_DATA of each
+    worker (None: no limit); `lp_num_threads` sets LP_NUM_THREADS in the workers (None: inherit). `preload`
+    names modules every worker imports before it reports ready, so that no job's timeout pays for them (the
+    default, grader.engine.render, brings numpy, moderngl and the scene model: ~0.15 s on an idle machine, seconds on
+    a loaded one). The GL context itself is made by the first job that asks `worker_state()` for it (~40 ms).
+    """
+
+    def __init__(self, workers: int = 1, *, timeout_s: float = 20.0,
+                 memory_limit_bytes: int | None = 4 * 2**30, lp_num_threads: int | None = None,
+                 preload: tuple[str, ...] = ("grader.engine.render",)) -> None:
+        if not isinstance(workers, int) or workers < 1:
+            raise ValueError(f"workers must be an integer >= 1, not {workers!r}")
+        self.timeout_s = self._check_timeout(timeout_s)
+        if memory_limit_bytes is not None and memory_limit_bytes <= 0:
+            raise ValueError(f"memory_limit_bytes must be positive or None, not {memory_limit_bytes!r}")
+        if lp_num_threads is not None and (not isinstance(lp_num_threads, int) or lp_num_threads < 0):
+            raise ValueError(f"lp_num_threads must be an integer >= 0 or None, not {lp_num_threads!r}")
+        self.memory_limit_bytes = memory_limit_bytes
+        self.lp_num_threads = lp_num_threads
+        config = _WorkerConfig(parent_pid=os.getpid(), memory_limit_bytes=memory_limit_bytes,
+                               lp_num_threads=lp_num_threads, preload=tuple(preload))
+        self._spawner = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="grader-sandbox-spawner")
+        mp = multiprocessing.get_context("spawn")
+        self._workers = [_Worker(mp, self._spawner, config) for _ in range(workers)]
+        self._free: list[_Worker] = list(self._workers)
+        self._cond = threading.Condition()
+        self._closed = False
+        self._finalizer = weakref.finalize(self, _kill_all, self._workers, self._spawner)
+        try:
+            for w in self._workers:
+                w.start()
+        except BaseException:
+            self.close()
+            raise
+
+    # --- public API --------------------------------------------------------------------------------------
+
+    @property
+    def size(self) -> int:
+        return len(self._workers)
+
+    def pids(self) -> list[int]:
+        """Process ids of the current worker processes (for monitoring and tests)."""
+        return [w.pid for w in self._workers if w.process is not None]
+
+    def run(self, fn: Callable[[Any], Any], arg: Any = None, *, timeout_s: float | None = None) -> Outcome:
+        """Run `fn(arg)` in a worker and wait for its `Outcome`."""
+        return self.map(fn, [arg], timeout_s=timeout_s)[0]
+
+    def map(self, fn: Callable[[Any], Any], args: Iterable[Any], *, timeout_s: float | None = None) -> list[Outcome]:
+        """Run `fn(arg)` for each arg, up to `workers` at a time; the outcomes in the order of `args`."""
+        timeout = self.timeout_s if timeout_s is None else self._check_timeout(timeout_s)
+        jobs = deque(_Job(i, self._pack(fn, arg), timeout) for i, arg in enumerate(args))
+        results: list[Outcome | None] = [None] * len(jobs)
+        if not jobs:
+            return []
+        workers = self._checkout(len(jobs))
+        try:
+            self._dispatch(workers, jobs, results)
+        finally:
+            self._checkin(workers)
+        return results  # type: ignore[return-value]
+
+    def close(self) -> None:
+        """Kill every worker and reap it (no zombies); idempotent.
+
+        Calls running in other threads at that moment end early: a job in flight comes back ``crashed``,
+        jobs not yet started raise RuntimeError.
+        """
+        with self._cond:
+            self._closed = True
+            for w in self._workers:
+                if w not in self._free:
+                    w.kill()  # its caller sees the death, reaps it and checks it in
+            self._cond.notify_all()
+            self._cond.wait_for(lambda: len(self._free) == len(self._workers), timeout=10.0)
+        self._finalizer()
+
+    def __enter__(self) -> "WorkerPool":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # --- internals ------------------------------------------------------------------------------------------
+
+    @staticmethod
+    def _check_timeout(timeout_s) -> float:
+        if not isinstance(timeout_s, (int, float)) or not 0 < timeout_s < float("inf"):
+            raise ValueError(f"timeout_s must be a positive number of seconds, not {timeout_s!r}")
+        return float(timeout_s)
+
+    @staticmethod
+    def _pack(fn, arg) -> bytes:
+        if not callable(fn):
+            raise TypeError(f"fn must be a module-level function, not {fn!r}")
+        try:
+            return pickle.dumps((fn, arg), protocol=pickle.HIGHEST_PROTOCOL)
+        except (pickle.PicklingError, AttributeError, TypeError) as exc:
+            raise TypeError(f"cannot send {getattr(fn, '__qualname__', fn)!r} and its argument to a worker: jobs "
+                            f"must be module-level functions importable by qualified name with a picklable "
+                            f"argument ({exc})") from exc
+
+    def _checkout(self, wanted: int) -> list[_Worker]:
+        with self._cond:
+            while not self._free and not self._closed:
+                self._cond.wait()
+            if self._closed:
+                raise RuntimeError("the WorkerPool is closed")
+            taken, self._free = self._free[:wanted], self._free[wanted:]
+            return taken
+
+    def _checkin(self, workers: list[_Worker]) -> None:
+        with self._cond:
+            self._free.extend(workers)
+            self._cond.notify_all()
+
+    def _restart(self, worker: _Worker) -> None:
+        if self._closed:
+            worker.stop()
+        else:
+            worker.start()
+
+    def _dispatch(self, workers: list[_Worker], jobs: deque[_Job], results: list) -> None:
+        running: dict[_Worker, _Job] = {}
+        try:
+            for w in workers:
+                if w.state == _Worker.DEAD or (w.state == _Worker.IDLE and not w.alive()):
+                    self._restart(w)
+            while jobs or running:
+                if self._closed:
+                    raise RuntimeError("the WorkerPool was closed while running jobs")
+                for w in workers:
+                    if jobs and w.state == _Worker.IDLE:
+                        job = jobs.popleft()
+                        if self._send(w, job):
+                            running[w] = job
+                        else:
+                            jobs.appendleft(job)  # it never started: the worker was already gone
+                            self._restart(w)
+                waiting = [w for w in workers if w.state in (_Worker.STARTING, _Worker.BUSY)]
+                deadlines = [running[w].deadline if w in running else w.start_deadline for w in waiting]
+                handles = [h for w in waiting for h in (w.conn, w.process.sentinel)]
+                multiprocessing.connection.wait(handles, timeout=max(0.0, min(deadlines) - time.monotonic()))
+                now = time.monotonic()
+                for w in waiting:
+                    if w.state == _Worker.STARTING:
+                        self._poll_start(w, now)
+                    else:
+                        outcome = self._poll_job(w, running[w], now)
+                        if outcome is not None:
+                            results[running.pop(w).index] = outcome
+        finally:
+            for w in running:  # abandoned (an exception, KeyboardInterrupt): never let a stale reply linger
+                self._restart(w)
+
+    def _poll_start(self, w: _Worker, now: float) -> None:
+        if w.readable():
+            data = w.receive()
+            message = pickle.loads(data) if data is not None else None
+            if message is None or message[0] != "ready":
+                raise w.start_failure(f"it {w.exit_description()} before reporting ready")
+            _, pid, w.startup_s = message
+            w.ready_after_s = now - w.spawned_at
+            w.state = _Worker.IDLE
+        elif not w.alive():
+            raise w.start_failure(f"it {w.exit_description()} before reporting ready")
+        elif now >= w.start_deadline:
+            raise w.start_failure(f"it did not report ready within {START_TIMEOUT_S:.0f} s")
+
+    def _send(self, w: _Worker, job: _Job) -> bool:
+        w.clear_output()
+        job.started = time.monotonic()
+        job.deadline = job.started + job.timeout_s
+        try:
+            w.conn.send_bytes(job.data)
+        except OSError:
+            return False
+        w.state = _Worker.BUSY
+        return True
+
+    def _poll_job(self, w: _Worker, job: _Job, now: float) -> Outcome | None:
+        pid = w.pid
+        if w.readable():
+            data = w.receive()
+            duration = time.monotonic() - job.started
+            if data is not None:
+                w.state = _Worker.IDLE
+                try:
+                    message = pickle.loads(data)
+                except Exception as exc:  # noqa: BLE001 - e.g. the value's class is not importable here
+                    return Outcome("error", message=f"the job's return value cannot be loaded by the caller: "
+                                   f"{type(exc).__name__}: {exc}", duration_s=duration,
+                                   error_type=_exception_name(exc), traceback=traceback_module.format_exc(),
+                                   stderr=w.read_output(), pid=pid)
+                if message[0] == "ok":
+                    return Outcome("ok", message[1], duration_s=duration, stderr=w.read_output(), pid=pid)
+                _, error_type, text, tb, out_of_memory = message
+                if out_of_memory:
+                    stderr = w.read_output()
+                    self._restart(w)  # the heap is exhausted or fragmented, the driver may be half-way through
+                    return Outcome("crashed", message=self._oom_message(), duration_s=duration,
+                                   error_type=error_type, traceback=tb, stderr=stderr, pid=pid)
+                return Outcome("error", message=f"{error_type}: {text}" if text else error_type,
+                               duration_s=duration, error_type=error_type, traceback=tb,
+                               stderr=w.read_output(), pid=pid)
+            return self._crashed(w, job, pid)
+        if not w.alive():
+            return self._crashed(w, job, pid)
+        if now >= job.deadline:
+            w.kill()
+            stderr = w.read_output()
+            w.stop()  # reaped before returning, so the duration is all the caller waited
+            duration = time.monotonic() - job.started
+            self._restart(w)
+            return Outcome("timeout", message=f"the render did not finish within {job.timeout_s:.1f} s (an "
+                           f"infinite loop in the shader?)", duration_s=duration, stderr=stderr, pid=pid)
+        return None
+
+    def _crashed(self, w: _Worker, job: _Job, pid: int | None) -> Outcome:
+        how = w.exit_description()
+        duration = time.monotonic() - job.started
+        stderr = w.read_output()
+        self._restart(w)
+        if self._closed:
+            message = "the worker pool was closed while rendering"
+        elif any(marker in stderr.lower() for marker in _OOM_MARKERS):
+            message = f"{self._oom_message()}: the worker process {how}"
+        else:
+            message = f"the worker process {how} while rendering"
+        return Outcome("crashed", message=message, duration_s=duration, stderr=stderr, pid=pid)
+
+    def _oom_message(self) -> str:
+        if self.memory_limit_bytes is None:
+            return "ran out of memory while rendering"
+        return f"ran out of memory (limit {_format_bytes(self.memory_limit_bytes)}) while rendering"

@@ -1,0 +1,77 @@
+"""The database: one SQLAlchemy engine per service, sessions for reads and for writes.
+
+SQLite (the embedded default) runs in WAL mode with a busy timeout, and write transactions start with
+`BEGIN IMMEDIATE`: a deferred transaction that reads and then writes can fail at once with SQLITE_BUSY when
+another connection committed in between (the busy timeout does not apply to that upgrade), which is exactly
+what concurrent submissions do. PostgreSQL needs nothing special: writes that must not race are conditional
+UPDATEs (compare-and-set on the status) plus unique constraints.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from contextlib import contextmanager
+
+from sqlalchemy import create_engine, event
+from sqlalchemy.engine import Engine, make_url
+from sqlalchemy.orm import Session, sessionmaker
+
+from grader.service.models import Base
+
+SQLITE_BUSY_TIMEOUT_MS = 30_000
+#: Connections: enough for every request thread (anyio's 40 by default) plus the grading threads; each
+#: request holds at most one at a time.
+POOL_SIZE, POOL_OVERFLOW = 10, 40
+_WRITE = "grader_write"
+
+
+class Database:
+    """Engine and session factories for one database URL."""
+
+    def __init__(self, url: str) -> None:
+        self.url = make_url(url)
+        self.dialect = self.url.get_backend_name()
+        if self.dialect == "sqlite":
+            if self.url.database and self.url.database != ":memory:":
+                from pathlib import Path
+                Path(self.url.database).parent.mkdir(parents=True, exist_ok=True)
+            self.engine = create_engine(self.url, pool_size=POOL_SIZE, max_overflow=POOL_OVERFLOW,
+                                        connect_args={"check_same_thread": False,
+                                                      "timeout": SQLITE_BUSY_TIMEOUT_MS / 1000})
+            _sqlite_transactions(self.engine)
+        else:
+            self.engine = create_engine(self.url, pool_pre_ping=True, pool_size=POOL_SIZE,
+                                        max_overflow=POOL_OVERFLOW)
+        self._read = sessionmaker(self.engine, expire_on_commit=False)
+        self._write = sessionmaker(self.engine.execution_options(**{_WRITE: True}), expire_on_commit=False)
+
+    def create_all(self) -> None:
+        Base.metadata.create_all(self.engine)
+
+    def session(self) -> Session:
+        """A session for reading (and for writes that are a single statement)."""
+        return self._read()
+
+    @contextmanager
+    def write(self) -> Iterator[Session]:
+        """A transaction that may read, then write: committed at the end, rolled back on an exception."""
+        with self._write() as session, session.begin():
+            yield session
+
+    def dispose(self) -> None:
+        self.engine.dispose()
+
+
+def _sqlite_transactions(engine: Engine) -> None:
+    @event.listens_for(engine, "connect")
+    def _connect(dbapi_connection, _record) -> None:
+        dbapi_connection.isolation_level = None  # we emit BEGIN ourselves (below)
+        cursor = dbapi_connection.cursor()
+        cursor.execute("PRAGMA journal_mode=WAL")
+        cursor.execute(f"PRAGMA busy_timeout={SQLITE_BUSY_TIMEOUT_MS}")
+        cursor.execute("PRAGMA foreign_keys=ON")
+        cursor.close()
+
+    @event.listens_for(engine, "begin")
+    def _begin(conn) -> None:
+        conn.exec_driver_sql("BEGIN IMMEDIATE" if conn.get_execution_options().get(_WRITE) else "BEGIN")

@@ -1,0 +1,82 @@
+"""Request limits: submissions per student per minute (in memory, per server process) and request body size."""
+
+from __future__ import annotations
+
+import json
+import math
+import threading
+import time
+from collections import deque
+
+from grader.service.errors import APIError
+
+WINDOW_S = 60.0
+
+
+class RateLimiter:
+    """At most `per_minute` events per key in any 60-second window (a sliding log of timestamps)."""
+
+    def __init__(self, per_minute: int, *, clock=time.monotonic) -> None:
+        self.per_minute = per_minute
+        self._clock = clock
+        self._events: dict[object, deque[float]] = {}
+        self._lock = threading.Lock()
+
+    def hit(self, key: object) -> None:
+        """Count one event for `key`, or raise a 429 APIError (with Retry-After) if it is over the limit."""
+        now = self._clock()
+        with self._lock:
+            events = self._events.setdefault(key, deque())
+            while events and events[0] <= now - WINDOW_S:
+                events.popleft()
+            if len(events) >= self.per_minute:
+                retry = max(1, math.ceil(events[0] + WINDOW_S - now))
+                raise APIError(429, f"too many submissions: at most {self.per_minute} per minute; try again in "
+                                    f"{retry} s", headers={"Retry-After": str(retry)})
+            events.append(now)
+            if len(self._events) > 10_000:  # forget idle keys so memory stays bounded
+                for k in [k for k, v in self._events.items() if not v or v[-1] <= now - WINDOW_S]:
+                    del self._events[k]
+
+
+class BodySizeLimit:
+    """ASGI middleware: a request body over `max_bytes` is answered 413 (by Content-Length, or while reading)."""
+
+    def __init__(self, app, max_bytes: int) -> None:
+        self.app = app
+        self.max_bytes = max_bytes
+
+    async def __call__(self, scope, receive, send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        length = dict(scope["headers"]).get(b"content-length")
+        if length is not None:
+            try:
+                too_big = int(length) > self.max_bytes
+            except ValueError:
+                too_big = False  # the server rejects a malformed Content-Length itself
+            if too_big:
+                await self._reject(send)
+                return
+        received = 0
+
+        async def limited_receive():
+            nonlocal received
+            message = await receive()
+            if message["type"] == "http.request":
+                received += len(message.get("body", b""))
+                if received > self.max_bytes:
+                    raise APIError(413, self._message())
+            return message
+
+        await self.app(scope, limited_receive, send)  # the APIError reaches the app's handler: a 413
+
+    def _message(self) -> str:
+        return f"request body over the {self.max_bytes}-byte limit"
+
+    async def _reject(self, send) -> None:
+        body = json.dumps({"detail": self._message(), "field": None}).encode()
+        await send({"type": "http.response.start", "status": 413,
+                    "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]})
+        await send({"type": "http.response.body", "body": body})

@@ -1,0 +1,248 @@
+"""The durable grading queue: submissions wait in the database; grading threads in the server process claim
+them one at a time and grade them in the engine's sandboxed workers (grader.sandbox.pool.WorkerPool), never in a
+request or the event loop.
+
+Life of a submission: `queued` (committed by the POST before it answers) -> `running` (claimed by a
+compare-and-set UPDATE: `status` from queued to running, `attempts` + 1, `claimed_at`, `claimed_by`) -> one
+of the engine's statuses. The images are written to disk first; then one transaction inserts the result row
+(unique per submission) and the image rows and flips the status, conditional on the claim still being the
+current one (`status = 'running' AND attempts = <this claim>`). So a result is never visible half-written,
+and a submission never gets two results.
+
+Recovery: at start, every `running` submission (its server died, was SIGKILLed or stopped mid-grading) goes
+back to `queued` and is graded again; a stale claim that comes back after that cannot store its result (its
+attempt number is no longer current). A submission started `max_attempts` times without finishing is given
+up as `crashed`. One server process per database: a second one would requeue the first one's running work
+at its start (no result would be stored twice, but work would be repeated).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import socket
+import threading
+import time
+from dataclasses import dataclass
+
+from sqlalchemy import func, select, update
+from sqlalchemy.exc import IntegrityError
+
+from grader.grading.pipeline import GradeOptions, GradeResult, Submission as EngineSubmission, grade
+from grader.sandbox.pool import WorkerPool, WorkerStartError
+from grader.service import catalog
+from grader.service.config import Settings
+from grader.service.db import Database
+from grader.service.models import ImageFile, Result, Submission, utcnow
+from grader.service.storage import ImageStore
+
+log = logging.getLogger("grader.service.queue")
+
+#: Seconds an idle grading thread sleeps before looking at the queue again (a new submission wakes it at once).
+POLL_S = 1.0
+_CLAIM_BATCH = 8
+
+
+@dataclass(frozen=True)
+class Claim:
+    id: str
+    attempt: int
+    assignment: str
+    profile: str
+    vertex_source: str
+    fragment_source: str
+    vertex_name: str
+    fragment_name: str
+
+
+class _Superseded(Exception):
+    """The claim is no longer the current one (the submission was requeued and claimed again)."""
+
+
+def finite(value):
+    """The result object with non-finite floats as None (JSON has no NaN; PostgreSQL's JSON refuses it)."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: finite(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [finite(v) for v in value]
+    return value
+
+
+class GradingQueue:
+    """`settings.workers` grading threads over a WorkerPool of as many sandboxed worker processes."""
+
+    def __init__(self, settings: Settings, db: Database, store: ImageStore) -> None:
+        self.settings = settings
+        self.db = db
+        self.store = store
+        self.instance = f"{socket.gethostname()}:{os.getpid()}"
+        self.options = GradeOptions(images=True, diagnose=settings.diagnose, match_model=settings.match_model)
+        self.pool: WorkerPool | None = None
+        self._wake = threading.Event()
+        self._stopping = threading.Event()
+        self._threads: list[threading.Thread] = []
+
+    # --- lifecycle --------------------------------------------------------------------------------------
+
+    def recover(self) -> int:
+        """Put every `running` submission back in the queue (left by a server that is gone); how many.
+        Images an interrupted attempt wrote (no row points at them: the result never committed) are removed."""
+        with self.db.write() as s:
+            ids = list(s.scalars(select(Submission.id).where(Submission.status == "running")))
+            s.execute(update(Submission).where(Submission.id.in_(ids))
+                      .values(status="queued", claimed_by=None).execution_options(synchronize_session=False))
+        for sid in ids:
+            self.store.remove(sid)
+        return len(ids)
+
+    def start(self) -> int:
+        """Recover, start the worker processes and the grading threads; returns how many were requeued."""
+        requeued = self.recover()
+        if requeued:
+            log.warning("requeued %d submission(s) that were being graded when the server last stopped", requeued)
+        workers = self.settings.workers
+        self.pool = WorkerPool(workers, timeout_s=self.settings.timeout_s,
+                               memory_limit_bytes=self.settings.worker_memory_mb * 2**20,
+                               lp_num_threads=max(1, (os.cpu_count() or 1) // workers))
+        for i in range(workers):
+            thread = threading.Thread(target=self._run, name=f"grader-queue-{i}", daemon=True)
+            thread.start()
+            self._threads.append(thread)
+        return requeued
+
+    def notify(self) -> None:
+        """A submission was committed: wake an idle grading thread."""
+        self._wake.set()
+
+    def stop(self, timeout_s: float = 15.0) -> None:
+        """Stop the threads and the workers; submissions being graded go back to `queued`."""
+        self._stopping.set()
+        self._wake.set()
+        if self.pool is not None:
+            self.pool.close()  # jobs in flight come back `crashed`: requeued, not stored (see _process)
+        deadline = time.monotonic() + timeout_s
+        for thread in self._threads:
+            thread.join(max(0.0, deadline - time.monotonic()))
+
+    def counts(self) -> dict[str, int]:
+        """How many submissions are queued and running."""
+        with self.db.session() as s:
+            rows = s.execute(select(Submission.status, func.count()).where(
+                Submission.status.in_(("queued", "running"))).group_by(Submission.status)).all()
+        return {"queued": 0, "running": 0, **{status: n for status, n in rows}}
+
+    # --- grading threads ----------------------------------------------------------------------------------
+
+    def _run(self) -> None:
+        while not self._stopping.is_set():
+            try:
+                claim = self._claim()
+            except Exception:  # noqa: BLE001 - e.g. the database is briefly unreachable
+                log.exception("could not take a submission from the queue")
+                self._stopping.wait(POLL_S)
+                continue
+            if claim is None:
+                self._wake.wait(POLL_S)
+                self._wake.clear()
+                continue
+            self._process(claim)
+
+    def _claim(self) -> Claim | None:
+        with self.db.session() as s:
+            ids = s.scalars(select(Submission.id).where(Submission.status == "queued")
+                            .order_by(Submission.created_at, Submission.id).limit(_CLAIM_BATCH)).all()
+        for sid in ids:
+            with self.db.write() as s:
+                taken = s.execute(
+                    update(Submission).where(Submission.id == sid, Submission.status == "queued")
+                    .values(status="running", attempts=Submission.attempts + 1, claimed_at=utcnow(),
+                            claimed_by=f"{self.instance}/{threading.current_thread().name}")
+                    .execution_options(synchronize_session=False)).rowcount
+                if taken == 1:
+                    sub = s.get(Submission, sid)
+                    return Claim(sub.id, sub.attempts, sub.assignment, sub.profile, sub.vertex_source,
+                                 sub.fragment_source, sub.vertex_name, sub.fragment_name)
+        return None
+
+    def _process(self, claim: Claim) -> None:
+        try:
+            if claim.attempt > self.settings.max_attempts:
+                result = GradeResult("crashed", claim.assignment, claim.profile, compile_ok=True,
+                                     message=f"grading was started {claim.attempt - 1} times and never finished "
+                                             f"(the server stopped each time); giving up")
+            else:
+                result = self._grade(claim)
+        except WorkerStartError:
+            log.exception("a grading worker could not start; %s goes back to the queue", claim.id)
+            self._requeue(claim)
+            self._stopping.wait(5.0)
+            return
+        except Exception:  # noqa: BLE001 - a bug, or the pool closed under us while stopping
+            if self._stopping.is_set():
+                self._requeue(claim)
+                return
+            log.exception("internal error while grading %s", claim.id)
+            result = GradeResult("crashed", claim.assignment, claim.profile, compile_ok=True,
+                                 message="internal error while grading (the instructor can find it in the log)")
+        if self._stopping.is_set() and result.status == "crashed":
+            self._requeue(claim)  # the server is stopping: the pool killed the worker, the submission is fine
+            return
+        for attempt in range(3):
+            try:
+                self._store(claim, result)
+                return
+            except _Superseded:
+                log.warning("%s was claimed again while attempt %d graded it; dropped that result",
+                            claim.id, claim.attempt)
+                return
+            except Exception:  # noqa: BLE001
+                log.exception("could not store the result of %s (try %d of 3)", claim.id, attempt + 1)
+                self._stopping.wait(1.0 + attempt)
+        self._requeue(claim)
+
+    def _grade(self, claim: Claim) -> GradeResult:
+        assignment, profile = catalog.assignment(claim.assignment), catalog.profile(claim.profile)
+        if assignment is None or profile is None:
+            missing = f"assignment '{claim.assignment}'" if assignment is None else f"profile '{claim.profile}'"
+            return GradeResult("invalid", claim.assignment, claim.profile,
+                               message=f"the {missing} no longer exists on this server")
+        submission = EngineSubmission(claim.vertex_source, claim.fragment_source, vertex_name=claim.vertex_name,
+                                      fragment_name=claim.fragment_name)
+        return grade(submission, assignment, profile, pool=self.pool, options=self.options,
+                     timeout_s=self.settings.timeout_s)
+
+    def _store(self, claim: Claim, result: GradeResult) -> None:
+        stored = self.store.write(claim.id, claim.attempt, result.images)
+        paths: dict[str, dict[str, str]] = {}
+        for image in stored:
+            paths.setdefault(image.scene, {})[image.kind] = image.result_path
+        data = finite(result.to_dict(paths))
+        try:
+            with self.db.write() as s:
+                s.add(Result(submission_id=claim.id, attempt=claim.attempt, data=data))
+                s.add_all(ImageFile(submission_id=claim.id, scene=i.scene, kind=i.kind, path=i.path,
+                                    size_bytes=i.size_bytes) for i in stored)
+                s.flush()  # the result and its images first ...
+                flipped = s.execute(  # ... then the status, in the same transaction, if the claim is current
+                    update(Submission).where(Submission.id == claim.id, Submission.status == "running",
+                                             Submission.attempts == claim.attempt)
+                    .values(status=result.status, score=data["score"], finished_at=utcnow())
+                    .execution_options(synchronize_session=False)).rowcount
+                if flipped != 1:
+                    raise _Superseded
+        except IntegrityError:
+            raise _Superseded from None  # a result exists already
+
+    def _requeue(self, claim: Claim) -> None:
+        """Give a claimed submission back to the queue; the interrupted attempt does not count."""
+        try:
+            with self.db.write() as s:
+                s.execute(update(Submission).where(Submission.id == claim.id, Submission.status == "running",
+                                                   Submission.attempts == claim.attempt)
+                          .values(status="queued", claimed_by=None, attempts=Submission.attempts - 1)
+                          .execution_options(synchronize_session=False))
+        except Exception:  # noqa: BLE001 - it stays `running`; the next start requeues it
+            log.exception("could not requeue %s", claim.id)

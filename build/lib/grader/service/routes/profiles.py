@@ -1,0 +1,20 @@
+"""Interface profiles a submission may name."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter
+
+from grader.service import catalog
+from grader.service.schemas import ProfileInfo
+
+router = APIRouter(prefix="/api/profiles", tags=["profiles"])
+
+
+@router.get("", response_model=list[ProfileInfo])
+def list_profiles() -> list[ProfileInfo]:
+    """List the built-in interface profiles."""
+    out = []
+    for name in catalog.profile_names():
+        p = catalog.profile(name)
+        out.append(ProfileInfo(name=name, description=p.description, glsl_version=p.glsl_version))
+    return out

@@ -1,0 +1,49 @@
+"""Students and their tokens (the instructor's resource)."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter
+from sqlalchemy import select
+from sqlalchemy.exc import IntegrityError
+
+from grader.service import crud
+from grader.service.deps import InstructorDep, ServicesDep, SessionDep
+from grader.service.errors import APIError
+from grader.service.models import Student
+from grader.service.schemas import StudentCreate, StudentInfo, StudentWithToken
+
+router = APIRouter(prefix="/api/students", tags=["students"])
+
+_ERRORS = {401: {"description": "missing or unknown token"}, 403: {"description": "not the instructor"}}
+
+
+@router.post("", status_code=201, response_model=StudentWithToken,
+             responses={**_ERRORS, 409: {"description": "a student of that name exists"}})
+def create_student(body: StudentCreate, _: InstructorDep, services: ServicesDep) -> dict:
+    """Create a student and return their token (shown only this once)."""
+    try:
+        with services.db.write() as session:
+            student, token = crud.create_student(session, body.name)
+            return {"id": student.id, "name": student.name, "created_at": student.created_at, "token": token}
+    except crud.DuplicateStudentError as err:
+        raise APIError(409, err.detail, field="name") from None
+    except IntegrityError:  # created concurrently
+        raise APIError(409, "a student of that name exists already", field="name") from None
+
+
+@router.get("", response_model=list[StudentInfo], responses=_ERRORS)
+def list_students(_: InstructorDep, session: SessionDep) -> list[Student]:
+    """List the students."""
+    return list(session.scalars(select(Student).order_by(Student.name)))
+
+
+@router.post("/{student_id}/token", response_model=StudentWithToken,
+             responses={**_ERRORS, 404: {"description": "no such student"}})
+def replace_token(student_id: int, _: InstructorDep, services: ServicesDep) -> dict:
+    """Give a student a new token (the old one stops working)."""
+    with services.db.write() as session:
+        student = session.get(Student, student_id) if 0 < student_id < 2**31 else None
+        if student is None:
+            raise APIError(404, f"no student with id {student_id}", field="student_id")
+        token = crud.new_student_token(session, student)
+        return {"id": student.id, "name": student.name, "created_at": student.created_at, "token": token}

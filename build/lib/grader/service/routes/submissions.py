@@ -1,0 +1,352 @@
+"""Submissions: post two shaders, poll the status and result, fetch the per-scene images, list them."""
+
+from __future__ import annotations
+
+import json
+import re
+import threading
+import uuid
+from dataclasses import dataclass
+from pathlib import Path, PurePath
+from typing import Annotated, Any
+from urllib.parse import quote
+
+from fastapi import APIRouter, Depends, Query, Request, Response
+from fastapi.responses import FileResponse
+from pydantic import ValidationError
+from sqlalchemy import and_, func, or_, select
+from sqlalchemy.exc import IntegrityError
+from sqlalchemy.orm import Session
+from starlette.datastructures import UploadFile
+
+from grader.core.errors import InputError
+from grader.grading.pipeline import FLIP_MEAN_KEY, flip_image
+from grader.imaging.images import png_text
+from grader.service import catalog
+from grader.service.deps import PrincipalDep, ServicesDep, SessionDep, SettingsDep
+from grader.service.errors import APIError
+from grader.service.models import PENDING_STATUSES, ImageFile, Student, Submission
+from grader.service.schemas import ImageKind, Status, SubmissionAccepted, SubmissionCreate, SubmissionDetail, SubmissionPage
+from grader.service.security import Principal
+from grader.service.text import shown
+
+router = APIRouter(prefix="/api/submissions", tags=["submissions"])
+
+_ID = re.compile(r"[0-9a-f]{32}")
+_SAFE_TEXT = r"^[^\x00-\x1f\x7f]*$"
+_FIELDS = ("assignment", "profile", "vertex_shader", "fragment_shader")
+_LABELS = {"vertex_shader": "vertex shader", "fragment_shader": "fragment shader"}
+#: Serialises "count this student's pending submissions, then add one" within the server process.
+_pending_lock = threading.Lock()
+
+
+def body_limit(max_source_bytes: int) -> int:
+    """The request body limit: two sources, room for JSON escapes (up to ~4x for newline-heavy text) and form
+    overhead."""
+    return 8 * max_source_bytes + 64 * 1024
+
+
+# --- reading a submission ---------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class SubmissionInput:
+    assignment: str
+    profile: str
+    vertex_source: str
+    fragment_source: str
+    vertex_name: str
+    fragment_name: str
+
+
+def _source(data: str | bytes, field: str, max_bytes: int) -> str:
+    """The text of one shader, or a 413/422 naming the field: bounded UTF-8 text without NUL is all the
+    database and the engine need; the rest (#version, compiling) is the grade's business."""
+    label = _LABELS[field]
+    raw = data.encode("utf-8", "surrogatepass") if isinstance(data, str) else data
+    if len(raw) > max_bytes:
+        raise APIError(413, f"{label} is {len(raw)} bytes, over the {max_bytes}-byte limit", field=field)
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = raw.count(b"\n", 0, exc.start) + 1
+        raise APIError(422, f"{label} is not UTF-8 text: invalid byte 0x{raw[exc.start]:02x} at byte offset "
+                            f"{exc.start} (line {line})", field=field) from None
+    if "\0" in text:
+        raise APIError(422, f"{label} contains a NUL byte (line {text.count(chr(10), 0, text.index(chr(0))) + 1})",
+                       field=field)
+    return text
+
+
+def _filename(name: str | None, fallback: str) -> str:
+    base = PurePath((name or "").replace("\\", "/")).name
+    base = "".join(c for c in base if c.isprintable()).encode("utf-8", "ignore").decode("utf-8")[:200]
+    return base or fallback
+
+
+def _names(assignment: Any, profile: Any) -> tuple[str, str]:
+    if not isinstance(assignment, str) or catalog.assignment(assignment) is None:
+        raise APIError(422, f"unknown assignment '{shown(assignment)}': built-in ones are "
+                            f"{', '.join(catalog.assignment_names())}", field="assignment")
+    if not isinstance(profile, str) or catalog.profile(profile) is None:
+        raise APIError(422, f"unknown profile '{shown(profile)}': built-in ones are "
+                            f"{', '.join(catalog.profile_names())}", field="profile")
+    return assignment, profile
+
+
+async def _from_json(request: Request, max_bytes: int) -> SubmissionInput:
+    try:
+        raw = json.loads(await request.body())
+    except ValueError as exc:  # UnicodeDecodeError included
+        raise APIError(400, f"the body is not valid JSON: {shown(exc, 200)}") from None
+    except RecursionError:
+        raise APIError(400, "the body is not a submission: JSON nested too deeply") from None
+    try:
+        body = SubmissionCreate.model_validate(raw)
+    except ValidationError as exc:
+        first = exc.errors(include_url=False)[0]
+        field = ".".join(str(p) for p in first["loc"]) or None
+        raise APIError(422, f"{field + ': ' if field else ''}{shown(first['msg'], 200)}", field=field) from None
+    assignment, profile = _names(body.assignment, body.profile)
+    return SubmissionInput(assignment, profile, _source(body.vertex_shader, "vertex_shader", max_bytes),
+                           _source(body.fragment_shader, "fragment_shader", max_bytes),
+                           "vertex shader", "fragment shader")
+
+
+async def _from_form(request: Request, max_bytes: int) -> SubmissionInput:
+    form = await request.form(max_files=2, max_fields=8, max_part_size=body_limit(max_bytes))
+    unknown = [k for k in form.keys() if k not in _FIELDS]
+    if unknown:
+        raise APIError(422, f"unknown form field '{shown(unknown[0])}': expected {', '.join(_FIELDS)}",
+                       field=shown(unknown[0]))
+    for key in ("assignment", "vertex_shader", "fragment_shader"):
+        if key not in form:
+            raise APIError(422, f"missing form field '{key}'", field=key)
+    assignment, profile = form.get("assignment"), form.get("profile", catalog.DEFAULT_PROFILE)
+    if isinstance(assignment, UploadFile) or isinstance(profile, UploadFile):
+        raise APIError(422, "assignment and profile are text fields, not files",
+                       field="assignment" if isinstance(assignment, UploadFile) else "profile")
+    assignment, profile = _names(assignment, profile)
+    sources, names = {}, {}
+    for key in ("vertex_shader", "fragment_shader"):
+        value = form.get(key)
+        if isinstance(value, UploadFile):
+            data = await value.read(max_bytes + 1)
+            names[key] = _filename(value.filename, _LABELS[key])
+        else:
+            data, names[key] = value, _LABELS[key]
+        sources[key] = _source(data, key, max_bytes)
+    return SubmissionInput(assignment, profile, sources["vertex_shader"], sources["fragment_shader"],
+                           names["vertex_shader"], names["fragment_shader"])
+
+
+def _rate_limited(principal: PrincipalDep, services: ServicesDep) -> Principal:
+    if not principal.is_instructor:
+        services.limiter.hit(principal.student_id)
+    return principal
+
+
+async def read_submission(request: Request, settings: SettingsDep) -> SubmissionInput:
+    media_type = request.headers.get("content-type", "").split(";")[0].strip().lower()
+    if media_type == "application/json":
+        return await _from_json(request, settings.max_source_bytes)
+    if media_type in ("multipart/form-data", "application/x-www-form-urlencoded"):
+        return await _from_form(request, settings.max_source_bytes)
+    raise APIError(415, f"unsupported content type '{shown(media_type)}': send application/json, "
+                        f"multipart/form-data or application/x-www-form-urlencoded")
+
+
+_MULTIPART_SCHEMA = {
+    "type": "object",
+    "required": ["assignment", "vertex_shader", "fragment_shader"],
+    "properties": {
+        "assignment": {"type": "string", "description": "a built-in assignment", "examples": ["ambient"]},
+        "profile": {"type": "string", "description": "interface profile", "default": "pv227"},
+        "vertex_shader": {"type": "string", "format": "binary", "description": "the vertex shader file"},
+        "fragment_shader": {"type": "string", "format": "binary", "description": "the fragment shader file"},
+    },
+}
+_FORM_SCHEMA = {**_MULTIPART_SCHEMA, "properties": {
+    **_MULTIPART_SCHEMA["properties"],
+    "vertex_shader": {"type": "string", "description": "GLSL source of the vertex shader"},
+    "fragment_shader": {"type": "string", "description": "GLSL source of the fragment shader"},
+}}
+_ERRORS = {
+    400: {"description": "malformed body"},
+    401: {"description": "missing or unknown token"},
+    404: {"description": "no such submission (or not yours)"},
+    413: {"description": "a source or the body is too large"},
+    415: {"description": "neither JSON nor a form"},
+    422: {"description": "unknown assignment or profile, not UTF-8, missing field"},
+    429: {"description": "too many submissions per minute, or too many pending"},
+}
+
+
+def _pick(*codes: int) -> dict:
+    return {code: _ERRORS[code] for code in codes}
+
+
+@router.post("", status_code=202, response_model=SubmissionAccepted,
+             responses=_pick(400, 401, 413, 415, 422, 429),
+             openapi_extra={"requestBody": {"required": True, "content": {
+                 "application/json": {"schema": SubmissionCreate.model_json_schema()},
+                 "multipart/form-data": {"schema": _MULTIPART_SCHEMA},
+                 "application/x-www-form-urlencoded": {"schema": _FORM_SCHEMA},
+             }}})
+def create_submission(principal: Annotated[Principal, Depends(_rate_limited)],
+                      body: Annotated[SubmissionInput, Depends(read_submission)],
+                      services: ServicesDep, response: Response) -> SubmissionAccepted:
+    """Queue a submission for grading; poll the returned URL for its status and result."""
+    sid = uuid.uuid4().hex
+    limit = services.settings.max_pending_per_student
+    with _pending_lock, services.db.write() as session:
+        if not principal.is_instructor:
+            pending = session.scalar(select(func.count()).select_from(Submission).where(
+                Submission.student_id == principal.student_id, Submission.status.in_(PENDING_STATUSES)))
+            if pending >= limit:
+                raise APIError(429, f"you have {pending} submissions waiting to be graded (at most {limit}): "
+                                    f"wait until one is done")
+        session.add(Submission(id=sid, student_id=principal.student_id, assignment=body.assignment,
+                               profile=body.profile, vertex_source=body.vertex_source,
+                               fragment_source=body.fragment_source, vertex_name=body.vertex_name,
+                               fragment_name=body.fragment_name, status="queued"))
+    services.queue.notify()  # committed above: the answer promises it is in the queue
+    poll = f"/api/submissions/{sid}"
+    response.headers["Location"] = poll
+    return SubmissionAccepted(id=sid, status="queued", poll=poll)
+
+
+# --- reading submissions ----------------------------------------------------------------------------------
+
+def _visible_submission(session: Session, principal: Principal, submission_id: str) -> Submission:
+    sub = session.get(Submission, submission_id) if _ID.fullmatch(submission_id) else None
+    if sub is None or (not principal.is_instructor and sub.student_id != principal.student_id):
+        raise APIError(404, f"no submission '{shown(submission_id)}'"
+                            + ("" if principal.is_instructor else " among yours"))
+    return sub
+
+
+def _image_url(submission_id: str, scene: str, kind: str) -> str:
+    return f"/api/submissions/{submission_id}/scenes/{quote(scene, safe='')}/{kind}.png"
+
+
+def present_result(data: dict, submission_id: str, *, instructor: bool) -> dict:
+    """The stored result object as a client may see it: image paths become URLs; for a student, hidden
+    scenes keep only their score and weight (no name, metrics, diagnosis, notes or images)."""
+    scenes, hidden = [], 0
+    for scene in data.get("scenes", []):
+        if scene.get("visibility") == "hidden" and not instructor:
+            hidden += 1
+            scenes.append({"name": f"hidden-{hidden}", "score": scene.get("score"), "weight": scene.get("weight"),
+                           "visibility": "hidden", "metrics": None, "diagnosis": None, "notes": [], "images": {}})
+        else:
+            kinds = list(scene.get("images") or {})
+            if "reference" in kinds and "student" in kinds and "flip" not in kinds:
+                kinds.append("flip")  # made when first asked for (get_image)
+            scenes.append({**scene, "images": {kind: _image_url(submission_id, scene["name"], kind)
+                                               for kind in kinds}})
+    return {**data, "scenes": scenes}
+
+
+def _summary(sub: Submission) -> dict:
+    return {"id": sub.id, "student": sub.student.name if sub.student else None, "assignment": sub.assignment,
+            "profile": sub.profile, "status": sub.status, "score": sub.score, "created_at": sub.created_at,
+            "finished_at": sub.finished_at}
+
+
+@router.get("/{submission_id}", response_model=SubmissionDetail, responses=_pick(401, 404))
+def get_submission(submission_id: str, principal: PrincipalDep, session: SessionDep) -> dict:
+    """Report a submission's status and, once it is done, its result object."""
+    sub = _visible_submission(session, principal, submission_id)
+    position = None
+    if sub.status == "queued":
+        position = session.scalar(select(func.count()).select_from(Submission).where(
+            Submission.status == "queued",
+            or_(Submission.created_at < sub.created_at,
+                and_(Submission.created_at == sub.created_at, Submission.id < sub.id))))
+    result = None
+    if sub.status not in PENDING_STATUSES and sub.result is not None:
+        result = present_result(sub.result.data, sub.id, instructor=principal.is_instructor)
+    return {**_summary(sub), "claimed_at": sub.claimed_at, "attempts": sub.attempts, "queue_position": position,
+            "vertex_shader": sub.vertex_source, "fragment_shader": sub.fragment_source,
+            "vertex_name": sub.vertex_name, "fragment_name": sub.fragment_name, "result": result}
+
+
+@router.get("/{submission_id}/scenes/{scene}/{image}.png", response_class=FileResponse,
+            responses={200: {"content": {"image/png": {}}, "description": "the PNG"}, **_pick(401, 404)})
+def get_image(submission_id: str, scene: str, image: ImageKind, principal: PrincipalDep,
+              session: SessionDep, services: ServicesDep) -> FileResponse:
+    """Fetch one scene image of a graded submission: reference, student, diff or flip.
+
+    The flip image (the FLIP perceptual error map) is made from the reference and student images the first
+    time it is asked for, then kept; its response carries the map's mean in `X-FLIP-Mean`."""
+    sub = _visible_submission(session, principal, submission_id)
+    missing = APIError(404, f"no {image} image of scene '{shown(scene)}' in this submission", field="scene")
+    if sub.result is None:
+        raise missing
+    visibility = {s.get("name"): s.get("visibility") for s in sub.result.data.get("scenes", [])}
+    if scene not in visibility or (visibility[scene] == "hidden" and not principal.is_instructor):
+        raise missing
+    path = _image_path(session, services, sub.id, scene, image)
+    if path is None and image == "flip":
+        path = _make_flip(services, sub.id, scene,
+                          _image_path(session, services, sub.id, scene, "reference"),
+                          _image_path(session, services, sub.id, scene, "student"))
+    if path is None:
+        raise missing
+    headers = {"Cache-Control": "private, max-age=86400"}
+    if image == "flip" and (mean := png_text(path).get(FLIP_MEAN_KEY)) is not None:
+        headers["X-FLIP-Mean"] = mean
+    return FileResponse(path, media_type="image/png", headers=headers)
+
+
+def _image_path(session: Session, services, submission_id: str, scene: str, kind: str) -> Path | None:
+    row = session.scalar(select(ImageFile).where(ImageFile.submission_id == submission_id, ImageFile.scene == scene,
+                                                 ImageFile.kind == kind))
+    path = services.store.path(row.path) if row is not None else None
+    return path if path is not None and path.is_file() else None
+
+
+def _make_flip(services, submission_id: str, scene: str, reference: Path | None, student: Path | None) -> Path | None:
+    """Make, store and record a scene's FLIP map from its stored reference and student PNGs (None: not both
+    there). Two requests at once may both make it: each file write is whole and the unique row is kept once."""
+    if reference is None or student is None:
+        return None
+    try:
+        png, _mean = flip_image(reference.read_bytes(), student.read_bytes())
+    except InputError as err:
+        raise APIError(404, f"no flip image of scene '{shown(scene)}': {err}", field="scene") from err
+    relative = services.store.write_beside(student, "flip", png)
+    try:
+        with services.db.write() as s:
+            s.add(ImageFile(submission_id=submission_id, scene=scene, kind="flip", path=relative,
+                            size_bytes=len(png)))
+    except IntegrityError:
+        pass  # made by a request at the same time; the file is the same image
+    return services.store.path(relative)
+
+
+@router.get("", response_model=SubmissionPage, responses=_pick(401))
+def list_submissions(
+    principal: PrincipalDep, session: SessionDep,
+    assignment: Annotated[str | None, Query(max_length=100, pattern=_SAFE_TEXT)] = None,
+    student: Annotated[str | None, Query(max_length=100, pattern=_SAFE_TEXT,
+                                         description="a student's name (the instructor's filter)")] = None,
+    status: Status | None = None,
+    limit: Annotated[int, Query(ge=1, le=500)] = 50,
+    offset: Annotated[int, Query(ge=0, le=10**9)] = 0,
+) -> dict:
+    """List submissions, newest first: all of them for the instructor, a student's own for a student."""
+    where = []
+    if not principal.is_instructor:
+        where.append(Submission.student_id == principal.student_id)
+    if assignment is not None:
+        where.append(Submission.assignment == assignment)
+    if student is not None:
+        where.append(Submission.student_id.in_(select(Student.id).where(Student.name == student)))
+    if status is not None:
+        where.append(Submission.status == status)
+    total = session.scalar(select(func.count()).select_from(Submission).where(*where))
+    rows = session.scalars(select(Submission).where(*where)
+                           .order_by(Submission.created_at.desc(), Submission.id.desc())
+                           .limit(limit).offset(offset)).all()
+    return {"items": [_summary(s) for s in rows], "total": total, "limit": limit, "offset": offset}

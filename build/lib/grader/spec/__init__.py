@@ -1,0 +1,1 @@
+"""Scene and assignment files validated into typed, immutable objects at the edge."""

@@ -1,0 +1,427 @@
+"""Scene files (`scenes/*.toml`) parsed and validated into typed, immutable objects.
+
+Conventions (units and spaces are in the field names):
+- every position, direction and the camera live in world space;
+- angles are in degrees (`fov_y_deg`, `rotate_deg`, `spot_cutoff_deg`), colours are linear RGB in [0, 1];
+- a directional light is given by `to_light`, the direction from the surface towards the light (the lab
+  framework's `position.xyz` with w = 0); point and spot lights by `position`;
+- `spot_direction` is where the spot points; `spot_cutoff_deg` is the cone's half-angle.
+"""
+
+from __future__ import annotations
+
+import math
+from enum import Enum
+from functools import cached_property
+from pathlib import Path
+from typing import Annotated, Literal
+
+import numpy as np
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from grader.core.resources import data_dir
+from grader.core.errors import SceneError
+from grader.core.tomlfile import read_toml
+
+SCENES_DIR = data_dir("scenes")
+
+FLOAT32_MAX = float(np.finfo(np.float32).max)
+
+
+def _float32(value: float) -> float:
+    if not abs(value) <= FLOAT32_MAX:
+        raise ValueError(f"{value:g} is outside the float32 range (|x| <= {FLOAT32_MAX:.4g}) the shaders receive")
+    return value
+
+
+GLFloat = Annotated[float, AfterValidator(_float32)]
+"""A number the shaders receive as a float32: finite (no inf or nan, which TOML can write; see _Strict) and in
+its range."""
+Vec3 = tuple[GLFloat, GLFloat, GLFloat]
+Colour = Annotated[tuple[
+    Annotated[GLFloat, Field(ge=0.0)], Annotated[GLFloat, Field(ge=0.0)], Annotated[GLFloat, Field(ge=0.0)]
+], Field(description="linear RGB, each channel >= 0 (sums may exceed 1)")]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+
+class Effect(str, Enum):
+    """What a scene asks the lighting to simulate; each one switches code on in the reference shaders."""
+
+    AMBIENT = "ambient"
+    DIFFUSE = "diffuse"
+    SPECULAR = "specular"
+    POSITIONAL = "positional"  # at least one point or spot light (L depends on the surface point)
+    SPOT = "spot"
+    ATTENUATION = "attenuation"
+    MULTIPLE_LIGHTS = "multiple_lights"
+
+
+class Shading(str, Enum):
+    FLAT = "flat"  # lighting per vertex, no interpolation (GL's default provoking vertex: the last)
+    GOURAUD = "gouraud"  # lighting per vertex, colours interpolated
+    PHONG = "phong"  # lighting per fragment from interpolated position and normal
+
+
+class SpecularModel(str, Enum):
+    PHONG = "phong"  # R = reflect(-L, N), factor = max(R.V, 0)^s
+    BLINN_PHONG = "blinn-phong"  # H = normalize(L + V), factor = max(N.H, 0)^s
+
+
+class LightingModel(_Strict):
+    """A shading frequency and a specular model, written `SHADING[/SPECULAR]`, e.g. `gouraud/phong`."""
+
+    shading: Shading = Shading.PHONG
+    specular: SpecularModel = SpecularModel.BLINN_PHONG
+
+    @classmethod
+    def parse(cls, text: str) -> "LightingModel":
+        shading, _, specular = text.strip().lower().partition("/")
+        try:
+            return cls(shading=Shading(shading), specular=SpecularModel(specular or "blinn-phong"))
+        except ValueError:
+            raise SceneError(
+                f"unknown lighting model '{text}': expected SHADING[/SPECULAR] with SHADING one of "
+                f"{[s.value for s in Shading]} and SPECULAR one of {[s.value for s in SpecularModel]}",
+                field="model",
+            ) from None
+
+    def __str__(self) -> str:
+        return f"{self.shading.value}/{self.specular.value}"
+
+
+def all_models(effects: frozenset[Effect]) -> list[LightingModel]:
+    """Every lighting model that makes a difference for a scene with these effects."""
+    speculars = list(SpecularModel) if Effect.SPECULAR in effects else [SpecularModel.BLINN_PHONG]
+    return [LightingModel(shading=sh, specular=sp) for sh in Shading for sp in speculars]
+
+
+def _check_model_name(text: str) -> str:
+    try:
+        LightingModel.parse(text)
+    except SceneError as err:
+        raise ValueError(err.detail) from None
+    return text
+
+
+ModelName = Annotated[str, AfterValidator(_check_model_name)]
+"""A lighting model written SHADING[/SPECULAR], validated where a data file names it."""
+
+
+class ImageSize(_Strict):
+    width: int = Field(256, ge=1, le=4096, description="pixels")
+    height: int = Field(256, ge=1, le=4096, description="pixels")
+
+
+class Camera(_Strict):
+    eye: Vec3 = (0.0, 0.0, 5.0)
+    target: Vec3 = (0.0, 0.0, 0.0)
+    up: Vec3 = (0.0, 1.0, 0.0)
+    fov_y_deg: GLFloat = Field(45.0, gt=0.0, lt=180.0)
+    near: GLFloat = Field(0.1, gt=0.0)
+    far: GLFloat = Field(100.0, gt=0.0)
+
+    @model_validator(mode="after")
+    def _check(self) -> "Camera":
+        if not self.far > self.near:
+            raise ValueError(f"far ({self.far}) must be greater than near ({self.near})")
+        forward = np.subtract(self.target, self.eye)
+        if not np.linalg.norm(forward) > 0:
+            raise ValueError("eye and target must differ")
+        if not np.linalg.norm(np.cross(forward, self.up)) > 1e-12 * np.linalg.norm(forward):
+            raise ValueError("up must not be parallel to the viewing direction")
+        return self
+
+    def view_matrix(self) -> np.ndarray:
+        """World -> eye (camera looks down -z), float64, column vectors (M @ p)."""
+        eye = np.asarray(self.eye, float)
+        f = np.subtract(self.target, eye)
+        f /= np.linalg.norm(f)
+        s = np.cross(f, self.up)
+        s /= np.linalg.norm(s)
+        u = np.cross(s, f)
+        m = np.identity(4)
+        m[0, :3], m[1, :3], m[2, :3] = s, u, -f
+        m[:3, 3] = -m[:3, :3] @ eye
+        return m
+
+    def projection_matrix(self, aspect: float) -> np.ndarray:
+        """Eye -> clip, OpenGL conventions (depth -1..1), float64."""
+        t = 1.0 / math.tan(math.radians(self.fov_y_deg) / 2.0)
+        n, f = self.near, self.far
+        m = np.zeros((4, 4))
+        m[0, 0], m[1, 1] = t / aspect, t
+        m[2, 2], m[2, 3] = (f + n) / (n - f), 2.0 * f * n / (n - f)
+        m[3, 2] = -1.0
+        return m
+
+
+class SphereMesh(_Strict):
+    kind: Literal["sphere"]
+    stacks: int = Field(32, ge=2, le=2048)
+    slices: int = Field(64, ge=3, le=4096)
+    normals: Literal["smooth", "faceted"] = "smooth"
+
+
+class PawnMesh(_Strict):
+    kind: Literal["pawn"]
+    tessellation: int = Field(48, ge=3, le=2048)
+    normals: Literal["smooth", "faceted"] = "smooth"
+
+
+class PlaneMesh(_Strict):
+    kind: Literal["plane"]
+    size: GLFloat = Field(2.0, gt=0.0)
+    tessellation: int = Field(1, ge=1, le=2048, description="quads per side")
+    normals: Literal["smooth", "faceted"] = "smooth"
+
+
+class CubeMesh(_Strict):
+    kind: Literal["cube"]
+    size: GLFloat = Field(2.0, gt=0.0)
+    tessellation: int = Field(1, ge=1, le=512, description="quads per face side")
+    normals: Literal["smooth", "faceted"] = "faceted"
+
+
+class TorusMesh(_Strict):
+    kind: Literal["torus"]
+    major_radius: GLFloat = Field(1.0, gt=0.0)
+    minor_radius: GLFloat = Field(0.35, gt=0.0)
+    tessellation: int = Field(32, ge=3, le=2048)
+    normals: Literal["smooth", "faceted"] = "smooth"
+
+
+class InlineMesh(_Strict):
+    """Triangles given in the file; zero-area triangles and zero-length normals are allowed on purpose."""
+
+    kind: Literal["inline"]
+    positions: list[Vec3]
+    normals: list[Vec3]
+    indices: list[tuple[int, int, int]]
+
+
+MeshSpec = Annotated[
+    SphereMesh | PawnMesh | PlaneMesh | CubeMesh | TorusMesh | InlineMesh, Field(discriminator="kind")
+]
+
+
+class Material(_Strict):
+    ambient: Colour = (0.2, 0.2, 0.2)
+    diffuse: Colour = (0.8, 0.8, 0.8)
+    specular: Colour = (0.0, 0.0, 0.0)
+    shininess: GLFloat = Field(32.0, ge=0.0, le=1e6, description="Phong exponent s; 0 means factor 1 where lit")
+
+
+class Transform(_Strict):
+    """model = translate * rotate_z * rotate_y * rotate_x * scale (scale applied first)."""
+
+    translate: Vec3 = (0.0, 0.0, 0.0)
+    rotate_deg: Vec3 = (0.0, 0.0, 0.0)
+    scale: Vec3 = (1.0, 1.0, 1.0)
+
+    @field_validator("scale", mode="before")
+    @classmethod
+    def _uniform_scale(cls, v: object) -> object:
+        return (v, v, v) if isinstance(v, (int, float)) else v
+
+    @field_validator("scale")
+    @classmethod
+    def _nonzero(cls, v: Vec3) -> Vec3:
+        if any(not abs(c) > 0 for c in v):
+            raise ValueError("every scale component must be non-zero (the normal matrix needs an inverse)")
+        return v
+
+    def matrix(self) -> np.ndarray:
+        """Object -> world, float64."""
+        ax, ay, az = (math.radians(a) for a in self.rotate_deg)
+
+        def rot(axis: int, a: float) -> np.ndarray:
+            c, s = math.cos(a), math.sin(a)
+            i, j = [(1, 2), (2, 0), (0, 1)][axis]
+            r = np.identity(4)
+            r[i, i], r[i, j], r[j, i], r[j, j] = c, -s, s, c
+            return r
+
+        t = np.identity(4)
+        t[:3, 3] = self.translate
+        return t @ rot(2, az) @ rot(1, ay) @ rot(0, ax) @ np.diag([*self.scale, 1.0])
+
+
+class SceneObject(_Strict):
+    name: str = ""
+    mesh: MeshSpec
+    transform: Transform = Transform()
+    material: Material = Material()
+
+
+class Light(_Strict):
+    type: Literal["directional", "point", "spot"]
+    to_light: Vec3 | None = Field(None, description="directional only: world-space direction towards the light")
+    position: Vec3 | None = Field(None, description="point and spot: world-space position")
+    ambient: Colour = (0.0, 0.0, 0.0)
+    diffuse: Colour = (1.0, 1.0, 1.0)
+    specular: Colour = (1.0, 1.0, 1.0)
+    spot_direction: Vec3 | None = Field(None, description="spot only: world-space direction the cone points")
+    spot_cutoff_deg: float | None = Field(None, gt=0.0, le=90.0, description="spot only: cone half-angle")
+    spot_exponent: GLFloat = Field(0.0, ge=0.0, le=1e4)
+    attenuation: tuple[
+        Annotated[GLFloat, Field(ge=0.0)], Annotated[GLFloat, Field(ge=0.0)], Annotated[GLFloat, Field(ge=0.0)]
+    ] = Field((1.0, 0.0, 0.0), description="(constant, linear, quadratic): 1 / (k0 + k1 d + k2 d^2)")
+
+    @model_validator(mode="after")
+    def _check(self) -> "Light":
+        if self.type == "directional":
+            if self.to_light is None:
+                raise ValueError("a directional light needs 'to_light'")
+            if not np.linalg.norm(self.to_light) > 0:
+                raise ValueError("'to_light' must not be the zero vector")
+            if self.position is not None:
+                raise ValueError("a directional light has no 'position' (use 'to_light')")
+            if self.attenuation != (1.0, 0.0, 0.0):
+                raise ValueError("a directional light has no attenuation")
+        else:
+            if self.position is None:
+                raise ValueError(f"a {self.type} light needs 'position'")
+            if self.to_light is not None:
+                raise ValueError(f"a {self.type} light has no 'to_light' (use 'position')")
+            if not sum(self.attenuation) > 0:
+                raise ValueError("attenuation factors must not all be zero")
+        if self.type == "spot":
+            if self.spot_direction is None or self.spot_cutoff_deg is None:
+                raise ValueError("a spot light needs 'spot_direction' and 'spot_cutoff_deg'")
+            if not np.linalg.norm(self.spot_direction) > 0:
+                raise ValueError("'spot_direction' must not be the zero vector")
+        elif self.spot_direction is not None or self.spot_cutoff_deg is not None:
+            raise ValueError(f"a {self.type} light has no spot parameters (use type = \"spot\")")
+        return self
+
+    @property
+    def position_w(self) -> tuple[float, float, float, float]:
+        """The lab framework's vec4 position: (to_light, 0) or (position, 1), world space."""
+        return (*self.to_light, 0.0) if self.type == "directional" else (*self.position, 1.0)
+
+    @property
+    def spot_cos_cutoff(self) -> float:
+        """cos(cutoff half-angle); -1 for lights that are not spots (the lab framework's convention)."""
+        return math.cos(math.radians(self.spot_cutoff_deg)) if self.type == "spot" else -1.0
+
+
+class Scene(_Strict):
+    name: str
+    description: str = ""
+    image: ImageSize = ImageSize()
+    camera: Camera = Camera()
+    model: ModelName = Field("phong/blinn-phong", description="default lighting model, SHADING[/SPECULAR]")
+    global_ambient: Colour = (0.0, 0.0, 0.0)
+    lights: list[Light] = Field(default_factory=list, max_length=8)
+    objects: list[SceneObject] = Field(min_length=1)
+    declared_effects: frozenset[Effect] | None = Field(None, alias="effects")
+
+    model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True)
+
+    @property
+    def default_model(self) -> LightingModel:
+        return LightingModel.parse(self.model)
+
+    @cached_property
+    def effects(self) -> frozenset[Effect]:
+        """The declared effects, or those the scene's contents call for.
+
+        `positional` is never dropped by a declaration: it says what a light's position means.
+        """
+        if self.declared_effects is not None:
+            return self.declared_effects | (derive_effects(self) & {Effect.POSITIONAL})
+        return derive_effects(self)
+
+    @property
+    def aspect(self) -> float:
+        return self.image.width / self.image.height
+
+
+def _nonzero(*colours: Vec3) -> bool:
+    return any(c > 0 for colour in colours for c in colour)
+
+
+def derive_effects(scene: Scene) -> frozenset[Effect]:
+    """Effects that change the image: a term is on when both a light (or global ambient) and a material have it."""
+    mats = [o.material for o in scene.objects]
+    lights = scene.lights
+    out: set[Effect] = set()
+    if _nonzero(scene.global_ambient, *(l.ambient for l in lights)) and _nonzero(*(m.ambient for m in mats)):
+        out.add(Effect.AMBIENT)
+    if _nonzero(*(l.diffuse for l in lights)) and _nonzero(*(m.diffuse for m in mats)):
+        out.add(Effect.DIFFUSE)
+    if _nonzero(*(l.specular for l in lights)) and _nonzero(*(m.specular for m in mats)):
+        out.add(Effect.SPECULAR)
+    if any(l.type != "directional" for l in lights):
+        out.add(Effect.POSITIONAL)
+    if any(l.type == "spot" for l in lights):
+        out.add(Effect.SPOT)
+    if any(l.type != "directional" and l.attenuation != (1.0, 0.0, 0.0) for l in lights):
+        out.add(Effect.ATTENUATION)
+    if len(lights) > 1:
+        out.add(Effect.MULTIPLE_LIGHTS)
+    return frozenset(out)
+
+
+def active_light_count(scene: Scene) -> int:
+    """How many lights the lighting sums over: all of them with `multiple_lights`, else at most the first."""
+    return len(scene.lights) if Effect.MULTIPLE_LIGHTS in scene.effects else min(1, len(scene.lights))
+
+
+# --- loading -----------------------------------------------------------------------------------------------
+
+def _field_path(loc: tuple) -> str:
+    out = ""
+    for part in loc:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        elif part in ("sphere", "pawn", "plane", "cube", "torus", "inline", "function-after", "tagged-union"):
+            continue  # pydantic's union tags are not part of the user's field path
+        else:
+            out += f".{part}" if out else str(part)
+    return out or "(top level)"
+
+
+def _messages(err: ValidationError) -> list[tuple[str, str]]:
+    return [(_field_path(e["loc"]), e["msg"].removeprefix("Value error, ")) for e in err.errors()]
+
+
+def parse_scene(data: dict, *, source: str = "<scene>") -> Scene:
+    """Validate a decoded scene table; raises SceneError naming the source, the field and the problem."""
+    try:
+        return Scene.model_validate(data)
+    except ValidationError as err:
+        problems = _messages(err)
+        field, msg = problems[0]
+        more = "" if len(problems) == 1 else "; also " + "; ".join(f"{f}: {m}" for f, m in problems[1:4])
+        raise SceneError(msg + more, file=source, field=field) from None
+
+
+def load_scene(path: str | Path) -> Scene:
+    """Load a scene from a TOML file."""
+    path = Path(path)
+    data = read_toml(path, SceneError, "scene")
+    data.setdefault("name", path.stem)
+    return parse_scene(data, source=str(path))
+
+
+def builtin_scene_paths() -> dict[str, Path]:
+    """Built-in scenes by name: `scenes/NAME.toml` and `scenes/hard/NAME.toml` as `hard/NAME`."""
+    out = {p.stem: p for p in sorted(SCENES_DIR.glob("*.toml"))}
+    out.update({f"hard/{p.stem}": p for p in sorted((SCENES_DIR / "hard").glob("*.toml"))})
+    return out
+
+
+def resolve_scene(name_or_path: str | Path) -> Scene:
+    """A built-in scene by name, or a scene file by path."""
+    builtins = builtin_scene_paths()
+    key = str(name_or_path)
+    if key in builtins:
+        return load_scene(builtins[key])
+    path = Path(name_or_path)
+    if path.suffix == ".toml" or path.exists():
+        return load_scene(path)
+    raise SceneError(f"unknown scene '{key}': not a built-in scene ({', '.join(builtins)}) nor a file")

@@ -1,0 +1,1 @@
+"""A class at once: batch grading, exports (Gradescope, PrairieLearn, JUnit, CSV), insights, HTML reports."""

@@ -1,0 +1,296 @@
+"""A result object (docs/results.md) in the formats graders upload elsewhere: Gradescope's and PrairieLearn's
+autograder `results.json`, JUnit XML, and the class CSV. Pure functions; `docs/batch.md` documents the
+mappings.
+
+Points: every export shares one scale. A scene is worth ``100 * weight / total weight`` points (the scenes add
+up to 100, the assignment score), and earns ``score * weight / total weight``.
+
+Gradescope (https://gradescope-autograders.readthedocs.io/en/latest/specs/): top level ``score``,
+``execution_time`` (seconds), ``output`` (the submission's summary, compile errors included) and ``tests``, one
+per scene: ``name``, ``score``, ``max_score``, ``output`` (the diagnosis sentence and the notes) and
+``visibility``. Our visible scenes are ``visible``; hidden scenes are ``after_published`` -- their points count
+and students see them once the instructor publishes the grades. (Gradescope's own ``hidden`` means "never
+shown to students" and is meant for tests that carry no points.)
+
+PrairieLearn (external grader, https://prairielearn.readthedocs.io/en/latest/externalGrading/): ``gradable``,
+``score`` in [0, 1], ``message``, ``tests`` [{``name``, ``points``, ``max_points``, ``message``, ``images``?}],
+and ``format_errors`` when not gradable. A program that does not compile or breaks a source limit is not
+gradable (PrairieLearn then neither awards nor costs an attempt); a timeout or a crash is gradable and scores 0.
+Images are inline ``data:image/png;base64`` URLs, visible scenes only (PrairieLearn has no per-test
+visibility, so hidden scenes show points and the sentence but no pictures); they are added most useful first
+(difference, then student, then reference image, failing scenes before passing ones), each downscaled by
+halves until it fits, and left out when even a small one would not: the file stays within
+:data:`PRAIRIELEARN_MAX_BYTES`.
+"""
+
+from __future__ import annotations
+
+import base64
+import csv
+import io
+import json
+import xml.etree.ElementTree as ET
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+
+from PIL import Image
+
+#: Our scene visibility -> Gradescope's test visibility.
+GRADESCOPE_VISIBILITY = {"visible": "visible", "hidden": "after_published"}
+#: PrairieLearn limits results.json to "1 MB"; 10^6 bytes is within either reading of that.
+PRAIRIELEARN_MAX_BYTES = 1_000_000
+#: Images are not downscaled below this width (pixels); below it they are left out.
+MIN_IMAGE_WIDTH_PX = 24
+NOT_GRADABLE = ("compile_error", "invalid")
+
+_IMAGE_LABELS = {"diff": "difference from the reference (brighter = larger error)", "student": "your image",
+                 "reference": "reference image"}
+
+
+@dataclass(frozen=True)
+class SceneSpec:
+    """An assignment scene as the exports need it (results of ungraded submissions have no scenes)."""
+
+    name: str
+    weight: float
+    visibility: str
+
+
+def scene_specs(assignment) -> list[SceneSpec]:
+    """The assignment's scenes in order (`assignment` is a grader.spec.assignments.Assignment)."""
+    return [SceneSpec(scene.name, entry.weight, entry.visibility) for entry, scene in assignment.loaded_scenes]
+
+
+def _points(specs: Sequence[SceneSpec], result: dict) -> list[tuple[SceneSpec, dict | None, float, float]]:
+    """(spec, scene result or None, points, max points) per scene."""
+    total = sum(s.weight for s in specs) or 1.0
+    by_name = {s["name"]: s for s in result.get("scenes", [])}
+    out = []
+    for spec in specs:
+        scene = by_name.get(spec.name) if result["status"] == "graded" else None
+        max_points = 100.0 * spec.weight / total
+        points = float(scene["score"]) * spec.weight / total if scene else 0.0
+        out.append((spec, scene, round(points, 4), round(max_points, 4)))
+    return out
+
+
+def scene_feedback(scene: dict | None, status: str = "graded") -> str:
+    """What a student should read about one scene: the diagnosis sentence, or what differs, and the notes."""
+    if scene is None:
+        return {"compile_error": "Not rendered: the program did not compile or does not provide what the "
+                                 "interface needs (see the message above).",
+                "timeout": "Not rendered: the program did not finish within the time limit.",
+                "crashed": "Not rendered: the program crashed the renderer.",
+                }.get(status, "Not rendered: the submission is not valid (see the message above).")
+    lines = []
+    d = scene.get("diagnosis")
+    if d:
+        lines.append(f"{d['title']}: {d['hint']}")
+    elif scene["score"] < 100:
+        fraction = scene["metrics"]["fraction_over_threshold"]
+        lines.append(f"{100 * fraction:.1f} % of the pixels differ from the reference by more than the "
+                     f"tolerance; no known mistake explains the difference.")
+    else:
+        lines.append("Matches the reference.")
+    lines.extend(scene.get("notes", []))
+    return "\n".join(lines)
+
+
+def format_errors(result: dict) -> list[str]:
+    """One string per compile / source error: where, what, and the offending line."""
+    out = []
+    for e in result.get("compile", {}).get("errors", []):
+        stage = e.get("stage")
+        where = ", ".join(x for x in (
+            f"{stage} shader" if stage in ("vertex", "fragment") else None if stage == "source" else stage,
+            e.get("file"),
+            f"line {e['line']}" if e.get("line") else None,
+            f"column {e['column']}" if e.get("column") else None) if x)
+        text = f"{where}: {e['message']}" if where else e["message"]
+        if e.get("source_line"):
+            text += f"\n    {e['source_line'].strip()}"
+        out.append(text)
+    return out
+
+
+def result_summary(result: dict) -> str:
+    """A paragraph about the whole submission."""
+    if result["status"] == "graded":
+        text = (f"Score {result['score']:.2f} / 100 on assignment '{result['assignment']}' "
+                f"(interface profile '{result['profile']}').")
+        if result.get("matched_model"):
+            text += f" Your images match the reference lighting model {result['matched_model']} best."
+        return text
+    errors = result.get("compile", {}).get("errors", [])
+    if not any(e.get("source_line") for e in errors):  # the message says it all
+        return f"Not graded ({result['status']}): {result['message']}"
+    return "\n".join([f"Not graded ({result['status']}): {result['message'].splitlines()[0]}", "",
+                      *format_errors(result)])
+
+
+# --- Gradescope ------------------------------------------------------------------------------------------
+
+def gradescope_results(result: dict, specs: Sequence[SceneSpec],
+                       visibility: Mapping[str, str] = GRADESCOPE_VISIBILITY) -> dict:
+    """Gradescope's autograder results.json for one result object."""
+    tests = [{
+        "name": spec.name,
+        "score": points,
+        "max_score": max_points,
+        "output": scene_feedback(scene, result["status"]),
+        "visibility": visibility[spec.visibility],
+    } for spec, scene, points, max_points in _points(specs, result)]
+    return {"score": float(result["score"]), "execution_time": round(float(result.get("duration_s", 0.0)), 2),
+            "output": result_summary(result), "tests": tests}
+
+
+# --- PrairieLearn ----------------------------------------------------------------------------------------
+
+def prairielearn_results(result: dict, specs: Sequence[SceneSpec],
+                         images: Mapping[str, Mapping[str, bytes]] | None = None, *,
+                         max_bytes: int = PRAIRIELEARN_MAX_BYTES) -> dict:
+    """PrairieLearn's external-grader results.json for one result object, images fitted within `max_bytes`."""
+    status = result["status"]
+    gradable = status not in NOT_GRADABLE
+    data: dict = {"gradable": gradable, "score": round(float(result["score"]) / 100.0, 6),
+                  "message": result_summary(result)}
+    if not gradable:
+        data["format_errors"] = format_errors(result) or [result["message"]]
+    tests = []
+    for spec, scene, points, max_points in _points(specs, result):
+        name = spec.name if spec.visibility == "visible" else f"{spec.name} (hidden scene)"
+        tests.append({"name": name, "points": points, "max_points": max_points,
+                      "message": scene_feedback(scene, status), "images": []})
+    data["tests"] = tests
+    reduced = _fit_images(data, specs, result, images or {}, max_bytes)
+    if reduced:
+        data["message"] += (" Some images were downscaled or left out to keep these results within "
+                            "PrairieLearn's 1 MB limit.")
+        while _size(data) > max_bytes and _drop_last_image(data):
+            pass
+    if _size(data) > max_bytes:  # text alone too long (thousands of compile errors): shorten it
+        data["message"] = data["message"][:20_000]
+        if "format_errors" in data:
+            data["format_errors"] = [e[:2_000] for e in data["format_errors"][:50]]
+    for test in tests:
+        if not test["images"]:
+            del test["images"]
+    return data
+
+
+def _size(data: dict) -> int:
+    return len(json.dumps(data).encode())
+
+
+def _candidates(specs, result, images) -> list[tuple[int, str, str]]:
+    """(test index, kind, label) most useful first: differences of failing scenes, then their images, ..."""
+    scores = {s["name"]: s["score"] for s in result.get("scenes", [])}
+    visible = [(i, s) for i, s in enumerate(specs) if s.visibility == "visible" and s.name in images
+               and s.name in scores]
+    failing = [(i, s) for i, s in visible if scores[s.name] < 100]
+    passing = [(i, s) for i, s in visible if scores[s.name] >= 100]
+    out = []
+    for group, kinds in ((failing, ("diff", "student", "reference")), (passing, ("student", "reference", "diff"))):
+        for kind in kinds:
+            out.extend((i, kind, _IMAGE_LABELS[kind]) for i, s in group if kind in images[s.name])
+    return out
+
+
+def _fit_images(data: dict, specs, result, images, max_bytes: int) -> bool:
+    """Add images while they fit; True when any was downscaled or left out."""
+    size = _size(data)
+    reduced = False
+    for index, kind, label in _candidates(specs, result, images):
+        png = images[specs[index].name][kind]
+        for scaled, factor in _scaled(png):
+            entry = {"label": label if factor == 1 else f"{label}, at 1/{factor} size",
+                     "url": "data:image/png;base64," + base64.b64encode(scaled).decode()}
+            grown = len(json.dumps(entry).encode()) + 2  # and ", " in the array
+            if size + grown <= max_bytes:
+                data["tests"][index]["images"].append(entry)
+                size += grown
+                reduced |= factor != 1
+                break
+        else:
+            reduced = True
+    return reduced
+
+
+def _scaled(png: bytes):
+    """The PNG, then halved, quartered, ... down to MIN_IMAGE_WIDTH_PX: (bytes, factor)."""
+    yield png, 1
+    with Image.open(io.BytesIO(png)) as opened:
+        image = opened.convert("RGB") if opened.mode == "P" else opened  # heatmaps: box-filter colours, not indices
+        image.load()
+        factor = 2
+        while image.width // factor >= MIN_IMAGE_WIDTH_PX:
+            small = image.resize((image.width // factor, max(1, image.height // factor)), Image.Resampling.BOX)
+            buffer = io.BytesIO()
+            small.save(buffer, format="PNG", optimize=True)
+            yield buffer.getvalue(), factor
+            factor *= 2
+
+
+def _drop_last_image(data: dict) -> bool:
+    for test in reversed(data["tests"]):
+        if test.get("images"):
+            test["images"].pop()
+            return True
+    return False
+
+
+# --- JUnit XML and CSV -----------------------------------------------------------------------------------
+
+def junit_xml(results: Iterable[tuple[str, dict]], specs: Sequence[SceneSpec], *, name: str) -> bytes:
+    """The class as JUnit XML: one <testsuite> per student, one <testcase> per scene.
+
+    A scene scoring 100 passes; below 100 it is a <failure> (message: score and diagnosis); a submission that
+    was not graded makes each of its scenes an <error> whose type is the status.
+    """
+    root = ET.Element("testsuites", name=name)
+    totals = {"tests": 0, "failures": 0, "errors": 0, "time": 0.0}
+    for student, result in results:
+        suite = ET.SubElement(root, "testsuite", name=student)
+        props = ET.SubElement(suite, "properties")
+        for key in ("status", "score", "assignment", "profile", "matched_model"):
+            ET.SubElement(props, "property", name=key, value=str(result.get(key)))
+        failures = errors = 0
+        for spec, scene, points, max_points in _points(specs, result):
+            case = ET.SubElement(suite, "testcase", classname=student, name=spec.name)
+            if scene is None:
+                errors += 1
+                err = ET.SubElement(case, "error", type=result["status"], message=result["message"])
+                err.text = result_summary(result)
+            elif scene["score"] < 100:
+                failures += 1
+                d = scene.get("diagnosis")
+                message = f"score {scene['score']:.2f} / 100" + (f": {d['title']}" if d else "")
+                fail = ET.SubElement(case, "failure", type=d["mistake_id"] if d else "mismatch", message=message)
+                fail.text = scene_feedback(scene)
+        duration = float(result.get("duration_s", 0.0))
+        suite.set("tests", str(len(specs)))
+        suite.set("failures", str(failures))
+        suite.set("errors", str(errors))
+        suite.set("skipped", "0")
+        suite.set("time", f"{duration:.3f}")
+        totals["tests"] += len(specs)
+        totals["failures"] += failures
+        totals["errors"] += errors
+        totals["time"] += duration
+    for key in ("tests", "failures", "errors"):
+        root.set(key, str(totals[key]))
+    root.set("time", f"{totals['time']:.3f}")
+    ET.indent(root)
+    return ET.tostring(root, encoding="utf-8", xml_declaration=True) + b"\n"
+
+
+def summary_csv(results: Iterable[tuple[str, dict]], specs: Sequence[SceneSpec]) -> str:
+    """student, status, total, then one column per scene (its 0-100 score; empty when not graded)."""
+    buffer = io.StringIO()
+    writer = csv.writer(buffer, lineterminator="\n")
+    writer.writerow(["student", "status", "total", *(s.name for s in specs)])
+    for student, result in results:
+        by_name = {s["name"]: s["score"] for s in result.get("scenes", [])}
+        writer.writerow([student, result["status"], f"{float(result['score']):.2f}",
+                         *(f"{by_name[s.name]:.2f}" if s.name in by_name else "" for s in specs)])
+    return buffer.getvalue()

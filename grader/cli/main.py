@@ -1,0 +1,224 @@
+"""The `grader` command line. Library errors become one-line messages and exit code 2 here, nowhere else."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from grader.cli.errors import err_console, reports_errors
+
+app = typer.Typer(add_completion=False, no_args_is_help=True,
+                  help="Grade GPU-lighting shader coursework against reference lighting models.")
+console = Console(soft_wrap=True)
+FLIP_HELP = "also compute each scene's FLIP perceptual error map (flip.png, metrics flip_mean): ~25 ms a scene"
+
+
+
+
+@app.command()
+@reports_errors
+def scenes() -> None:
+    """List the built-in scenes with the effects they call for."""
+    from grader.spec.scene import builtin_scene_paths, load_scene
+
+    table = Table("scene", "default model", "effects", "description")
+    for name, path in builtin_scene_paths().items():
+        scene = load_scene(path)
+        table.add_row(name, str(scene.default_model), ", ".join(sorted(e.value for e in scene.effects)),
+                      scene.description)
+    console.print(table)
+
+
+@app.command()
+@reports_errors
+def render(
+    scene: Annotated[str, typer.Argument(help="built-in scene name (see `grader scenes`) or path to a .toml")],
+    out: Annotated[Path, typer.Option("--out", "-o", help="PNG file to write")],
+    model: Annotated[Optional[str], typer.Option(help="SHADING[/SPECULAR], e.g. gouraud/phong")] = None,
+    samples: Annotated[int, typer.Option(help="MSAA samples (0 = off)")] = 0,
+) -> None:
+    """Render a scene with a reference lighting model to a PNG."""
+    from grader.engine.render import Renderer
+    from grader.imaging.images import save_png, to_uint8
+    from grader.spec.scene import LightingModel, resolve_scene
+
+    s = resolve_scene(scene)
+    lighting = LightingModel.parse(model) if model else s.default_model
+    with Renderer(samples=samples) as renderer:
+        frame = renderer.render_reference(s, lighting)
+    save_png(out, to_uint8(frame.rgb))
+    console.print(f"{s.name} ({lighting}) -> {out}")
+
+
+@app.command()
+@reports_errors
+def gallery(
+    out: Annotated[Path, typer.Option("--out", "-o", help="folder for one PNG per scene and model")] = Path("out"),
+    hard: Annotated[bool, typer.Option(help="include scenes/hard/")] = False,
+) -> None:
+    """Render every built-in scene with its default model (the lecture's figures) into a folder."""
+    from grader.engine.render import Renderer
+    from grader.imaging.images import save_png, to_uint8
+    from grader.spec.scene import builtin_scene_paths, load_scene
+
+    out.mkdir(parents=True, exist_ok=True)
+    with Renderer() as renderer:
+        for name, path in builtin_scene_paths().items():
+            if name.startswith("hard/") and not hard:
+                continue
+            scene = load_scene(path)
+            frame = renderer.render_reference(scene)
+            target = out / f"{name.replace('/', '_')}.png"
+            save_png(target, to_uint8(frame.rgb))
+            console.print(f"{name:28} {str(scene.default_model):20} -> {target}")
+
+
+@app.command()
+@reports_errors
+def grade(
+    path: Annotated[Path, typer.Argument(help="folder with a vertex and a fragment shader")],
+    assignment: Annotated[str, typer.Option("--assignment", "-a", help="built-in name or .toml file")],
+    profile: Annotated[str, typer.Option("--profile", "-p", help="built-in name or .toml file")] = "pv227",
+    out: Annotated[Optional[Path], typer.Option("--out", "-o", help="folder for per-scene PNGs")] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="print the result object as JSON")] = False,
+    timeout: Annotated[float, typer.Option(help="seconds one submission may take")] = 60.0,
+    flip: Annotated[bool, typer.Option("--flip", help=FLIP_HELP)] = False,
+) -> None:
+    """Grade one submission against an assignment (sandboxed), print a table or the JSON result."""
+    import json
+
+    from grader.grading.pipeline import GradeOptions
+    from grader.grading.pipeline import grade as grade_submission
+    from grader.grading.submissions import load_submission
+    from grader.interface.profiles import load_profile
+    from grader.sandbox.pool import WorkerPool
+    from grader.spec.assignments import resolve_assignment
+
+    a = resolve_assignment(assignment)
+    prof = load_profile(profile)
+    submission = load_submission(path)
+    with WorkerPool(1, timeout_s=timeout) as pool:
+        result = grade_submission(submission, a, prof, pool=pool,
+                                  options=GradeOptions(images=out is not None, flip=flip))
+    paths = {}
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        paths = result.write_images(out)
+        (out / "result.json").write_text(json.dumps(result.to_dict(paths), indent=2))
+    if as_json:
+        typer.echo(json.dumps(result.to_dict(paths), indent=2))
+    else:
+        _print_result(result)
+    raise typer.Exit(0 if result.status == "graded" else 1)
+
+
+@app.command()
+@reports_errors
+def batch(
+    source: Annotated[Path, typer.Argument(help="folder with one folder per student (name = id), or a .zip")],
+    assignment: Annotated[str, typer.Option("--assignment", "-a", help="built-in name or .toml file")],
+    out: Annotated[Path, typer.Option("--out", "-o", help="folder for results, exports and report.html")],
+    profile: Annotated[str, typer.Option("--profile", "-p", help="built-in name or .toml file")] = "pv227",
+    workers: Annotated[Optional[int], typer.Option(min=1, help="sandboxed workers (default: CPUs)")] = None,
+    force: Annotated[bool, typer.Option(help="regrade submissions unchanged since the last run")] = False,
+    timeout: Annotated[float, typer.Option(min=0.1, help="seconds one submission may take")] = 60.0,
+    flip: Annotated[bool, typer.Option("--flip", help=FLIP_HELP)] = False,
+) -> None:
+    """Grade a class (resumable), write per-student results, exports and an HTML report (docs/batch.md)."""
+    from grader.classroom.batch import RichProgress, print_summary, run_batch
+
+    summary = run_batch(source, assignment, out, profile_ref=profile, workers=workers, timeout_s=timeout,
+                        force=force, flip=flip, progress=RichProgress(err_console))
+    print_summary(summary, console)
+
+
+def _print_result(result) -> None:
+    console.print(f"[bold]{result.assignment}[/] ({result.profile}): {result.status}, "
+                  f"score [bold]{result.score:.2f}[/] / 100", highlight=False)
+    if result.message:
+        console.print(result.message, highlight=False)
+    for e in result.errors:
+        where = ":".join(str(x) for x in (e.get("stage"), e.get("line"), e.get("column")) if x is not None)
+        console.print(f"  {where}: {e['message']}", highlight=False)
+        if e.get("source_line"):
+            console.print(f"      {e['source_line'].strip()}", highlight=False)
+    if result.scenes:
+        table = Table("scene", "visibility", "weight", "score", "diagnosis")
+        for s in result.scenes:
+            d = s["diagnosis"]
+            table.add_row(s["name"], s["visibility"], f"{s['weight']:g}", f"{s['score']:.2f}",
+                          d["hint"] if d else "")
+        console.print(table)
+    if result.matched_model:
+        console.print(f"best matching reference model: {result.matched_model}")
+
+
+@app.command("compare")
+@reports_errors
+def compare_images(
+    reference: Annotated[Path, typer.Argument(help="reference PNG")],
+    student: Annotated[Path, typer.Argument(help="student PNG")],
+    threshold: Annotated[float, typer.Option(help="per-pixel tolerance, display units 0..1")] = 4 / 255,
+    as_json: Annotated[bool, typer.Option("--json")] = False,
+) -> None:
+    """Per-pixel, edge-tolerant and FLIP metrics of two images (coverage from alpha)."""
+    import json
+
+    from grader.core.errors import InputError
+    from grader.imaging.compare import compare, score_scene
+    from grader.imaging.images import load_png
+
+    ref_rgb, ref_cov = load_png(reference)
+    stu_rgb, stu_cov = load_png(student)
+    if ref_rgb.shape != stu_rgb.shape:
+        raise InputError(f"image is {stu_rgb.shape[1]}x{stu_rgb.shape[0]} but the reference is "
+                         f"{ref_rgb.shape[1]}x{ref_rgb.shape[0]}", file=str(student))
+    metrics = compare(ref_rgb, ref_cov, stu_rgb, stu_cov, threshold=threshold).metrics
+    data = {"score": score_scene(metrics), "metrics": metrics.to_dict()}
+    if as_json:
+        typer.echo(json.dumps(data, indent=2))
+        return
+    table = Table("metric", "value")
+    for k, v in data["metrics"].items():
+        table.add_row(k, f"{v:.6g}" if isinstance(v, float) else str(v))
+    table.add_row("score", f"{data['score']:.2f}")
+    console.print(table)
+
+
+@app.command()
+@reports_errors
+def serve(
+    host: Annotated[Optional[str], typer.Option(help="interface to listen on (default: GRADER_HOST, 127.0.0.1)")] = None,
+    port: Annotated[Optional[int], typer.Option(help="TCP port (default: GRADER_PORT, 8000)")] = None,
+) -> None:
+    """Run the HTTP grading service (settings: GRADER_* environment variables, docs/service.md)."""
+    from grader.cli.service import serve as run_service
+
+    run_service(host=host, port=port)
+
+
+@app.command()
+@reports_errors
+def bench(
+    quick: Annotated[bool, typer.Option(help="a small corpus and grid (well under a minute): checks it runs")] = False,
+    out: Annotated[Path, typer.Option("--out", "-o", help="folder for bench.md, bench.png and bench.json")] = Path("docs"),
+) -> None:
+    """Accuracy vs time: sweep the grading settings over a fixed corpus, time it, check the speed floors."""
+    from grader.bench.run import run as run_bench
+
+    data = run_bench(quick=quick, out=out, progress=lambda message: err_console.print(f"bench: {message}",
+                                                                                        highlight=False))
+    console.print(f"{out / 'bench.md'}, {out / 'bench.png'} ({data['seconds']:.0f} s)", highlight=False)
+
+
+from grader.cli.service import students_app  # noqa: E402 - light: imports what it needs when a command runs
+
+app.add_typer(students_app, name="students")
+
+
+def main() -> None:  # pragma: no cover - console entry point
+    app()

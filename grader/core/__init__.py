@@ -1,0 +1,1 @@
+"""Foundation: typed errors, the stage timer, TOML reading, where package data lives. Imports nothing of grader."""

@@ -1,0 +1,1 @@
+"""The grading pipeline: mistakes, diagnosis, model matching, scores for one submission."""

@@ -1,0 +1,255 @@
+"""Diagnosis: which known mistake (grader/mistakes.py) explains a student's image, and which reference
+lighting model it matches best.
+
+Rule (per scene). Every error below is grader.imaging.compare's edge-tolerant mean error ``e`` and fraction of
+pixels over the threshold ``f``, of the student's image against a candidate image:
+
+* ``e_ref``, ``f_ref``: the student against the correct reference. If ``f_ref <= PASS_FRACTION`` (the
+  fraction that still scores 100) nothing is wrong and there is nothing to explain: no diagnosis.
+* For every mistake that applies to the scene and model, ``e_var``, ``f_var``: the student against that
+  mistake's variant of the reference. The mistake *explains the image clearly better* than the reference
+  when all three hold:
+
+  - ``e_var <= ERROR_RATIO * e_ref``       (at most half the reference's mean error),
+  - ``f_var <= ERROR_RATIO * f_ref``       (at most half the reference's failing pixels), and
+  - ``f_var <= MAX_VARIANT_FRACTION``      (the variant reproduces the image: at most 5 % of pixels off).
+
+* Of the mistakes that explain it, the one with the smallest ``e_var`` is reported (ties: registry order).
+  Others within ``ALTERNATIVE_SLACK`` of its error are listed as alternatives -- some mistakes render the
+  same image (in Phong specular ``reflect(L, N)`` and a reversed eye vector are both ``-R.V``).
+
+Images are compared as the student sees them on an 8-bit framebuffer: NaN shows as 0 there (GL's
+float-to-normalised conversion), so a NaN pixel may be explained by a variant that renders black (e.g. an
+unclamped ``pow`` of a negative cosine). Scoring (grader.imaging.compare) keeps penalising NaN; only the diagnosis
+maps it.
+
+Variant frames are reference code (trusted, deterministic), so callers may cache them: pass a mutable
+mapping as ``cache``; keys are :func:`grader.grading.mistakes.variant_key` (scene digest, model, mistake id or
+"reference", size, the renderer's settings, the reference version).
+
+Speed (the numbers are exactly the rule's, only cheaper to get): a variant usually differs from the reference
+in part of the image only (a spot's cone, the highlights). Outside that block the student's tolerant error
+against the variant *is* the error against the reference (a tolerant error reads a 3x3 neighbourhood, and
+there both images agree), so only the block is compared; and when the student's failing pixels outside the
+block -- plus those a cheap lower bound proves failing inside it (first err(V, S) >= err(V, R) - err(R, S),
+which needs nothing new, then grader.imaging.compare.tolerant_lower_bound) -- already exceed what the rule allows the
+variant (or that bound already makes its mean error too large), it cannot explain the image and is not
+compared at all.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, MutableMapping, Sequence
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from grader.core.timing import stage
+from grader.engine.render import Frame, Renderer
+from grader.grading.mistakes import MISTAKES, Mistake, render_mistake, scene_digest, variant_key
+from grader.imaging.compare import (
+    DEFAULT_THRESHOLD,
+    difference_box,
+    difference_floor,
+    error_maps,
+    fit,
+    tolerant_lower_bound,
+    tolerant_map,
+)
+from grader.spec.scene import LightingModel, Scene, all_models
+
+PASS_FRACTION = 0.002
+"""Student images with at most this fraction of pixels over the threshold need no diagnosis."""
+ERROR_RATIO = 0.5
+"""A variant must halve both the mean error and the failing fraction of the reference."""
+MAX_VARIANT_FRACTION = 0.05
+"""...and leave at most this fraction of pixels over the threshold."""
+ALTERNATIVE_SLACK = 1.10
+"""Mistakes whose variant error is within this factor of the best one's are reported as alternatives."""
+
+FrameCache = MutableMapping[tuple, Frame]
+
+_SUM_MARGIN = 1e-9
+"""Slack on the lower bound of a mean error assembled from partial float64 sums (their rounding)."""
+
+
+@dataclass(frozen=True)
+class Diagnosis:
+    """The mistake that best explains a student's image, with the numbers that support it."""
+
+    mistake_id: str
+    title: str
+    hint: str
+    error_vs_reference: float
+    """Edge-tolerant mean error of the student's image against the correct reference."""
+    error_vs_variant: float
+    """The same against the mistake's variant: clearly smaller (see the module's rule)."""
+    fraction_over_threshold_vs_reference: float
+    fraction_over_threshold_vs_variant: float
+    alternatives: tuple[str, ...] = ()
+    """Ids of other mistakes that explain the image about as well."""
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["alternatives"] = list(self.alternatives)
+        return d
+
+
+@dataclass(frozen=True)
+class _Fit:
+    error: float
+    fraction: float
+
+
+def _fit(candidate: Frame, student: Frame, threshold: float) -> _Fit:
+    """Edge-tolerant mean error and fraction over `threshold` of the student against a candidate, both as
+    an 8-bit framebuffer shows them: NaN -> 0, +-Inf -> 1 / 0, the rest clamped (compare() in the reference
+    role does exactly that to an image)."""
+    f = fit(candidate.prepared(), student.prepared(), threshold=threshold)
+    return _Fit(f.tolerant_mean_error, f.fraction_over_threshold)
+
+
+_APPLICABLE: dict[tuple, tuple[Mistake, ...]] = {}
+
+
+def _applicable(scene: Scene, model: LightingModel, mistakes: Iterable[Mistake]) -> Sequence[Mistake]:
+    """The mistakes of `mistakes` that apply to (scene, model), in order; memoised for the registry (scenes and
+    models are immutable, and applies() decides from them alone)."""
+    if mistakes is not MISTAKES:
+        return [m for m in mistakes if m.applies(scene, model)]
+    key = (scene_digest(scene), str(model))
+    found = _APPLICABLE.get(key)
+    if found is None:
+        if len(_APPLICABLE) > 1024:
+            _APPLICABLE.clear()
+        found = _APPLICABLE[key] = tuple(m for m in MISTAKES if m.applies(scene, model))
+    return found
+
+
+def _size(frame: Frame) -> tuple[int, int]:
+    h, w = frame.colour.shape[:2]
+    return w, h
+
+
+def _cached(cache: FrameCache | None, key: tuple, render) -> Frame:
+    if cache is None:
+        return render()
+    frame = cache.get(key)
+    if frame is None:
+        frame = cache[key] = render()
+    return frame
+
+
+def variant_frame(renderer: Renderer, scene: Scene, model: LightingModel, mistake: Mistake | None,
+                  size: tuple[int, int], cache: FrameCache | None = None) -> Frame:
+    """The reference (mistake None) or a mistake's variant at `size`, through `cache` when given."""
+    key = variant_key(scene, model, mistake, size, renderer.settings)
+    if mistake is None:
+        return _cached(cache, key, lambda: renderer.render_reference(scene, model, size=size))
+    return _cached(cache, key, lambda: render_mistake(renderer, scene, model, mistake, size=size))
+
+
+def diagnose(renderer: Renderer, scene: Scene, model: LightingModel | None, student_frame: Frame, *,
+             threshold: float, reference_frame: Frame | None = None, cache: FrameCache | None = None,
+             mistakes: Iterable[Mistake] = MISTAKES) -> Diagnosis | None:
+    """The known mistake that explains `student_frame` clearly better than the reference, or None.
+
+    Renders every mistake of `mistakes` that applies to (scene, model) at the student image's size and
+    applies the rule of this module's docstring. `reference_frame` (same size) saves a render.
+    """
+    model = model or scene.default_model
+    size = _size(student_frame)
+    reference = reference_frame or variant_frame(renderer, scene, model, None, size, cache)
+    if _size(reference) != size:
+        raise ValueError(f"reference frame is {_size(reference)} but the student's is {size} (W, H)")
+    with stage("diagnosis"):
+        student, ref = student_frame.prepared(), reference.prepared()
+        ref_plain, ref_tolerant = error_maps(ref, student)
+        ref_fit = fit(ref, student, threshold=threshold, tolerant=ref_tolerant)
+        if ref_fit.fraction_over_threshold <= PASS_FRACTION:
+            return None
+        ref_union = ref.coverage | student.coverage
+        ref_over = (ref_tolerant > threshold) & ref_union
+        ref_sum = float(np.sum(ref_tolerant[ref_union], dtype=np.float64))
+        allowed = min(ERROR_RATIO * ref_fit.fraction_over_threshold, MAX_VARIANT_FRACTION)
+        allowed_error = ERROR_RATIO * ref_fit.tolerant_mean_error
+        explaining: list[tuple[Mistake, _Fit]] = []
+        for mistake in _applicable(scene, model, mistakes):
+            variant = variant_frame(renderer, scene, model, mistake, size, cache).prepared()
+            box = difference_box(variant, ref)
+            if box is None:  # the variant looks exactly like the reference
+                fit_ = _Fit(ref_fit.tolerant_mean_error, ref_fit.fraction_over_threshold)
+            else:
+                y0, y1, x0, x1 = box
+                # Outside the box the student fails against the variant where it fails against the reference:
+                # a lower bound on the variant's failing fraction, exact enough to reject it (see the rule).
+                union_box = (variant.coverage | student.coverage)[y0:y1, x0:x1]
+                compared = ref_fit.pixels_compared - int(np.count_nonzero(ref_union[y0:y1, x0:x1])) \
+                    + int(np.count_nonzero(union_box))
+                over_outside = ref_fit.pixels_over_threshold - int(np.count_nonzero(ref_over[y0:y1, x0:x1]))
+                if compared and over_outside / compared > allowed:
+                    continue
+                sum_outside = ref_sum - float(np.sum(ref_tolerant[y0:y1, x0:x1][ref_union[y0:y1, x0:x1]],
+                                                     dtype=np.float64))
+
+                def ruled_out(low: np.ndarray) -> bool:
+                    """`low` <= the tolerant error inside the box proves the variant cannot explain the image."""
+                    if not compared:
+                        return False
+                    over = over_outside + int(np.count_nonzero((low > threshold) & union_box))
+                    error = (sum_outside + float(np.sum(np.maximum(low, 0.0)[union_box], dtype=np.float64))) \
+                        / compared
+                    return over / compared > allowed or error - _SUM_MARGIN > allowed_error
+
+                # Inside it, two lower bounds of the tolerant error: the cheaper one uses only what is known
+                # already (err(V, S) >= err(V, R) - err(R, S)); the other compares the student once
+                # (grader.imaging.compare.tolerant_lower_bound).
+                if ruled_out(difference_floor(variant, ref, box) - ref_plain[y0:y1, x0:x1]):
+                    continue
+                if ruled_out(tolerant_lower_bound(variant, student, box)[0]):
+                    continue
+                tolerant = ref_tolerant.copy()
+                tolerant[y0:y1, x0:x1] = tolerant_map(variant, student, box)
+                f = fit(variant, student, threshold=threshold, tolerant=tolerant)
+                fit_ = _Fit(f.tolerant_mean_error, f.fraction_over_threshold)
+            if (fit_.error <= ERROR_RATIO * ref_fit.tolerant_mean_error
+                    and fit_.fraction <= ERROR_RATIO * ref_fit.fraction_over_threshold
+                    and fit_.fraction <= MAX_VARIANT_FRACTION):
+                explaining.append((mistake, fit_))
+        if not explaining:
+            return None
+        best, best_fit = min(explaining, key=lambda item: item[1].error)  # min keeps the first of equal errors
+        alternatives = tuple(m.id for m, f in explaining
+                             if m is not best and f.error <= ALTERNATIVE_SLACK * best_fit.error + 1e-9)
+        return Diagnosis(best.id, best.title, best.hint,
+                         error_vs_reference=ref_fit.tolerant_mean_error, error_vs_variant=best_fit.error,
+                         fraction_over_threshold_vs_reference=ref_fit.fraction_over_threshold,
+                         fraction_over_threshold_vs_variant=best_fit.fraction,
+                         alternatives=alternatives)
+
+
+def match_model(renderer: Renderer, scene: Scene, student_frame: Frame,
+                models: Sequence[LightingModel | str] | None = None, *, threshold: float | None = None,
+                cache: FrameCache | None = None) -> tuple[str, dict[str, float]]:
+    """The reference lighting model whose image `student_frame` matches best.
+
+    Returns (best model as "shading/specular", {model: edge-tolerant mean error}). `models` defaults to every
+    model that makes a difference for the scene (grader.spec.scene.all_models); ties go to the first listed.
+    """
+    if models is None:
+        models = all_models(scene.effects)
+    parsed = [m if isinstance(m, LightingModel) else LightingModel.parse(m) for m in models]
+    if not parsed:
+        raise ValueError("match_model needs at least one lighting model")
+    size = _size(student_frame)
+    threshold = DEFAULT_THRESHOLD if threshold is None else threshold
+    errors: dict[str, float] = {}
+    for model in parsed:
+        frame = variant_frame(renderer, scene, model, None, size, cache)
+        errors.setdefault(str(model), _fit(frame, student_frame, threshold).error)
+    best = min(errors, key=errors.get)
+    return best, errors
+
+
+__all__ = ["Diagnosis", "diagnose", "match_model", "variant_frame", "PASS_FRACTION", "ERROR_RATIO",
+           "MAX_VARIANT_FRACTION", "ALTERNATIVE_SLACK"]

@@ -1,0 +1,98 @@
+"""Assignment files (`assignments/*.toml`): a lighting model, weighted scenes, tolerances."""
+
+from __future__ import annotations
+
+from functools import cached_property
+from pathlib import Path
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from grader.core.errors import InputError
+from grader.core.resources import data_dir
+from grader.core.tomlfile import read_toml
+from grader.imaging.compare import DEFAULT_THRESHOLD
+from grader.spec.scene import LightingModel, ModelName, Scene, _messages, builtin_scene_paths, load_scene
+
+ASSIGNMENTS_DIR = data_dir("assignments")
+
+
+class AssignmentError(InputError):
+    """An assignment file is missing, malformed or fails validation."""
+
+
+class Tolerances(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    threshold: float = Field(DEFAULT_THRESHOLD, gt=0.0, lt=1.0,
+                             description="per-pixel tolerance in display units (0..1) after 3x3 edge tolerance")
+    pass_fraction: float = Field(0.002, ge=0.0, lt=1.0, description="fraction of pixels over threshold for 100")
+    fail_fraction: float = Field(0.30, gt=0.0, le=1.0, description="fraction of pixels over threshold for 0")
+    penalise_out_of_range: bool = Field(False, description="the assignment asks students to clamp to [0, 1]")
+
+
+class AssignmentScene(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    scene: str = Field(description="built-in scene name, or a path relative to the assignment file")
+    weight: float = Field(1.0, gt=0.0)
+    visibility: Literal["visible", "hidden"] = "visible"
+
+
+class Assignment(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    name: str
+    title: str
+    description: str = ""
+    model: ModelName = Field(description="lighting model asked for, SHADING/SPECULAR")
+    tolerances: Tolerances = Tolerances()
+    scenes: list[AssignmentScene] = Field(min_length=1)
+    base_dir: Path = Field(ASSIGNMENTS_DIR, exclude=True)
+
+    @property
+    def lighting_model(self) -> LightingModel:
+        return LightingModel.parse(self.model)
+
+    @cached_property
+    def loaded_scenes(self) -> list[tuple[AssignmentScene, Scene]]:
+        """Each entry with its scene; scene names must be unique within an assignment."""
+        builtins = builtin_scene_paths()
+        out = []
+        for i, entry in enumerate(self.scenes):
+            path = builtins.get(entry.scene) or (self.base_dir / entry.scene)
+            if not path.exists():
+                raise AssignmentError(f"unknown scene '{entry.scene}': not a built-in scene nor a file",
+                                      file=self.name, field=f"scenes[{i}].scene")
+            out.append((entry, load_scene(path)))
+        names = [s.name for _, s in out]
+        if len(set(names)) != len(names):
+            raise AssignmentError("scene names must be unique", file=self.name, field="scenes")
+        return out
+
+
+def load_assignment(path: str | Path) -> Assignment:
+    path = Path(path)
+    data = read_toml(path, AssignmentError, "assignment")
+    data.setdefault("name", path.stem)
+    try:
+        assignment = Assignment.model_validate({**data, "base_dir": path.resolve().parent})
+    except ValidationError as err:
+        field, msg = _messages(err)[0]
+        raise AssignmentError(msg, file=str(path), field=field) from None
+    assignment.loaded_scenes  # noqa: B018 - validate scene references at the edge
+    return assignment
+
+
+def builtin_assignments() -> dict[str, Path]:
+    return {p.stem: p for p in sorted(ASSIGNMENTS_DIR.glob("*.toml"))}
+
+
+def resolve_assignment(name_or_path: str | Path) -> Assignment:
+    builtins = builtin_assignments()
+    if str(name_or_path) in builtins:
+        return load_assignment(builtins[str(name_or_path)])
+    path = Path(name_or_path)
+    if path.suffix == ".toml" or path.exists():
+        return load_assignment(path)
+    raise AssignmentError(f"unknown assignment '{name_or_path}': built-in ones are {', '.join(builtins)}")

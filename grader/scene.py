@@ -6,6 +6,8 @@ Conventions (units and spaces are in the field names):
 - a directional light is given by `to_light`, the direction from the surface towards the light (the lab
   framework's `position.xyz` with w = 0); point and spot lights by `position`;
 - `spot_direction` is where the spot points; `spot_cutoff_deg` is the cone's half-angle.
+- directions (`to_light`, `spot_direction`) may be written as any non-zero vector; parsing normalises them, so
+  the reference, the oracle and every profile hand the same unit vectors on (as a course framework does).
 """
 
 from __future__ import annotations
@@ -255,27 +257,45 @@ class SceneObject(_Strict):
     material: Material = Material()
 
 
+def _unit(v: Vec3 | None) -> Vec3 | None:
+    """`v` scaled to unit length in float64 (scaled by its largest component first, so neither tiny nor huge
+    components under- or overflow); the zero vector is an error."""
+    if v is None:
+        return None
+    a = np.asarray(v, dtype=np.float64)
+    m = float(np.abs(a).max())
+    if not m > 0:
+        raise ValueError("must not be the zero vector (it is a direction)")
+    a = a / m
+    return tuple(float(c) for c in a / math.sqrt(float(a @ a)))
+
+
 class Light(_Strict):
     type: Literal["directional", "point", "spot"]
-    to_light: Vec3 | None = Field(None, description="directional only: world-space direction towards the light")
+    to_light: Vec3 | None = Field(None, description="directional only: world-space direction towards the light "
+                                  "(any non-zero length; stored normalised)")
     position: Vec3 | None = Field(None, description="point and spot: world-space position")
     ambient: Colour = (0.0, 0.0, 0.0)
     diffuse: Colour = (1.0, 1.0, 1.0)
     specular: Colour = (1.0, 1.0, 1.0)
-    spot_direction: Vec3 | None = Field(None, description="spot only: world-space direction the cone points")
+    spot_direction: Vec3 | None = Field(None, description="spot only: world-space direction the cone points "
+                                        "(any non-zero length; stored normalised)")
     spot_cutoff_deg: float | None = Field(None, gt=0.0, le=90.0, description="spot only: cone half-angle")
     spot_exponent: GLFloat = Field(0.0, ge=0.0, le=1e4)
     attenuation: tuple[
         Annotated[GLFloat, Field(ge=0.0)], Annotated[GLFloat, Field(ge=0.0)], Annotated[GLFloat, Field(ge=0.0)]
     ] = Field((1.0, 0.0, 0.0), description="(constant, linear, quadratic): 1 / (k0 + k1 d + k2 d^2)")
 
+    @field_validator("to_light", "spot_direction")
+    @classmethod
+    def _normalised(cls, v: Vec3 | None) -> Vec3 | None:
+        return _unit(v)
+
     @model_validator(mode="after")
     def _check(self) -> "Light":
         if self.type == "directional":
             if self.to_light is None:
                 raise ValueError("a directional light needs 'to_light'")
-            if not np.linalg.norm(self.to_light) > 0:
-                raise ValueError("'to_light' must not be the zero vector")
             if self.position is not None:
                 raise ValueError("a directional light has no 'position' (use 'to_light')")
             if self.attenuation != (1.0, 0.0, 0.0):
@@ -290,15 +310,13 @@ class Light(_Strict):
         if self.type == "spot":
             if self.spot_direction is None or self.spot_cutoff_deg is None:
                 raise ValueError("a spot light needs 'spot_direction' and 'spot_cutoff_deg'")
-            if not np.linalg.norm(self.spot_direction) > 0:
-                raise ValueError("'spot_direction' must not be the zero vector")
         elif self.spot_direction is not None or self.spot_cutoff_deg is not None:
             raise ValueError(f"a {self.type} light has no spot parameters (use type = \"spot\")")
         return self
 
     @property
     def position_w(self) -> tuple[float, float, float, float]:
-        """The lab framework's vec4 position: (to_light, 0) or (position, 1), world space."""
+        """The lab framework's vec4 position: (to_light, 0) with a unit to_light, or (position, 1), world space."""
         return (*self.to_light, 0.0) if self.type == "directional" else (*self.position, 1.0)
 
     @property

@@ -34,6 +34,9 @@ def test_every_builtin_scene_loads():
     ({"objects": [SPHERE], "lights": [{"type": "spot", "position": [0, 0, 1]}]}, "lights[0]", "spot_direction"),
     ({"objects": [SPHERE], "lights": [{"type": "directional"}]}, "lights[0]", "to_light"),
     ({"objects": [SPHERE], "camera": {"near": 2, "far": 1}}, "camera", "far"),
+    ({"objects": [SPHERE], "lights": [{**SUN, "to_light": [0, 0, 0]}]}, "lights[0].to_light", "zero vector"),
+    ({"objects": [SPHERE], "lights": [{"type": "spot", "position": [0, 0, 1], "spot_direction": [0.0, -0.0, 0],
+                                       "spot_cutoff_deg": 20}]}, "lights[0].spot_direction", "zero vector"),
     ({"objects": [{"mesh": {"kind": "cone"}}]}, "objects[0].mesh", "kind"),
     ({"objects": [{"mesh": {"kind": "sphere"}, "transform": {"scale": [1, 0, 1]}}]}, "objects[0].transform.scale",
      "non-zero"),
@@ -61,6 +64,28 @@ def test_bad_scene_names_file_and_field(data, field, words):
     assert err.value.field == field
     assert words in str(err.value)
     assert str(err.value).startswith(f"bad.toml: {field}: ")
+
+
+def test_directions_are_unit_vectors_whatever_the_file_writes():
+    """to_light and spot_direction reach everything downstream normalised (in float64, without under- or
+    overflow for tiny or huge components); positions are left as written."""
+    s = scene(lights=[{**SUN, "to_light": [0, 3, 4]},
+                      {"type": "spot", "position": [0, 2, 0], "spot_direction": [0, -1, -0.45], "spot_cutoff_deg": 30},
+                      {**SUN, "to_light": [1e-30, 0, -1e-30]},
+                      {**SUN, "to_light": [3e38, 3e38, 0]}])
+    assert s.lights[0].to_light == pytest.approx((0, 0.6, 0.8), abs=1e-15)
+    assert s.lights[0].position_w == pytest.approx((0, 0.6, 0.8, 0.0), abs=1e-15)
+    assert s.lights[1].spot_direction == pytest.approx(np.array([0, -1, -0.45]) / math.hypot(1, 0.45), abs=1e-15)
+    assert s.lights[1].position == (0, 2, 0)
+    assert s.lights[2].to_light == pytest.approx((math.sqrt(0.5), 0, -math.sqrt(0.5)), abs=1e-15)
+    assert s.lights[3].to_light == pytest.approx((math.sqrt(0.5), math.sqrt(0.5), 0), abs=1e-15)
+    for light in s.lights:
+        d = light.to_light or light.spot_direction
+        assert abs(math.fsum(c * c for c in d) - 1.0) < 1e-15
+    for name, path in builtin_scene_paths().items():
+        for light in load_scene(path).lights:
+            for d in (light.to_light, light.spot_direction):
+                assert d is None or abs(np.linalg.norm(d) - 1.0) < 1e-15, name
 
 
 def test_bad_toml_reports_line(tmp_path):

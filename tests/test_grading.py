@@ -145,6 +145,22 @@ def test_the_corpus_covers_every_assignment_and_every_known_mistake():
         assert scene in names, f"{scene} is not a scene of {assignment}: {names}"
 
 
+def test_the_correct_corpus_uses_directions_as_handed_over():
+    """Like the lab framework's own shaders, the correct programs take spot directions and directional lights'
+    directions as the unit vectors the grader hands over (`dot(-L, light.spot_direction)`), never normalize()
+    them: what test_correct_implementation_scores_at_least_99 checks is that every profile hands units."""
+    import re
+
+    handed = re.compile(r"normalize\(\s*[\w\[\]]+\.(?:spot_direction|position\.xyz)\s*\)")
+    directions = 0
+    for folder in STUDENTS.glob("*/correct-*"):
+        for path in folder.glob("*.glsl"):
+            text = path.read_text()
+            assert not handed.search(text), f"{path.relative_to(STUDENTS)} normalises a handed-over direction"
+            directions += text.count("spot_direction") + text.count("position.xyz")
+    assert directions > 20
+
+
 def test_the_corpus_is_not_the_reference():
     """Students write their own code: nothing of the reference's helpers or hooks appears in the corpus."""
     for path in STUDENTS.rglob("*.glsl"):

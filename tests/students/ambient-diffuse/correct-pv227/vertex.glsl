@@ -53,7 +53,7 @@ void main()
 
     vec3 color = material.ambient * global_ambient_color;
     for (int i = 0; i < lights_count; i++) {
-        vec3 L = normalize(lights[i].position.xyz);
+        vec3 L = lights[i].position.xyz;
         color += material.ambient * lights[i].ambient;
         color += material.diffuse * lights[i].diffuse * max(dot(N, L), 0.0);
     }

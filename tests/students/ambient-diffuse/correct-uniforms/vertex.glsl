@@ -34,7 +34,7 @@ out vec3 gouraud_color;
 
 vec3 ambient_diffuse(Light light, vec3 n)
 {
-    vec3 l = normalize(light.position.xyz);   // directional, eye space
+    vec3 l = light.position.xyz;   // directional, eye space
     float lambert = max(dot(n, l), 0.0);
     return u_material.ambient * light.ambient + lambert * u_material.diffuse * light.diffuse;
 }

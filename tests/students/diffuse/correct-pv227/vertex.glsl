@@ -55,7 +55,7 @@ void main()
     vec3 N = normalize(u_model.model_it * normal);
 
     // directional light: position.xyz is the direction towards the light
-    vec3 L = normalize(lights[0].position.xyz);
+    vec3 L = lights[0].position.xyz;
     float NdotL = max(dot(N, L), 0.0);
 
     vertex_color = NdotL * lights[0].diffuse * u_material.diffuse;

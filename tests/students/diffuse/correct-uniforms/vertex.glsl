@@ -34,7 +34,7 @@ void main()
 {
     // everything in eye space
     vec3 n = normalize(u_normal_matrix * normal);
-    vec3 l = normalize(u_lights[0].position.xyz);
+    vec3 l = u_lights[0].position.xyz;
     float diff = max(0.0, dot(n, l));
     v_color = diff * u_material.diffuse * u_lights[0].diffuse;
     gl_Position = u_projection * u_model_view * position;

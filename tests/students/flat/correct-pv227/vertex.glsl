@@ -52,7 +52,7 @@ flat out vec3 vs_color;
 void main()
 {
     vec3 N = normalize(model.model_it * normal);
-    vec3 L = normalize(lights[0].position.xyz);
+    vec3 L = lights[0].position.xyz;
 
     vec3 ambient = material.ambient * (global_ambient_color + lights[0].ambient);
     vec3 diffuse = material.diffuse * lights[0].diffuse * max(dot(N, L), 0.0);

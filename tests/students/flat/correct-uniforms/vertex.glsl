@@ -33,7 +33,7 @@ flat out vec4 color;
 void main()
 {
     vec3 normal_eye = normalize(u_normal_matrix * normal);
-    vec3 light_dir = normalize(u_lights[0].position.xyz);
+    vec3 light_dir = u_lights[0].position.xyz;
 
     float cos_alpha = dot(light_dir, normal_eye);
     if (cos_alpha < 0.0)

@@ -56,7 +56,7 @@ void main()
         vec3 L;
         float att = 1.0;
         if (lights[i].position.w == 0.0) {
-            L = normalize(lights[i].position.xyz);
+            L = lights[i].position.xyz;
         } else {
             vec3 to_light = lights[i].position.xyz - vs_position_ws;
             float d = length(to_light);
@@ -67,7 +67,7 @@ void main()
         ambient += att * lights[i].ambient;
 
         if (lights[i].spot_cos_cutoff != -1.0) {
-            float spot_cos = dot(-L, normalize(lights[i].spot_direction));
+            float spot_cos = dot(-L, lights[i].spot_direction);
             att *= spot_cos > lights[i].spot_cos_cutoff ? pow(spot_cos, lights[i].spot_exponent) : 0.0;
         }
 

@@ -32,7 +32,8 @@ vec3 shade_light(Light light, vec3 P, vec3 N, vec3 V)
 {
     vec3 L = light.position.xyz - light.position.w * P;
     float d = length(L);
-    L = normalize(L);
+    if (light.position.w > 0.5)
+        L = L / d;  // directional lights hand over a unit vector already
 
     float attenuation = 1.0;
     if (light.position.w > 0.5)
@@ -40,7 +41,7 @@ vec3 shade_light(Light light, vec3 P, vec3 N, vec3 V)
 
     float spot = 1.0;
     if (light.spot_cos_cutoff > -1.0) {
-        float c = max(dot(-L, normalize(light.spot_direction)), 0.0);
+        float c = max(dot(-L, light.spot_direction), 0.0);
         spot = (c > light.spot_cos_cutoff) ? pow(c, light.spot_exponent) : 0.0;
     }
 

@@ -45,7 +45,7 @@ void main()
 {
     vec3 N = normalize(world_normal);
     vec3 V = normalize(camera.eye_position - world_position);
-    vec3 L = normalize(lights[0].position.xyz);
+    vec3 L = lights[0].position.xyz;
     vec3 H = normalize(L + V);
 
     float diffuse = max(dot(N, L), 0.0);

@@ -35,7 +35,7 @@ void main()
 
     vec3 result = u_material.ambient * u_global_ambient;
     for (int i = 0; i < u_light_count; i++) {
-        vec3 l = normalize(u_lights[i].position.xyz);
+        vec3 l = u_lights[i].position.xyz;
         vec3 h = normalize(l + v);
         float nl = dot(n, l);
         result += u_material.ambient * u_lights[i].ambient;

@@ -51,7 +51,7 @@ void main()
 
     vec3 color = material.ambient * global_ambient_color;
     for (int i = 0; i < lights_count; i++) {
-        vec3 L = normalize(lights[i].position.xyz);
+        vec3 L = lights[i].position.xyz;
         float NdotL = dot(N, L);
 
         color += material.ambient * lights[i].ambient;

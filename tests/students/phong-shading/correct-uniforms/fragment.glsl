@@ -30,7 +30,7 @@ out vec4 frag_color;
 void main()
 {
     vec3 N = normalize(v_normal);
-    vec3 L = normalize(u_lights[0].position.xyz);
+    vec3 L = u_lights[0].position.xyz;
     vec3 E = normalize(-v_pos);
     vec3 H = normalize(L + E);
 

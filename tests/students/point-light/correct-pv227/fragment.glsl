@@ -53,7 +53,7 @@ void main()
         vec3 L;
         float attenuation = 1.0;
         if (light.position.w == 0.0) {
-            L = normalize(light.position.xyz);
+            L = light.position.xyz;
         } else {
             vec3 to_light = light.position.xyz - vs_position_ws;
             float d = length(to_light);

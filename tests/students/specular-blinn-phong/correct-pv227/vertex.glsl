@@ -51,7 +51,7 @@ out vec3 vs_color;
 
 vec3 blinn_phong(PhongLight light, vec3 N, vec3 V)
 {
-    vec3 L = normalize(light.position.xyz);
+    vec3 L = light.position.xyz;
     float NdotL = max(dot(N, L), 0.0);
 
     vec3 color = material.ambient * light.ambient;

@@ -34,7 +34,7 @@ void main()
 {
     vec3 p = vec3(u_model_view * position);
     vec3 n = normalize(u_normal_matrix * normal);
-    vec3 l = normalize(u_lights[0].position.xyz);
+    vec3 l = u_lights[0].position.xyz;
     vec3 v = normalize(-p);
     vec3 h = normalize(l + v);
 

@@ -54,7 +54,7 @@ void main()
     vec3 P = (model.model * position).xyz;
     vec3 N = normalize(model.model_it * normal);
     vec3 V = normalize(camera.eye_position - P);
-    vec3 L = normalize(lights[0].position.xyz);
+    vec3 L = lights[0].position.xyz;
 
     float NdotL = dot(N, L);
 

@@ -34,7 +34,7 @@ void main()
 {
     vec4 pos_eye = u_model_view * vec4(position, 1.0);
     vec3 n = normalize(u_normal_matrix * normal);
-    vec3 l = normalize(u_lights[0].position.xyz);
+    vec3 l = u_lights[0].position.xyz;
     vec3 e = normalize(-pos_eye.xyz);          // the eye is at the origin in eye space
 
     float cos_a = max(dot(l, n), 0.0);

@@ -60,7 +60,7 @@ void main()
         // the spot cone only limits diffuse and specular light
         float spot = 1.0;
         if (lights[i].spot_cos_cutoff != -1.0) {
-            float cos_angle = dot(-L, normalize(lights[i].spot_direction));
+            float cos_angle = dot(-L, lights[i].spot_direction);
             if (cos_angle > lights[i].spot_cos_cutoff)
                 spot = pow(cos_angle, lights[i].spot_exponent);
             else

@@ -31,7 +31,7 @@ out vec4 frag_color;
 
 float spot_factor(Light light, vec3 l)
 {
-    float c = dot(-l, normalize(light.spot_direction));
+    float c = dot(-l, light.spot_direction);
     if (c <= light.spot_cos_cutoff)
         return 0.0;
     return pow(c, light.spot_exponent);

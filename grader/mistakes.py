@@ -36,7 +36,8 @@ class Mistake:
     model's shading frequency / specular model (a model swap). `when_shading` / `when_specular` name what
     the assignment must ask for the mistake to exist (Gouraud *instead of Phong* needs Phong shading asked);
     `condition` is what the scene must contain for it to show. `hint` is one sentence that tells the student
-    what to look at in their code.
+    what to look at in their code. `gouraud_defines` are added when the variant is shaded per vertex with
+    interpolation (Gouraud): what the student's code does there beyond the hook (an unclamped vertex colour).
     """
 
     id: str
@@ -47,6 +48,7 @@ class Mistake:
     specular: SpecularModel | None = None
     when_shading: Shading | None = None
     when_specular: SpecularModel | None = None
+    gouraud_defines: tuple[str, ...] = ()
     condition: Condition = field(default=lambda scene, model: True, compare=False, repr=False)
 
     def variant_model(self, model: LightingModel) -> LightingModel:
@@ -61,6 +63,12 @@ class Mistake:
     @property
     def define_pairs(self) -> Defines:
         return tuple((d, "") for d in self.defines)
+
+    def variant_define_pairs(self, model: LightingModel) -> Defines:
+        """The defines added to the reference's for the variant of `model` (the hooks, and `gouraud_defines`
+        when the variant shades per vertex with interpolation)."""
+        extra = self.gouraud_defines if self.defines and self.variant_model(model).shading == Shading.GOURAUD else ()
+        return tuple((d, "") for d in (*self.defines, *extra))
 
     def applies(self, scene: Scene, model: LightingModel | None = None) -> bool:
         """True when this mistake can change `scene`'s image under `model` (default: the scene's model)."""
@@ -205,6 +213,15 @@ def _global_ambient(scene: Scene, model: LightingModel) -> bool:
             and any(_nonzero(o.material.ambient) for o in scene.objects))
 
 
+def _negative_diffuse_shows(scene: Scene, model: LightingModel) -> bool:
+    """An unclamped N.L < 0 darkens what something else lights (an ambient term, another light), and under
+    Gouraud shading a negative vertex colour interpolated towards a lit vertex darkens the lit side of the
+    terminator. With one light, no ambient and per-fragment or flat shading, the final clamp to [0, 1] makes
+    it the black of max(N.L, 0) anyway."""
+    return Effect.DIFFUSE in scene.effects and (Effect.AMBIENT in scene.effects or active_light_count(scene) > 1
+                                                or model.shading == Shading.GOURAUD)
+
+
 def _several_lights(scene: Scene, model: LightingModel) -> bool:
     return active_light_count(scene) > 1
 
@@ -248,11 +265,15 @@ MISTAKES: tuple[Mistake, ...] = (
     Mistake("no-clamp-diffuse", "Diffuse cosine not clamped",
             "The side facing away from the light is darker than the ambient term alone: clamp the diffuse "
             "cosine with max(dot(N, L), 0.0).",
-            defines=("MISTAKE_NO_CLAMP_NDOTL",), condition=_has(Effect.DIFFUSE)),
+            # a student who leaves N.L unclamped leaves the vertex colour unclamped too: it is interpolated as is
+            defines=("MISTAKE_NO_CLAMP_NDOTL",), gouraud_defines=("CLAMP_AFTER_INTERPOLATION",),
+            condition=_negative_diffuse_shows),
     Mistake("no-clamp-specular", "Specular cosine not clamped",
             "Parts of your lit surfaces turn black: clamp the specular cosine with max(..., 0.0) before "
             "pow(), because pow of a negative number is undefined (NaN on many GPUs).",
-            defines=("MISTAKE_NO_CLAMP_SPECULAR",), condition=_has(Effect.SPECULAR)),
+            # Phong only: Blinn-Phong's N.H = (N.L + N.V) / |L + V| is > 0 wherever the gate N.L > 0 holds on a
+            # surface facing the eye, so its unclamped pow() never sees a negative base there.
+            defines=("MISTAKE_NO_CLAMP_SPECULAR",), when_specular=SpecularModel.PHONG),
     Mistake("light-in-eye-space", "Light and surface vectors in different spaces",
             "Your light seems to be in another space than the surface: bring the light position, the position "
             "and the normal into the same space (all world or all eye space) before computing L.",
@@ -339,7 +360,7 @@ def applicable_mistakes(scene: Scene, model: LightingModel | None = None) -> lis
 def variant_defines(scene: Scene, model: LightingModel, mistake: Mistake) -> Defines:
     """The full define set of a mistake's variant program (reference defines of the variant's model + hooks)."""
     return tuple(sorted({**dict(reference_defines(scene, mistake.variant_model(model))),
-                         **dict(mistake.define_pairs)}.items()))
+                         **dict(mistake.variant_define_pairs(model))}.items()))
 
 
 def render_mistake(renderer: Renderer, scene: Scene, model: LightingModel | None, mistake: Mistake,
@@ -353,7 +374,7 @@ def render_mistake(renderer: Renderer, scene: Scene, model: LightingModel | None
         program = renderer.programs.get(REFERENCE_DIR / "reference.vert", REFERENCE_DIR / "reference.frag",
                                         variant_defines(scene, model, mistake))
         set_uniform(program, "u_view", scene.camera.view_matrix())
-    return renderer.render_reference(scene, variant, size=size, extra_defines=mistake.define_pairs)
+    return renderer.render_reference(scene, variant, size=size, extra_defines=mistake.variant_define_pairs(model))
 
 
 def scene_digest(scene: Scene) -> str:

@@ -29,6 +29,7 @@ class SceneCoverage:
     visibility: str
     weight: float
     losses: dict[str, float]  # applicable mistake id -> points its variant loses on this scene (registry order)
+    applicable: tuple[str, ...] = ()  # every mistake that applies here (losses may skip some: first_catch)
 
     @property
     def catches(self) -> list[str]:
@@ -44,7 +45,7 @@ class AssignmentCoverage:
     @property
     def applicable(self) -> list[str]:
         """Mistakes that apply to at least one scene, in registry order."""
-        ids = {m for s in self.scenes for m in s.losses}
+        ids = {m for s in self.scenes for m in s.applicable}
         return [m.id for m in MISTAKES if m.id in ids]
 
     @property
@@ -68,13 +69,20 @@ def variant_loss(assignment: Assignment, scene, mistake: Mistake) -> float:
     return 100.0 - score_scene(cmp.metrics, pass_fraction=tol.pass_fraction, fail_fraction=tol.fail_fraction)
 
 
-def assignment_coverage(assignment: Assignment) -> AssignmentCoverage:
-    """Every applicable mistake's loss on every scene of `assignment`."""
+def assignment_coverage(assignment: Assignment, *, first_catch: bool = False) -> AssignmentCoverage:
+    """Every applicable mistake's loss on every scene of `assignment`. With `first_catch`, a mistake caught by
+    a scene is not rendered on the later ones (enough to find holes, in about half the renders)."""
     model = assignment.lighting_model
-    scenes = []
+    scenes, caught = [], set()
     for entry, scene in assignment.loaded_scenes:
-        losses = {m.id: variant_loss(assignment, scene, m) for m in MISTAKES if m.applies(scene, model)}
-        scenes.append(SceneCoverage(scene.name, entry.visibility, entry.weight, losses))
+        applicable = tuple(m.id for m in MISTAKES if m.applies(scene, model))
+        losses = {}
+        for m in MISTAKES:
+            if m.id in applicable and not (first_catch and m.id in caught):
+                losses[m.id] = variant_loss(assignment, scene, m)
+                if losses[m.id] >= CATCH_LOSS:
+                    caught.add(m.id)
+        scenes.append(SceneCoverage(scene.name, entry.visibility, entry.weight, losses, applicable))
     return AssignmentCoverage(assignment.name, str(model), scenes)
 
 

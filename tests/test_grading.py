@@ -77,6 +77,25 @@ MISTAKE_CASES = [
     ("multiple-lights",      "first-light-only",             "uniforms", "multiple-lights"),  # 0.00  ok
 ]
 
+#: The same mistakes written again for the assignments whose scenes did not catch them before issue 10 (each
+#: is that assignment's correct shader with the one mistake): the scene added for it is the target. Measured
+#: like MISTAKE_CASES; the whole assignment's total in brackets (a correct submission scores 100).
+HOLE_CASES = [
+    # assignment,          mistake id,                 profile,    target scene            score  [total]  diagnosis
+    ("phong-shading",        "specular-not-gated",       "uniforms", "backlit-spheres"),       # 38.74 [84.69] ok
+    ("normal-matrix",        "specular-not-gated",       "pv227",    "backlit-spheres"),       # 38.74 [82.50] ok
+    ("specular-blinn-phong", "specular-not-gated",       "uniforms", "backlit-spheres"),       # 35.97 [83.99] ok
+    ("point-light",          "specular-not-gated",       "pv227",    "point-light-side"),      # 18.86 [79.72] ok
+    ("spot-light",           "specular-not-gated",       "pv227",    "spot-light-side"),       # 22.64 [74.21] ok
+    ("multiple-lights",      "specular-not-gated",       "uniforms", "multiple-lights-backlit"),  # 5.49 [68.50] ok
+    ("point-light",          "no-fragment-renormalize",  "pv227",    "point-light-side"),      # 60.08 [87.93] ok
+    ("spot-light",           "no-fragment-renormalize",  "uniforms", "spot-light-side"),       # 70.11 [82.62] ok
+    ("multiple-lights",      "no-fragment-renormalize",  "pv227",    "multiple-lights-backlit"),  # 0.00 [63.55] ok
+    ("diffuse",              "no-clamp-diffuse",         "pv227",    "diffuse-coarse"),        # 39.18 [83.03] ok
+    ("point-light",          "no-clamp-diffuse",         "uniforms", "point-light-side"),      # 0.00  [69.86] ok
+    ("spot-light",           "no-clamp-diffuse",         "pv227",    "spot-light-side"),       # 0.00  [65.63] ok
+]
+
 #: The broken programs: where the compile error is (fragment.glsl, this line) and what it names.
 COMPILE_ERROR = ("phong-shading", "compile-error", "uniforms")
 COMPILE_ERROR_LINE = 35
@@ -139,7 +158,8 @@ def test_the_corpus_covers_every_assignment_and_every_known_mistake():
             folder = STUDENTS / assignment / f"correct-{profile}"
             assert (folder / "vertex.glsl").is_file() and (folder / "fragment.glsl").is_file(), folder
     assert {case for _, case, _, _ in MISTAKE_CASES} == set(MISTAKES_BY_ID)
-    for assignment, case, _, scene in MISTAKE_CASES:
+    for assignment, case, _, scene in MISTAKE_CASES + HOLE_CASES:
+        assert case in MISTAKES_BY_ID
         assert (STUDENTS / assignment / case / "fragment.glsl").is_file()
         names = [s.name for _, s in resolve_assignment(assignment).loaded_scenes]
         assert scene in names, f"{scene} is not a scene of {assignment}: {names}"
@@ -183,8 +203,8 @@ def test_correct_implementation_scores_at_least_99(assignment: str, profile: str
 
 # --- known mistakes ----------------------------------------------------------------------------------------
 
-@pytest.mark.parametrize("assignment, mistake, profile, target", MISTAKE_CASES,
-                         ids=[f"{a}/{m}" for a, m, _, _ in MISTAKE_CASES])
+@pytest.mark.parametrize("assignment, mistake, profile, target", MISTAKE_CASES + HOLE_CASES,
+                         ids=[f"{a}/{m}" for a, m, _, _ in MISTAKE_CASES + HOLE_CASES])
 def test_mistake_loses_points_and_is_diagnosed(assignment: str, mistake: str, profile: str, target: str):
     result = _grade(_only(assignment, target), mistake, profile,
                     options=GradeOptions(images=False, match_model=False, flip=False, diagnose=True))

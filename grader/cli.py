@@ -7,7 +7,7 @@ from typing import Annotated, Optional
 
 import typer
 from rich.console import Console
-from rich.table import Table
+from rich.table import Column, Table
 
 from ._cli import err_console, reports_errors
 
@@ -31,6 +31,45 @@ def scenes() -> None:
         table.add_row(name, str(scene.default_model), ", ".join(sorted(e.value for e in scene.effects)),
                       scene.description)
     console.print(table)
+
+
+@app.command()
+@reports_errors
+def assignments(
+    name: Annotated[Optional[str], typer.Argument(help="built-in assignment name or .toml file (default: all)")] = None,
+    markdown: Annotated[bool, typer.Option("--markdown", help="print Markdown tables (docs/assignments.md)")] = False,
+) -> None:
+    """Each assignment's scenes (visibility, weight) and the known mistakes each scene catches.
+
+    A cell is the points the mistake's reference variant loses on the scene: caught at >= 10 (bold), in brackets
+    when not; blank where the mistake cannot show. Renders every applicable variant: a few seconds an assignment.
+    """
+    from .assignments import builtin_assignments, resolve_assignment
+    from .coverage import CATCH_LOSS, assignment_coverage
+
+    for a in [resolve_assignment(name)] if name else [resolve_assignment(n) for n in builtin_assignments()]:
+        cov = assignment_coverage(a)
+        rows = [[m] + ["" if m not in s.losses else f"{s.losses[m]:.0f}" if s.losses[m] >= CATCH_LOSS
+                       else f"({s.losses[m]:.0f})" for s in cov.scenes] for m in cov.applicable]
+        holes = cov.holes
+        summary = (f"{len(cov.applicable) - len(holes)} of {len(cov.applicable)} applicable mistakes caught"
+                   + (f"; not caught: {', '.join(holes)}" if holes else ""))
+        title = f"{a.name} ({cov.model}): {a.title}"
+        if markdown:
+            heads = [f"{s.name} ({s.visibility}, ×{s.weight:g})" for s in cov.scenes]
+            typer.echo(f"### {title}\n\n| mistake | " + " | ".join(heads) + " |\n" + "|---" * (len(heads) + 1) + "|")
+            for row in rows:
+                typer.echo("| " + " | ".join(row) + " |")
+            typer.echo(f"\n{summary}\n")
+            continue
+        table = Table(Column("mistake", no_wrap=True), title=title, title_justify="left",
+                      caption="points lost; (n): not caught, blank: cannot show there", caption_justify="left")
+        for s in cov.scenes:
+            table.add_column(f"{s.name}\n{s.visibility}, ×{s.weight:g}", justify="right", overflow="fold")
+        for row in rows:
+            table.add_row(row[0], *(f"[bold]{c}[/]" if c and not c.startswith("(") else c for c in row[1:]))
+        console.print(table)
+        console.print(summary, highlight=False)
 
 
 @app.command()

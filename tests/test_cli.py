@@ -67,3 +67,28 @@ def test_grade_reports_a_missing_shader_folder_clearly(tmp_path):
     (tmp_path / "a.vert").write_text("#version 430 core\nvoid main() {}\n")
     result = runner.invoke(app, ["grade", str(tmp_path), "--assignment", "ambient"])
     assert result.exit_code == 2 and "no fragment shader" in result.output
+
+
+def test_assignments_prints_scenes_and_the_mistakes_they_catch():
+    result = runner.invoke(app, ["assignments", "phong-shading", "--markdown"])
+    assert result.exit_code == 0, result.output
+    lines = result.output.splitlines()
+    head = next(line for line in lines if line.startswith("| mistake |"))
+    assert "backlit-spheres (hidden, ×1)" in head and "per-pixel-pawns (visible, ×1)" in head
+    columns = [c.strip() for c in head.strip("|").split("|")]
+    row = next(line for line in lines if line.startswith("| specular-not-gated |"))
+    cells = dict(zip(columns, (c.strip() for c in row.strip("|").split("|"))))
+    assert cells["per-pixel-pawns (visible, ×1)"].startswith("(")  # applies there, not caught
+    assert float(cells["backlit-spheres (hidden, ×1)"]) >= 10
+    assert "13 of 13 applicable mistakes caught" in result.output
+    assert not any(line.startswith("| no-clamp-specular |") for line in lines)  # Phong specular only
+    table = runner.invoke(app, ["assignments", "ambient"])
+    assert table.exit_code == 0 and "global-ambient-missing" in table.output and "ambient-pawns" in table.output
+    assert "2 of 2 applicable mistakes caught" in table.output
+
+
+def test_assignments_help_and_bad_name():
+    result = runner.invoke(app, ["assignments", "--help"])
+    assert result.exit_code == 0 and "catches" in result.output
+    result = runner.invoke(app, ["assignments", "no-such-assignment"])
+    assert result.exit_code == 2 and "unknown assignment" in result.output and "Traceback" not in result.output

@@ -847,3 +847,27 @@ def test_profiles_pickle_for_sandbox_workers():
         again = pickle.loads(pickle.dumps(profile))
         assert again == profile and again.path == profile.path
         assert again.resolve_uniform("u_lights[3].position") == profile.resolve_uniform("u_lights[3].position")
+
+
+def test_every_direction_handed_over_is_a_unit_vector():
+    """Spot directions and directional lights' directions reach a program as unit vectors in world and eye space,
+    through every quantity a profile (built-in or a course's own) can map, whatever length the scene wrote
+    (EIGHT_LIGHTS writes lengths from 1.02 to 7.6)."""
+    from grader.profiles import _Frame
+    from grader.render import scene_matrices
+
+    scene = EIGHT_LIGHTS
+    m = scene_matrices(scene, (64, 48))
+    frame = _Frame(scene, m["view"], m["projection"], 8)
+    written = [np.linalg.norm(v) for v in ([1.0 + k, 2.0, -0.5 * k] if k % 3 == 0 else [0.1 * k, -1.0, 0.2]
+                                           for k in range(8) if k % 3 != 1)]
+    assert max(abs(n - 1.0) for n in written) > 0.01  # the file's vectors are not unit
+    checked = 0
+    for i, light in enumerate(scene.lights):
+        names = {"spot": ["spot_direction_world", "spot_direction_eye"],
+                 "directional": ["direction_world", "direction_eye", "position_world", "position_eye"]}
+        for name in names.get(light.type, []):
+            value = np.asarray(VOCABULARY[f"light[i].{name}"].compute(frame, None, i), np.float64)[:3]
+            assert abs(np.linalg.norm(value) - 1.0) < 1e-12, (i, name, value)
+            checked += 1
+    assert checked == 3 * 4 + 2 * 2

@@ -298,12 +298,12 @@ MISTAKES: tuple[Mistake, ...] = (
             "the direction towards the light, so do not subtract P from it.",
             defines=("MISTAKE_DIRECTIONAL_AS_POINT",), condition=_directional_light),
     Mistake("spot-angle-vs-cosine", "Spot cone tested with an angle against a cosine",
-            "Your spot cone has the wrong size: compare the cosine dot(-L, normalize(spot_direction)) with "
+            "Your spot cone has the wrong size: compare the cosine dot(-L, spot_direction) with "
             "spot_cos_cutoff directly, not its angle acos(...).",
             defines=("MISTAKE_SPOT_ANGLE",), condition=_spot_light),
     Mistake("spot-inverted", "Spot cone test inverted",
             "Your spot light lights the outside of its cone: a point is inside when "
-            "dot(-L, normalize(spot_direction)) > spot_cos_cutoff.",
+            "dot(-L, spot_direction) > spot_cos_cutoff.",
             defines=("MISTAKE_SPOT_INVERTED",), condition=_spot_light),
     Mistake("spot-on-ambient", "Spot cone applied to the ambient term",
             "Your spot cone also cuts off the light's ambient term: apply the spot factor to the diffuse and "

@@ -37,7 +37,7 @@ SANDBOX_TIMEOUT_S = 6.0  # a diffuse submission takes ~1 s on a cold worker (llv
 
 #: Mistakes written as small edits of the correct shader (vertex.glsl): (old, new).
 EDITS = {
-    "light-direction-reversed": ("normalize(lights[0].position.xyz)", "normalize(-lights[0].position.xyz)"),
+    "light-direction-reversed": ("vec3 L = lights[0].position.xyz;", "vec3 L = -lights[0].position.xyz;"),
     "model-matrix-normals": ("normalize(u_model.model_it * normal)", "normalize(mat3(u_model.model) * normal)"),
     "no-clamp-diffuse": ("max(dot(N, L), 0.0)", "dot(N, L)"),
     "syntax-error": ("float NdotL = max(dot(N, L), 0.0);", "float NdotL = max(dot(N, L), 0.0)"),
@@ -288,7 +288,10 @@ def test_insights_count_mistakes_and_find_identical_work(graded):
                 counted.setdefault(scene["diagnosis"]["mistake_id"], set()).add(student)
     assert {m["mistake_id"]: set(m["students"]) for m in ins["mistakes"]} == counted
     assert counted["no-vertex-renormalize"] == {f"renorm-{i}" for i in range(4)}
-    assert {"no-clamp-diffuse-0", "no-clamp-diffuse-1"} <= set(ins["lost_points_undiagnosed"])
+    # an unclamped N.L shows (and is named) under Gouraud where a negative vertex colour is interpolated
+    assert counted["no-clamp-diffuse"] == {"no-clamp-diffuse-0", "no-clamp-diffuse-1"}
+    assert "nan-0" in ins["lost_points_undiagnosed"]  # another assignment's shader: points lost, nothing named
+    assert not {"no-clamp-diffuse-0", "no-clamp-diffuse-1"} & set(ins["lost_points_undiagnosed"])
 
     sources = {tuple(c["students"]): c for c in ins["identical_sources"]}
     correct = tuple(sorted(s for s, k in kinds.items() if k == "correct") + ["ambiguous-0"])

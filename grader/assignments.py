@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+from datetime import date, datetime
 from functools import cached_property
 from pathlib import Path
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from .compare import DEFAULT_THRESHOLD
 from .errors import InputError
@@ -38,6 +39,12 @@ class AssignmentScene(BaseModel):
     visibility: Literal["visible", "hidden"] = "visible"
 
 
+#: What a student sees of the hidden scenes (grader.visibility): nothing, one pass/fail bit for all of them
+#: together, or each one's score (under an anonymous name, without metrics, diagnosis, notes or images).
+HiddenView = Literal["nothing", "pass_fail", "scores"]
+HIDDEN_VIEWS: tuple[str, ...] = ("nothing", "pass_fail", "scores")
+
+
 class Assignment(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
@@ -47,7 +54,38 @@ class Assignment(BaseModel):
     model: ModelName = Field(description="lighting model asked for, SHADING/SPECULAR")
     tolerances: Tolerances = Tolerances()
     scenes: list[AssignmentScene] = Field(min_length=1)
+    hidden_view: HiddenView = Field("pass_fail", description="what students see of the hidden scenes")
+    hidden_release: datetime | None = Field(None, description="before this time (with a time zone) students see "
+                                                              "nothing of the hidden scenes")
+    hidden_pass_score: float = Field(100.0, ge=0.0, le=100.0,
+                                     description="pass_fail: passed when every hidden scene scores at least this")
+    daily_submissions: int | None = Field(None, ge=1, description="submissions a student may make to this "
+                                                                  "assignment per UTC day (the service)")
     base_dir: Path = Field(ASSIGNMENTS_DIR, exclude=True)
+
+    @field_validator("hidden_release", mode="before")
+    @classmethod
+    def _aware(cls, value):
+        if isinstance(value, str):
+            try:
+                value = datetime.fromisoformat(value)
+            except ValueError:
+                raise ValueError(f"'{value}' is not a date and time such as 2027-01-15T00:00:00Z") from None
+        if isinstance(value, date) and not isinstance(value, datetime):
+            raise ValueError("a date alone is ambiguous: give a date, time and time zone such as "
+                             "2027-01-15T00:00:00Z")
+        if isinstance(value, datetime) and value.utcoffset() is None:
+            raise ValueError("the time has no time zone: write it as 2027-01-15T00:00:00Z or with an offset "
+                             "such as 2027-01-15T00:00:00+01:00")
+        return value
+
+    def hidden_released(self, now: datetime) -> bool:
+        """Whether the hidden scenes' results are released at `now` (an aware datetime)."""
+        return self.hidden_release is None or now >= self.hidden_release
+
+    @property
+    def hidden_scene_count(self) -> int:
+        return sum(entry.visibility == "hidden" for entry in self.scenes)
 
     @property
     def lighting_model(self) -> LightingModel:

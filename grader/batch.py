@@ -17,12 +17,18 @@ OUT::
     summary.csv                    student, status, total, one column per scene
     junit.xml                      one <testsuite> per student, one <testcase> per scene
     insights.json                  mistake frequencies, identical sources and renders
-    report.html                    class table (sortable), histogram, insights; links the student pages
-    students/<id>/result.json      the result object, as `grader grade --json` prints it
-    students/<id>/<scene>/*.png    reference, student, diff (and flip with --flip)
-    students/<id>/report.html      the student's page (images inline)
-    students/<id>/gradescope/results.json
-    students/<id>/prairielearn/results.json
+    report.html                    class table (sortable), histogram, insights; links the instructor's pages
+    instructor/<id>/result.json    the grade record, as `grader grade --json` prints it (every scene)
+    instructor/<id>/instructor.html  the instructor's page of the student (every scene, images inline)
+    instructor/<id>/<scene>/*.png  reference, student, diff (and flip with --flip) of every scene
+    instructor/<id>/gradescope/results.json  (every scene's points; Gradescope hides them per `visibility`)
+    students/<id>/report.html      the student's page: what the student may see (grader.visibility)
+    students/<id>/result.json      the student view
+    students/<id>/<scene>/*.png    the visible scenes' images only
+    students/<id>/prairielearn/results.json  (the student view: PrairieLearn shows everything at once)
+
+Only students/<id>/ is meant for the student; what it shows of hidden scenes is the assignment's choice in
+effect at the time of the run (a run after the assignment's `hidden_release` regrades everyone).
 """
 
 from __future__ import annotations
@@ -44,7 +50,7 @@ from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
 from typing import Protocol
 
-from . import __version__, exports, insights, report
+from . import __version__, exports, insights, report, visibility
 from .assignments import Assignment, builtin_assignments, resolve_assignment
 from .errors import InputError
 from .grading import GradeOptions, GradeResult, Submission, grade
@@ -53,7 +59,7 @@ from .shaders import REFERENCE_DIR
 from .submissions import find_shaders, load_submission
 
 #: Layout and content of OUT; part of every student's key, so changing it regrades.
-FORMAT = 1
+FORMAT = 2
 MANIFEST = "manifest.json"
 
 #: Zip limits. Only shader-like members (``*.vert``, ``*.frag``, ``*.glsl``) are extracted: nothing else is
@@ -425,34 +431,66 @@ def _sources(submission: Submission | None) -> dict[str, str]:
             submission.fragment_name: decode(submission.fragment_source)}
 
 
-def _write_student(students_dir: Path, student: Student, result: GradeResult,
-                   specs: list[exports.SceneSpec]) -> dict:
-    """Every per-student file, written to a temporary folder that then replaces the student's folder."""
-    from .cli import _write_images
+def _write_pngs(images: dict[str, dict[str, bytes]], folder: Path) -> dict[str, dict[str, str]]:
+    """Each scene's PNGs as folder/<scene>/<kind>.png; their paths relative to `folder`."""
+    paths: dict[str, dict[str, str]] = {}
+    for scene, kinds in images.items():
+        (folder / scene).mkdir(parents=True, exist_ok=True)
+        for kind, data in kinds.items():
+            (folder / scene / f"{kind}.png").write_bytes(data)
+            paths.setdefault(scene, {})[kind] = f"{scene}/{kind}.png"
+    return paths
 
-    final = students_dir / student.id
-    tmp = students_dir / f".{student.id}.tmp"
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir(parents=True)
-    paths = _write_images(result, tmp)
-    data = result.to_dict(paths)
-    (tmp / "result.json").write_text(json.dumps(data, indent=2))
-    (tmp / "gradescope").mkdir()
-    (tmp / "gradescope" / "results.json").write_text(
-        json.dumps(exports.gradescope_results(data, specs), indent=2))
-    (tmp / "prairielearn").mkdir()
-    (tmp / "prairielearn" / "results.json").write_text(
-        json.dumps(exports.prairielearn_results(data, specs, result.images)))
-    (tmp / "report.html").write_text(report.student_page_html(
-        student=student.id, result=data, specs=specs, images=result.images, sources=_sources(student.submission)))
+
+def _replace_folder(final: Path, tmp: Path) -> None:
     if final.exists():
-        old = students_dir / f".{student.id}.old"
+        old = final.with_name(f".{final.name}.old")
         shutil.rmtree(old, ignore_errors=True)
         final.rename(old)
         tmp.rename(final)
         shutil.rmtree(old, ignore_errors=True)
     else:
         tmp.rename(final)
+
+
+def _write_student(out: Path, student: Student, result: GradeResult, assignment: Assignment,
+                   specs: list[exports.SceneSpec], now: datetime.datetime) -> dict:
+    """Every per-student file: the instructor's folder (the grade record, every scene) and the student's folder
+    (the student view at `now`), each written to a temporary folder that then replaces the old one."""
+    folders = {}
+    for kind in ("instructor", "students"):
+        parent = out / kind
+        parent.mkdir(parents=True, exist_ok=True)
+        tmp = parent / f".{student.id}.tmp"
+        shutil.rmtree(tmp, ignore_errors=True)
+        tmp.mkdir()
+        folders[kind] = tmp
+    staff, own = folders["instructor"], folders["students"]
+    sources = _sources(student.submission)
+
+    data = result.to_dict(_write_pngs(result.images, staff))
+    (staff / "result.json").write_text(json.dumps(data, indent=2))
+    (staff / "gradescope").mkdir()
+    (staff / "gradescope" / "results.json").write_text(
+        json.dumps(exports.gradescope_results(data, specs, assignment), indent=2))
+    hidden = visibility.hidden_block(data, assignment, now)
+    (staff / "instructor.html").write_text(report.student_page_html(
+        student=student.id, result=data, specs=specs, images=result.images, sources=sources, instructor=True,
+        hidden=hidden))
+
+    visible_names = {s.name for s in specs if s.visibility == "visible"}
+    images = {name: kinds for name, kinds in result.images.items() if name in visible_names}
+    view = visibility.student_result(result.to_dict(_write_pngs(images, own)), assignment, now)
+    own_specs = exports.student_specs(specs, view["hidden"]["view"] if view["hidden"] else "nothing")
+    (own / "result.json").write_text(json.dumps(view, indent=2))
+    (own / "prairielearn").mkdir()
+    (own / "prairielearn" / "results.json").write_text(
+        json.dumps(exports.prairielearn_results(view, own_specs, images)))
+    (own / "report.html").write_text(report.student_page_html(
+        student=student.id, result=view, specs=own_specs, images=images, sources=sources))
+
+    _replace_folder(out / "instructor" / student.id, staff)
+    _replace_folder(out / "students" / student.id, own)
     return data
 
 
@@ -476,18 +514,21 @@ def run_batch(source: str | Path, assignment_ref: str | Path, out: str | Path, *
     assignment = resolve_assignment(assignment_ref)
     profile = load_profile(profile_ref)
     specs = exports.scene_specs(assignment)
-    context = {**context_digests(assignment_ref, assignment, profile), "flip": str(flip)}  # FLIP maps or not
+    now = datetime.datetime.now(datetime.timezone.utc)
+    # FLIP maps or not; hidden scenes released or not (the student's files differ)
+    context = {**context_digests(assignment_ref, assignment, profile), "flip": str(flip),
+               "hidden_released": str(assignment.hidden_released(now))}
     workers = workers or os.cpu_count() or 1
     if workers < 1:
         raise BatchError(f"--workers must be at least 1, not {workers}")
     out = Path(out)
-    students_dir = out / "students"
+    staff_dir = out / "instructor"
     manifest = _load_manifest(out)
     report_ = BatchReport(out, assignment, profile.name, specs)
     fresh_results: dict[str, dict] = {}
 
     def record(student: Student, key: str, result: GradeResult) -> None:
-        data = _write_student(students_dir, student, result, specs)
+        data = _write_student(out, student, result, assignment, specs, now)
         fresh_results[student.id] = data
         manifest["students"][student.id] = {
             "key": key, "status": data["status"], "score": data["score"], "timeout_s": timeout_s,
@@ -498,11 +539,11 @@ def run_batch(source: str | Path, assignment_ref: str | Path, out: str | Path, *
         progress.advance(student.id, data)
 
     with open_class(Path(source), exclude=out) as students:
-        students_dir.mkdir(parents=True, exist_ok=True)
+        staff_dir.mkdir(parents=True, exist_ok=True)
         todo: list[tuple[Student, str]] = []
         for st in students:
             key = student_key(st, context)
-            if not force and _is_fresh(manifest["students"].get(st.id), key, timeout_s, students_dir / st.id):
+            if not force and _is_fresh(manifest["students"].get(st.id), key, timeout_s, staff_dir / st.id):
                 report_.skipped.append(st.id)
             else:
                 todo.append((st, key))
@@ -534,7 +575,7 @@ def run_batch(source: str | Path, assignment_ref: str | Path, out: str | Path, *
 
         rows = []
         for st in students:
-            folder = students_dir / st.id
+            folder = staff_dir / st.id
             data = fresh_results.get(st.id)
             if data is None:
                 data = json.loads((folder / "result.json").read_text())

@@ -5,21 +5,29 @@ mappings.
 Points: every export shares one scale. A scene is worth ``100 * weight / total weight`` points (the scenes add
 up to 100, the assignment score), and earns ``score * weight / total weight``.
 
-Gradescope (https://gradescope-autograders.readthedocs.io/en/latest/specs/): top level ``score``,
-``execution_time`` (seconds), ``output`` (the submission's summary, compile errors included) and ``tests``, one
-per scene: ``name``, ``score``, ``max_score``, ``output`` (the diagnosis sentence and the notes) and
-``visibility``. Our visible scenes are ``visible``; hidden scenes are ``after_published`` -- their points count
-and students see them once the instructor publishes the grades. (Gradescope's own ``hidden`` means "never
-shown to students" and is meant for tests that carry no points.)
+Hidden scenes follow the assignment's choice (`hidden_view`, `hidden_release`; grader.visibility):
+
+Gradescope (https://gradescope-autograders.readthedocs.io/en/latest/specs/): top level ``score`` (the whole
+grade), ``execution_time`` (seconds, of the visible scenes), ``output`` (a summary of the visible scenes,
+compile errors included) and ``tests``, one per scene: ``name``, ``score``, ``max_score``, ``output`` (the
+diagnosis sentence and the notes) and ``visibility``. Visible scenes are ``visible``. Hidden scenes are named
+``hidden scene N`` with an empty output; they carry their points and are ``after_published`` under
+``nothing`` and ``pass_fail`` (shown once the instructor publishes the grades; Gradescope hides the total
+until then), and under ``scores`` ``visible``, or ``after_due_date`` when the assignment has a release time
+(set the Gradescope due date to it). ``pass_fail`` adds one test "hidden scenes (all together)" worth 0 points
+whose output says passed or not passed, ``visible`` or ``after_due_date`` alike. (Gradescope's own ``hidden`` is
+meant for tests that carry no points, so it is not used.)
 
 PrairieLearn (external grader, https://prairielearn.readthedocs.io/en/latest/externalGrading/): ``gradable``,
 ``score`` in [0, 1], ``message``, ``tests`` [{``name``, ``points``, ``max_points``, ``message``, ``images``?}],
-and ``format_errors`` when not gradable. A program that does not compile or breaks a source limit is not
-gradable (PrairieLearn then neither awards nor costs an attempt); a timeout or a crash is gradable and scores 0.
-Images are inline ``data:image/png;base64`` URLs, visible scenes only (PrairieLearn has no per-test
-visibility, so hidden scenes show points and the sentence but no pictures); they are added most useful first
-(difference, then student, then reference image, failing scenes before passing ones), each downscaled by
-halves until it fits, and left out when even a small one would not: the file stays within
+and ``format_errors`` when not gradable. PrairieLearn shows everything to the student at once, so its file is
+made from the student view at the time of the run: the tests are the scenes the student sees (under
+``scores`` the hidden ones as ``hidden-N (hidden scene)`` with points only; under ``pass_fail`` one 0-point
+test with the bit) and ``score`` is the student view's score. A program that does not compile or breaks a
+source limit is not gradable (PrairieLearn then neither awards nor costs an attempt); a timeout or a crash is
+gradable and scores 0. Images are inline ``data:image/png;base64`` URLs of visible scenes; they are added most
+useful first (difference, then student, then reference image, failing scenes before passing ones), each
+downscaled by halves until it fits, and left out when even a small one would not: the file stays within
 :data:`PRAIRIELEARN_MAX_BYTES`.
 """
 
@@ -35,8 +43,8 @@ from dataclasses import dataclass
 
 from PIL import Image
 
-#: Our scene visibility -> Gradescope's test visibility.
-GRADESCOPE_VISIBILITY = {"visible": "visible", "hidden": "after_published"}
+#: The name of the extra test that carries the pass/fail bit of the hidden scenes.
+HIDDEN_TEST_NAME = "hidden scenes (all together)"
 #: PrairieLearn limits results.json to "1 MB"; 10^6 bytes is within either reading of that.
 PRAIRIELEARN_MAX_BYTES = 1_000_000
 #: Images are not downscaled below this width (pixels); below it they are left out.
@@ -74,8 +82,29 @@ def _points(specs: Sequence[SceneSpec], result: dict) -> list[tuple[SceneSpec, d
     return out
 
 
+def student_specs(specs: Sequence[SceneSpec], view: str) -> list[SceneSpec]:
+    """The scenes of a student view (grader.visibility) under the hidden-scene `view` in effect: the visible
+    ones, then under `scores` the hidden ones as `hidden-1`, `hidden-2`, ... in order."""
+    out = [s for s in specs if s.visibility == "visible"]
+    if view == "scores":
+        out += [SceneSpec(f"hidden-{i}", s.weight, "hidden")
+                for i, s in enumerate((s for s in specs if s.visibility == "hidden"), 1)]
+    return out
+
+
+def hidden_sentence(hidden: dict | None) -> str | None:
+    """The pass/fail bit of a student view's `hidden` block as a sentence (None: no bit to tell)."""
+    if not hidden or hidden.get("view") != "pass_fail" or hidden.get("passed") is None:
+        return None
+    n = hidden["scenes"]
+    return (f"The {n} hidden scene{'s' if n != 1 else ''} together: {'passed' if hidden['passed'] else 'not passed'} "
+            f"(each must score at least {hidden['pass_score']:g}).")
+
+
 def scene_feedback(scene: dict | None, status: str = "graded") -> str:
     """What a student should read about one scene: the diagnosis sentence, or what differs, and the notes."""
+    if scene is not None and scene.get("metrics") is None:  # a hidden scene in a student view: its score only
+        return "A hidden scene: only its score is shown."
     if scene is None:
         return {"compile_error": "Not rendered: the program did not compile or does not provide what the "
                                  "interface needs (see the message above).",
@@ -116,10 +145,14 @@ def format_errors(result: dict) -> list[str]:
 def result_summary(result: dict) -> str:
     """A paragraph about the whole submission."""
     if result["status"] == "graded":
-        text = (f"Score {result['score']:.2f} / 100 on assignment '{result['assignment']}' "
+        hidden = result.get("hidden")
+        part = "the visible scenes of " if hidden and hidden.get("view") != "scores" else ""
+        text = (f"Score {result['score']:.2f} / 100 on {part}assignment '{result['assignment']}' "
                 f"(interface profile '{result['profile']}').")
         if result.get("matched_model"):
             text += f" Your images match the reference lighting model {result['matched_model']} best."
+        if (sentence := hidden_sentence(hidden)) is not None:
+            text += " " + sentence
         return text
     errors = result.get("compile", {}).get("errors", [])
     if not any(e.get("source_line") for e in errors):  # the message says it all
@@ -130,18 +163,38 @@ def result_summary(result: dict) -> str:
 
 # --- Gradescope ------------------------------------------------------------------------------------------
 
-def gradescope_results(result: dict, specs: Sequence[SceneSpec],
-                       visibility: Mapping[str, str] = GRADESCOPE_VISIBILITY) -> dict:
-    """Gradescope's autograder results.json for one result object."""
-    tests = [{
-        "name": spec.name,
-        "score": points,
-        "max_score": max_points,
-        "output": scene_feedback(scene, result["status"]),
-        "visibility": visibility[spec.visibility],
-    } for spec, scene, points, max_points in _points(specs, result)]
-    return {"score": float(result["score"]), "execution_time": round(float(result.get("duration_s", 0.0)), 2),
-            "output": result_summary(result), "tests": tests}
+def _hidden_choice(assignment) -> tuple[str, bool, float]:
+    """(view, has a release time, pass score) of an Assignment; the defaults without one."""
+    if assignment is None:
+        return "pass_fail", False, 100.0
+    return assignment.hidden_view, assignment.hidden_release is not None, assignment.hidden_pass_score
+
+
+def gradescope_results(result: dict, specs: Sequence[SceneSpec], assignment=None) -> dict:
+    """Gradescope's autograder results.json for one grade record (the instructor's, every scene), hidden
+    scenes as `assignment` (a grader.assignments.Assignment; None: the defaults) chooses."""
+    from .visibility import student_result
+
+    view, has_release, pass_score = _hidden_choice(assignment)
+    shown_later = "after_due_date" if has_release else "visible"
+    tests, n = [], 0
+    for spec, scene, points, max_points in _points(specs, result):
+        test = {"name": spec.name, "score": points, "max_score": max_points,
+                "output": scene_feedback(scene, result["status"]), "visibility": "visible"}
+        if spec.visibility == "hidden":
+            n += 1
+            test.update(name=f"hidden scene {n}", output="",
+                        visibility=shown_later if view == "scores" else "after_published")
+        tests.append(test)
+    hidden = [s for s in result.get("scenes", []) if s.get("visibility") == "hidden"]
+    if view == "pass_fail" and n:
+        passed = result["status"] == "graded" and bool(hidden) and all(s["score"] >= pass_score for s in hidden)
+        tests.append({"name": HIDDEN_TEST_NAME, "score": 0.0, "max_score": 0.0, "output": f"{'Passed' if passed else 'Not passed'}: each hidden scene must score at "
+                                          f"least {pass_score:g}.", "visibility": shown_later})
+    visible_only = student_result(result, None)  # the summary shown at once: the visible scenes alone
+    return {"score": float(result["score"]),
+            "execution_time": round(float(visible_only.get("duration_s") or 0.0), 2),
+            "output": result_summary(visible_only), "tests": tests}
 
 
 # --- PrairieLearn ----------------------------------------------------------------------------------------
@@ -149,11 +202,15 @@ def gradescope_results(result: dict, specs: Sequence[SceneSpec],
 def prairielearn_results(result: dict, specs: Sequence[SceneSpec],
                          images: Mapping[str, Mapping[str, bytes]] | None = None, *,
                          max_bytes: int = PRAIRIELEARN_MAX_BYTES) -> dict:
-    """PrairieLearn's external-grader results.json for one result object, images fitted within `max_bytes`."""
+    """PrairieLearn's external-grader results.json for one result object, images fitted within `max_bytes`.
+
+    For a student, `result` is the student view (grader.visibility.student_result), `specs` its scenes
+    (student_specs) and `images` those of its visible scenes."""
     status = result["status"]
     gradable = status not in NOT_GRADABLE
     data: dict = {"gradable": gradable, "score": round(float(result["score"]) / 100.0, 6),
                   "message": result_summary(result)}
+    hidden = result.get("hidden")
     if not gradable:
         data["format_errors"] = format_errors(result) or [result["message"]]
     tests = []
@@ -161,6 +218,9 @@ def prairielearn_results(result: dict, specs: Sequence[SceneSpec],
         name = spec.name if spec.visibility == "visible" else f"{spec.name} (hidden scene)"
         tests.append({"name": name, "points": points, "max_points": max_points,
                       "message": scene_feedback(scene, status), "images": []})
+    if hidden and hidden.get("view") == "pass_fail":
+        tests.append({"name": HIDDEN_TEST_NAME, "points": 0.0, "max_points": 0.0,
+                      "message": hidden_sentence(hidden) or "Not graded.", "images": []})
     data["tests"] = tests
     reduced = _fit_images(data, specs, result, images or {}, max_bytes)
     if reduced:

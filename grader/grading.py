@@ -77,6 +77,12 @@ class GradeResult:
     matched_model: str | None = None
     duration_s: float = 0.0
     images: dict[str, dict[str, bytes]] = field(default_factory=dict, repr=False)  # scene -> kind -> PNG
+    # The same three over the visible scenes alone (what a student may see; grader.visibility): the weighted
+    # mean of their scores, the model their images match best, the time until the last of them was graded
+    # (they are graded first). None: as the whole result (nothing was rendered, or no scene is hidden).
+    visible_score: float | None = None
+    visible_matched_model: str | None = None
+    visible_duration_s: float | None = None
 
     def to_dict(self, image_paths: dict[str, dict[str, str]] | None = None) -> dict:
         scenes = [{**s, "images": (image_paths or {}).get(s["name"], {})} for s in self.scenes]
@@ -86,6 +92,12 @@ class GradeResult:
             "compile": {"ok": self.compile_ok, "errors": self.errors, "warnings": self.warnings},
             "scenes": scenes, "matched_model": self.matched_model,
             "grader_version": __version__, "duration_s": round(self.duration_s, 3),
+            "visible": {
+                "score": self.score if self.visible_score is None else self.visible_score,
+                "matched_model": self.matched_model if self.visible_score is None else self.visible_matched_model,
+                "duration_s": round(self.duration_s if self.visible_duration_s is None else self.visible_duration_s,
+                                    3),
+            },
         }
 
 
@@ -268,8 +280,20 @@ def grade_job(job: GradeJob) -> GradeResult:
             result.errors = [Diagnostic("link", None, None, "error", err.detail, None).to_dict()]
             return result
         matcher = _ModelMatch()
-        total_weight = sum(entry.weight for entry, _ in a.loaded_scenes)
-        for entry, scene in a.loaded_scenes:
+        entries = a.loaded_scenes
+        any_hidden = any(entry.visibility == "hidden" for entry, _ in entries)
+        visible_matcher = _ModelMatch() if any_hidden else matcher
+        models = _Tee(matcher, visible_matcher)
+        total_weight = sum(entry.weight for entry, _ in entries)
+        visible_weight = sum(entry.weight for entry, _ in entries if entry.visibility == "visible")
+        visible_score = 0.0
+        graded: dict[int, dict] = {}
+        visible_done = time.perf_counter()  # when the last visible scene was graded (compiled: no scene yet)
+        # visible scenes first, so that what a student sees (visible_*) is done before any hidden scene starts
+        order = sorted(range(len(entries)), key=lambda i: entries[i][0].visibility == "hidden")
+        for i in order:
+            entry, scene = entries[i]
+            visible = entry.visibility == "visible"
             stu = render_student(renderer, program, binder, scene, job.profile)
             ref, cmp = _closest_reference(cache, scene, model, stu, tol, with_flip=job.options.flip)
             score = score_scene(cmp.metrics, pass_fraction=tol.pass_fraction, fail_fraction=tol.fail_fraction)
@@ -283,18 +307,27 @@ def grade_job(job: GradeJob) -> GradeResult:
                 diagnosis = found.to_dict() if found else None
             if job.options.match_model:
                 with stage("match_model"):
-                    _add_model_errors(matcher, cache, scene, stu, ref, cmp, tol)
-            result.scenes.append({
+                    _add_model_errors(models if visible else matcher, cache, scene, stu, ref, cmp, tol)
+            graded[i] = {
                 "name": scene.name, "score": score, "weight": entry.weight, "visibility": entry.visibility,
                 "metrics": cmp.metrics.to_dict(), "diagnosis": diagnosis, "notes": _notes(cmp.metrics),
-            })
+            }
             if job.options.images:
                 result.images[scene.name] = _scene_images(ref, stu, cmp, tol.threshold, _reference_png(cache, ref))
-            result.score += score * entry.weight / total_weight
+            if visible:
+                visible_score += score * entry.weight / visible_weight
+                visible_done = time.perf_counter()
+        result.scenes = [graded[i] for i in range(len(entries))]
+        for scene_result in result.scenes:  # in the assignment's order, as before hidden scenes went last
+            result.score += scene_result["score"] * scene_result["weight"] / total_weight
         result.score = round(result.score, 2)
         if job.options.match_model:
             with stage("match_model"):
                 result.matched_model = matcher.best()
+        if any_hidden:
+            result.visible_score = round(visible_score, 2)
+            result.visible_matched_model = visible_matcher.best() if job.options.match_model else None
+            result.visible_duration_s = visible_done - started
         return result
     finally:
         if binder is not None:
@@ -376,12 +409,33 @@ class _ModelMatch:
         return min(totals, key=totals.get)
 
 
+class _Tee:
+    """Adds each model error to several _ModelMatch at once (the whole result's and the visible scenes'); an
+    error computed on demand is computed once for all of them."""
+
+    def __init__(self, *matchers: _ModelMatch) -> None:
+        self.matchers = list(dict.fromkeys(matchers))  # the same matcher once
+
+    def add(self, model: str, *, exact: float | None = None, bounds: tuple[float, float] | None = None,
+            compute=None) -> None:
+        if compute is not None:
+            memo: list[float] = []
+            inner = compute
+
+            def compute() -> float:
+                if not memo:
+                    memo.append(inner())
+                return memo[0]
+        for m in self.matchers:
+            m.add(model, exact=exact, bounds=bounds, compute=compute)
+
+
 #: A model's reference that differs from the graded one over at most this share of the image has its error
 #: computed at once (in that window); over more, it gets cheap bounds first (_ModelMatch).
 EXACT_WINDOW_SHARE = 0.25
 
 
-def _add_model_errors(matcher: _ModelMatch, cache: _WorkerCache, scene: Scene, stu: Frame, ref: Frame,
+def _add_model_errors(matcher: _ModelMatch | _Tee, cache: _WorkerCache, scene: Scene, stu: Frame, ref: Frame,
                       cmp: Comparison, tol) -> None:
     """The student's edge-tolerant mean error against the reference of every lighting model that makes a
     difference for the scene (compared as compare() does by default: NaN and Inf fail).

@@ -1,5 +1,6 @@
-"""The HTML reports of `grader batch`: a class page (sortable table, score histogram, insights) and a page per
-student (reference / student / difference images per scene with the diagnosis).
+"""The HTML reports of `grader batch`: a class page (sortable table, score histogram, insights), and per
+student the instructor's page (every scene, marked as the instructor's) and the student's page (the student
+view of grader.visibility: hidden scenes only as the assignment chooses, never their names or images).
 
 Every page is one self-contained file -- inline CSS, inline SVG, a few lines of inline script for sorting,
 images as data: URLs -- so it reads offline and survives being mailed or copied alone.
@@ -12,7 +13,7 @@ import html
 from collections.abc import Mapping, Sequence
 from urllib.parse import quote
 
-from .exports import SceneSpec, format_errors, scene_feedback
+from .exports import SceneSpec, format_errors, hidden_sentence, scene_feedback
 
 _CSS = """
 body { font: 14px/1.45 system-ui, sans-serif; margin: 2em auto; max-width: 1200px; padding: 0 1em; color: #222; }
@@ -28,6 +29,7 @@ pre { background: #f7f7f7; padding: .6em; overflow-x: auto; white-space: pre-wra
 figure { display: inline-block; margin: .3em .6em .3em 0; } figcaption { font-size: .85em; color: #555; }
 img { image-rendering: pixelated; border: 1px solid #ccc; max-width: 380px; }
 .hint { font-size: 1.05em; } .muted { color: #666; }
+.instructor-banner { background: #7a1010; color: #fff; padding: .6em 1em; font-weight: 600; border-radius: 4px; }
 """
 
 _SORT_JS = """
@@ -58,8 +60,8 @@ def _score_class(score: float) -> str:
 
 
 def student_page_href(student: str) -> str:
-    """The student page's address relative to the class report."""
-    return f"students/{quote(student, safe='')}/report.html"
+    """The instructor's page of a student, relative to the class report (which is the instructor's too)."""
+    return f"instructor/{quote(student, safe='')}/instructor.html"
 
 
 # --- histogram -------------------------------------------------------------------------------------------
@@ -189,16 +191,45 @@ def _img(png: bytes, caption: str) -> str:
             f"<figcaption>{e(caption)}</figcaption></figure>")
 
 
+_VIEWS = {"nothing": "nothing of them", "pass_fail": "one pass/fail for all of them together",
+          "scores": "each one's score (no name, image or diagnosis)"}
+
+
 def student_page_html(*, student: str, result: dict, specs: Sequence[SceneSpec],
-                      images: Mapping[str, Mapping[str, bytes]], sources: Mapping[str, str]) -> str:
-    """One student's page: status, compile errors, and per scene the images, the diagnosis and the notes."""
+                      images: Mapping[str, Mapping[str, bytes]], sources: Mapping[str, str],
+                      instructor: bool = False, hidden: dict | None = None) -> str:
+    """One student's page: status, compile errors, and per scene the images, the diagnosis and the notes.
+
+    The student's page is given the student view (grader.visibility.student_result), its scenes
+    (exports.student_specs) and the visible scenes' images; the instructor's page (`instructor`) the grade
+    record, every scene and image, and `hidden` (visibility.hidden_block), and says whose page it is."""
     r = result
-    out = ['<p><a href="../../report.html">&larr; class report</a></p>',
-           f"<h1>{e(student)}</h1>",
-           f"<p>Assignment <b>{e(r['assignment'])}</b>, profile <b>{e(r['profile'])}</b>: "
-           f"<span class=\"{e(r['status'])}\">{e(r['status'])}</span>, score <b>{r['score']:.2f}</b> / 100"
-           + (f"; best matching reference model <b>{e(r['matched_model'])}</b>" if r.get("matched_model") else "")
-           + "</p>"]
+    out = []
+    if instructor:
+        out += ['<p class="instructor-banner" id="instructor-banner">Instructor\'s page: it shows the hidden '
+                'scenes. Do not send it to the student; their page is students/' + e(student) + '/report.html.</p>',
+                '<p><a href="../../report.html">&larr; class report</a></p>']
+    out += [f"<h1>{e(student)}</h1>",
+            f"<p>Assignment <b>{e(r['assignment'])}</b>, profile <b>{e(r['profile'])}</b>: "
+            f"<span class=\"{e(r['status'])}\">{e(r['status'])}</span>, score <b>{r['score']:.2f}</b> / 100"
+            + (" (the visible scenes)" if r.get("hidden") and r["hidden"]["view"] != "scores" else "")
+            + (f"; best matching reference model <b>{e(r['matched_model'])}</b>" if r.get("matched_model") else "")
+            + "</p>"]
+    block = hidden if instructor else r.get("hidden")
+    if block:
+        if instructor:
+            release = f" from {block['release_at']}" if block.get("release_at") else ""
+            out.append(f"<p class=\"muted\" id=\"hidden-choice\">The student is shown "
+                       f"{e(_VIEWS[block['chosen']])} of the {block['scenes']} hidden scene(s){e(release)}; "
+                       f"at this run: {e(_VIEWS[block['view']])}.</p>")
+        else:
+            sentence = hidden_sentence(block)
+            if sentence is None and block["view"] == "nothing":
+                later = (f" until {block['release_at']}" if block.get("release_at") and block["chosen"] != "nothing"
+                         else "")
+                sentence = f"The {block['scenes']} hidden scene(s) are not shown{later}."
+            if sentence:
+                out.append(f"<p id=\"hidden-summary\">{e(sentence)}</p>")
     if r.get("message"):
         out.append(f"<pre>{e(r['message'])}</pre>")
     errors = format_errors(r)
@@ -223,7 +254,7 @@ def student_page_html(*, student: str, result: dict, specs: Sequence[SceneSpec],
             feedback = "\n".join(s.get("notes", []))
         if feedback:
             out.append("".join(f"<p>{e(line)}</p>" for line in feedback.splitlines()))
-        if s:
+        if s and s.get("metrics") is not None:
             m = s["metrics"]
             flip = "" if m.get("flip_mean") is None else f"; FLIP mean {m['flip_mean']:.4f}"
             out.append(f"<p class=\"muted\">{100 * m['fraction_over_threshold']:.2f} % of pixels over the "
@@ -238,4 +269,4 @@ def student_page_html(*, student: str, result: dict, specs: Sequence[SceneSpec],
         out.append("<h2>Sources</h2>")
         for name, text in sources.items():
             out.append(f"<details><summary>{e(name)}</summary><pre>{e(text)}</pre></details>")
-    return _page(f"{student} - {r['assignment']}", "".join(out))
+    return _page(f"{student} - {r['assignment']}" + (" (instructor)" if instructor else ""), "".join(out))

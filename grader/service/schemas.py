@@ -75,7 +75,8 @@ class CompileInfo(BaseModel):
 
 
 class SceneResult(BaseModel):
-    """One scene's outcome. For a student, a hidden scene carries only its score and weight."""
+    """One scene's outcome. A student sees hidden scenes only under the `scores` choice, each with only its
+    score and weight, named `hidden-1`, `hidden-2`, ..."""
 
     model_config = ConfigDict(extra="allow")
 
@@ -87,6 +88,29 @@ class SceneResult(BaseModel):
     diagnosis: dict[str, Any] | None = None
     notes: list[str] = []
     images: dict[str, str] = Field({}, description="image kind -> URL of its PNG")
+
+
+class HiddenInfo(BaseModel):
+    """What a student is shown of the hidden scenes (grader.visibility.hidden_block)."""
+
+    view: Literal["nothing", "pass_fail", "scores"] = Field(description="the choice in effect now (`nothing` "
+                                                                          "before the release time)")
+    chosen: Literal["nothing", "pass_fail", "scores"] = Field(description="the assignment's choice")
+    release_at: datetime | None = Field(description="when the choice takes effect; null: from the start")
+    scenes: int = Field(description="how many hidden scenes the assignment has")
+    pass_score: float | None = Field(description="pass_fail: each hidden scene must score at least this")
+    passed: bool | None = Field(description="pass_fail, graded: every hidden scene scored at least pass_score")
+
+
+class VisibleInfo(BaseModel):
+    """The result over the visible scenes alone (the instructor's record; a student's `score`,
+    `matched_model` and `duration_s` are these unless the hidden scenes' scores are shown)."""
+
+    model_config = ConfigDict(extra="allow")
+
+    score: float | None
+    matched_model: str | None
+    duration_s: float | None
 
 
 class ResultObject(BaseModel):
@@ -104,6 +128,8 @@ class ResultObject(BaseModel):
     matched_model: str | None
     grader_version: str | None = None
     duration_s: float | None = None
+    visible: VisibleInfo | None = Field(None, description="the instructor's record only")
+    hidden: HiddenInfo | None = Field(None, description="null when the assignment has no hidden scene")
 
 
 class SubmissionDetail(SubmissionSummary):
@@ -126,6 +152,12 @@ class AssignmentSummary(BaseModel):
     model: str = Field(description="the lighting model asked for, SHADING/SPECULAR")
     visible_scenes: int
     hidden_scenes: int
+    hidden_view: Literal["nothing", "pass_fail", "scores"] = Field(
+        description="what a student sees of the hidden scenes: nothing, one pass/fail for all of them, or "
+                    "each one's score")
+    hidden_release: datetime | None = Field(description="before this time students see nothing of them")
+    daily_submissions: int | None = Field(description="submissions a student may make per UTC day; null: no "
+                                                      "daily budget")
 
 
 class AssignmentScene(BaseModel):

@@ -7,6 +7,7 @@ import re
 import threading
 import uuid
 from dataclasses import dataclass
+from datetime import datetime, timedelta, timezone
 from pathlib import Path, PurePath
 from typing import Annotated, Any
 from urllib.parse import quote
@@ -16,9 +17,10 @@ from fastapi.responses import FileResponse
 from pydantic import ValidationError
 from sqlalchemy import and_, func, or_, select
 from sqlalchemy.exc import IntegrityError
-from sqlalchemy.orm import Session
+from sqlalchemy.orm import Session, selectinload
 from starlette.datastructures import UploadFile
 
+from ... import visibility
 from ...errors import InputError
 from ...grading import FLIP_MEAN_KEY, flip_image
 from ...images import png_text
@@ -177,7 +179,8 @@ _ERRORS = {
     413: {"description": "a source or the body is too large"},
     415: {"description": "neither JSON nor a form"},
     422: {"description": "unknown assignment or profile, not UTF-8, missing field"},
-    429: {"description": "too many submissions per minute, or too many pending"},
+    429: {"description": "too many submissions per minute, too many pending, or the assignment's daily budget "
+                         "is used up"},
 }
 
 
@@ -205,6 +208,7 @@ def create_submission(principal: Annotated[Principal, Depends(_rate_limited)],
             if pending >= limit:
                 raise APIError(429, f"you have {pending} submissions waiting to be graded (at most {limit}): "
                                     f"wait until one is done")
+            _check_daily_budget(session, principal.student_id, body.assignment)
         session.add(Submission(id=sid, student_id=principal.student_id, assignment=body.assignment,
                                profile=body.profile, vertex_source=body.vertex_source,
                                fragment_source=body.fragment_source, vertex_name=body.vertex_name,
@@ -213,6 +217,25 @@ def create_submission(principal: Annotated[Principal, Depends(_rate_limited)],
     poll = f"/api/submissions/{sid}"
     response.headers["Location"] = poll
     return SubmissionAccepted(id=sid, status="queued", poll=poll)
+
+
+def _check_daily_budget(session: Session, student_id: int, assignment_name: str,
+                        now: datetime | None = None) -> None:
+    """A 429 naming the budget and when it resets once the student has made the assignment's
+    `daily_submissions` today (UTC days; every stored submission counts, whatever its status)."""
+    budget = catalog.assignment(assignment_name).daily_submissions
+    if budget is None:
+        return
+    now = now or datetime.now(timezone.utc)
+    day = now.astimezone(timezone.utc).replace(hour=0, minute=0, second=0, microsecond=0)
+    made = session.scalar(select(func.count()).select_from(Submission).where(
+        Submission.student_id == student_id, Submission.assignment == assignment_name,
+        Submission.created_at >= day))
+    if made >= budget:
+        resets = day + timedelta(days=1)
+        raise APIError(429, f"you have made {made} submissions to '{assignment_name}' today, its daily budget of "
+                            f"{budget}: the next one is possible from {resets:%Y-%m-%d %H:%M} UTC",
+                       headers={"Retry-After": str(max(1, int((resets - now).total_seconds())))})
 
 
 # --- reading submissions ----------------------------------------------------------------------------------
@@ -229,27 +252,35 @@ def _image_url(submission_id: str, scene: str, kind: str) -> str:
     return f"/api/submissions/{submission_id}/scenes/{quote(scene, safe='')}/{kind}.png"
 
 
-def present_result(data: dict, submission_id: str, *, instructor: bool) -> dict:
-    """The stored result object as a client may see it: image paths become URLs; for a student, hidden
-    scenes keep only their score and weight (no name, metrics, diagnosis, notes or images)."""
-    scenes, hidden = [], 0
+def present_result(data: dict, submission_id: str, *, instructor: bool, assignment,
+                   now: datetime | None = None) -> dict:
+    """The stored grade record as a client may see it: image paths become URLs. The instructor gets the whole
+    record plus `hidden` (what students are shown of the hidden scenes now); a student gets the student view
+    of grader.visibility (hidden scenes only as the choice of `assignment` -- the current file, None when it
+    is gone: nothing -- allows, never their images)."""
+    if instructor:
+        data = {**data, "hidden": visibility.hidden_block(data, assignment, now)}
+    else:
+        data = visibility.student_result(data, assignment, now)
+    scenes = []
     for scene in data.get("scenes", []):
         if scene.get("visibility") == "hidden" and not instructor:
-            hidden += 1
-            scenes.append({"name": f"hidden-{hidden}", "score": scene.get("score"), "weight": scene.get("weight"),
-                           "visibility": "hidden", "metrics": None, "diagnosis": None, "notes": [], "images": {}})
-        else:
-            kinds = list(scene.get("images") or {})
-            if "reference" in kinds and "student" in kinds and "flip" not in kinds:
-                kinds.append("flip")  # made when first asked for (get_image)
-            scenes.append({**scene, "images": {kind: _image_url(submission_id, scene["name"], kind)
-                                               for kind in kinds}})
+            scenes.append(scene)  # anonymous, without images (visibility.student_result)
+            continue
+        kinds = list(scene.get("images") or {})
+        if "reference" in kinds and "student" in kinds and "flip" not in kinds:
+            kinds.append("flip")  # made when first asked for (get_image)
+        scenes.append({**scene, "images": {kind: _image_url(submission_id, scene["name"], kind)
+                                           for kind in kinds}})
     return {**data, "scenes": scenes}
 
 
-def _summary(sub: Submission) -> dict:
+def _summary(sub: Submission, principal: Principal | None = None) -> dict:
+    score = sub.score
+    if principal is not None and not principal.is_instructor and score is not None and sub.result is not None:
+        score = visibility.student_score(sub.result.data, catalog.assignment(sub.assignment))
     return {"id": sub.id, "student": sub.student.name if sub.student else None, "assignment": sub.assignment,
-            "profile": sub.profile, "status": sub.status, "score": sub.score, "created_at": sub.created_at,
+            "profile": sub.profile, "status": sub.status, "score": score, "created_at": sub.created_at,
             "finished_at": sub.finished_at}
 
 
@@ -265,8 +296,9 @@ def get_submission(submission_id: str, principal: PrincipalDep, session: Session
                 and_(Submission.created_at == sub.created_at, Submission.id < sub.id))))
     result = None
     if sub.status not in PENDING_STATUSES and sub.result is not None:
-        result = present_result(sub.result.data, sub.id, instructor=principal.is_instructor)
-    return {**_summary(sub), "claimed_at": sub.claimed_at, "attempts": sub.attempts, "queue_position": position,
+        result = present_result(sub.result.data, sub.id, instructor=principal.is_instructor,
+                                assignment=catalog.assignment(sub.assignment))
+    return {**_summary(sub, principal), "claimed_at": sub.claimed_at, "attempts": sub.attempts, "queue_position": position,
             "vertex_shader": sub.vertex_source, "fragment_shader": sub.fragment_source,
             "vertex_name": sub.vertex_name, "fragment_name": sub.fragment_name, "result": result}
 
@@ -346,7 +378,8 @@ def list_submissions(
     if status is not None:
         where.append(Submission.status == status)
     total = session.scalar(select(func.count()).select_from(Submission).where(*where))
-    rows = session.scalars(select(Submission).where(*where)
-                           .order_by(Submission.created_at.desc(), Submission.id.desc())
-                           .limit(limit).offset(offset)).all()
-    return {"items": [_summary(s) for s in rows], "total": total, "limit": limit, "offset": offset}
+    query = select(Submission).where(*where).order_by(Submission.created_at.desc(), Submission.id.desc())
+    if not principal.is_instructor:  # a student's scores come from the stored records (visibility.student_score)
+        query = query.options(selectinload(Submission.result))
+    rows = session.scalars(query.limit(limit).offset(offset)).all()
+    return {"items": [_summary(s, principal) for s in rows], "total": total, "limit": limit, "offset": offset}

@@ -172,11 +172,45 @@
     describeChoice();
   }
 
+  const HIDDEN_VIEWS = {
+    nothing: "you see nothing of them",
+    pass_fail: "you see one pass/fail for all of them together",
+    scores: "you see each one's score",
+  };
+
+  function hiddenPolicy(view, releaseAt) {
+    const what = HIDDEN_VIEWS[view] || HIDDEN_VIEWS.nothing;
+    return releaseAt ? `${what}, from ${formatTime(releaseAt)}` : what;
+  }
+
+  // What the student is told about the hidden scenes (result.hidden, see grader/visibility.py).
+  function hiddenView(hidden, instructor) {
+    if (!hidden) return null;
+    const n = `${hidden.scenes} hidden scene${hidden.scenes === 1 ? "" : "s"}`;
+    if (instructor) {
+      return h("p", { class: "hint", id: "hidden-summary" },
+        `Students see of the ${n}: ${HIDDEN_VIEWS[hidden.view].replace("you see ", "")}` +
+        (hidden.view !== hidden.chosen ? ` (until ${formatTime(hidden.release_at)}; then ${HIDDEN_VIEWS[hidden.chosen].replace("you see ", "")})` : "") + ".");
+    }
+    let text;
+    if (hidden.view === "pass_fail") {
+      text = hidden.passed === null ? `The ${n}: not graded.`
+        : `The ${n} together: ${hidden.passed ? "passed" : "not passed"} (each must score at least ${hidden.pass_score}).`;
+    } else if (hidden.view === "scores") {
+      text = `The ${n} are listed below with their scores only.`;
+    } else {
+      text = `The ${n} are not shown` + (hidden.chosen !== "nothing" && hidden.release_at
+        ? ` until ${formatTime(hidden.release_at)}.` : ".") + " Your score is that of the visible scenes.";
+    }
+    return h("p", { class: `hidden-summary${hidden.passed === false ? " status-failed" : ""}`, id: "hidden-summary" }, text);
+  }
+
   function describeChoice() {
     const a = state.assignments.find((x) => x.name === $("assignment").value);
     $("assignment-info").textContent = a
       ? `${a.description} ${a.visible_scenes} visible scene${a.visible_scenes === 1 ? "" : "s"}` +
-        (a.hidden_scenes ? `, ${a.hidden_scenes} hidden (you see only their score).` : ".")
+        (a.hidden_scenes ? `, ${a.hidden_scenes} hidden (${hiddenPolicy(a.hidden_view, a.hidden_release)}).` : ".") +
+        (a.daily_submissions ? ` At most ${a.daily_submissions} submissions a day (UTC).` : "")
       : "";
     const p = state.profiles.find((x) => x.name === $("profile").value);
     $("profile-info").textContent = p ? p.description : "";
@@ -404,6 +438,7 @@
         parts.push(h("details", { class: "warnings" }, h("summary", {}, `Compiler warnings (${diagnostics.length})`), compileView(sub, diagnostics, false)));
       }
     }
+    if (result && result.hidden) parts.push(hiddenView(result.hidden, instructor));
     if (result && result.scenes && result.scenes.length) {
       parts.push(h("h3", {}, "Scenes"));
       parts.push(h("div", { class: "scenes" }, result.scenes.map((scene) => sceneView(scene, instructor))));

@@ -44,3 +44,38 @@ def test_scene_paths_are_relative_to_the_assignment(tmp_path):
 def test_unknown_assignment_lists_builtins():
     with pytest.raises(AssignmentError, match="phong-shading"):
         resolve_assignment("no-such-assignment")
+
+
+def _with(tmp_path, extra: str):
+    path = tmp_path / "mine.toml"
+    path.write_text(f'title = "t"\nmodel = "flat"\n{extra}\n[[scenes]]\nscene = "ambient-spheres"\n'
+                    f'[[scenes]]\nscene = "ambient-pawns"\nvisibility = "hidden"\n')
+    return load_assignment(path)
+
+
+def test_hidden_scene_choice_defaults_to_one_pass_fail_bit_with_no_release(tmp_path):
+    a = _with(tmp_path, "")
+    assert (a.hidden_view, a.hidden_release, a.hidden_pass_score, a.daily_submissions) == ("pass_fail", None, 100.0,
+                                                                                           None)
+    assert a.hidden_scene_count == 1
+
+
+def test_hidden_release_is_a_toml_datetime_with_a_time_zone(tmp_path):
+    from datetime import datetime, timedelta, timezone
+
+    a = _with(tmp_path, 'hidden_view = "scores"\nhidden_release = 2027-01-15T00:00:00+01:00\ndaily_submissions = 5')
+    assert a.hidden_release == datetime(2027, 1, 14, 23, tzinfo=timezone.utc) and a.daily_submissions == 5
+    assert not a.hidden_released(a.hidden_release - timedelta(seconds=1)) and a.hidden_released(a.hidden_release)
+
+
+@pytest.mark.parametrize("extra, words", [
+    ("hidden_release = 2027-01-15T00:00:00", "no time zone"),
+    ("hidden_release = 2027-01-15", "a date alone"),
+    ('hidden_release = "soon"', "'soon' is not a date and time"),
+    ('hidden_view = "some"', "'nothing', 'pass_fail' or 'scores'"),
+    ("daily_submissions = 0", "greater than or equal to 1"),
+])
+def test_bad_hidden_scene_settings_name_the_field(tmp_path, extra, words):
+    with pytest.raises(AssignmentError) as err:
+        _with(tmp_path, extra)
+    assert err.value.field == extra.split(" ")[0] and words in str(err.value), str(err.value)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import base64
 import csv
+import html
 import io
 import json
 import shutil
@@ -124,6 +125,12 @@ def graded(tmp_path_factory):
 
 
 def _result(out: Path, student: str) -> dict:
+    """The grade record (the instructor's)."""
+    return json.loads((out / "instructor" / student / "result.json").read_text())
+
+
+def _view(out: Path, student: str) -> dict:
+    """The student view in the student's folder."""
     return json.loads((out / "students" / student / "result.json").read_text())
 
 
@@ -164,7 +171,7 @@ def test_a_broken_folder_is_reported_for_that_student_only(graded):
     assert ambiguous["message"].startswith("ambiguous-0: ")  # names the folder, not a temporary path
     assert "no fragment shader" in missing["message"]
     assert ambiguous["compile"]["errors"][0]["stage"] == "source"
-    gs = json.loads((out / "students" / "ambiguous-0" / "gradescope" / "results.json").read_text())
+    gs = json.loads((out / "instructor" / "ambiguous-0" / "gradescope" / "results.json").read_text())
     assert gs["score"] == 0 and "ambiguous vertex shader" in gs["output"]
     # the students next to it graded normally
     assert _result(out, "correct-00")["score"] == 100.0
@@ -173,9 +180,9 @@ def test_a_broken_folder_is_reported_for_that_student_only(graded):
 def test_per_student_files_follow_the_grade_json_schema(graded):
     _, out, kinds, _, _ = graded
     keys = {"status", "assignment", "profile", "score", "message", "compile", "scenes", "matched_model",
-            "grader_version", "duration_s"}
+            "grader_version", "duration_s", "visible"}
     for student in kinds:
-        folder = out / "students" / student
+        folder = out / "instructor" / student
         r = _result(out, student)
         assert set(r) == keys
         for scene in r["scenes"]:
@@ -184,8 +191,10 @@ def test_per_student_files_follow_the_grade_json_schema(graded):
             for rel in scene["images"].values():
                 with Image.open(folder / rel) as png:
                     assert png.format == "PNG"
-        for name in ("report.html", "gradescope/results.json", "prairielearn/results.json"):
+        for name in ("instructor.html", "gradescope/results.json"):
             assert (folder / name).stat().st_size > 0, (student, name)
+        for name in ("report.html", "result.json", "prairielearn/results.json"):
+            assert (out / "students" / student / name).stat().st_size > 0, (student, name)
 
 
 def test_summary_csv_matches_the_results(graded):
@@ -207,21 +216,30 @@ def test_gradescope_results_carry_exactly_the_documented_fields(graded):
     specs = _specs()
     for student in kinds:
         r = _result(out, student)
-        gs = json.loads((out / "students" / student / "gradescope" / "results.json").read_text())
+        gs = json.loads((out / "instructor" / student / "gradescope" / "results.json").read_text())
         assert set(gs) == {"score", "execution_time", "output", "tests"} and set(gs) <= GRADESCOPE_TOP
         assert gs["score"] == r["score"]
         assert isinstance(gs["execution_time"], (int, float)) and isinstance(gs["output"], str)
-        assert [t["name"] for t in gs["tests"]] == [s.name for s in specs]
+        # the default choice (pass_fail): hidden scenes anonymous, after_published, and one 0-point bit
+        assert [t["name"] for t in gs["tests"]] == [s.name if s.visibility == "visible" else "hidden scene 1"
+                                                    for s in specs] + [exports.HIDDEN_TEST_NAME]
         for test, spec in zip(gs["tests"], specs):
             assert set(test) == {"name", "score", "max_score", "output", "visibility"}
             assert set(test) <= GRADESCOPE_TEST
             assert test["visibility"] == {"visible": "visible", "hidden": "after_published"}[spec.visibility]
             assert 0 <= test["score"] <= test["max_score"] and isinstance(test["output"], str)
+            if spec.visibility == "hidden":
+                assert test["output"] == ""
+        bit = gs["tests"][-1]
+        assert bit["max_score"] == 0 and bit["visibility"] == "visible"
+        hidden_passed = r["status"] == "graded" and all(s["score"] >= 100 for s in r["scenes"]
+                                                        if s["visibility"] == "hidden")
+        assert bit["output"].startswith("Passed" if hidden_passed else "Not passed")
         assert sum(t["max_score"] for t in gs["tests"]) == pytest.approx(100, abs=0.01)
         assert sum(t["score"] for t in gs["tests"]) == pytest.approx(r["score"], abs=0.01)
         for test, scene in zip(gs["tests"], r["scenes"]):
-            if scene["diagnosis"]:
-                assert scene["diagnosis"]["hint"] in test["output"]
+            if scene["diagnosis"]:  # a hidden scene's diagnosis is the instructor's alone
+                assert (scene["diagnosis"]["hint"] in test["output"]) is (scene["visibility"] == "visible")
 
 
 def test_prairielearn_results_are_well_formed_and_under_1_mb(graded):
@@ -231,7 +249,10 @@ def test_prairielearn_results_are_well_formed_and_under_1_mb(graded):
         assert path.stat().st_size <= exports.PRAIRIELEARN_MAX_BYTES
         r, pl = _result(out, student), json.loads(path.read_text())
         assert pl["gradable"] is (r["status"] not in ("compile_error", "invalid"))
-        assert pl["score"] == pytest.approx(r["score"] / 100)
+        assert pl["score"] == pytest.approx(r["visible"]["score"] / 100)  # what the student may see
+        assert pl["score"] == pytest.approx(_view(out, student)["score"] / 100)
+        hidden = next(s for s in _specs() if s.visibility == "hidden")
+        assert hidden.name not in path.read_text()
         assert isinstance(pl["message"], str)
         if not pl["gradable"]:
             assert pl["format_errors"]
@@ -269,13 +290,27 @@ def test_report_html_is_one_offline_page_with_every_student(graded):
     page = (out / "report.html").read_text()
     assert "<svg" in page and "sortable" in page
     for student in kinds:
-        assert f'href="students/{student}/report.html"' in page
+        assert f'href="instructor/{student}/instructor.html"' in page
+        assert 'href="students/' not in page  # the class page links the instructor's pages
         student_page = (out / "students" / student / "report.html").read_text()
+        staff_page = (out / "instructor" / student / "instructor.html").read_text()
         for forbidden in ('src="http', "src='http", "<link", 'href="http', "url(http"):
-            assert forbidden not in page and forbidden not in student_page
+            assert forbidden not in page and forbidden not in student_page and forbidden not in staff_page
+        assert 'id="instructor-banner"' in staff_page and 'id="instructor-banner"' not in student_page
+    specs = _specs()
+    visible = [s for s in specs if s.visibility == "visible"]
+    hidden = [s for s in specs if s.visibility == "hidden"]
     renorm = (out / "students" / "renorm-0" / "report.html").read_text()
-    assert renorm.count("data:image/png;base64,") == 3 * len(_specs())  # reference, student, difference
+    assert renorm.count("data:image/png;base64,") == 3 * len(visible)  # reference, student, difference
     assert "normalize the normal" in renorm  # the diagnosis sentence
+    assert all(s.name not in renorm for s in hidden) and "hidden scene" in renorm  # the pass/fail sentence
+    staff = (out / "instructor" / "renorm-0" / "instructor.html").read_text()
+    assert staff.count("data:image/png;base64,") == 3 * len(specs) and all(s.name in staff for s in hidden)
+    # the student's folder holds no image of a hidden scene
+    for student in kinds:
+        assert not any((out / "students" / student / s.name).exists() for s in hidden)
+        assert not any(s.name in p.read_text() for s in hidden
+                       for p in (out / "students" / student).rglob("*.json"))
 
 
 def test_insights_count_mistakes_and_find_identical_work(graded):
@@ -316,13 +351,13 @@ def test_the_summary_table_and_progress_are_printed(graded):
 def test_a_second_run_skips_everything_and_a_changed_submission_regrades_alone(graded):
     root, out, kinds, _, _ = graded
     manifest = json.loads((out / "manifest.json").read_text())
-    mtimes = {s: (out / "students" / s / "result.json").stat().st_mtime_ns for s in kinds}
+    mtimes = {s: (out / "instructor" / s / "result.json").stat().st_mtime_ns for s in kinds}
 
     again, _ = _run(str(root), "--out", str(out))
     assert again.exit_code == 0, again.output
     assert f"graded 0, unchanged {len(kinds)}" in again.stdout
     assert json.loads((out / "manifest.json").read_text()) == manifest
-    assert {s: (out / "students" / s / "result.json").stat().st_mtime_ns for s in kinds} == mtimes
+    assert {s: (out / "instructor" / s / "result.json").stat().st_mtime_ns for s in kinds} == mtimes
 
     with (root / "correct-05" / "fragment.glsl").open("a") as f:
         f.write("// one more comment\n")
@@ -338,7 +373,7 @@ def test_flip_option_adds_flip_maps_and_regrades_a_class_graded_without(tmp_path
     _copy(STUDENTS / "diffuse" / "no-vertex-renormalize", root / "renorm")
     first, _ = _run(str(root), "--out", str(out))
     assert first.exit_code == 0, first.output
-    assert not list(out.glob("students/*/*/flip.png"))
+    assert not list(out.glob("*/*/*/flip.png"))
     second, _ = _run(str(root), "--out", str(out), "--flip")
     assert second.exit_code == 0, second.output
     assert "graded 2, unchanged 0" in second.stdout
@@ -346,7 +381,7 @@ def test_flip_option_adds_flip_maps_and_regrades_a_class_graded_without(tmp_path
     for student in ("correct", "renorm"):
         for scene in _result(out, student)["scenes"]:
             assert set(scene["images"]) == {"reference", "student", "diff", "flip"}
-            with Image.open(out / "students" / student / scene["images"]["flip"]) as png:
+            with Image.open(out / "instructor" / student / scene["images"]["flip"]) as png:
                 assert float(png.text["FLIP mean"]) == pytest.approx(scene["metrics"]["flip_mean"], rel=1e-5)
             means[student, scene["name"]] = scene["metrics"]["flip_mean"]
     assert max(v for (student, _), v in means.items() if student == "correct") < 0.01
@@ -554,12 +589,50 @@ def test_prairielearn_images_are_downscaled_or_dropped_to_fit_the_limit():
     assert "1 MB" not in exports.prairielearn_results(result, specs, tiny)["message"]
 
 
-def test_gradescope_maps_hidden_scenes_to_after_published_and_ungraded_results_to_zero():
+def _assignment(tmp_path: Path, extra: str = ""):
+    """A two-scene assignment (one visible, one hidden of weight 3) with `extra` lines at its top."""
+    from grader.assignments import load_assignment
+
+    path = tmp_path / "a.toml"
+    path.write_text(f'title = "t"\nmodel = "gouraud"\n{extra}\n[[scenes]]\nscene = "diffuse-spheres"\n'
+                    f'[[scenes]]\nscene = "diffuse-ellipsoids"\nvisibility = "hidden"\nweight = 3.0\n')
+    return load_assignment(path)
+
+
+@pytest.mark.parametrize("extra, hidden_visibility, bit", [
+    ("", "after_published", "visible"),
+    ('hidden_view = "nothing"', "after_published", None),
+    ('hidden_view = "scores"', "visible", None),
+    ('hidden_view = "scores"\nhidden_release = 2027-01-15T00:00:00Z', "after_due_date", None),
+    ('hidden_release = 2027-01-15T00:00:00+01:00', "after_published", "after_due_date"),
+])
+def test_gradescope_visibility_follows_the_hidden_scene_choice(tmp_path, extra, hidden_visibility, bit):
+    a = _assignment(tmp_path, extra)
+    specs = exports.scene_specs(a)
+    result = {**_fake_result(["diffuse-spheres", "diffuse-ellipsoids"], 50.0), "score": 50.0}
+    result["scenes"][1]["visibility"] = "hidden"
+    result["scenes"][1]["diagnosis"] = {"title": "Secret", "hint": "secret hint", "mistake_id": "m"}
+    result["visible"] = {"score": 50.0, "matched_model": None, "duration_s": 0.5}
+    gs = exports.gradescope_results(result, specs, a)
+    assert [t["visibility"] for t in gs["tests"][:2]] == ["visible", hidden_visibility]
+    assert [t["max_score"] for t in gs["tests"][:2]] == [25.0, 75.0] and gs["score"] == 50.0
+    assert gs["tests"][1]["name"] == "hidden scene 1" and gs["tests"][1]["output"] == ""
+    assert "diffuse-ellipsoids" not in json.dumps(gs) and "secret" not in json.dumps(gs)
+    assert gs["execution_time"] == 0.5  # the visible scenes' time
+    if bit is None:
+        assert len(gs["tests"]) == 2
+    else:
+        assert gs["tests"][2] == {"name": exports.HIDDEN_TEST_NAME, "score": 0.0, "max_score": 0.0,
+                                  "output": "Not passed: each hidden scene must score at least 100.",
+                                  "visibility": bit}
+
+
+def test_gradescope_gives_ungraded_results_zero():
     specs = [exports.SceneSpec("a", 1.0, "visible"), exports.SceneSpec("b", 3.0, "hidden")]
     result = {**_fake_result([], 0.0), "status": "timeout", "message": "the render did not finish", "scenes": []}
     gs = exports.gradescope_results(result, specs)
-    assert [t["visibility"] for t in gs["tests"]] == ["visible", "after_published"]
-    assert [t["max_score"] for t in gs["tests"]] == [25.0, 75.0]
+    assert [t["visibility"] for t in gs["tests"]] == ["visible", "after_published", "visible"]
+    assert [t["max_score"] for t in gs["tests"]] == [25.0, 75.0, 0.0]
     assert all(t["score"] == 0 for t in gs["tests"]) and "did not finish" in gs["output"]
 
 
@@ -583,3 +656,47 @@ def test_the_examples_class_is_what_the_readme_shows():
     assert alice.digest() != bob.digest()
     assert source_fingerprint(alice.vertex_source, alice.fragment_source) == \
         source_fingerprint(bob.vertex_source, bob.fragment_source)
+
+
+@pytest.mark.parametrize("extra, shown", [
+    ('hidden_view = "scores"', "scores"),
+    ('hidden_view = "nothing"', "nothing"),
+    ('hidden_view = "scores"\nhidden_release = 2999-01-01T00:00:00Z', "nothing"),  # not released yet
+])
+def test_the_students_folder_shows_hidden_scenes_as_the_assignment_chooses(tmp_path, extra, shown):
+    a = _assignment(tmp_path, extra)
+    root, out = tmp_path / "class", tmp_path / "out"
+    _copy(STUDENTS / "diffuse" / "no-vertex-renormalize", root / "renorm")
+    report = batch.run_batch(root, tmp_path / "a.toml", out, workers=1, timeout_s=SANDBOX_TIMEOUT_S)
+    record = _result(out, "renorm")
+    hidden = next(s for s in record["scenes"] if s["visibility"] == "hidden")
+    assert hidden["name"] == "diffuse-ellipsoids" and hidden["diagnosis"] and hidden["score"] < 100
+    own = out / "students" / "renorm"
+    files = {p.relative_to(own).as_posix() for p in own.rglob("*") if p.is_file()}
+    assert files == {"report.html", "result.json", "prairielearn/results.json",
+                     *(f"diffuse-spheres/{k}.png" for k in ("reference", "student", "diff"))}
+    text = "".join((own / f).read_text() for f in files if not f.endswith(".png"))
+    assert "diffuse-ellipsoids" not in text
+    assert hidden["diagnosis"]["hint"] not in text and html.escape(hidden["diagnosis"]["hint"]) not in text
+    view, pl = _view(out, "renorm"), json.loads((own / "prairielearn" / "results.json").read_text())
+    page = (own / "report.html").read_text()
+    assert page.count("data:image/png;base64,") == 3  # the visible scene's images only
+    if shown == "scores":
+        assert [s["name"] for s in view["scenes"]] == ["diffuse-spheres", "hidden-1"]
+        assert view["scenes"][1] == {"name": "hidden-1", "score": hidden["score"], "weight": 3.0,
+                                     "visibility": "hidden", "metrics": None, "diagnosis": None, "notes": [],
+                                     "images": {}}
+        assert view["score"] == record["score"] and pl["score"] == pytest.approx(record["score"] / 100)
+        assert [t["name"] for t in pl["tests"]] == ["diffuse-spheres", "hidden-1 (hidden scene)"]
+        assert "hidden-1" in page and f"{hidden['score']:.2f}" in page
+    else:
+        assert [s["name"] for s in view["scenes"]] == ["diffuse-spheres"]
+        assert view["score"] == record["visible"]["score"] != record["score"]
+        assert [t["name"] for t in pl["tests"]] == ["diffuse-spheres"]
+        assert pl["score"] == pytest.approx(record["visible"]["score"] / 100)
+        assert "hidden-1" not in page and "not shown" in page
+    assert view["hidden"]["view"] == shown and view["matched_model"] == record["visible"]["matched_model"]
+    staff = (out / "instructor" / "renorm" / "instructor.html").read_text()
+    assert "diffuse-ellipsoids" in staff and html.escape(hidden["diagnosis"]["hint"]) in staff
+    assert "Instructor's page" in staff
+    assert report.results[0][1] == record

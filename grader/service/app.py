@@ -10,6 +10,7 @@ from fastapi import FastAPI
 from starlette.concurrency import run_in_threadpool
 
 from .. import __version__
+from ..errors import InputError
 from . import catalog
 from .config import Settings, instructor_token, load_settings
 from .db import Database
@@ -25,7 +26,8 @@ log = logging.getLogger("grader.service")
 DESCRIPTION = """Grades GPU-lighting shader coursework. Post a vertex and a fragment shader for an assignment,
 poll the submission, read its result object (docs/results.md) and per-scene images. Authenticate with
 `Authorization: Bearer <token>`: the instructor token sees everything, a student's token their own
-submissions (hidden scenes: the score only)."""
+submissions (hidden scenes: as each assignment chooses -- nothing, one pass/fail for all of them, or
+their scores)."""
 
 
 def start_services(settings: Settings) -> Services:
@@ -37,6 +39,10 @@ def start_services(settings: Settings) -> Services:
         log.warning("instructor token generated and stored in %s (read it from there)", token.source)
     else:
         log.info("instructor token: from %s", token.source)
+    if settings.assignments_dir is not None and not settings.assignments_dir.is_dir():
+        raise InputError("not a folder of assignment files", file=str(settings.assignments_dir),
+                         field="GRADER_ASSIGNMENTS_DIR")
+    catalog.use_assignments_dir(settings.assignments_dir.resolve() if settings.assignments_dir else None)
     for name in catalog.assignment_names():  # load every assignment and its scenes once, at start
         catalog.assignment(name)
     db = Database(settings.resolved_database_url)

@@ -37,6 +37,8 @@ class Settings(BaseSettings):
     submissions_per_minute: int = Field(10, ge=1, description="submissions a student may post per minute")
     max_attempts: int = Field(3, ge=1, description="times a submission is started before it is given up as "
                                                    "crashed (each server stop mid-grading costs one)")
+    assignments_dir: Path | None = Field(None, description="folder of assignment files (*.toml) the service "
+                                                           "offers instead of the built-in ones")
     diagnose: bool = Field(True, description="name the known mistake that explains an imperfect scene")
     match_model: bool = Field(True, description="report which reference lighting model the images match best")
     instructor_token: SecretStr | None = Field(None, description="the instructor's bearer token; if unset, one "

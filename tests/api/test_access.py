@@ -1,4 +1,4 @@
-"""Access control: a student reads only their own submissions; hidden scenes give a student their score only
+"""Access control: a student reads only their own submissions; hidden scenes give a student one pass/fail bit
 (no name, metrics, diagnosis, notes, images or scene parameters); the instructor sees everything."""
 
 from __future__ import annotations
@@ -28,21 +28,20 @@ def test_student_sees_only_own_submissions(server, unique):
     assert server.instructor.get(image).status_code == 200
 
 
-def test_hidden_scenes_give_students_the_score_only(server, unique):
+def test_hidden_scenes_give_students_one_pass_fail_bit_by_default(server, unique):
     student = server.client(new_student(server, unique()))
     sid = submit(student, "ambient", "correct-pv227")
     mine = wait_done(student, sid)["result"]
     full = server.instructor.get(f"/api/submissions/{sid}").json()["result"]
 
     hidden_full = [s for s in full["scenes"] if s["visibility"] == "hidden"]
-    hidden_mine = [s for s in mine["scenes"] if s["visibility"] == "hidden"]
-    assert [s["name"] for s in hidden_full] == ["ambient-pawns"] and len(hidden_mine) == 1
-    assert hidden_mine[0] == {"name": "hidden-1", "score": hidden_full[0]["score"], "weight": 1.0,
-                              "visibility": "hidden", "metrics": None, "diagnosis": None, "notes": [],
-                              "images": {}}
+    assert [s["name"] for s in hidden_full] == ["ambient-pawns"]
+    assert [s["visibility"] for s in mine["scenes"]] == ["visible"]  # the default choice: pass_fail
+    assert mine["hidden"] == {"view": "pass_fail", "chosen": "pass_fail", "release_at": None, "scenes": 1,
+                              "pass_score": 100.0, "passed": True}
     assert hidden_full[0]["metrics"]["pixels_compared"] > 0 and set(hidden_full[0]["images"]) >= {"reference"}
     assert "ambient-pawns" not in student.get(f"/api/submissions/{sid}").text
-    assert mine["score"] == full["score"] == 100.0
+    assert mine["score"] == full["visible"]["score"] == full["score"] == 100.0
 
     for kind in ("reference", "student", "diff", "flip"):
         url = f"/api/submissions/{sid}/scenes/ambient-pawns/{kind}.png"

@@ -2,7 +2,8 @@
 driven by Playwright, against a real `grader serve`, as a student and the instructor would use it.
 
 A student signs in with their token, uploads a correct shader pair, waits, and sees the score, the diagnosis
-area and every image load (naturalWidth > 0); the hidden scene shows its score only. They paste a shader that
+area and every image load (naturalWidth > 0); of the hidden scene only one pass/fail sentence (the default
+choice). They paste a shader that
 does not compile and see the offending line highlighted with the compiler's message. The instructor's view
 lists both submissions with scores and opens one. Screenshots go to /tmp (SCREENSHOTS) for a human to look at.
 """
@@ -95,11 +96,11 @@ def test_student_and_instructor_use_the_page(server, unique, page: Page):
         expect(visible.locator("figcaption", has_text=caption).first).to_be_visible()
     assert images_loaded(page, "#detail") == 5  # reference, yours, difference; the compare view's two
 
-    hidden = page.locator("article.hidden-scene")
-    expect(hidden).to_have_count(1)
-    expect(hidden).to_contain_text("only its score is shown")
-    expect(hidden.locator(".scene-score .value")).to_have_text("100")
-    assert hidden.locator("img").count() == 0
+    # the hidden scene: one pass/fail for all hidden scenes together (the default choice), no card, no image
+    expect(page.locator("article.hidden-scene")).to_have_count(0)
+    expect(page.locator("#hidden-summary")).to_have_text(
+        "The 1 hidden scene together: passed (each must score at least 100).")
+    assert "ambient-pawns" not in page.content()
 
     # The difference column switches to the FLIP map; the compare view slides and flips.
     visible.get_by_role("button", name="Show FLIP map").click()
@@ -159,6 +160,7 @@ def test_student_and_instructor_use_the_page(server, unique, page: Page):
     hidden = page.locator("article.hidden-scene")
     expect(hidden.locator("h4")).to_contain_text("ambient-pawns")  # the instructor sees the hidden scene whole
     expect(hidden.locator(".tag")).to_have_text("hidden")
+    expect(page.locator("#hidden-summary")).to_contain_text("Students see of the 1 hidden scene: one pass/fail")
     assert images_loaded(page, "#detail") == 10
     page.locator("#filter-status").select_option("compile_error")
     expect(rows).to_have_count(1)

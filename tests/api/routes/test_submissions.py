@@ -27,7 +27,9 @@ def test_correct_submission_is_graded_with_result_object_and_images(any_server, 
     assert detail["status"] == "graded" and detail["score"] == 100.0 and detail["attempts"] == 1
     result = detail["result"]
     # the same object `grader grade --json` prints (docs/results.md)
-    assert set(result) == set(GradeResult("graded", "ambient", "pv227").to_dict())
+    # the student view (grader.visibility): `hidden` instead of the instructor's `visible`
+    assert set(result) == set(GradeResult("graded", "ambient", "pv227").to_dict()) | {"hidden"}
+    assert result["visible"] is None and result["hidden"]["passed"] is True
     assert result["status"] == "graded" and result["score"] == 100.0 and result["compile"]["ok"] is True
     visible = [s for s in result["scenes"] if s["visibility"] == "visible"]
     assert [s["name"] for s in visible] == ["ambient-spheres"]

@@ -345,3 +345,31 @@ def test_matched_model_equals_the_brute_force_argmin():
                 e = compare(r.rgb, r.coverage, stu.rgb, stu.coverage, with_flip=False).metrics.tolerant_mean_error
                 sums[str(m)] = sums.get(str(m), 0.0) + e
         assert matcher.best() == min(sums, key=sums.get) == looks_like
+
+
+def test_the_visible_block_is_computed_from_the_visible_scenes_alone():
+    """A shader that is black only where the camera is high (the hidden ambient-pawns: eye y = 1.6, the
+    visible ambient-spheres: y = 0) loses points on the hidden scene only; the visible block does not see it."""
+    from grader.grading import Submission
+
+    folder = STUDENTS / "ambient" / "correct-pv227"
+    line = "    vs_color = material.ambient * ambient_light;"
+    vs = (folder / "vertex.glsl").read_text()
+    assert line in vs
+    probe = vs.replace(line, "    vs_color = camera.eye_position.y > 1.0 ? vec3(0.0) : material.ambient * ambient_light;")
+    a, profile = resolve_assignment("ambient"), load_profile("pv227")
+    result = grade(Submission(probe, (folder / "fragment.glsl").read_text()), a, profile,
+                   options=GradeOptions(images=False, diagnose=False))
+    scores = {s["name"]: s["score"] for s in result.scenes}
+    assert [s["name"] for s in result.scenes] == ["ambient-spheres", "ambient-pawns"]  # the assignment's order
+    assert scores["ambient-spheres"] == 100.0 and scores["ambient-pawns"] < 50.0
+    data = result.to_dict()
+    assert data["score"] == round((100.0 + scores["ambient-pawns"]) / 2, 2)
+    assert data["visible"]["score"] == 100.0 and data["visible"]["duration_s"] < data["duration_s"]
+    # over the visible scene alone the correct solution's model is the best match, whatever the hidden one says
+    correct = grade(Submission(vs, (folder / "fragment.glsl").read_text()), a, profile,
+                    options=GradeOptions(images=False, diagnose=False))
+    assert data["visible"]["matched_model"] == correct.to_dict()["visible"]["matched_model"] is not None
+    # no hidden scene: the visible block is the whole result
+    flat = GradeResult("compile_error", "ambient", "pv227", duration_s=0.25).to_dict()
+    assert flat["visible"] == {"score": 0.0, "matched_model": None, "duration_s": 0.25}

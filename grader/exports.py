@@ -43,6 +43,8 @@ from dataclasses import dataclass
 
 from PIL import Image
 
+from .visibility import hidden_passed, student_result
+
 #: The name of the extra test that carries the pass/fail bit of the hidden scenes.
 HIDDEN_TEST_NAME = "hidden scenes (all together)"
 #: PrairieLearn limits results.json to "1 MB"; 10^6 bytes is within either reading of that.
@@ -173,8 +175,6 @@ def _hidden_choice(assignment) -> tuple[str, bool, float]:
 def gradescope_results(result: dict, specs: Sequence[SceneSpec], assignment=None) -> dict:
     """Gradescope's autograder results.json for one grade record (the instructor's, every scene), hidden
     scenes as `assignment` (a grader.assignments.Assignment; None: the defaults) chooses."""
-    from .visibility import student_result
-
     view, has_release, pass_score = _hidden_choice(assignment)
     shown_later = "after_due_date" if has_release else "visible"
     tests, n = [], 0
@@ -186,11 +186,11 @@ def gradescope_results(result: dict, specs: Sequence[SceneSpec], assignment=None
             test.update(name=f"hidden scene {n}", output="",
                         visibility=shown_later if view == "scores" else "after_published")
         tests.append(test)
-    hidden = [s for s in result.get("scenes", []) if s.get("visibility") == "hidden"]
     if view == "pass_fail" and n:
-        passed = result["status"] == "graded" and bool(hidden) and all(s["score"] >= pass_score for s in hidden)
-        tests.append({"name": HIDDEN_TEST_NAME, "score": 0.0, "max_score": 0.0, "output": f"{'Passed' if passed else 'Not passed'}: each hidden scene must score at "
-                                          f"least {pass_score:g}.", "visibility": shown_later})
+        verdict = "Passed" if hidden_passed(result, pass_score) else "Not passed"
+        tests.append({"name": HIDDEN_TEST_NAME, "score": 0.0, "max_score": 0.0,
+                      "output": f"{verdict}: each hidden scene must score at least {pass_score:g}.",
+                      "visibility": shown_later})
     visible_only = student_result(result, None)  # the summary shown at once: the visible scenes alone
     return {"score": float(result["score"]),
             "execution_time": round(float(visible_only.get("duration_s") or 0.0), 2),

@@ -20,11 +20,20 @@ from __future__ import annotations
 from datetime import datetime, timezone
 from typing import Any
 
-__all__ = ["hidden_block", "student_result", "student_score"]
+__all__ = ["hidden_block", "hidden_passed", "student_result", "student_score"]
 
 
 def _now(now: datetime | None) -> datetime:
     return now if now is not None else datetime.now(timezone.utc)
+
+
+def hidden_passed(result: dict, pass_score: float) -> bool | None:
+    """The pass/fail bit: every hidden scene of a graded result scored at least `pass_score` (None: not graded,
+    or no hidden scene)."""
+    hidden = [s for s in result.get("scenes", []) if s.get("visibility") == "hidden"]
+    if result.get("status") != "graded" or not hidden:
+        return None
+    return all((s.get("score") or 0.0) >= pass_score for s in hidden)
 
 
 def hidden_block(result: dict, assignment, now: datetime | None = None) -> dict | None:
@@ -48,9 +57,8 @@ def hidden_block(result: dict, assignment, now: datetime | None = None) -> dict 
                              "release_at": release.isoformat() if release is not None else None,
                              "scenes": count, "pass_score": pass_score if view == "pass_fail" else None,
                              "passed": None}
-    if view == "pass_fail" and result.get("status") == "graded":
-        hidden = [s for s in result.get("scenes", []) if s.get("visibility") == "hidden"]
-        block["passed"] = bool(hidden) and all((s.get("score") or 0.0) >= pass_score for s in hidden)
+    if view == "pass_fail":
+        block["passed"] = hidden_passed(result, pass_score)
     return block
 
 

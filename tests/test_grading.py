@@ -356,7 +356,8 @@ def test_the_visible_block_is_computed_from_the_visible_scenes_alone():
     line = "    vs_color = material.ambient * ambient_light;"
     vs = (folder / "vertex.glsl").read_text()
     assert line in vs
-    probe = vs.replace(line, "    vs_color = camera.eye_position.y > 1.0 ? vec3(0.0) : material.ambient * ambient_light;")
+    probe = vs.replace(line, "    vs_color = camera.eye_position.y > 1.0 ? vec3(0.0) : "
+                             "material.ambient * ambient_light;")
     a, profile = resolve_assignment("ambient"), load_profile("pv227")
     result = grade(Submission(probe, (folder / "fragment.glsl").read_text()), a, profile,
                    options=GradeOptions(images=False, diagnose=False))

@@ -44,7 +44,9 @@ class SubmissionSummary(BaseModel):
     assignment: str
     profile: str
     status: Status
-    score: float | None = Field(description="0-100 once graded (0 for anything but `graded`)")
+    score: float | None = Field(description="0-100 once graded (0 for anything but `graded`); for a student the "
+                                            "student view's score (the visible scenes' unless the hidden scenes' "
+                                            "scores are shown)")
     created_at: datetime
     finished_at: datetime | None
 

@@ -298,7 +298,8 @@ def get_submission(submission_id: str, principal: PrincipalDep, session: Session
     if sub.status not in PENDING_STATUSES and sub.result is not None:
         result = present_result(sub.result.data, sub.id, instructor=principal.is_instructor,
                                 assignment=catalog.assignment(sub.assignment))
-    return {**_summary(sub, principal), "claimed_at": sub.claimed_at, "attempts": sub.attempts, "queue_position": position,
+    return {**_summary(sub, principal), "claimed_at": sub.claimed_at, "attempts": sub.attempts,
+            "queue_position": position,
             "vertex_shader": sub.vertex_source, "fragment_shader": sub.fragment_source,
             "vertex_name": sub.vertex_name, "fragment_name": sub.fragment_name, "result": result}
 

@@ -138,9 +138,45 @@ def grade(submission: Submission, assignment: Assignment, profile: Profile, *, p
     outcome = pool.run(grade_job, job, timeout_s=timeout_s)
     if outcome.status == "ok":
         return outcome.value
+    if outcome.status in ("timeout", "crashed") and isinstance(outcome.checkpoint, GradeResult):
+        return _hidden_unfinished(outcome.checkpoint, assignment, outcome.status, outcome.message,
+                                  outcome.duration_s)
     status = outcome.status if outcome.status in ("timeout", "crashed") else "crashed"
     return GradeResult(status, assignment.name, profile.name, message=outcome.message, compile_ok=True,
                        duration_s=outcome.duration_s)
+
+
+def _hidden_unfinished(partial: GradeResult, assignment: Assignment, status: str, message: str,
+                       duration_s: float) -> GradeResult:
+    """The grade of a submission whose visible scenes were graded (`partial`, the job's checkpoint) but which
+    then timed out or crashed on a hidden scene: it stays `graded` -- a student must not learn from the status
+    what a hidden scene made their program do -- and each hidden scene not graded scores 0, its note (the
+    instructor's) saying why. `matched_model` is then the visible scenes'."""
+    done = {s["name"]: s for s in partial.scenes}
+    total_weight = sum(entry.weight for entry, _ in assignment.loaded_scenes)
+    scenes = []
+    for entry, scene in assignment.loaded_scenes:
+        scenes.append(done.get(scene.name) or {
+            "name": scene.name, "score": 0.0, "weight": entry.weight, "visibility": entry.visibility,
+            "metrics": None, "diagnosis": None, "images": {},
+            "notes": [f"Not graded ({status}): {message}. The submission's status stays `graded`, so that "
+                      f"students cannot tell what a hidden scene does to their program."]})
+    result = GradeResult("graded", partial.assignment, partial.profile, compile_ok=True, errors=partial.errors,
+                         warnings=partial.warnings, scenes=scenes, matched_model=partial.matched_model,
+                         duration_s=duration_s, images=partial.images, visible_score=partial.score,
+                         visible_matched_model=partial.matched_model, visible_duration_s=partial.duration_s)
+    result.score = round(sum(s["score"] * s["weight"] for s in scenes) / total_weight, 2)
+    return result
+
+
+def _checkpoint(value) -> None:
+    """Give the sandbox parent a partial result (nothing outside a worker)."""
+    try:
+        from .sandbox import worker_state
+        state = worker_state()
+    except (ImportError, RuntimeError):
+        return
+    state.checkpoint(value)
 
 
 # --- worker side -----------------------------------------------------------------------------------------
@@ -291,6 +327,18 @@ def grade_job(job: GradeJob) -> GradeResult:
         visible_done = time.perf_counter()  # when the last visible scene was graded (compiled: no scene yet)
         # visible scenes first, so that what a student sees (visible_*) is done before any hidden scene starts
         order = sorted(range(len(entries)), key=lambda i: entries[i][0].visibility == "hidden")
+        visible_count = sum(entry.visibility == "visible" for entry, _ in entries)
+
+        def send_visible() -> None:
+            """The visible scenes' grade, to the sandbox parent: what stands if a hidden scene never ends."""
+            _checkpoint(GradeResult(
+                "graded", a.name, job.profile.name, score=round(visible_score, 2), compile_ok=True,
+                warnings=result.warnings, scenes=[graded[k] for k in sorted(graded)],
+                matched_model=visible_matcher.best() if job.options.match_model and visible_count else None,
+                duration_s=visible_done - started, images=dict(result.images)))
+
+        if any_hidden and not visible_count:
+            send_visible()
         for i in order:
             entry, scene = entries[i]
             visible = entry.visibility == "visible"
@@ -317,6 +365,8 @@ def grade_job(job: GradeJob) -> GradeResult:
             if visible:
                 visible_score += score * entry.weight / visible_weight
                 visible_done = time.perf_counter()
+            if any_hidden and visible and i == order[visible_count - 1]:  # the hidden scenes come next
+                send_visible()
         result.scenes = [graded[i] for i in range(len(entries))]
         for scene_result in result.scenes:  # in the assignment's order, as before hidden scenes went last
             result.score += scene_result["score"] * scene_result["weight"] / total_weight

@@ -24,7 +24,9 @@ Workers import `preload` (default: grader.render, i.e. numpy, moderngl and the s
 ready, so no job's timeout pays for imports. Inside a job, `worker_state()` gives the worker's long-lived state: ``.ctx`` (a GL context made on first use by
 `grader.gl.create_context`, the one place contexts are made, and kept warm for later jobs), ``.renderer`` (a
 `grader.render.Renderer` on it, with its program cache) and ``.cache`` (a dict jobs may fill, e.g. compiled
-programs keyed by source). It is per process and only exists inside a worker.
+programs keyed by source). It is per process and only exists inside a worker. ``.checkpoint(value)`` sends
+the parent a partial result; a job that then times out or crashes comes back with the last one in
+`Outcome.checkpoint` (grading sends the visible scenes' result before it starts the hidden ones).
 
 Worker processes:
 - started with multiprocessing's "spawn" method (a fresh interpreter; never a fork of a process holding a GL
@@ -116,6 +118,7 @@ class Outcome:
     traceback: str | None = None     # the worker's traceback text for an exception
     stderr: str = ""                 # what the worker wrote to stdout/stderr during the job (its last 8 KB)
     pid: int | None = None           # the worker process that ran the job
+    checkpoint: Any = None           # timeout / crashed: the last value the job gave WorkerState.checkpoint
 
     @property
     def ok(self) -> bool:
@@ -132,6 +135,12 @@ class WorkerState:
         self._renderer = None
         self.cache: dict[Any, Any] = {}
         self.jobs_run = 0            # jobs this worker has started, including the current one
+        self._conn = None
+
+    def checkpoint(self, value: Any) -> None:
+        """Send the parent a picklable partial result of the current job: if the job then times out or
+        crashes, its Outcome carries the last one (`checkpoint`), so the work done before is not lost."""
+        self._conn.send_bytes(pickle.dumps(("checkpoint", value), protocol=pickle.HIGHEST_PROTOCOL))
 
     @property
     def ctx(self):
@@ -263,6 +272,7 @@ def _worker_main(conn, log_fd: int | None, config: _WorkerConfig) -> None:
     for module in config.preload:  # before "ready", so no job's timeout pays for the imports
         importlib.import_module(module)
     _state = WorkerState()
+    _state._conn = conn
     fallback = pickle.dumps(("error", "MemoryError", "no memory left to report the job's result", "", True))
     conn.send_bytes(pickle.dumps(("ready", os.getpid(), time.perf_counter() - started)))
     while True:
@@ -428,6 +438,7 @@ class _Job:
     timeout_s: float
     started: float = 0.0
     deadline: float = 0.0
+    checkpoint: Any = None
 
 
 def _kill_all(workers: list[_Worker], spawner: concurrent.futures.ThreadPoolExecutor) -> None:
@@ -635,6 +646,10 @@ class WorkerPool:
                                    f"{type(exc).__name__}: {exc}", duration_s=duration,
                                    error_type=_exception_name(exc), traceback=traceback_module.format_exc(),
                                    stderr=w.read_output(), pid=pid)
+                if message[0] == "checkpoint":  # a partial result; the job goes on
+                    w.state = _Worker.BUSY
+                    job.checkpoint = message[1]
+                    return None
                 if message[0] == "ok":
                     return Outcome("ok", message[1], duration_s=duration, stderr=w.read_output(), pid=pid)
                 _, error_type, text, tb, out_of_memory = message
@@ -642,7 +657,8 @@ class WorkerPool:
                     stderr = w.read_output()
                     self._restart(w)  # the heap is exhausted or fragmented, the driver may be half-way through
                     return Outcome("crashed", message=self._oom_message(), duration_s=duration,
-                                   error_type=error_type, traceback=tb, stderr=stderr, pid=pid)
+                                   error_type=error_type, traceback=tb, stderr=stderr, pid=pid,
+                                   checkpoint=job.checkpoint)
                 return Outcome("error", message=f"{error_type}: {text}" if text else error_type,
                                duration_s=duration, error_type=error_type, traceback=tb,
                                stderr=w.read_output(), pid=pid)
@@ -656,7 +672,8 @@ class WorkerPool:
             duration = time.monotonic() - job.started
             self._restart(w)
             return Outcome("timeout", message=f"the render did not finish within {job.timeout_s:.1f} s (an "
-                           f"infinite loop in the shader?)", duration_s=duration, stderr=stderr, pid=pid)
+                           f"infinite loop in the shader?)", duration_s=duration, stderr=stderr, pid=pid,
+                           checkpoint=job.checkpoint)
         return None
 
     def _crashed(self, w: _Worker, job: _Job, pid: int | None) -> Outcome:
@@ -670,7 +687,8 @@ class WorkerPool:
             message = f"{self._oom_message()}: the worker process {how}"
         else:
             message = f"the worker process {how} while rendering"
-        return Outcome("crashed", message=message, duration_s=duration, stderr=stderr, pid=pid)
+        return Outcome("crashed", message=message, duration_s=duration, stderr=stderr, pid=pid,
+                       checkpoint=job.checkpoint)
 
     def _oom_message(self) -> str:
         if self.memory_limit_bytes is None:

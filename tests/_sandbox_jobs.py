@@ -175,3 +175,15 @@ def _refuse():
 def unloadable_result(_=None):
     os.environ["_SANDBOX_JOBS_WORKER"] = "1"
     return OnlyInWorkers()
+
+
+def checkpoints_then(job: tuple[list, float | None]):
+    """Send each value of `job[0]` as a checkpoint, then sleep `job[1]` seconds and return "done" (None: kill
+    the worker instead)."""
+    values, seconds = job
+    for value in values:
+        worker_state().checkpoint(value)
+    if seconds is None:
+        os.kill(os.getpid(), signal.SIGKILL)
+    time.sleep(seconds)
+    return "done"

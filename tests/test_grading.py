@@ -374,3 +374,55 @@ def test_the_visible_block_is_computed_from_the_visible_scenes_alone():
     # no hidden scene: the visible block is the whole result
     flat = GradeResult("compile_error", "ambient", "pv227", duration_s=0.25).to_dict()
     assert flat["visible"] == {"score": 0.0, "matched_model": None, "duration_s": 0.25}
+
+
+LOOPS_WHEN_HIGH = """#version 430 core
+
+layout(std140, binding = 0) uniform CameraData {
+    mat4 projection;
+    mat4 projection_inv;
+    mat4 view;
+    mat4 view_inv;
+    mat3 view_it;
+    vec3 eye_position;
+} camera;
+
+in vec3 vs_color;
+
+layout(location = 0) out vec4 final_color;
+
+void main()
+{
+    vec3 color = vs_color;
+    int i = 0;
+    while (camera.eye_position.y > 1.0 && i < 8) {  // never ends where the camera is high: i stays 0
+        color += 1e-9 * vec3(sin(color.x + 1.0), cos(color.y), sin(color.z * 3.0));
+    }
+    final_color = vec4(color, 1.0);
+}
+"""
+
+
+def test_a_program_that_loops_on_a_hidden_scene_only_is_graded_on_the_visible_ones(pool):
+    """The status must not say what a hidden scene made the program do: the visible scenes' grade (sent by
+    the worker before any hidden scene starts) stands, the hidden scene scores 0 with the instructor's note."""
+    from grader.grading import Submission
+    from grader.visibility import student_result
+
+    folder = STUDENTS / "ambient" / "correct-pv227"
+    a = resolve_assignment("ambient")
+    started = time.perf_counter()
+    result = grade(Submission((folder / "vertex.glsl").read_text(), LOOPS_WHEN_HIGH), a, load_profile("pv227"),
+                   pool=pool, options=GradeOptions(images=True, diagnose=False))
+    elapsed = time.perf_counter() - started
+    assert result.status == "graded" and SANDBOX_TIMEOUT_S <= elapsed <= SANDBOX_TIMEOUT_S + SANDBOX_SLACK_S
+    visible, hidden = result.scenes
+    assert visible["name"] == "ambient-spheres" and visible["score"] == 100.0 and set(result.images) == {
+        "ambient-spheres"}
+    assert hidden["name"] == "ambient-pawns" and hidden["score"] == 0.0 and hidden["metrics"] is None
+    assert "Not graded (timeout)" in hidden["notes"][0]
+    data = result.to_dict()
+    assert data["score"] == 50.0 and data["visible"]["score"] == 100.0 and data["message"] == ""
+    assert data["visible"]["matched_model"] is not None and data["visible"]["duration_s"] < SANDBOX_TIMEOUT_S
+    seen = student_result(data, a)
+    assert seen["status"] == "graded" and seen["hidden"]["passed"] is False and "timeout" not in repr(seen)

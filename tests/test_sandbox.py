@@ -302,3 +302,14 @@ def test_bad_pool_settings_are_rejected(kwargs):
 def test_worker_state_exists_only_in_workers():
     with pytest.raises(RuntimeError, match="only available inside a job"):
         worker_state()
+
+
+def test_a_checkpoint_survives_a_timeout_or_a_crash_and_is_dropped_when_the_job_ends(pool):
+    timed_out = pool.run(jobs.checkpoints_then, (["first", {"part": 2}], 30.0), timeout_s=0.5)
+    assert timed_out.status == "timeout" and timed_out.checkpoint == {"part": 2}  # the last one
+    crashed = pool.run(jobs.checkpoints_then, ([b"x" * 200_000], None))  # larger than a pipe's buffer
+    assert crashed.status == "crashed" and crashed.checkpoint == b"x" * 200_000
+    finished = pool.run(jobs.checkpoints_then, (["partial"], 0.0))
+    assert finished.status == "ok" and finished.value == "done" and finished.checkpoint is None
+    plain = pool.run(jobs.identity_and_pid, 1)  # the next job starts without the last one's checkpoint
+    assert plain.status == "ok" and plain.checkpoint is None

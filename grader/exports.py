@@ -105,8 +105,8 @@ def hidden_sentence(hidden: dict | None) -> str | None:
 
 def scene_feedback(scene: dict | None, status: str = "graded") -> str:
     """What a student should read about one scene: the diagnosis sentence, or what differs, and the notes."""
-    if scene is not None and scene.get("metrics") is None:  # a hidden scene in a student view: its score only
-        return "A hidden scene: only its score is shown."
+    if scene is not None and scene.get("metrics") is None:  # not rendered to the end, or a student's hidden scene
+        return "\n".join(scene.get("notes") or []) or "A hidden scene: only its score is shown."
     if scene is None:
         return {"compile_error": "Not rendered: the program did not compile or does not provide what the "
                                  "interface needs (see the message above).",

@@ -90,6 +90,12 @@ class GradeResult:
     matched_model: str | None = None
     duration_s: float = 0.0
     images: dict[str, dict[str, bytes]] = field(default_factory=dict, repr=False)  # scene -> kind -> PNG
+    # The same three over the visible scenes alone (what a student may see; grader.grading.visibility): the weighted
+    # mean of their scores, the model their images match best, the time until the last of them was graded
+    # (they are graded first). None: as the whole result (nothing was rendered, or no scene is hidden).
+    visible_score: float | None = None
+    visible_matched_model: str | None = None
+    visible_duration_s: float | None = None
 
     def to_dict(self, image_paths: dict[str, dict[str, str]] | None = None) -> dict:
         scenes = [{**s, "images": (image_paths or {}).get(s["name"], {})} for s in self.scenes]
@@ -99,12 +105,21 @@ class GradeResult:
             "compile": {"ok": self.compile_ok, "errors": self.errors, "warnings": self.warnings},
             "scenes": scenes, "matched_model": self.matched_model,
             "grader_version": __version__, "duration_s": round(self.duration_s, 3),
+            "visible": {
+                "score": self.score if self.visible_score is None else self.visible_score,
+                "matched_model": self.matched_model if self.visible_score is None else self.visible_matched_model,
+                "duration_s": round(self.duration_s if self.visible_duration_s is None else self.visible_duration_s,
+                                    3),
+            },
         }
 
-    def write_images(self, out: Path) -> dict[str, dict[str, str]]:
-        """Write each scene's PNGs as OUT/SCENE/KIND.png; returns their paths relative to `out`."""
+    def write_images(self, out: Path, scenes: set[str] | None = None) -> dict[str, dict[str, str]]:
+        """Write each scene's PNGs (of `scenes` only, when given) as OUT/SCENE/KIND.png; their paths relative to
+        `out`."""
         paths: dict[str, dict[str, str]] = {}
         for scene, images in self.images.items():
+            if scenes is not None and scene not in scenes:
+                continue
             (out / scene).mkdir(parents=True, exist_ok=True)
             for kind, data in images.items():
                 (out / scene / f"{kind}.png").write_bytes(data)
@@ -149,9 +164,45 @@ def grade(submission: Submission, assignment: Assignment, profile: Profile, *, p
     outcome = pool.run(grade_job, job, timeout_s=timeout_s)
     if outcome.status == "ok":
         return outcome.value
+    if outcome.status in ("timeout", "crashed") and isinstance(outcome.checkpoint, GradeResult):
+        return _hidden_unfinished(outcome.checkpoint, assignment, outcome.status, outcome.message,
+                                  outcome.duration_s)
     status = outcome.status if outcome.status in ("timeout", "crashed") else "crashed"
     return GradeResult(status, assignment.name, profile.name, message=outcome.message, compile_ok=True,
                        duration_s=outcome.duration_s)
+
+
+def _hidden_unfinished(partial: GradeResult, assignment: Assignment, status: str, message: str,
+                       duration_s: float) -> GradeResult:
+    """The grade of a submission whose visible scenes were graded (`partial`, the job's checkpoint) but which
+    then timed out or crashed on a hidden scene: it stays `graded` -- a student must not learn from the status
+    what a hidden scene made their program do -- and each hidden scene not graded scores 0, its note (the
+    instructor's) saying why. `matched_model` is then the visible scenes'."""
+    done = {s["name"]: s for s in partial.scenes}
+    total_weight = sum(entry.weight for entry, _ in assignment.loaded_scenes)
+    scenes = []
+    for entry, scene in assignment.loaded_scenes:
+        scenes.append(done.get(scene.name) or {
+            "name": scene.name, "score": 0.0, "weight": entry.weight, "visibility": entry.visibility,
+            "metrics": None, "diagnosis": None, "images": {},
+            "notes": [f"Not graded ({status}): {message}. The submission's status stays `graded`, so that "
+                      f"students cannot tell what a hidden scene does to their program."]})
+    result = GradeResult("graded", partial.assignment, partial.profile, compile_ok=True, errors=partial.errors,
+                         warnings=partial.warnings, scenes=scenes, matched_model=partial.matched_model,
+                         duration_s=duration_s, images=partial.images, visible_score=partial.score,
+                         visible_matched_model=partial.matched_model, visible_duration_s=partial.duration_s)
+    result.score = round(sum(s["score"] * s["weight"] for s in scenes) / total_weight, 2)
+    return result
+
+
+def _checkpoint(value) -> None:
+    """Give the sandbox parent a partial result (nothing outside a worker)."""
+    try:
+        from grader.sandbox.pool import worker_state
+        state = worker_state()
+    except (ImportError, RuntimeError):
+        return
+    state.checkpoint(value)
 
 
 # --- worker side -----------------------------------------------------------------------------------------
@@ -291,8 +342,32 @@ def grade_job(job: GradeJob) -> GradeResult:
             result.errors = [Diagnostic("link", None, None, "error", err.detail, None).to_dict()]
             return result
         matcher = _ModelMatch()
-        total_weight = sum(entry.weight for entry, _ in a.loaded_scenes)
-        for entry, scene in a.loaded_scenes:
+        entries = a.loaded_scenes
+        any_hidden = any(entry.visibility == "hidden" for entry, _ in entries)
+        visible_matcher = _ModelMatch() if any_hidden else matcher
+        models = _Tee(matcher, visible_matcher)
+        total_weight = sum(entry.weight for entry, _ in entries)
+        visible_weight = sum(entry.weight for entry, _ in entries if entry.visibility == "visible")
+        visible_score = 0.0
+        graded: dict[int, dict] = {}
+        visible_done = time.perf_counter()  # when the last visible scene was graded (compiled: no scene yet)
+        # visible scenes first, so that what a student sees (visible_*) is done before any hidden scene starts
+        order = sorted(range(len(entries)), key=lambda i: entries[i][0].visibility == "hidden")
+        visible_count = sum(entry.visibility == "visible" for entry, _ in entries)
+
+        def send_visible() -> None:
+            """The visible scenes' grade, to the sandbox parent: what stands if a hidden scene never ends."""
+            _checkpoint(GradeResult(
+                "graded", a.name, job.profile.name, score=round(visible_score, 2), compile_ok=True,
+                warnings=result.warnings, scenes=[graded[k] for k in sorted(graded)],
+                matched_model=visible_matcher.best() if job.options.match_model and visible_count else None,
+                duration_s=visible_done - started, images=dict(result.images)))
+
+        if any_hidden and not visible_count:
+            send_visible()
+        for i in order:
+            entry, scene = entries[i]
+            visible = entry.visibility == "visible"
             stu = render_student(renderer, program, binder, scene, job.profile)
             ref, cmp = _closest_reference(cache, scene, model, stu, tol, with_flip=job.options.flip)
             score = score_scene(cmp.metrics, pass_fraction=tol.pass_fraction, fail_fraction=tol.fail_fraction)
@@ -306,18 +381,29 @@ def grade_job(job: GradeJob) -> GradeResult:
                 diagnosis = found.to_dict() if found else None
             if job.options.match_model:
                 with stage("match_model"):
-                    _add_model_errors(matcher, cache, scene, stu, ref, cmp, tol)
-            result.scenes.append({
+                    _add_model_errors(models if visible else matcher, cache, scene, stu, ref, cmp, tol)
+            graded[i] = {
                 "name": scene.name, "score": score, "weight": entry.weight, "visibility": entry.visibility,
                 "metrics": cmp.metrics.to_dict(), "diagnosis": diagnosis, "notes": _notes(cmp.metrics),
-            })
+            }
             if job.options.images:
                 result.images[scene.name] = _scene_images(ref, stu, cmp, tol.threshold, _reference_png(cache, ref))
-            result.score += score * entry.weight / total_weight
+            if visible:
+                visible_score += score * entry.weight / visible_weight
+                visible_done = time.perf_counter()
+            if any_hidden and visible and i == order[visible_count - 1]:  # the hidden scenes come next
+                send_visible()
+        result.scenes = [graded[i] for i in range(len(entries))]
+        for scene_result in result.scenes:  # in the assignment's order, as before hidden scenes went last
+            result.score += scene_result["score"] * scene_result["weight"] / total_weight
         result.score = round(result.score, 2)
         if job.options.match_model:
             with stage("match_model"):
                 result.matched_model = matcher.best()
+        if any_hidden:
+            result.visible_score = round(visible_score, 2)
+            result.visible_matched_model = visible_matcher.best() if job.options.match_model else None
+            result.visible_duration_s = visible_done - started
         return result
     finally:
         if binder is not None:
@@ -399,12 +485,33 @@ class _ModelMatch:
         return min(totals, key=totals.get)
 
 
+class _Tee:
+    """Adds each model error to several _ModelMatch at once (the whole result's and the visible scenes'); an
+    error computed on demand is computed once for all of them."""
+
+    def __init__(self, *matchers: _ModelMatch) -> None:
+        self.matchers = list(dict.fromkeys(matchers))  # the same matcher once
+
+    def add(self, model: str, *, exact: float | None = None, bounds: tuple[float, float] | None = None,
+            compute=None) -> None:
+        if compute is not None:
+            memo: list[float] = []
+            inner = compute
+
+            def compute() -> float:
+                if not memo:
+                    memo.append(inner())
+                return memo[0]
+        for m in self.matchers:
+            m.add(model, exact=exact, bounds=bounds, compute=compute)
+
+
 #: A model's reference that differs from the graded one over at most this share of the image has its error
 #: computed at once (in that window); over more, it gets cheap bounds first (_ModelMatch).
 EXACT_WINDOW_SHARE = 0.25
 
 
-def _add_model_errors(matcher: _ModelMatch, cache: _WorkerCache, scene: Scene, stu: Frame, ref: Frame,
+def _add_model_errors(matcher: _ModelMatch | _Tee, cache: _WorkerCache, scene: Scene, stu: Frame, ref: Frame,
                       cmp: Comparison, tol) -> None:
     """The student's edge-tolerant mean error against the reference of every lighting model that makes a
     difference for the scene (compared as compare() does by default: NaN and Inf fail).

@@ -22,15 +22,17 @@ from .compare import (REFERENCE, STUDENT, STUDENT_PENALISED, Comparison, compare
 from .compiler import Diagnostic, check_source, compile_program
 from .errors import InputError, ShaderError
 from .images import error_heatmap_png, flip_heatmap_png, load_png, png_bytes, to_uint8
-from .mistakes import scene_digest
+from .mistakes import MISTAKES_BY_ID, Mistake, scene_digest
 from .profiles import Profile
 from .render import Frame, Renderer
-from .scene import LightingModel, Scene, Shading, all_models
+from .scene import Effect, LightingModel, Scene, Shading, SpecularModel, all_models
 from .shaders import reference_version
 from .timing import stage
 
 STATUSES = ("graded", "compile_error", "timeout", "crashed", "invalid")
 IMAGE_KINDS = ("reference", "student", "diff", "flip")
+UNDETERMINED = "undetermined"
+"""matched_shading / matched_specular when the scenes cannot tell that part of the lighting model."""
 FLIP_MEAN_KEY = "FLIP mean"
 """The PNG text chunk of a flip image that holds the map's mean (FLIP's own score of the scene)."""
 
@@ -74,7 +76,9 @@ class GradeResult:
     errors: list[dict] = field(default_factory=list)
     warnings: list[dict] = field(default_factory=list)
     scenes: list[dict] = field(default_factory=list)
-    matched_model: str | None = None
+    matched_model: str | None = None  # "SHADING/SPECULAR", either part may be UNDETERMINED
+    matched_shading: str | None = None  # a Shading value or UNDETERMINED; None: not matched
+    matched_specular: str | None = None  # a SpecularModel value or UNDETERMINED
     duration_s: float = 0.0
     images: dict[str, dict[str, bytes]] = field(default_factory=dict, repr=False)  # scene -> kind -> PNG
 
@@ -84,7 +88,8 @@ class GradeResult:
             "status": self.status, "assignment": self.assignment, "profile": self.profile,
             "score": self.score, "message": self.message,
             "compile": {"ok": self.compile_ok, "errors": self.errors, "warnings": self.warnings},
-            "scenes": scenes, "matched_model": self.matched_model,
+            "scenes": scenes, "matched_model": self.matched_model, "matched_shading": self.matched_shading,
+            "matched_specular": self.matched_specular,
             "grader_version": __version__, "duration_s": round(self.duration_s, 3),
         }
 
@@ -142,6 +147,7 @@ class _WorkerCache:
         self.frames: dict[tuple, Frame] = {}
         self.variants: dict[tuple, Frame] = {}  # grader.diagnosis's cache, keyed by mistakes.variant_key
         self.reference_pngs: weakref.WeakKeyDictionary[Frame, bytes] = weakref.WeakKeyDictionary()
+        self.distinct: dict[tuple, bool] = {}  # _tells_apart's answers
 
     def reference_key(self, scene: Scene, model: LightingModel, extra: tuple = ()) -> tuple:
         return (scene_digest(scene), str(model), extra, self.renderer.settings, reference_version())
@@ -267,7 +273,7 @@ def grade_job(job: GradeJob) -> GradeResult:
             result.status, result.compile_ok, result.message = "compile_error", False, str(err)
             result.errors = [Diagnostic("link", None, None, "error", err.detail, None).to_dict()]
             return result
-        matcher = _ModelMatch()
+        matcher, diagnosed = _ModelMatch(), []
         total_weight = sum(entry.weight for entry, _ in a.loaded_scenes)
         for entry, scene in a.loaded_scenes:
             stu = render_student(renderer, program, binder, scene, job.profile)
@@ -281,9 +287,12 @@ def grade_job(job: GradeJob) -> GradeResult:
                 found = diagnose(renderer, scene, model, stu, threshold=tol.threshold, reference_frame=ref,
                                  cache=cache.variants)
                 diagnosis = found.to_dict() if found else None
+                if found:
+                    diagnosed.append(found.mistake_id)
             if job.options.match_model:
                 with stage("match_model"):
-                    _add_model_errors(matcher, cache, scene, stu, ref, cmp, tol)
+                    mistake = MISTAKES_BY_ID[diagnosis["mistake_id"]] if diagnosis else None
+                    _add_model_errors(matcher, cache, scene, stu, ref, cmp, tol, mistake)
             result.scenes.append({
                 "name": scene.name, "score": score, "weight": entry.weight, "visibility": entry.visibility,
                 "metrics": cmp.metrics.to_dict(), "diagnosis": diagnosis, "notes": _notes(cmp.metrics),
@@ -294,7 +303,9 @@ def grade_job(job: GradeJob) -> GradeResult:
         result.score = round(result.score, 2)
         if job.options.match_model:
             with stage("match_model"):
-                result.matched_model = matcher.best()
+                shading, specular = _report_model(matcher, cache, [s for _, s in a.loaded_scenes], diagnosed, tol)
+                result.matched_shading, result.matched_specular = shading, specular
+                result.matched_model = f"{shading}/{specular}"
         return result
     finally:
         if binder is not None:
@@ -348,20 +359,28 @@ class _ModelMatch:
         self._entries: dict[str, list[list]] = {}  # model -> per scene [low, high, compute or None]
 
     def add(self, model: str, *, exact: float | None = None, bounds: tuple[float, float] | None = None,
-            compute=None) -> None:
+            compute=None) -> list:
+        """Add a scene's error of `model`; returns its entry (for :meth:`share`)."""
         entry = [exact, exact, None] if exact is not None else [bounds[0], bounds[1], compute]
         self._entries.setdefault(model, []).append(entry)
+        return entry
 
-    def best(self) -> str | None:
-        if not self._entries:
+    def share(self, model: str, entry: list) -> None:
+        """Count another model's entry for `model` too (a scene where the two render the same image)."""
+        self._entries.setdefault(model, []).append(entry)
+
+    def best(self, candidates: set[str] | None = None) -> str | None:
+        """The best model, of `candidates` when given (those with errors)."""
+        entries = {m: es for m, es in self._entries.items() if candidates is None or m in candidates}
+        if not entries:
             return None
         while True:
-            low = {m: sum(e[0] for e in es) for m, es in self._entries.items()}
-            best_high = min(sum(e[1] for e in es) for es in self._entries.values())
-            running = [m for m in self._entries if low[m] <= best_high]
+            low = {m: sum(e[0] for e in es) for m, es in entries.items()}
+            best_high = min(sum(e[1] for e in es) for es in entries.values())
+            running = [m for m in entries if low[m] <= best_high]
             if len(running) == 1:
                 return running[0]
-            open_ = [(e[1] - e[0], e) for m in running for e in self._entries[m] if e[2] is not None]
+            open_ = [(e[1] - e[0], e) for m in running for e in entries[m] if e[2] is not None]
             if not open_:
                 break
             _, widest = max(open_, key=lambda item: item[0])
@@ -370,7 +389,7 @@ class _ModelMatch:
         totals = {}
         for m in running:  # all exact: summed in scene order, as the plain sum would be
             total = 0.0
-            for e in self._entries[m]:
+            for e in entries[m]:
                 total += e[0]
             totals[m] = total
         return min(totals, key=totals.get)
@@ -382,9 +401,14 @@ EXACT_WINDOW_SHARE = 0.25
 
 
 def _add_model_errors(matcher: _ModelMatch, cache: _WorkerCache, scene: Scene, stu: Frame, ref: Frame,
-                      cmp: Comparison, tol) -> None:
+                      cmp: Comparison, tol, mistake: Mistake | None = None) -> None:
     """The student's edge-tolerant mean error against the reference of every lighting model that makes a
     difference for the scene (compared as compare() does by default: NaN and Inf fail).
+
+    When the scene's diagnosis names `mistake`, the image is compared with that mistake's variant of each
+    model it applies to (its render as grader.diagnosis caches it): a student who forgot to renormalise the
+    interpolated normal is matched by a Blinn-Phong variant without the renormalisation, not by whichever
+    correct reference their darkened highlights happen to resemble.
 
     Another model's reference mostly looks like the graded one (Phong and Blinn-Phong differ in the
     highlights): outside the window where the two differ (grader.compare.difference_box) the student's
@@ -404,19 +428,90 @@ def _add_model_errors(matcher: _ModelMatch, cache: _WorkerCache, scene: Scene, s
 
     height, width = graded.shape
     for m in all_models(scene.effects):
+        if mistake is not None and mistake.defines and mistake.applies(scene, m):
+            from .diagnosis import variant_frame
+            variant = variant_frame(cache.renderer, scene, m, mistake, (scene.image.width, scene.image.height),
+                                    cache.variants)
+            entry = matcher.add(str(m), exact=fit(variant.prepared(REFERENCE), student,
+                                                  threshold=tol.threshold).tolerant_mean_error)
+            _share_specular(matcher, scene, m, entry)
+            continue
         frame = cache.reference(scene, m)
         if frame is ref and not tol.penalise_out_of_range:
-            matcher.add(str(m), exact=cmp.metrics.tolerant_mean_error)  # this very comparison gave the score
-            continue
-        prepared = frame.prepared(REFERENCE)
-        box = difference_box(prepared, graded)
-        if box is None:  # looks exactly like the graded reference
-            matcher.add(str(m), exact=fit(graded, student, threshold=tol.threshold).tolerant_mean_error)
-        elif (box[1] - box[0]) * (box[3] - box[2]) <= EXACT_WINDOW_SHARE * height * width:
-            matcher.add(str(m), exact=windowed(prepared, box))
+            entry = matcher.add(str(m), exact=cmp.metrics.tolerant_mean_error)  # this very comparison gave the score
         else:
-            matcher.add(str(m), bounds=tolerant_mean_bounds(prepared, student),
-                        compute=lambda p=prepared, b=box: windowed(p, b))
+            prepared = frame.prepared(REFERENCE)
+            box = difference_box(prepared, graded)
+            if box is None:  # looks exactly like the graded reference
+                entry = matcher.add(str(m), exact=fit(graded, student, threshold=tol.threshold).tolerant_mean_error)
+            elif (box[1] - box[0]) * (box[3] - box[2]) <= EXACT_WINDOW_SHARE * height * width:
+                entry = matcher.add(str(m), exact=windowed(prepared, box))
+            else:
+                entry = matcher.add(str(m), bounds=tolerant_mean_bounds(prepared, student),
+                                    compute=lambda p=prepared, b=box: windowed(p, b))
+        _share_specular(matcher, scene, m, entry)
+
+
+def _share_specular(matcher: _ModelMatch, scene: Scene, m: LightingModel, entry: list) -> None:
+    """A scene without specular renders alike under every specular model: m's entry counts for them all."""
+    if Effect.SPECULAR not in scene.effects:
+        for sp in SpecularModel:
+            if sp != m.specular:
+                matcher.share(str(m.model_copy(update={"specular": sp})), entry)
+
+
+def _tells_apart(cache: _WorkerCache, scene: Scene, a: LightingModel, b: LightingModel, tol) -> bool:
+    """Whether `scene` tells lighting models `a` and `b` apart: a student drawing exactly a's reference would
+    lose points against b's (more than the assignment's pass_fraction of pixels over its threshold).
+    Answers are cached per worker (they depend on reference images only)."""
+    if a == b or (a.shading == b.shading and Effect.SPECULAR not in scene.effects):
+        return False
+    key = (cache.reference_key(scene, a), str(b), tol.threshold, tol.pass_fraction)
+    known = cache.distinct.get(key)
+    if known is None:
+        if len(cache.distinct) > 4096:
+            cache.distinct.clear()
+        fa, fb = cache.reference(scene, a), cache.reference(scene, b)
+        pa = fa.prepared(REFERENCE)
+        if difference_box(pa, fb.prepared(REFERENCE)) is None:
+            known = False
+        else:
+            known = fit(pa, fb.prepared(STUDENT), threshold=tol.threshold).fraction_over_threshold > \
+                tol.pass_fraction
+        cache.distinct[key] = known
+    return known
+
+
+def _report_model(matcher: _ModelMatch, cache: _WorkerCache, scenes: list[Scene], diagnosed: list[str],
+                  tol) -> tuple[str, str]:
+    """(shading, specular) the student's images match, each a model's value or UNDETERMINED.
+
+    Candidates are the models every diagnosed mistake allows (Mistake.possible_shading / possible_specular;
+    a part the diagnoses disagree on is UNDETERMINED). The best candidate is _ModelMatch's. A part is
+    reported only when the diagnoses fix it, or when the scenes tell the best model apart (_tells_apart, on
+    at least one scene) from every other candidate that differs from it in that part alone: a diffuse-only
+    assignment has no specular to tell, so its specular model is UNDETERMINED.
+    """
+    shadings, speculars = set(Shading), set(SpecularModel)
+    for mistake_id in diagnosed:
+        mistake = MISTAKES_BY_ID[mistake_id]
+        shadings &= mistake.possible_shading
+        speculars &= mistake.possible_specular
+    shading_conflict, specular_conflict = not shadings, not speculars
+    shadings, speculars = shadings or set(Shading), speculars or set(SpecularModel)
+    candidates = {str(LightingModel(shading=sh, specular=sp)) for sh in shadings for sp in speculars}
+    found = matcher.best(candidates)
+    if found is None:
+        return UNDETERMINED, UNDETERMINED
+    best = LightingModel.parse(found)
+
+    def told_apart(values: set, part: str) -> bool:
+        others = [best.model_copy(update={part: v}) for v in values if v != getattr(best, part)]
+        return all(any(_tells_apart(cache, scene, best, other, tol) for scene in scenes) for other in others)
+
+    shading = UNDETERMINED if shading_conflict or not told_apart(shadings, "shading") else best.shading.value
+    specular = UNDETERMINED if specular_conflict or not told_apart(speculars, "specular") else best.specular.value
+    return shading, specular
 
 
 def _reference_png(cache: _WorkerCache, ref: Frame) -> bytes:

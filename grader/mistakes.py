@@ -36,7 +36,9 @@ class Mistake:
     model's shading frequency / specular model (a model swap). `when_shading` / `when_specular` name what
     the assignment must ask for the mistake to exist (Gouraud *instead of Phong* needs Phong shading asked);
     `condition` is what the scene must contain for it to show. `hint` is one sentence that tells the student
-    what to look at in their code.
+    what to look at in their code. `possible_shading` / `possible_specular` are the models a shader making
+    this mistake can have used (a renormalisation of the interpolated normal exists only per fragment): the
+    model report (grader.grading) never names a model a diagnosed mistake rules out.
     """
 
     id: str
@@ -48,6 +50,8 @@ class Mistake:
     when_shading: Shading | None = None
     when_specular: SpecularModel | None = None
     condition: Condition = field(default=lambda scene, model: True, compare=False, repr=False)
+    possible_shading: frozenset[Shading] = frozenset(Shading)
+    possible_specular: frozenset[SpecularModel] = frozenset(SpecularModel)
 
     def variant_model(self, model: LightingModel) -> LightingModel:
         """The lighting model the variant is rendered with."""
@@ -209,6 +213,10 @@ def _several_lights(scene: Scene, model: LightingModel) -> bool:
     return active_light_count(scene) > 1
 
 
+def _only(value):
+    return frozenset((value,))
+
+
 # --- the library -----------------------------------------------------------------------------------------------
 
 MISTAKES: tuple[Mistake, ...] = (
@@ -216,6 +224,7 @@ MISTAKES: tuple[Mistake, ...] = (
             "Your normals look unnormalised after interpolation: normalize the normal again in the fragment "
             "shader before you light with it.",
             defines=("MISTAKE_NO_FRAGMENT_RENORMALIZE",), when_shading=Shading.PHONG,
+            possible_shading=_only(Shading.PHONG),
             condition=_all(_lit, _normals_vary_in_a_triangle)),
     Mistake("no-vertex-renormalize", "Normal not renormalised after the normal matrix",
             "Your lighting changes with the objects' scale: normalize the normal right after multiplying it "
@@ -228,19 +237,23 @@ MISTAKES: tuple[Mistake, ...] = (
     Mistake("phong-instead-of-blinn-phong", "Phong specular where Blinn-Phong is asked",
             "Your highlights follow the Phong reflection vector, but this assignment asks for Blinn-Phong: use "
             "the half vector H = normalize(L + V) and pow(max(dot(N, H), 0.0), shininess).",
-            specular=SpecularModel.PHONG, when_specular=SpecularModel.BLINN_PHONG),
+            specular=SpecularModel.PHONG, when_specular=SpecularModel.BLINN_PHONG,
+            possible_specular=_only(SpecularModel.PHONG)),
     Mistake("blinn-phong-instead-of-phong", "Blinn-Phong specular where Phong is asked",
             "Your highlights follow the Blinn-Phong half vector, but this assignment asks for Phong: use "
             "R = reflect(-L, N) and pow(max(dot(R, V), 0.0), shininess).",
-            specular=SpecularModel.BLINN_PHONG, when_specular=SpecularModel.PHONG),
+            specular=SpecularModel.BLINN_PHONG, when_specular=SpecularModel.PHONG,
+            possible_specular=_only(SpecularModel.BLINN_PHONG)),
     Mistake("gouraud-instead-of-phong", "Gouraud shading where Phong shading is asked",
             "Your lighting looks computed per vertex and interpolated: pass the position and normal to the "
             "fragment shader and compute the lighting there.",
-            shading=Shading.GOURAUD, when_shading=Shading.PHONG, condition=_varies_over_surface),
+            shading=Shading.GOURAUD, when_shading=Shading.PHONG,
+            possible_shading=_only(Shading.GOURAUD), condition=_varies_over_surface),
     Mistake("flat-instead-of-gouraud", "Flat shading where Gouraud shading is asked",
             "Your triangles have one colour each: let the vertex colour be interpolated (no `flat` qualifier "
             "on the varying) instead of using one vertex's colour.",
-            shading=Shading.FLAT, when_shading=Shading.GOURAUD, condition=_varies_over_surface),
+            shading=Shading.FLAT, when_shading=Shading.GOURAUD,
+            possible_shading=_only(Shading.FLAT), condition=_varies_over_surface),
     Mistake("specular-not-gated", "Specular not gated by N.L",
             "Your highlights also appear on surfaces facing away from the light: add the specular term only "
             "where dot(N, L) > 0.",
@@ -263,7 +276,8 @@ MISTAKES: tuple[Mistake, ...] = (
             defines=("MISTAKE_LIGHT_REVERSED",), condition=_lit),
     Mistake("reflect-wrong-sign", "Reflection of L instead of -L",
             "Your highlights are mirrored: reflect() expects the incident direction, so use R = reflect(-L, N).",
-            defines=("MISTAKE_REFLECT_SIGN",), when_specular=SpecularModel.PHONG),
+            defines=("MISTAKE_REFLECT_SIGN",), when_specular=SpecularModel.PHONG,
+            possible_specular=_only(SpecularModel.PHONG)),
     Mistake("eye-vector-reversed", "Eye vector reversed",
             "Your highlights are in the wrong place: the view vector must point from the surface towards the "
             "eye, V = normalize(eye_position - P).",
@@ -299,7 +313,8 @@ MISTAKES: tuple[Mistake, ...] = (
     Mistake("half-vector-not-normalized", "Half vector not normalised",
             "Your Blinn-Phong highlights are too big and bright: normalize the half vector, "
             "H = normalize(L + V).",
-            defines=("MISTAKE_HALF_NOT_NORMALIZED",), when_specular=SpecularModel.BLINN_PHONG),
+            defines=("MISTAKE_HALF_NOT_NORMALIZED",), when_specular=SpecularModel.BLINN_PHONG,
+            possible_specular=_only(SpecularModel.BLINN_PHONG)),
     Mistake("shininess-ignored", "Shininess ignored",
             "Your highlights are all equally broad: raise the specular cosine to the material's shininess, "
             "pow(cos, shininess).",

@@ -345,3 +345,53 @@ def test_matched_model_equals_the_brute_force_argmin():
                 e = compare(r.rgb, r.coverage, stu.rgb, stu.coverage, with_flip=False).metrics.tolerant_mean_error
                 sums[str(m)] = sums.get(str(m), 0.0) + e
         assert matcher.best() == min(sums, key=sums.get) == looks_like
+
+
+# --- what the model report may claim ---------------------------------------------------------------------------
+
+MATCHED = GradeOptions(images=False, match_model=True, flip=False)
+
+
+def test_model_report_follows_the_diagnosis_of_a_per_fragment_mistake():
+    # Forgetting to renormalise the interpolated normal darkens the highlights; against the correct references
+    # alone that looked like gouraud/blinn-phong, a model in which the mistake cannot be made.
+    result = _grade("phong-shading", "no-fragment-renormalize", "pv227", options=MATCHED)
+    named = {s["diagnosis"]["mistake_id"] for s in result.scenes if s["diagnosis"]}
+    assert named == {"no-fragment-renormalize"}, _summary(result)
+    assert (result.matched_shading, result.matched_specular) == ("phong", "blinn-phong")  # the student's H
+    assert result.to_dict()["matched_model"] == "phong/blinn-phong"
+
+
+@pytest.mark.parametrize("assignment, profile", [("diffuse", "pv227"), ("ambient-diffuse", "uniforms")])
+def test_a_diffuse_only_assignment_leaves_the_specular_model_undetermined(assignment: str, profile: str):
+    result = _grade(assignment, f"correct-{profile}", profile, options=MATCHED)
+    data = result.to_dict()
+    assert result.score == 100 and (data["matched_shading"], data["matched_specular"]) == ("gouraud", "undetermined")
+    assert data["matched_model"] == "gouraud/undetermined"
+
+
+def test_model_report_never_names_a_model_the_diagnosis_rules_out():
+    result = _grade("phong-shading", "gouraud-instead-of-phong", "uniforms", options=MATCHED)
+    assert any(s["diagnosis"] and s["diagnosis"]["mistake_id"] == "gouraud-instead-of-phong" for s in result.scenes)
+    assert result.matched_shading == "gouraud" and result.matched_model.startswith("gouraud/")
+
+
+def test_report_model_says_undetermined_where_no_scene_tells_models_apart_or_diagnoses_disagree():
+    from grader.grading import UNDETERMINED, _cache, _ModelMatch, _report_model, _WorkerCache
+
+    a = resolve_assignment("ambient")  # no light direction reaches the image: shading cannot be told
+    cache = _WorkerCache(_cache().renderer)
+    scenes = [s for _, s in a.loaded_scenes]
+    matcher = _ModelMatch()
+    for m in ("flat", "gouraud", "phong"):
+        for sp in ("phong", "blinn-phong"):
+            matcher.add(f"{m}/{sp}", exact={"flat": 0.3, "gouraud": 0.1, "phong": 0.2}[m])
+    assert _report_model(matcher, cache, scenes, [], a.tolerances) == (UNDETERMINED, UNDETERMINED)
+    b = resolve_assignment("phong-shading")
+    scenes = [s for _, s in b.loaded_scenes]
+    assert _report_model(matcher, cache, scenes, [], b.tolerances) == ("gouraud", "phong")  # the first on a tie
+    # the diagnoses disagree on the shading (one scene per-fragment, one Gouraud): shading is undetermined
+    both = ["no-fragment-renormalize", "gouraud-instead-of-phong"]
+    assert _report_model(matcher, cache, scenes, both, b.tolerances)[0] == UNDETERMINED
+    # a diagnosis that fixes the shading wins over a smaller error of a model it rules out
+    assert _report_model(matcher, cache, scenes, ["no-fragment-renormalize"], b.tolerances)[0] == "phong"

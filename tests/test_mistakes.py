@@ -443,3 +443,21 @@ def test_match_model_of_a_mistake_is_its_swapped_model(gl, renderer):
 def test_specular_models_are_swapped_only_with_specular():
     assert get_mistake("phong-instead-of-blinn-phong").specular == SpecularModel.PHONG
     assert not get_mistake("phong-instead-of-blinn-phong").applies(scene_named("ambient-diffuse-spheres"))
+
+
+def test_every_mistake_allows_the_model_its_variant_is_rendered_with():
+    from grader.mistakes import MISTAKES
+    from grader.scene import LightingModel, Shading, SpecularModel
+
+    for mistake in MISTAKES:
+        for shading in Shading:
+            for specular in SpecularModel:
+                model = LightingModel(shading=shading, specular=specular)
+                if mistake.when_shading not in (None, shading) or mistake.when_specular not in (None, specular):
+                    continue  # the mistake does not exist under this model
+                variant = mistake.variant_model(model)
+                assert variant.shading in mistake.possible_shading, (mistake.id, str(model))
+                assert variant.specular in mistake.possible_specular, (mistake.id, str(model))
+    from grader.mistakes import get_mistake
+    assert get_mistake("no-fragment-renormalize").possible_shading == {Shading.PHONG}
+    assert get_mistake("half-vector-not-normalized").possible_specular == {SpecularModel.BLINN_PHONG}

@@ -163,7 +163,9 @@ def _print_result(result) -> None:
                           d["hint"] if d else "")
         console.print(table)
     if result.matched_model:
-        console.print(f"best matching reference model: {result.matched_model}")
+        from .grading import describe_model
+        console.print(f"best matching reference model: {result.matched_model}: "
+                      f"{describe_model(result.matched_shading, result.matched_specular)}", highlight=False)
 
 
 @app.command("compare")

@@ -119,7 +119,10 @@ def result_summary(result: dict) -> str:
         text = (f"Score {result['score']:.2f} / 100 on assignment '{result['assignment']}' "
                 f"(interface profile '{result['profile']}').")
         if result.get("matched_model"):
-            text += f" Your images match the reference lighting model {result['matched_model']} best."
+            from .grading import describe_model
+            words = describe_model(result.get("matched_shading"), result.get("matched_specular"))
+            text += f" Your images match the reference lighting model {result['matched_model']} best" + \
+                (f" ({words})." if words else ".")
         return text
     errors = result.get("compile", {}).get("errors", [])
     if not any(e.get("source_line") for e in errors):  # the message says it all

@@ -314,6 +314,17 @@ def grade_job(job: GradeJob) -> GradeResult:
         result.duration_s = time.perf_counter() - started
 
 
+def describe_model(shading: str | None, specular: str | None) -> str | None:
+    """The matched model in words (CLI, exports): 'phong shading, blinn-phong specular', 'undetermined' parts
+    explained; None when nothing was matched."""
+    if shading is None or specular is None:
+        return None
+    parts = [f"{shading} shading" if shading != UNDETERMINED else "shading undetermined",
+             f"{specular} specular" if specular != UNDETERMINED else "specular undetermined"]
+    why = " (the scenes cannot tell it, or their diagnoses disagree)" if UNDETERMINED in (shading, specular) else ""
+    return ", ".join(parts) + why
+
+
 CLAMP_AFTER_INTERPOLATION = (("CLAMP_AFTER_INTERPOLATION", ""),)
 
 

@@ -101,7 +101,12 @@ class ResultObject(BaseModel):
     message: str
     compile: CompileInfo
     scenes: list[SceneResult]
-    matched_model: str | None
+    matched_model: str | None = Field(description="SHADING/SPECULAR the images match best; either part may be "
+                                                  "'undetermined' (the scenes cannot tell it)")
+    matched_shading: Literal["flat", "gouraud", "phong", "undetermined"] | None = Field(
+        None, description="the shading part of matched_model; null: not matched (older results too)")
+    matched_specular: Literal["phong", "blinn-phong", "undetermined"] | None = Field(
+        None, description="the specular part of matched_model")
     grader_version: str | None = None
     duration_s: float | None = None
 

@@ -391,7 +391,7 @@
       h("dt", {}, "Score"), h("dd", { class: "score", id: "detail-score" }, PENDING.has(sub.status) ? "not yet" : `${formatScore(sub.score)} / 100`),
       h("dt", {}, "Submitted"), h("dd", {}, formatTime(sub.created_at)),
       sub.finished_at ? [h("dt", {}, "Finished"), h("dd", {}, formatTime(sub.finished_at))] : null,
-      result && result.matched_model ? [h("dt", {}, "Your images match"), h("dd", {}, result.matched_model)] : null,
+      result && result.matched_model ? [h("dt", {}, "Your images match"), h("dd", { id: "detail-model" }, matchedModel(result))] : null,
     );
     const parts = [facts];
     if (result && result.message && result.status !== "compile_error") {
@@ -409,6 +409,16 @@
       parts.push(h("div", { class: "scenes" }, result.scenes.map((scene) => sceneView(scene, instructor))));
     }
     $("detail").replaceChildren(...parts);
+  }
+
+  /** The matched lighting model: shading and specular apart, an "undetermined" part explained. */
+  function matchedModel(result) {
+    const shading = result.matched_shading, specular = result.matched_specular;
+    if (!shading || !specular) return result.matched_model; // a result from before the parts existed
+    const part = (value, what) => (value === "undetermined" ? `${what} undetermined` : `${value} ${what}`);
+    const text = `${part(shading, "shading")}, ${part(specular, "specular")}`;
+    if (shading !== "undetermined" && specular !== "undetermined") return text;
+    return [text, h("span", { class: "hint" }, " (the scenes cannot tell it apart, or their diagnoses disagree)")];
   }
 
   function pendingNote(sub) {

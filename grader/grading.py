@@ -33,6 +33,8 @@ STATUSES = ("graded", "compile_error", "timeout", "crashed", "invalid")
 IMAGE_KINDS = ("reference", "student", "diff", "flip")
 UNDETERMINED = "undetermined"
 """matched_shading / matched_specular when the scenes cannot tell that part of the lighting model."""
+INTERFACE = "interface"
+"""The `compile.errors` stage of a program that compiles but does not match its profile (names, types, layout)."""
 FLIP_MEAN_KEY = "FLIP mean"
 """The PNG text chunk of a flip image that holds the map's mean (FLIP's own score of the scene)."""
 
@@ -75,6 +77,7 @@ class GradeResult:
     compile_ok: bool = False
     errors: list[dict] = field(default_factory=list)
     warnings: list[dict] = field(default_factory=list)
+    binds_with: list[str] = field(default_factory=list)  # built-in profiles an interface mismatch binds with
     scenes: list[dict] = field(default_factory=list)
     matched_model: str | None = None  # "SHADING/SPECULAR", either part may be UNDETERMINED
     matched_shading: str | None = None  # a Shading value or UNDETERMINED; None: not matched
@@ -87,7 +90,8 @@ class GradeResult:
         return {
             "status": self.status, "assignment": self.assignment, "profile": self.profile,
             "score": self.score, "message": self.message,
-            "compile": {"ok": self.compile_ok, "errors": self.errors, "warnings": self.warnings},
+            "compile": {"ok": self.compile_ok, "errors": self.errors, "warnings": self.warnings,
+                        "binds_with": self.binds_with},
             "scenes": scenes, "matched_model": self.matched_model, "matched_shading": self.matched_shading,
             "matched_specular": self.matched_specular,
             "grader_version": __version__, "duration_s": round(self.duration_s, 3),
@@ -270,9 +274,9 @@ def grade_job(job: GradeJob) -> GradeResult:
                 binder = job.profile.binder(renderer.ctx, program, fragment_source=job.fragment_source,
                                             vertex_source=job.vertex_source)
         except InputError as err:
-            result.status, result.compile_ok, result.message = "compile_error", False, str(err)
-            result.errors = [Diagnostic("link", None, None, "error", err.detail, None).to_dict()]
+            _interface_error(result, err, renderer, program, job)
             return result
+        result.warnings += [Diagnostic(INTERFACE, None, None, "warning", note, None).to_dict() for note in binder.notes]
         matcher, diagnosed = _ModelMatch(), []
         total_weight = sum(entry.weight for entry, _ in a.loaded_scenes)
         for entry, scene in a.loaded_scenes:
@@ -323,6 +327,23 @@ def describe_model(shading: str | None, specular: str | None) -> str | None:
              f"{specular} specular" if specular != UNDETERMINED else "specular undetermined"]
     why = " (the scenes cannot tell it, or their diagnoses disagree)" if UNDETERMINED in (shading, specular) else ""
     return ", ".join(parts) + why
+
+
+def _interface_error(result: GradeResult, err: InputError, renderer: Renderer, program, job: GradeJob) -> None:
+    """The program compiled but does not match the profile: one `interface` error per problem, and the
+    built-in profiles it would bind with."""
+    from .profiles import profiles_that_bind
+
+    problems = getattr(err, "problems", None) or [err.detail]
+    result.status, result.compile_ok = "compile_error", False
+    result.errors = [Diagnostic(INTERFACE, None, None, "error", p, None).to_dict() for p in problems]
+    result.binds_with = profiles_that_bind(renderer.ctx, program, vertex_source=job.vertex_source,
+                                           fragment_source=job.fragment_source, besides=job.profile.name)
+    head, _, rest = str(err).partition("\n")
+    if result.binds_with:  # first: the problems of a program written for another profile are many
+        head += "\nIt binds with " + " and with ".join(
+            f"profile '{name}' (--profile {name})" for name in result.binds_with) + "."
+    result.message = head + ("\n" + rest if rest else "")
 
 
 CLAMP_AFTER_INTERPOLATION = (("CLAMP_AFTER_INTERPOLATION", ""),)

@@ -499,9 +499,49 @@ class Profile:
         analysis = _Analysis(self, ctx, program, vertex_source, fragment_source)
         if analysis.problems:
             raise ProfileError(
-                f"the program does not match interface profile '{self.name}':\n"
+                f"the program compiles but does not match the course's interface (profile '{self.name}'):\n"
                 + "\n".join(f"  - {p}" for p in analysis.problems), problems=analysis.problems)
         return Binder(self, ctx, program, analysis)
+
+    def notes(self, ctx: moderngl.Context, program: moderngl.Program, *, vertex_source: str | None = None,
+              fragment_source: str | None = None) -> list[str]:
+        """What the profile accepts from `program` but a student should know (a renamed fragment output)."""
+        return _Analysis(self, ctx, program, vertex_source, fragment_source).notes
+
+
+def profiles_that_bind(ctx: moderngl.Context, program: moderngl.Program, *, vertex_source: str | None = None,
+                       fragment_source: str | None = None, besides: str | None = None) -> list[str]:
+    """The built-in profiles (by name, builtin_profile_paths' order) `program` matches, other than `besides`."""
+    out = []
+    for name in builtin_profile_paths():
+        if name == besides:
+            continue
+        profile = load_profile(name)
+        if profile.name != besides and not profile.check(ctx, program, vertex_source=vertex_source,
+                                                         fragment_source=fragment_source):
+            out.append(name)
+    return out
+
+
+CLOSE_NAME_CUTOFF = 0.7
+"""difflib ratio a uniform's member name (the part after the last '.', indices dropped, case-insensitive) must
+reach against a profile's to be suggested: 'light_dir' for 'lightDir' (0.94), not 'light.linear' (0.43)."""
+
+
+def _member_name(name: str) -> str:
+    return re.sub(r"\[[^\]]*\]", "", name).rsplit(".", 1)[-1].lower()
+
+
+def close_names(name: str, candidates: Sequence[str], n: int = 2) -> list[str]:
+    """The `candidates` close to `name` by member name (CLOSE_NAME_CUTOFF), best first; ties by the whole name
+    (indices as [i])."""
+    member, whole = _member_name(name), re.sub(r"\[\d+\]", "[i]", name).lower()
+    scored = []
+    for c in candidates:
+        ratio = difflib.SequenceMatcher(None, member, _member_name(c)).ratio()
+        if ratio >= CLOSE_NAME_CUTOFF:
+            scored.append((-ratio, -difflib.SequenceMatcher(None, whole, c.lower()).ratio(), c))
+    return [c for *_, c in sorted(scored)[:n]]
 
 
 def _canonical(ref: str) -> str:
@@ -719,6 +759,7 @@ class _Analysis:
                  vertex_source: str | None, fragment_source: str | None) -> None:
         self.profile = profile
         self.problems: list[str] = []
+        self.notes: list[str] = []  # accepted, but worth telling the student
         self.uniforms: list[_UniformPlan] = []
         self.blocks: list[tuple[BlockSpec, moderngl.UniformBlock]] = []
         self.rebind: list[tuple[moderngl.UniformBlock, int]] = []
@@ -760,6 +801,13 @@ class _Analysis:
         spec = self.profile.output
         outputs = intro.outputs()
         found = outputs.get(spec.name)
+        if found is None and len(outputs) == 1 and next(iter(outputs.values()))[1] == 0 \
+                and spec.location in (None, 0):
+            (name, found), = outputs.items()  # the framework binds the only output by location, not by name
+            self.notes.append(f"the fragment output is named '{name}', not '{spec.name}' as profile "
+                              f"'{self.profile.name}' names it; accepted: its only output at location 0 is the "
+                              f"colour whatever its name")
+            spec = OutputSpec(name, spec.location)
         if found is None:
             if not _declares(fragment_source, "out", spec.name):
                 others = ", ".join(f"'{n}'" for n in outputs) or "none"
@@ -858,7 +906,7 @@ class _Analysis:
             pattern, t = key.split("\0")
             shown = elements[0] if len(elements) == 1 else pattern
             count = "" if len(elements) == 1 else f", {len(elements)} of them"
-            close = difflib.get_close_matches(shown, [u.display for u in p.uniforms], n=2)
+            close = close_names(shown, [u.display for u in p.uniforms])
             hint = f" (did you mean {' or '.join(repr(c) for c in close)}?)" if close else ""
             self.problems.append(f"uniform '{shown}' ({t}{count}) is not in profile '{p.name}'{hint}")
         if unknown:
@@ -892,6 +940,7 @@ class Binder:
         self.ctx = ctx
         self.program = program
         self._uniforms = analysis.uniforms
+        self.notes = list(analysis.notes)
         self._blocks = analysis.blocks
         for block, binding in analysis.rebind:
             block.binding = binding
@@ -955,4 +1004,4 @@ class Binder:
 
 
 __all__ = ["VOCABULARY", "Quantity", "Profile", "ProfileError", "Binder", "load_profile", "load_profile_file",
-           "parse_profile", "builtin_profile_paths", "DEFAULT_PROFILE", "PROFILES_DIR"]
+           "parse_profile", "profiles_that_bind", "close_names", "CLOSE_NAME_CUTOFF", "builtin_profile_paths", "DEFAULT_PROFILE", "PROFILES_DIR"]

@@ -202,15 +202,35 @@ def test_compile_error_reports_the_line_and_its_source():
 
 
 @pytest.mark.parametrize("assignment, case, profile, missing", [
-    ("diffuse", "missing-output", "pv227", "final_color"),  # the output named out_color
+    ("diffuse", "missing-output", "pv227", "final_color"),  # the output named out_color, at location 1
     ("diffuse", "missing-input", "uniforms", "normal"),     # the normal input named in_normal
 ])
 def test_interface_error_names_what_is_missing(assignment: str, case: str, profile: str, missing: str):
     result = _grade(assignment, case, profile)
     assert result.status == "compile_error" and not result.compile_ok and result.score == 0
     assert result.scenes == []
-    assert f"'{missing}'" in result.message and f"interface profile '{profile}'" in result.message, result.message
-    assert result.errors and f"'{missing}'" in result.errors[0]["message"]
+    assert f"'{missing}'" in result.message, result.message
+    assert f"does not match the course's interface (profile '{profile}')" in result.message, result.message
+    assert result.errors and all(e["stage"] == "interface" for e in result.errors)
+    assert any(f"'{missing}'" in e["message"] for e in result.errors)
+    assert result.binds_with == [] and "binds with" not in result.message
+
+
+def test_a_renamed_single_output_is_graded_with_a_note():
+    result = _grade("diffuse", "output-renamed", "pv227")
+    assert result.status == "graded" and result.score == 100, _summary(result)
+    (note,) = [w for w in result.warnings if w["stage"] == "interface"]
+    assert note["severity"] == "warning" and "'out_color'" in note["message"] and "location 0" in note["message"]
+    assert result.errors == [] and result.to_dict()["compile"]["warnings"][-1] == note
+
+
+@pytest.mark.parametrize("written_for, graded_with", [("uniforms", "pv227"), ("pv227", "uniforms")])
+def test_a_program_for_the_other_profile_is_told_which_profile_it_binds_with(written_for: str, graded_with: str):
+    result = _grade("diffuse", f"correct-{written_for}", graded_with)
+    assert result.status == "compile_error" and result.errors
+    assert all(e["stage"] == "interface" and e["severity"] == "error" for e in result.errors)
+    assert result.binds_with == [written_for] and result.to_dict()["compile"]["binds_with"] == [written_for]
+    assert f"It binds with profile '{written_for}' (--profile {written_for})." in result.message.splitlines()[1]
 
 
 def test_nan_output_is_scored_not_fatal():

@@ -592,10 +592,70 @@ def test_attribute_of_the_wrong_type_or_location(gl):
     program.release()
 
 
+def test_a_single_output_at_location_0_is_accepted_whatever_its_name_with_a_note(gl):
+    for fs in (PV227_FS.replace("final_color", "out_colour"),  # layout(location = 0)
+               PV227_FS.replace("final_color", "out_colour").replace("layout(location = 0) out", "out")):
+        assert "out_colour" in fs
+        program = _program(gl, PV227_VS, fs)
+        try:
+            with load_profile("pv227").binder(gl, program, vertex_source=PV227_VS, fragment_source=fs) as binder:
+                (note,) = binder.notes
+            assert "'out_colour'" in note and "'final_color'" in note and "location 0" in note
+        finally:
+            program.release()
+    program = _program(gl, PV227_VS, PV227_FS)
+    with load_profile("pv227").binder(gl, program, vertex_source=PV227_VS, fragment_source=PV227_FS) as binder:
+        assert binder.notes == []
+    program.release()
+
+
 def test_missing_output(gl):
-    fs = PV227_FS.replace("final_color", "out_colour")
+    fs = PV227_FS.replace("final_color", "out_colour").replace("location = 0) out", "location = 1) out")
+    assert fs.count("location = 1) out") == 1
     text, _ = _problems(gl, "pv227", PV227_VS, fs)
     assert "no output 'final_color'" in text and "'out_colour'" in text
+    two = PV227_FS.replace("final_color", "out_colour").replace(
+        "void main", "layout(location = 1) out vec4 out_normal;\nvoid main").replace(
+        "out_colour = ", "out_normal = vec4(0.0);\n    out_colour = ", 1)
+    text, _ = _problems(gl, "pv227", PV227_VS, two)
+    assert "no output 'final_color'" in text and "'out_colour'" in text and "'out_normal'" in text
+
+
+def test_a_program_that_matches_another_builtin_profile_is_told_which(gl):
+    from grader.profiles import profiles_that_bind
+
+    program = _program(gl, UNIFORMS_VS, UNIFORMS_FS)
+    try:
+        assert profiles_that_bind(gl, program, vertex_source=UNIFORMS_VS, fragment_source=UNIFORMS_FS,
+                                  besides="pv227") == ["uniforms"]
+        assert profiles_that_bind(gl, program, vertex_source=UNIFORMS_VS, fragment_source=UNIFORMS_FS,
+                                  besides="uniforms") == []
+    finally:
+        program.release()
+
+
+@pytest.mark.parametrize("name, offered, suggested", [
+    ("lightDir", ["light.linear", "light.position", "pointLights[i].linear"], []),  # shares only "li..."
+    ("light_dir", ["light.linear", "lightDir"], ["lightDir"]),  # case-insensitive
+    ("u_modelview", ["u_model_view", "u_projection"], ["u_model_view"]),
+    ("u_lights[0].positon", ["light.position", "u_lights[i].position", "u_material.shininess"],
+     ["u_lights[i].position", "light.position"]),  # the member name decides, the whole name breaks the tie
+    ("material.shiny", ["material.shininess"], []),
+])
+def test_did_you_mean_suggests_only_close_member_names(name, offered, suggested):
+    from grader.profiles import close_names
+
+    assert close_names(name, offered) == suggested
+
+
+def test_a_far_uniform_name_gets_no_suggestion(gl):
+    vs = UNIFORMS_VS.replace("uniform mat4 u_projection;", "uniform mat4 u_projection;\nuniform vec3 lightDir;") \
+        .replace("gl_Position = u_projection * p;", "gl_Position = u_projection * p + vec4(lightDir, 0.0);")
+    _, problems = _problems(gl, "uniforms", vs, UNIFORMS_FS)
+    assert "uniform 'lightDir' (vec3) is not in profile 'uniforms'" in problems  # no "did you mean" after it
+    vs = vs.replace("lightDir", "u_light_count_")
+    _, problems = _problems(gl, "uniforms", vs, UNIFORMS_FS)
+    assert "uniform 'u_light_count_' (vec3) is not in profile 'uniforms' (did you mean 'u_light_count'?)" in problems
 
 
 def test_missing_block(gl):

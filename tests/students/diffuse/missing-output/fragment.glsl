@@ -2,7 +2,7 @@
 
 in vec3 vertex_color;
 
-layout(location = 0) out vec4 out_color;
+layout(location = 1) out vec4 out_color;  // the framework reads location 0
 
 void main()
 {

@@ -148,13 +148,18 @@ def batch(
 def _print_result(result) -> None:
     console.print(f"[bold]{result.assignment}[/] ({result.profile}): {result.status}, "
                   f"score [bold]{result.score:.2f}[/] / 100", highlight=False)
+    # it compiled but does not match the interface: the message lists every problem and a profile it binds with
+    interface = bool(result.errors) and all(e.get("stage") == "interface" for e in result.errors)
     if result.message:
         console.print(result.message, highlight=False)
-    for e in result.errors:
+    for e in [] if interface else result.errors:
         where = ":".join(str(x) for x in (e.get("stage"), e.get("line"), e.get("column")) if x is not None)
         console.print(f"  {where}: {e['message']}", highlight=False)
         if e.get("source_line"):
             console.print(f"      {e['source_line'].strip()}", highlight=False)
+    for w in result.warnings:
+        if w.get("stage") == "interface":
+            console.print(f"  note: {w['message']}", highlight=False)
     if result.scenes:
         table = Table("scene", "visibility", "weight", "score", "diagnosis")
         for s in result.scenes:

@@ -77,8 +77,8 @@ def _points(specs: Sequence[SceneSpec], result: dict) -> list[tuple[SceneSpec, d
 def scene_feedback(scene: dict | None, status: str = "graded") -> str:
     """What a student should read about one scene: the diagnosis sentence, or what differs, and the notes."""
     if scene is None:
-        return {"compile_error": "Not rendered: the program did not compile or does not provide what the "
-                                 "interface needs (see the message above).",
+        return {"compile_error": "Not rendered: the program did not compile or does not match the course's "
+                                 "interface (see the message above).",
                 "timeout": "Not rendered: the program did not finish within the time limit.",
                 "crashed": "Not rendered: the program crashed the renderer.",
                 }.get(status, "Not rendered: the submission is not valid (see the message above).")
@@ -125,7 +125,7 @@ def result_summary(result: dict) -> str:
                 (f" ({words})." if words else ".")
         return text
     errors = result.get("compile", {}).get("errors", [])
-    if not any(e.get("source_line") for e in errors):  # the message says it all
+    if not any(e.get("source_line") for e in errors):  # the message says it all (interface problems too)
         return f"Not graded ({result['status']}): {result['message']}"
     return "\n".join([f"Not graded ({result['status']}): {result['message'].splitlines()[0]}", "",
                       *format_errors(result)])

@@ -55,7 +55,8 @@ def test_grade_prints_the_json_result_and_writes_images(tmp_path):
     assert result.exit_code == 0, result.output
     data = json.loads(result.output)
     assert data["status"] == "graded" and data["score"] < 90
-    assert {"compile", "scenes", "matched_model", "assignment"} <= set(data)
+    assert {"compile", "scenes", "matched_model", "matched_shading", "matched_specular", "assignment"} <= set(data)
+    assert data["matched_shading"] == "phong"  # the diagnosed mistake exists only per fragment
     coarse = next(s for s in data["scenes"] if s["name"] == "coarse-sphere")
     assert coarse["diagnosis"]["mistake_id"] == "no-fragment-renormalize"
     for kind, rel in coarse["images"].items():
@@ -67,3 +68,19 @@ def test_grade_reports_a_missing_shader_folder_clearly(tmp_path):
     (tmp_path / "a.vert").write_text("#version 430 core\nvoid main() {}\n")
     result = runner.invoke(app, ["grade", str(tmp_path), "--assignment", "ambient"])
     assert result.exit_code == 2 and "no fragment shader" in result.output
+
+
+def test_grade_words_an_interface_mismatch_and_names_the_profile_it_binds_with():
+    result = runner.invoke(app, ["grade", "tests/students/diffuse/correct-uniforms", "--assignment", "diffuse",
+                                 "--profile", "pv227"])
+    assert result.exit_code == 1, result.output  # not graded
+    assert "compiles but does not match the course's interface (profile 'pv227')" in result.output
+    assert "It binds with profile 'uniforms' (--profile uniforms)." in result.output
+    assert "did not compile" not in result.output and "interface:" not in result.output  # listed once
+
+
+def test_grade_prints_the_model_parts_and_an_interface_note():
+    result = runner.invoke(app, ["grade", "tests/students/diffuse/output-renamed", "--assignment", "diffuse"])
+    assert result.exit_code == 0, result.output
+    assert "note: the fragment output is named 'out_color'" in result.output
+    assert "gouraud/undetermined: gouraud shading, specular undetermined" in result.output

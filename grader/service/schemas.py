@@ -72,6 +72,8 @@ class CompileInfo(BaseModel):
     ok: bool
     errors: list[CompileDiagnostic]
     warnings: list[CompileDiagnostic]
+    binds_with: list[str] = Field([], description="built-in profiles a program that does not match its interface "
+                                                  "profile would bind with (errors of stage 'interface')")
 
 
 class SceneResult(BaseModel):

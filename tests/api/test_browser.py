@@ -165,3 +165,23 @@ def test_student_and_instructor_use_the_page(server, unique, page: Page):
     shot(page, "3-instructor")
 
     assert page.problems == [], page.problems
+
+
+def test_an_interface_mismatch_is_not_shown_as_a_compile_error(server, unique, page: Page):
+    name = unique("browser-interface")
+    token = new_student(server, name)
+    page.goto(server.url)
+    sign_in(page, token, f"Signed in as {name}")
+    page.get_by_label("Assignment", exact=True).select_option("diffuse")
+    page.get_by_label("Interface profile").select_option("pv227")
+    written_for_uniforms = STUDENTS / "diffuse" / "correct-uniforms"
+    page.get_by_label("Vertex shader", exact=True).fill((written_for_uniforms / "vertex.glsl").read_text())
+    page.get_by_label("Fragment shader", exact=True).fill((written_for_uniforms / "fragment.glsl").read_text())
+    page.get_by_role("button", name="Submit for grading").click()
+    expect(page.locator("#detail-status")).to_contain_text("compile error", timeout=GRADING_TIMEOUT_MS)
+    box = page.locator("section.compile")
+    expect(box.locator("h3")).to_have_text("The program does not match the course's interface")
+    expect(box.locator(".binds-with")).to_contain_text("--profile uniforms")
+    expect(box.locator(".diagnostic.general").first).to_contain_text("Interface")
+    assert box.locator(".line.marked").count() == 0 and "did not compile" not in box.inner_text()
+    assert page.problems == [], page.problems

@@ -13,7 +13,8 @@
     queued: "queued", running: "running", graded: "graded", compile_error: "compile error",
     timeout: "timed out", crashed: "crashed", invalid: "invalid",
   };
-  const STAGE_LABELS = { vertex: "Vertex shader", fragment: "Fragment shader", link: "Linking", source: "Sources" };
+  const STAGE_LABELS = { vertex: "Vertex shader", fragment: "Fragment shader", link: "Linking", source: "Sources",
+    interface: "Interface" };
 
   const state = {
     token: null,
@@ -399,9 +400,9 @@
     }
     if (result && result.compile) {
       const diagnostics = [...(result.compile.errors || []), ...(result.compile.warnings || [])];
-      if (result.status === "compile_error") parts.push(compileView(sub, diagnostics, true));
+      if (result.status === "compile_error") parts.push(compileView(sub, diagnostics, true, result.compile.binds_with || []));
       else if (diagnostics.length) {
-        parts.push(h("details", { class: "warnings" }, h("summary", {}, `Compiler warnings (${diagnostics.length})`), compileView(sub, diagnostics, false)));
+        parts.push(h("details", { class: "warnings" }, h("summary", {}, `Warnings (${diagnostics.length})`), compileView(sub, diagnostics, false)));
       }
     }
     if (result && result.scenes && result.scenes.length) {
@@ -432,7 +433,7 @@
 
   // --- compile errors: the source with the offending lines marked ----------------------------------------
 
-  function compileView(sub, diagnostics, failed) {
+  function compileView(sub, diagnostics, failed, bindsWith = []) {
     const sources = {
       vertex: { text: sub.vertex_shader, name: sub.vertex_name },
       fragment: { text: sub.fragment_shader, name: sub.fragment_name },
@@ -448,7 +449,17 @@
       } else general.push(d);
     }
     const box = h("section", { class: "compile", "aria-label": failed ? "Compile errors" : "Compiler warnings" });
-    if (failed) {
+    const errors = diagnostics.filter((d) => (d.severity || "error") === "error");
+    if (failed && errors.length && errors.every((d) => d.stage === "interface")) {
+      // It compiled: the names, types or layout do not match what the course's framework feeds it.
+      box.append(h("h3", {}, "The program does not match the course's interface"),
+        h("p", { class: "hint" }, `It compiles, but the grader cannot feed it the ${sub.profile} profile's data: ` +
+          (errors.length === 1 ? "1 problem, listed below." : `${errors.length} problems, listed below.`)));
+      if (bindsWith.length) {
+        box.append(h("p", { class: "binds-with" }, `It matches the ${bindsWith.map((n) => `"${n}"`).join(" and ")} ` +
+          `profile: submit it again with that interface profile (--profile ${bindsWith[0]}).`));
+      }
+    } else if (failed) {
       const count = groupDiagnostics(diagnostics).filter((d) => d.severity === "error").length;
       box.append(h("h3", {}, "The shaders did not compile"),
         h("p", { class: "hint" }, count === 1 ? "1 error; the line is marked below." : `${count} errors; the lines are marked below.`));

@@ -173,6 +173,7 @@ def test_a_broken_folder_is_reported_for_that_student_only(graded):
 def test_per_student_files_follow_the_grade_json_schema(graded):
     _, out, kinds, _, _ = graded
     keys = {"status", "assignment", "profile", "score", "message", "compile", "scenes", "matched_model",
+            "matched_shading", "matched_specular",
             "grader_version", "duration_s"}
     for student in kinds:
         folder = out / "students" / student

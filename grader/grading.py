@@ -276,7 +276,8 @@ def grade_job(job: GradeJob) -> GradeResult:
         except InputError as err:
             _interface_error(result, err, renderer, program, job)
             return result
-        result.warnings += [Diagnostic(INTERFACE, None, None, "warning", note, None).to_dict() for note in binder.notes]
+        result.warnings += [Diagnostic(INTERFACE, None, None, "warning", note, None).to_dict()
+                            for note in binder.notes]  # accepted, but the student should know
         matcher, diagnosed = _ModelMatch(), []
         total_weight = sum(entry.weight for entry, _ in a.loaded_scenes)
         for entry, scene in a.loaded_scenes:
@@ -382,8 +383,8 @@ def _closest_reference(cache: _WorkerCache, scene: Scene, model: LightingModel, 
 
 
 class _ModelMatch:
-    """The lighting model whose references the student's images match best: the smallest sum over the scenes
-    of the edge-tolerant mean error (ties: the model met first). Errors are given exactly, or as bounds with
+    """The lighting model (of the candidates asked about) whose references the student's images match best:
+    the smallest sum over the scenes of the edge-tolerant mean error (ties: the model met first). Errors are given exactly, or as bounds with
     a way to compute them (grader.compare.tolerant_mean_bounds); exact values are computed only while the
     bounds leave more than one model in the running, so the answer is the one the exact sums give."""
 

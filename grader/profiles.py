@@ -1004,4 +1004,5 @@ class Binder:
 
 
 __all__ = ["VOCABULARY", "Quantity", "Profile", "ProfileError", "Binder", "load_profile", "load_profile_file",
-           "parse_profile", "profiles_that_bind", "close_names", "CLOSE_NAME_CUTOFF", "builtin_profile_paths", "DEFAULT_PROFILE", "PROFILES_DIR"]
+           "parse_profile", "profiles_that_bind", "close_names", "CLOSE_NAME_CUTOFF", "builtin_profile_paths",
+           "DEFAULT_PROFILE", "PROFILES_DIR"]

@@ -180,6 +180,7 @@ def test_a_broken_folder_is_reported_for_that_student_only(graded):
 def test_per_student_files_follow_the_grade_json_schema(graded):
     _, out, kinds, _, _ = graded
     keys = {"status", "assignment", "profile", "score", "message", "compile", "scenes", "matched_model",
+            "matched_shading", "matched_specular",
             "grader_version", "duration_s", "visible"}
     for student in kinds:
         folder = out / "instructor" / student
@@ -668,7 +669,7 @@ def test_the_examples_class_is_what_the_readme_shows():
     ('hidden_view = "scores"\nhidden_release = 2999-01-01T00:00:00Z', "nothing"),  # not released yet
 ])
 def test_the_students_folder_shows_hidden_scenes_as_the_assignment_chooses(tmp_path, extra, shown):
-    a = _assignment(tmp_path, extra)
+    _assignment(tmp_path, extra)
     root, out = tmp_path / "class", tmp_path / "out"
     _copy(STUDENTS / "diffuse" / "no-vertex-renormalize", root / "renorm")
     report = batch.run_batch(root, tmp_path / "a.toml", out, workers=1, timeout_s=SANDBOX_TIMEOUT_S)

@@ -55,7 +55,8 @@ def test_grade_prints_the_json_result_and_writes_images(tmp_path):
     assert result.exit_code == 0, result.output
     data = json.loads(result.output)
     assert data["status"] == "graded" and data["score"] < 90
-    assert {"compile", "scenes", "matched_model", "assignment"} <= set(data)
+    assert {"compile", "scenes", "matched_model", "matched_shading", "matched_specular", "assignment"} <= set(data)
+    assert data["matched_shading"] == "phong"  # the diagnosed mistake exists only per fragment
     coarse = next(s for s in data["scenes"] if s["name"] == "coarse-sphere")
     assert coarse["diagnosis"]["mistake_id"] == "no-fragment-renormalize"
     for kind, rel in coarse["images"].items():
@@ -92,3 +93,19 @@ def test_assignments_help_and_bad_name():
     assert result.exit_code == 0 and "catches" in result.output
     result = runner.invoke(app, ["assignments", "no-such-assignment"])
     assert result.exit_code == 2 and "unknown assignment" in result.output and "Traceback" not in result.output
+
+
+def test_grade_words_an_interface_mismatch_and_names_the_profile_it_binds_with():
+    result = runner.invoke(app, ["grade", "tests/students/diffuse/correct-uniforms", "--assignment", "diffuse",
+                                 "--profile", "pv227"])
+    assert result.exit_code == 1, result.output  # not graded
+    assert "compiles but does not match the course's interface (profile 'pv227')" in result.output
+    assert "It binds with profile 'uniforms' (--profile uniforms)." in result.output
+    assert "did not compile" not in result.output and "interface:" not in result.output  # listed once
+
+
+def test_grade_prints_the_model_parts_and_an_interface_note():
+    result = runner.invoke(app, ["grade", "tests/students/diffuse/output-renamed", "--assignment", "diffuse"])
+    assert result.exit_code == 0, result.output
+    assert "note: the fragment output is named 'out_color'" in result.output
+    assert "gouraud/undetermined: gouraud shading, specular undetermined" in result.output

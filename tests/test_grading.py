@@ -238,15 +238,35 @@ def test_compile_error_reports_the_line_and_its_source():
 
 
 @pytest.mark.parametrize("assignment, case, profile, missing", [
-    ("diffuse", "missing-output", "pv227", "final_color"),  # the output named out_color
+    ("diffuse", "missing-output", "pv227", "final_color"),  # the output named out_color, at location 1
     ("diffuse", "missing-input", "uniforms", "normal"),     # the normal input named in_normal
 ])
 def test_interface_error_names_what_is_missing(assignment: str, case: str, profile: str, missing: str):
     result = _grade(assignment, case, profile)
     assert result.status == "compile_error" and not result.compile_ok and result.score == 0
     assert result.scenes == []
-    assert f"'{missing}'" in result.message and f"interface profile '{profile}'" in result.message, result.message
-    assert result.errors and f"'{missing}'" in result.errors[0]["message"]
+    assert f"'{missing}'" in result.message, result.message
+    assert f"does not match the course's interface (profile '{profile}')" in result.message, result.message
+    assert result.errors and all(e["stage"] == "interface" for e in result.errors)
+    assert any(f"'{missing}'" in e["message"] for e in result.errors)
+    assert result.binds_with == [] and "binds with" not in result.message
+
+
+def test_a_renamed_single_output_is_graded_with_a_note():
+    result = _grade("diffuse", "output-renamed", "pv227")
+    assert result.status == "graded" and result.score == 100, _summary(result)
+    (note,) = [w for w in result.warnings if w["stage"] == "interface"]
+    assert note["severity"] == "warning" and "'out_color'" in note["message"] and "location 0" in note["message"]
+    assert result.errors == [] and result.to_dict()["compile"]["warnings"][-1] == note
+
+
+@pytest.mark.parametrize("written_for, graded_with", [("uniforms", "pv227"), ("pv227", "uniforms")])
+def test_a_program_for_the_other_profile_is_told_which_profile_it_binds_with(written_for: str, graded_with: str):
+    result = _grade("diffuse", f"correct-{written_for}", graded_with)
+    assert result.status == "compile_error" and result.errors
+    assert all(e["stage"] == "interface" and e["severity"] == "error" for e in result.errors)
+    assert result.binds_with == [written_for] and result.to_dict()["compile"]["binds_with"] == [written_for]
+    assert f"It binds with profile '{written_for}' (--profile {written_for})." in result.message.splitlines()[1]
 
 
 def test_nan_output_is_scored_not_fatal():
@@ -409,7 +429,8 @@ def test_the_visible_block_is_computed_from_the_visible_scenes_alone():
     assert data["visible"]["matched_model"] == correct.to_dict()["visible"]["matched_model"] is not None
     # no hidden scene: the visible block is the whole result
     flat = GradeResult("compile_error", "ambient", "pv227", duration_s=0.25).to_dict()
-    assert flat["visible"] == {"score": 0.0, "matched_model": None, "duration_s": 0.25}
+    assert flat["visible"] == {"score": 0.0, "matched_model": None, "matched_shading": None,
+                               "matched_specular": None, "duration_s": 0.25}
 
 
 LOOPS_WHEN_HIGH = """#version 430 core
@@ -462,3 +483,53 @@ def test_a_program_that_loops_on_a_hidden_scene_only_is_graded_on_the_visible_on
     assert data["visible"]["matched_model"] is not None and data["visible"]["duration_s"] < SANDBOX_TIMEOUT_S
     seen = student_result(data, a)
     assert seen["status"] == "graded" and seen["hidden"]["passed"] is False and "timeout" not in repr(seen)
+
+
+# --- what the model report may claim ---------------------------------------------------------------------------
+
+MATCHED = GradeOptions(images=False, match_model=True, flip=False)
+
+
+def test_model_report_follows_the_diagnosis_of_a_per_fragment_mistake():
+    # Forgetting to renormalise the interpolated normal darkens the highlights; against the correct references
+    # alone that looked like gouraud/blinn-phong, a model in which the mistake cannot be made.
+    result = _grade("phong-shading", "no-fragment-renormalize", "pv227", options=MATCHED)
+    named = {s["diagnosis"]["mistake_id"] for s in result.scenes if s["diagnosis"]}
+    assert named == {"no-fragment-renormalize"}, _summary(result)
+    assert (result.matched_shading, result.matched_specular) == ("phong", "blinn-phong")  # the student's H
+    assert result.to_dict()["matched_model"] == "phong/blinn-phong"
+
+
+@pytest.mark.parametrize("assignment, profile", [("diffuse", "pv227"), ("ambient-diffuse", "uniforms")])
+def test_a_diffuse_only_assignment_leaves_the_specular_model_undetermined(assignment: str, profile: str):
+    result = _grade(assignment, f"correct-{profile}", profile, options=MATCHED)
+    data = result.to_dict()
+    assert result.score == 100 and (data["matched_shading"], data["matched_specular"]) == ("gouraud", "undetermined")
+    assert data["matched_model"] == "gouraud/undetermined"
+
+
+def test_model_report_never_names_a_model_the_diagnosis_rules_out():
+    result = _grade("phong-shading", "gouraud-instead-of-phong", "uniforms", options=MATCHED)
+    assert any(s["diagnosis"] and s["diagnosis"]["mistake_id"] == "gouraud-instead-of-phong" for s in result.scenes)
+    assert result.matched_shading == "gouraud" and result.matched_model.startswith("gouraud/")
+
+
+def test_report_model_says_undetermined_where_no_scene_tells_models_apart_or_diagnoses_disagree():
+    from grader.grading.pipeline import UNDETERMINED, _cache, _ModelMatch, _report_model, _WorkerCache
+
+    a = resolve_assignment("ambient")  # no light direction reaches the image: shading cannot be told
+    cache = _WorkerCache(_cache().renderer)
+    scenes = [s for _, s in a.loaded_scenes]
+    matcher = _ModelMatch()
+    for m in ("flat", "gouraud", "phong"):
+        for sp in ("phong", "blinn-phong"):
+            matcher.add(f"{m}/{sp}", exact={"flat": 0.3, "gouraud": 0.1, "phong": 0.2}[m])
+    assert _report_model(matcher, cache, scenes, [], a.tolerances) == (UNDETERMINED, UNDETERMINED)
+    b = resolve_assignment("phong-shading")
+    scenes = [s for _, s in b.loaded_scenes]
+    assert _report_model(matcher, cache, scenes, [], b.tolerances) == ("gouraud", "phong")  # the first on a tie
+    # the diagnoses disagree on the shading (one scene per-fragment, one Gouraud): shading is undetermined
+    both = ["no-fragment-renormalize", "gouraud-instead-of-phong"]
+    assert _report_model(matcher, cache, scenes, both, b.tolerances)[0] == UNDETERMINED
+    # a diagnosis that fixes the shading wins over a smaller error of a model it rules out
+    assert _report_model(matcher, cache, scenes, ["no-fragment-renormalize"], b.tolerances)[0] == "phong"

@@ -108,8 +108,8 @@ def scene_feedback(scene: dict | None, status: str = "graded") -> str:
     if scene is not None and scene.get("metrics") is None:  # not rendered to the end, or a student's hidden scene
         return "\n".join(scene.get("notes") or []) or "A hidden scene: only its score is shown."
     if scene is None:
-        return {"compile_error": "Not rendered: the program did not compile or does not provide what the "
-                                 "interface needs (see the message above).",
+        return {"compile_error": "Not rendered: the program did not compile or does not match the course's "
+                                 "interface (see the message above).",
                 "timeout": "Not rendered: the program did not finish within the time limit.",
                 "crashed": "Not rendered: the program crashed the renderer.",
                 }.get(status, "Not rendered: the submission is not valid (see the message above).")
@@ -152,12 +152,15 @@ def result_summary(result: dict) -> str:
         text = (f"Score {result['score']:.2f} / 100 on {part}assignment '{result['assignment']}' "
                 f"(interface profile '{result['profile']}').")
         if result.get("matched_model"):
-            text += f" Your images match the reference lighting model {result['matched_model']} best."
+            from grader.grading.pipeline import describe_model
+            words = describe_model(result.get("matched_shading"), result.get("matched_specular"))
+            text += f" Your images match the reference lighting model {result['matched_model']} best" + \
+                (f" ({words})." if words else ".")
         if (sentence := hidden_sentence(hidden)) is not None:
             text += " " + sentence
         return text
     errors = result.get("compile", {}).get("errors", [])
-    if not any(e.get("source_line") for e in errors):  # the message says it all
+    if not any(e.get("source_line") for e in errors):  # the message says it all (interface problems too)
         return f"Not graded ({result['status']}): {result['message']}"
     return "\n".join([f"Not graded ({result['status']}): {result['message'].splitlines()[0]}", "",
                       *format_errors(result)])

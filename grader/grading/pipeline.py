@@ -22,7 +22,7 @@ from grader.core.timing import stage
 from grader.engine.compiler import Diagnostic, check_source, compile_program
 from grader.engine.render import Frame, Renderer
 from grader.engine.shaders import reference_version
-from grader.grading.mistakes import scene_digest
+from grader.grading.mistakes import MISTAKES_BY_ID, Mistake, scene_digest
 from grader.imaging.compare import (
     REFERENCE,
     STUDENT,
@@ -40,10 +40,14 @@ from grader.imaging.compare import (
 from grader.imaging.images import error_heatmap_png, flip_heatmap_png, load_png, png_bytes, to_uint8
 from grader.interface.profiles import Profile
 from grader.spec.assignments import Assignment
-from grader.spec.scene import LightingModel, Scene, Shading, all_models
+from grader.spec.scene import Effect, LightingModel, Scene, Shading, SpecularModel, all_models
 
 STATUSES = ("graded", "compile_error", "timeout", "crashed", "invalid")
 IMAGE_KINDS = ("reference", "student", "diff", "flip")
+UNDETERMINED = "undetermined"
+"""matched_shading / matched_specular when the scenes cannot tell that part of the lighting model."""
+INTERFACE = "interface"
+"""The `compile.errors` stage of a program that compiles but does not match its profile (names, types, layout)."""
 FLIP_MEAN_KEY = "FLIP mean"
 """The PNG text chunk of a flip image that holds the map's mean (FLIP's own score of the scene)."""
 
@@ -86,28 +90,41 @@ class GradeResult:
     compile_ok: bool = False
     errors: list[dict] = field(default_factory=list)
     warnings: list[dict] = field(default_factory=list)
+    binds_with: list[str] = field(default_factory=list)  # built-in profiles an interface mismatch binds with
     scenes: list[dict] = field(default_factory=list)
-    matched_model: str | None = None
+    matched_model: str | None = None  # "SHADING/SPECULAR", either part may be UNDETERMINED
+    matched_shading: str | None = None  # a Shading value or UNDETERMINED; None: not matched
+    matched_specular: str | None = None  # a SpecularModel value or UNDETERMINED
     duration_s: float = 0.0
     images: dict[str, dict[str, bytes]] = field(default_factory=dict, repr=False)  # scene -> kind -> PNG
     # The same three over the visible scenes alone (what a student may see; grader.grading.visibility): the weighted
     # mean of their scores, the model their images match best, the time until the last of them was graded
     # (they are graded first). None: as the whole result (nothing was rendered, or no scene is hidden).
     visible_score: float | None = None
-    visible_matched_model: str | None = None
+    visible_model: tuple[str, str] | None = None  # (shading, specular) as matched_shading / matched_specular
     visible_duration_s: float | None = None
+
+    def _visible_model(self) -> dict:
+        if self.visible_score is None:
+            shading, specular = self.matched_shading, self.matched_specular
+            return {"matched_model": self.matched_model, "matched_shading": shading, "matched_specular": specular}
+        shading, specular = self.visible_model or (None, None)
+        return {"matched_model": f"{shading}/{specular}" if self.visible_model else None,
+                "matched_shading": shading, "matched_specular": specular}
 
     def to_dict(self, image_paths: dict[str, dict[str, str]] | None = None) -> dict:
         scenes = [{**s, "images": (image_paths or {}).get(s["name"], {})} for s in self.scenes]
         return {
             "status": self.status, "assignment": self.assignment, "profile": self.profile,
             "score": self.score, "message": self.message,
-            "compile": {"ok": self.compile_ok, "errors": self.errors, "warnings": self.warnings},
-            "scenes": scenes, "matched_model": self.matched_model,
+            "compile": {"ok": self.compile_ok, "errors": self.errors, "warnings": self.warnings,
+                        "binds_with": self.binds_with},
+            "scenes": scenes, "matched_model": self.matched_model, "matched_shading": self.matched_shading,
+            "matched_specular": self.matched_specular,
             "grader_version": __version__, "duration_s": round(self.duration_s, 3),
             "visible": {
                 "score": self.score if self.visible_score is None else self.visible_score,
-                "matched_model": self.matched_model if self.visible_score is None else self.visible_matched_model,
+                **self._visible_model(),
                 "duration_s": round(self.duration_s if self.visible_duration_s is None else self.visible_duration_s,
                                     3),
             },
@@ -189,8 +206,10 @@ def _hidden_unfinished(partial: GradeResult, assignment: Assignment, status: str
                       f"students cannot tell what a hidden scene does to their program."]})
     result = GradeResult("graded", partial.assignment, partial.profile, compile_ok=True, errors=partial.errors,
                          warnings=partial.warnings, scenes=scenes, matched_model=partial.matched_model,
+                         matched_shading=partial.matched_shading, matched_specular=partial.matched_specular,
                          duration_s=duration_s, images=partial.images, visible_score=partial.score,
-                         visible_matched_model=partial.matched_model, visible_duration_s=partial.duration_s)
+                         visible_model=(partial.matched_shading, partial.matched_specular)
+                         if partial.matched_model else None, visible_duration_s=partial.duration_s)
     result.score = round(sum(s["score"] * s["weight"] for s in scenes) / total_weight, 2)
     return result
 
@@ -216,6 +235,7 @@ class _WorkerCache:
         self.frames: dict[tuple, Frame] = {}
         self.variants: dict[tuple, Frame] = {}  # grader.grading.diagnosis's cache, keyed by mistakes.variant_key
         self.reference_pngs: weakref.WeakKeyDictionary[Frame, bytes] = weakref.WeakKeyDictionary()
+        self.distinct: dict[tuple, bool] = {}  # _tells_apart's answers
 
     def reference_key(self, scene: Scene, model: LightingModel, extra: tuple = ()) -> tuple:
         return (scene_digest(scene), str(model), extra, self.renderer.settings, reference_version())
@@ -338,30 +358,42 @@ def grade_job(job: GradeJob) -> GradeResult:
                 binder = job.profile.binder(renderer.ctx, program, fragment_source=job.fragment_source,
                                             vertex_source=job.vertex_source)
         except InputError as err:
-            result.status, result.compile_ok, result.message = "compile_error", False, str(err)
-            result.errors = [Diagnostic("link", None, None, "error", err.detail, None).to_dict()]
+            _interface_error(result, err, renderer, program, job)
             return result
+        result.warnings += [Diagnostic(INTERFACE, None, None, "warning", note, None).to_dict()
+                            for note in binder.notes]  # accepted, but the student should know
         matcher = _ModelMatch()
         entries = a.loaded_scenes
         any_hidden = any(entry.visibility == "hidden" for entry, _ in entries)
         visible_matcher = _ModelMatch() if any_hidden else matcher
         models = _Tee(matcher, visible_matcher)
+        diagnosed: list[str] = []  # mistake ids, all scenes
+        visible_diagnosed: list[str] = []
         total_weight = sum(entry.weight for entry, _ in entries)
         visible_weight = sum(entry.weight for entry, _ in entries if entry.visibility == "visible")
+        visible_scenes = [scene for entry, scene in entries if entry.visibility == "visible"]
         visible_score = 0.0
+        visible_model: tuple[str, str] | None = None  # (shading, specular) over the visible scenes
         graded: dict[int, dict] = {}
         visible_done = time.perf_counter()  # when the last visible scene was graded (compiled: no scene yet)
         # visible scenes first, so that what a student sees (visible_*) is done before any hidden scene starts
         order = sorted(range(len(entries)), key=lambda i: entries[i][0].visibility == "hidden")
-        visible_count = sum(entry.visibility == "visible" for entry, _ in entries)
+        visible_count = len(visible_scenes)
+
+        def report_visible() -> tuple[str, str] | None:
+            if not (job.options.match_model and visible_count):
+                return None
+            with stage("match_model"):
+                return _report_model(visible_matcher, cache, visible_scenes, visible_diagnosed, tol)
 
         def send_visible() -> None:
             """The visible scenes' grade, to the sandbox parent: what stands if a hidden scene never ends."""
+            shading, specular = visible_model or (None, None)
             _checkpoint(GradeResult(
                 "graded", a.name, job.profile.name, score=round(visible_score, 2), compile_ok=True,
                 warnings=result.warnings, scenes=[graded[k] for k in sorted(graded)],
-                matched_model=visible_matcher.best() if job.options.match_model and visible_count else None,
-                duration_s=visible_done - started, images=dict(result.images)))
+                matched_model=f"{shading}/{specular}" if visible_model else None, matched_shading=shading,
+                matched_specular=specular, duration_s=visible_done - started, images=dict(result.images)))
 
         if any_hidden and not visible_count:
             send_visible()
@@ -379,9 +411,14 @@ def grade_job(job: GradeJob) -> GradeResult:
                 found = diagnose(renderer, scene, model, stu, threshold=tol.threshold, reference_frame=ref,
                                  cache=cache.variants)
                 diagnosis = found.to_dict() if found else None
+                if found:
+                    diagnosed.append(found.mistake_id)
+                    if visible:
+                        visible_diagnosed.append(found.mistake_id)
             if job.options.match_model:
                 with stage("match_model"):
-                    _add_model_errors(models if visible else matcher, cache, scene, stu, ref, cmp, tol)
+                    mistake = MISTAKES_BY_ID[diagnosis["mistake_id"]] if diagnosis else None
+                    _add_model_errors(models if visible else matcher, cache, scene, stu, ref, cmp, tol, mistake)
             graded[i] = {
                 "name": scene.name, "score": score, "weight": entry.weight, "visibility": entry.visibility,
                 "metrics": cmp.metrics.to_dict(), "diagnosis": diagnosis, "notes": _notes(cmp.metrics),
@@ -392,6 +429,7 @@ def grade_job(job: GradeJob) -> GradeResult:
                 visible_score += score * entry.weight / visible_weight
                 visible_done = time.perf_counter()
             if any_hidden and visible and i == order[visible_count - 1]:  # the hidden scenes come next
+                visible_model = report_visible()
                 send_visible()
         result.scenes = [graded[i] for i in range(len(entries))]
         for scene_result in result.scenes:  # in the assignment's order, as before hidden scenes went last
@@ -399,10 +437,12 @@ def grade_job(job: GradeJob) -> GradeResult:
         result.score = round(result.score, 2)
         if job.options.match_model:
             with stage("match_model"):
-                result.matched_model = matcher.best()
+                shading, specular = _report_model(matcher, cache, [s for _, s in entries], diagnosed, tol)
+                result.matched_shading, result.matched_specular = shading, specular
+                result.matched_model = f"{shading}/{specular}"
         if any_hidden:
             result.visible_score = round(visible_score, 2)
-            result.visible_matched_model = visible_matcher.best() if job.options.match_model else None
+            result.visible_model = visible_model
             result.visible_duration_s = visible_done - started
         return result
     finally:
@@ -410,6 +450,34 @@ def grade_job(job: GradeJob) -> GradeResult:
             binder.release()
         program.release()
         result.duration_s = time.perf_counter() - started
+
+
+def describe_model(shading: str | None, specular: str | None) -> str | None:
+    """The matched model in words (CLI, exports): 'phong shading, blinn-phong specular', 'undetermined' parts
+    explained; None when nothing was matched."""
+    if shading is None or specular is None:
+        return None
+    parts = [f"{shading} shading" if shading != UNDETERMINED else "shading undetermined",
+             f"{specular} specular" if specular != UNDETERMINED else "specular undetermined"]
+    why = " (the scenes cannot tell it, or their diagnoses disagree)" if UNDETERMINED in (shading, specular) else ""
+    return ", ".join(parts) + why
+
+
+def _interface_error(result: GradeResult, err: InputError, renderer: Renderer, program, job: GradeJob) -> None:
+    """The program compiled but does not match the profile: one `interface` error per problem, and the
+    built-in profiles it would bind with."""
+    from grader.interface.profiles import profiles_that_bind
+
+    problems = getattr(err, "problems", None) or [err.detail]
+    result.status, result.compile_ok = "compile_error", False
+    result.errors = [Diagnostic(INTERFACE, None, None, "error", p, None).to_dict() for p in problems]
+    result.binds_with = profiles_that_bind(renderer.ctx, program, vertex_source=job.vertex_source,
+                                           fragment_source=job.fragment_source, besides=job.profile.name)
+    head, _, rest = str(err).partition("\n")
+    if result.binds_with:  # first: the problems of a program written for another profile are many
+        head += "\nIt binds with " + " and with ".join(
+            f"profile '{name}' (--profile {name})" for name in result.binds_with) + "."
+    result.message = head + ("\n" + rest if rest else "")
 
 
 CLAMP_AFTER_INTERPOLATION = (("CLAMP_AFTER_INTERPOLATION", ""),)
@@ -448,8 +516,8 @@ def _closest_reference(cache: _WorkerCache, scene: Scene, model: LightingModel, 
 
 
 class _ModelMatch:
-    """The lighting model whose references the student's images match best: the smallest sum over the scenes
-    of the edge-tolerant mean error (ties: the model met first). Errors are given exactly, or as bounds with
+    """The lighting model (of the candidates asked about) whose references the student's images match best:
+    the smallest sum over the scenes of the edge-tolerant mean error (ties: the model met first). Errors are given exactly, or as bounds with
     a way to compute them (grader.imaging.compare.tolerant_mean_bounds); exact values are computed only while the
     bounds leave more than one model in the running, so the answer is the one the exact sums give."""
 
@@ -457,20 +525,28 @@ class _ModelMatch:
         self._entries: dict[str, list[list]] = {}  # model -> per scene [low, high, compute or None]
 
     def add(self, model: str, *, exact: float | None = None, bounds: tuple[float, float] | None = None,
-            compute=None) -> None:
+            compute=None) -> list:
+        """Add a scene's error of `model`; returns its entry (for :meth:`share`)."""
         entry = [exact, exact, None] if exact is not None else [bounds[0], bounds[1], compute]
         self._entries.setdefault(model, []).append(entry)
+        return entry
 
-    def best(self) -> str | None:
-        if not self._entries:
+    def share(self, model: str, entry: list) -> None:
+        """Count another model's entry for `model` too (a scene where the two render the same image)."""
+        self._entries.setdefault(model, []).append(entry)
+
+    def best(self, candidates: set[str] | None = None) -> str | None:
+        """The best model, of `candidates` when given (those with errors)."""
+        entries = {m: es for m, es in self._entries.items() if candidates is None or m in candidates}
+        if not entries:
             return None
         while True:
-            low = {m: sum(e[0] for e in es) for m, es in self._entries.items()}
-            best_high = min(sum(e[1] for e in es) for es in self._entries.values())
-            running = [m for m in self._entries if low[m] <= best_high]
+            low = {m: sum(e[0] for e in es) for m, es in entries.items()}
+            best_high = min(sum(e[1] for e in es) for es in entries.values())
+            running = [m for m in entries if low[m] <= best_high]
             if len(running) == 1:
                 return running[0]
-            open_ = [(e[1] - e[0], e) for m in running for e in self._entries[m] if e[2] is not None]
+            open_ = [(e[1] - e[0], e) for m in running for e in entries[m] if e[2] is not None]
             if not open_:
                 break
             _, widest = max(open_, key=lambda item: item[0])
@@ -479,31 +555,29 @@ class _ModelMatch:
         totals = {}
         for m in running:  # all exact: summed in scene order, as the plain sum would be
             total = 0.0
-            for e in self._entries[m]:
+            for e in entries[m]:
                 total += e[0]
             totals[m] = total
         return min(totals, key=totals.get)
 
 
 class _Tee:
-    """Adds each model error to several _ModelMatch at once (the whole result's and the visible scenes'); an
-    error computed on demand is computed once for all of them."""
+    """Adds each model error to several _ModelMatch at once (the whole result's and the visible scenes'): they
+    share one entry, so an error computed on demand for one is known to all."""
 
     def __init__(self, *matchers: _ModelMatch) -> None:
         self.matchers = list(dict.fromkeys(matchers))  # the same matcher once
 
     def add(self, model: str, *, exact: float | None = None, bounds: tuple[float, float] | None = None,
-            compute=None) -> None:
-        if compute is not None:
-            memo: list[float] = []
-            inner = compute
+            compute=None) -> list:
+        entry = self.matchers[0].add(model, exact=exact, bounds=bounds, compute=compute)
+        for m in self.matchers[1:]:
+            m.share(model, entry)
+        return entry
 
-            def compute() -> float:
-                if not memo:
-                    memo.append(inner())
-                return memo[0]
+    def share(self, model: str, entry: list) -> None:
         for m in self.matchers:
-            m.add(model, exact=exact, bounds=bounds, compute=compute)
+            m.share(model, entry)
 
 
 #: A model's reference that differs from the graded one over at most this share of the image has its error
@@ -512,9 +586,14 @@ EXACT_WINDOW_SHARE = 0.25
 
 
 def _add_model_errors(matcher: _ModelMatch | _Tee, cache: _WorkerCache, scene: Scene, stu: Frame, ref: Frame,
-                      cmp: Comparison, tol) -> None:
+                      cmp: Comparison, tol, mistake: Mistake | None = None) -> None:
     """The student's edge-tolerant mean error against the reference of every lighting model that makes a
     difference for the scene (compared as compare() does by default: NaN and Inf fail).
+
+    When the scene's diagnosis names `mistake`, the image is compared with that mistake's variant of each
+    model it applies to (its render as grader.grading.diagnosis caches it): a student who forgot to renormalise the
+    interpolated normal is matched by a Blinn-Phong variant without the renormalisation, not by whichever
+    correct reference their darkened highlights happen to resemble.
 
     Another model's reference mostly looks like the graded one (Phong and Blinn-Phong differ in the
     highlights): outside the window where the two differ (grader.imaging.compare.difference_box) the student's
@@ -534,19 +613,90 @@ def _add_model_errors(matcher: _ModelMatch | _Tee, cache: _WorkerCache, scene: S
 
     height, width = graded.shape
     for m in all_models(scene.effects):
+        if mistake is not None and mistake.defines and mistake.applies(scene, m):
+            from grader.grading.diagnosis import variant_frame
+            variant = variant_frame(cache.renderer, scene, m, mistake, (scene.image.width, scene.image.height),
+                                    cache.variants)
+            entry = matcher.add(str(m), exact=fit(variant.prepared(REFERENCE), student,
+                                                  threshold=tol.threshold).tolerant_mean_error)
+            _share_specular(matcher, scene, m, entry)
+            continue
         frame = cache.reference(scene, m)
         if frame is ref and not tol.penalise_out_of_range:
-            matcher.add(str(m), exact=cmp.metrics.tolerant_mean_error)  # this very comparison gave the score
-            continue
-        prepared = frame.prepared(REFERENCE)
-        box = difference_box(prepared, graded)
-        if box is None:  # looks exactly like the graded reference
-            matcher.add(str(m), exact=fit(graded, student, threshold=tol.threshold).tolerant_mean_error)
-        elif (box[1] - box[0]) * (box[3] - box[2]) <= EXACT_WINDOW_SHARE * height * width:
-            matcher.add(str(m), exact=windowed(prepared, box))
+            entry = matcher.add(str(m), exact=cmp.metrics.tolerant_mean_error)  # this very comparison gave the score
         else:
-            matcher.add(str(m), bounds=tolerant_mean_bounds(prepared, student),
-                        compute=lambda p=prepared, b=box: windowed(p, b))
+            prepared = frame.prepared(REFERENCE)
+            box = difference_box(prepared, graded)
+            if box is None:  # looks exactly like the graded reference
+                entry = matcher.add(str(m), exact=fit(graded, student, threshold=tol.threshold).tolerant_mean_error)
+            elif (box[1] - box[0]) * (box[3] - box[2]) <= EXACT_WINDOW_SHARE * height * width:
+                entry = matcher.add(str(m), exact=windowed(prepared, box))
+            else:
+                entry = matcher.add(str(m), bounds=tolerant_mean_bounds(prepared, student),
+                                    compute=lambda p=prepared, b=box: windowed(p, b))
+        _share_specular(matcher, scene, m, entry)
+
+
+def _share_specular(matcher: _ModelMatch | _Tee, scene: Scene, m: LightingModel, entry: list) -> None:
+    """A scene without specular renders alike under every specular model: m's entry counts for them all."""
+    if Effect.SPECULAR not in scene.effects:
+        for sp in SpecularModel:
+            if sp != m.specular:
+                matcher.share(str(m.model_copy(update={"specular": sp})), entry)
+
+
+def _tells_apart(cache: _WorkerCache, scene: Scene, a: LightingModel, b: LightingModel, tol) -> bool:
+    """Whether `scene` tells lighting models `a` and `b` apart: a student drawing exactly a's reference would
+    lose points against b's (more than the assignment's pass_fraction of pixels over its threshold).
+    Answers are cached per worker (they depend on reference images only)."""
+    if a == b or (a.shading == b.shading and Effect.SPECULAR not in scene.effects):
+        return False
+    key = (cache.reference_key(scene, a), str(b), tol.threshold, tol.pass_fraction)
+    known = cache.distinct.get(key)
+    if known is None:
+        if len(cache.distinct) > 4096:
+            cache.distinct.clear()
+        fa, fb = cache.reference(scene, a), cache.reference(scene, b)
+        pa = fa.prepared(REFERENCE)
+        if difference_box(pa, fb.prepared(REFERENCE)) is None:
+            known = False
+        else:
+            known = fit(pa, fb.prepared(STUDENT), threshold=tol.threshold).fraction_over_threshold > \
+                tol.pass_fraction
+        cache.distinct[key] = known
+    return known
+
+
+def _report_model(matcher: _ModelMatch, cache: _WorkerCache, scenes: list[Scene], diagnosed: list[str],
+                  tol) -> tuple[str, str]:
+    """(shading, specular) the student's images match, each a model's value or UNDETERMINED.
+
+    Candidates are the models every diagnosed mistake allows (Mistake.possible_shading / possible_specular;
+    a part the diagnoses disagree on is UNDETERMINED). The best candidate is _ModelMatch's. A part is
+    reported only when the diagnoses fix it, or when the scenes tell the best model apart (_tells_apart, on
+    at least one scene) from every other candidate that differs from it in that part alone: a diffuse-only
+    assignment has no specular to tell, so its specular model is UNDETERMINED.
+    """
+    shadings, speculars = set(Shading), set(SpecularModel)
+    for mistake_id in diagnosed:
+        mistake = MISTAKES_BY_ID[mistake_id]
+        shadings &= mistake.possible_shading
+        speculars &= mistake.possible_specular
+    shading_conflict, specular_conflict = not shadings, not speculars
+    shadings, speculars = shadings or set(Shading), speculars or set(SpecularModel)
+    candidates = {str(LightingModel(shading=sh, specular=sp)) for sh in shadings for sp in speculars}
+    found = matcher.best(candidates)
+    if found is None:
+        return UNDETERMINED, UNDETERMINED
+    best = LightingModel.parse(found)
+
+    def told_apart(values: set, part: str) -> bool:
+        others = [best.model_copy(update={part: v}) for v in values if v != getattr(best, part)]
+        return all(any(_tells_apart(cache, scene, best, other, tol) for scene in scenes) for other in others)
+
+    shading = UNDETERMINED if shading_conflict or not told_apart(shadings, "shading") else best.shading.value
+    specular = UNDETERMINED if specular_conflict or not told_apart(speculars, "specular") else best.specular.value
+    return shading, specular
 
 
 def _reference_png(cache: _WorkerCache, ref: Frame) -> bytes:

@@ -62,6 +62,10 @@ def hidden_block(result: dict, assignment, now: datetime | None = None) -> dict 
     return block
 
 
+#: The model report's fields: a student sees them as computed over the visible scenes.
+MODEL_KEYS = ("matched_model", "matched_shading", "matched_specular")
+
+
 def _visible(result: dict) -> dict:
     """The result's `visible` block, or one computed from its scenes (a record stored before it existed: no
     matched model, the duration of the whole grade)."""
@@ -73,7 +77,7 @@ def _visible(result: dict) -> dict:
     score = round(sum(s["score"] * s["weight"] for s in scenes) / weight, 2) if weight else 0.0
     hidden = len(scenes) != len(result.get("scenes", []))
     return {"score": score if hidden else result.get("score", 0.0),
-            "matched_model": None if hidden else result.get("matched_model"),
+            **{key: None if hidden else result.get(key) for key in MODEL_KEYS},
             "duration_s": result.get("duration_s")}
 
 
@@ -93,8 +97,8 @@ def student_result(result: dict, assignment, now: datetime | None = None) -> dic
                            "visibility": "hidden", "metrics": None, "diagnosis": None, "notes": [],
                            "images": {}})
     out = {k: v for k, v in result.items() if k != "visible"}
-    out.update(scenes=scenes, matched_model=visible.get("matched_model"), duration_s=visible.get("duration_s"),
-               hidden=hidden)
+    out.update(scenes=scenes, duration_s=visible.get("duration_s"), hidden=hidden,
+               **{key: visible.get(key) for key in MODEL_KEYS})
     out["score"] = result.get("score") if view == "scores" else visible.get("score")
     return out
 

@@ -206,12 +206,23 @@ def serve(
 def bench(
     quick: Annotated[bool, typer.Option(help="a small corpus and grid (well under a minute): checks it runs")] = False,
     out: Annotated[Path, typer.Option("--out", "-o", help="folder for bench.md, bench.png and bench.json")] = Path("docs"),
+    corpus: Annotated[Path, typer.Option(help="the submissions graded: a folder laid out as tests/students of a "
+                                              "source checkout (<assignment>/<case>/ shaders)")] = Path(
+                                                  "tests/students"),
+    floors_only: Annotated[Path | None, typer.Option(
+        "--floors-only", metavar="FILE", help="measure only the speed floors and write them to this JSON file (how "
+                                              "the package's bench/baseline.json was recorded)")] = None,
 ) -> None:
     """Accuracy vs time: sweep the grading settings over a fixed corpus, time it, check the speed floors."""
     from grader.bench.run import run as run_bench
+    from grader.bench.run import run_floors_only
 
-    data = run_bench(quick=quick, out=out, progress=lambda message: err_console.print(f"bench: {message}",
-                                                                                        highlight=False))
+    if floors_only is not None:
+        run_floors_only(floors_only, corpus=corpus, quick=quick)
+        console.print(str(floors_only), highlight=False)
+        return
+    data = run_bench(corpus=corpus, quick=quick, out=out,
+                     progress=lambda message: err_console.print(f"bench: {message}", highlight=False))
     console.print(f"{out / 'bench.md'}, {out / 'bench.png'} ({data['seconds']:.0f} s)", highlight=False)
 
 

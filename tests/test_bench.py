@@ -1,9 +1,12 @@
-"""`grader bench --quick` runs and writes a well-formed report; the benchmark's helpers. Never timings."""
+"""`grader bench --quick` writes a report consistent with its own raw numbers; the benchmark's helpers; a corpus
+folder that is not there. Never timings: every number is checked against the others it is computed from."""
 
 from __future__ import annotations
 
 import json
 import re
+import shutil
+import statistics
 import subprocess
 import sys
 from pathlib import Path
@@ -11,81 +14,205 @@ from pathlib import Path
 import pytest
 from PIL import Image
 
-from grader.bench.run import DEFAULT, FULL_GRID, QUICK_GRID, PointResult, Settings, errors, pareto_front, scene_at
+from grader.bench.corpus import QUICK_CORPUS, THROUGHPUT_CORPUS, cases_of, load_sources
+from grader.bench.report import report
+from grader.bench.settings import DEFAULT, FULL_GRID, QUICK_GRID, Settings, scene_at
+from grader.bench.sweep import PointResult, errors, pareto_front
+from grader.grading.submissions import find_shaders
+from grader.spec.assignments import resolve_assignment
 from grader.spec.scene import resolve_scene
+
+REPO = Path(__file__).resolve().parents[1]
+GRADER = str(Path(sys.executable).parent / "grader")
+
+
+def _grader(*args: str, cwd: Path, timeout: float = 60) -> subprocess.CompletedProcess:
+    return subprocess.run([GRADER, *args], capture_output=True, text=True, timeout=timeout, cwd=cwd)
 
 
 @pytest.fixture(scope="module")
 def quick_run(tmp_path_factory):
-    """The command as a user runs it, in its own process (its GL context stays out of this one's)."""
+    """The command as a user runs it from a checkout (the default corpus, tests/students of the current folder),
+    in its own process (its GL context stays out of this one's). Returns (out folder, bench.json's data)."""
     out = tmp_path_factory.mktemp("bench")
-    result = subprocess.run([str(Path(sys.executable).parent / "grader"), "bench", "--quick", "--out", str(out)],
-                            capture_output=True, text=True, timeout=300)
+    result = _grader("bench", "--quick", "--out", str(out), cwd=REPO, timeout=600)
     assert result.returncode == 0, result.stdout + result.stderr
     assert "bench: speed floors" in result.stderr  # progress goes to stderr
-    return out
+    return out, json.loads((out / "bench.json").read_text())
 
 
-def _main_table(markdown: str) -> list[list[str]]:
+def _table(markdown: str, header_start: str) -> list[list[str]]:
     lines = markdown.splitlines()
-    start = next(i for i, line in enumerate(lines) if line.startswith("| axis | value |"))
+    start = next(i for i, line in enumerate(lines) if line.startswith(header_start))
     rows = []
     for line in lines[start:]:
         if not line.startswith("|"):
             break
-        rows.append([cell.strip() for cell in line.strip("|").split("|")])
+        rows.append([cell.strip() for cell in line.strip().removeprefix("|").removesuffix("|").split("|")])
     return rows
 
 
-def test_quick_run_writes_a_well_formed_report(quick_run):
-    out = quick_run
+def _pair(cell: str) -> tuple[float, float]:
+    a, b = cell.split(" / ")
+    return float(a), float(b)
+
+
+def _scene_count(labels: list[str]) -> int:
+    return sum(len(resolve_assignment(label.split("/")[0]).loaded_scenes) for label in labels)
+
+
+def test_the_report_is_the_rendering_of_the_raw_numbers(quick_run):
+    out, data = quick_run
     markdown = (out / "bench.md").read_text()
-    data = json.loads((out / "bench.json").read_text())
-    table = _main_table(markdown)
-    header, rule, body = table[0], table[1], table[2:]
-    assert header[:3] == ["axis", "value", "ms / submission"] and len(rule) == len(header)
-    assert all(re.fullmatch(r":?-+:?", cell) for cell in rule)
-    assert len(body) == len(QUICK_GRID.points()) == len(data["points"])
-    assert body[0][:2] == ["default", "defaults"]
-    assert {row[0] for row in body} == {"default", "size", "samples", "tessellation", "precision", "comparator"}
-    for row in body:
-        assert len(row) == len(header)
-        assert float(row[2]) > 0 and float(row[4]) > 0  # time, time relative to the defaults
-        worst, mean = (float(x) for x in row[5].split(" / "))
-        assert 0 <= mean <= worst <= 100
-        changed, pairs = (int(x) for x in row[6].split(" / "))
-        assert 0 <= changed <= pairs == data["scene_gradings"]
-    assert any(row[-1] == "yes" for row in body), "some point is on the Pareto front"
-    assert data["engine_agreement"] == [], "the sweep grades like grade_job at the defaults"
-    for section in ("## The float64 oracle against the GPU reference",
-                    "## Effect-specialised against all-effects reference programs",
-                    "## Where a grading run's time goes", "## Speed floors", "### The defaults and why they sit there"):
-        assert section in markdown
+    assert markdown == report(data, plot_name="bench.png"), "bench.md says what bench.json holds, nothing else"
+    assert data["corpus_dir"] == "tests/students" and "from `tests/students`" in markdown
+    assert data["corpus"] == [c.label for c in cases_of(Path("x"), QUICK_CORPUS)]
+    assert data["submissions"] == len(data["corpus"])
+    assert data["scene_gradings"] == _scene_count(data["corpus"])
+    assert "grader bench --floors-only FILE" in markdown and "python -m" not in markdown
     with Image.open(out / "bench.png") as png:
         assert png.format == "PNG" and png.size[0] > 300
     assert "](bench.png)" in markdown
 
 
-def test_quick_run_measures_the_floors_and_stages(quick_run):
-    out = quick_run
-    data = json.loads((out / "bench.json").read_text())
+def test_the_main_table_has_a_row_per_grid_value_recomputed_from_the_runs(quick_run):
+    out, data = quick_run
+    table = _table((out / "bench.md").read_text(), "| axis | value |")
+    header, rule, body = table[0], table[1], table[2:]
+    assert header[:3] == ["axis", "value", "ms / submission"] and len(rule) == len(header)
+    assert all(re.fullmatch(r":?-+:?", cell) for cell in rule)
+    expected = [("default", "defaults")] + [(axis, s.value(axis)) for axis, s in QUICK_GRID.points()[1:]]
+    assert [(row[0], row[1]) for row in body] == expected  # each value of each axis, in the grid's order
+    points, n = data["points"], data["submissions"]
+    default = points[0]
+    for row, point in zip(body, points, strict=True):
+        assert len(row) == len(header)
+        assert point["runs"] == QUICK_GRID.runs and point["min_s"] <= point["median_s"] <= point["max_s"]
+        assert float(row[2]) == pytest.approx(point["median_s"] / n * 1e3, abs=0.051)
+        assert float(row[4]) == pytest.approx(point["median_s"] / default["median_s"], abs=0.0051)
+        assert _pair(row[3].replace("-", " / ")) == pytest.approx((point["min_s"] / n * 1e3, point["max_s"] / n * 1e3),
+                                                                  abs=0.051)
+    assert body[0][4] == "1.00"
+    front = pareto_front([(p["median_s"], p["error"]["max_error"]) for p in points])
+    assert [i for i, row in enumerate(body) if row[-1] == "yes"] == sorted(front)
+
+
+def test_the_errors_are_recomputed_from_the_raw_scores(quick_run):
+    out, data = quick_run
+    table = _table((out / "bench.md").read_text(), "| axis | value |")[2:]
+    scores = data["scores"]
+    truths = {name: PointResult(name, DEFAULT, 0.0, [0.0], scores[name]) for name in ("ground_truth_mesh",
+                                                                                      "ground_truth")}
+    for row, point in zip(table, data["points"], strict=True):
+        key = "default" if point["axis"] == "default" else f"{point['axis']} {point['value']}"
+        result = PointResult(point["axis"], DEFAULT, 0.0, [0.0], scores[key])
+        for truth, field, cell in (("ground_truth_mesh", "error", row[5]), ("ground_truth", "error_smooth", row[8])):
+            e = errors(result, truths[truth])
+            assert e.pairs == data["scene_gradings"]
+            assert (e.max_error, e.mean_error, e.verdicts_changed, e.diagnoses_changed) == pytest.approx(
+                tuple(point[field][k] for k in ("max_error", "mean_error", "verdicts_changed", "diagnoses_changed")))
+            assert _pair(cell) == pytest.approx((e.max_error, e.mean_error), abs=0.0051)
+        e = point["error"]
+        pairs = e["pairs"]
+        assert (row[6], row[7]) == (f"{e['verdicts_changed']} / {pairs}", f"{e['diagnoses_changed']} / {pairs}")
+
+
+def test_the_sweep_grades_like_the_engine_and_knows_a_mistake_from_a_correct_submission(quick_run):
+    _, data = quick_run
+    assert data["engine_agreement"] == [], "the sweep grades like grade_job at the defaults"
+    default = data["scores"]["default"]
+    correct = default["specular-phong/correct-uniforms"]
+    mistake = default["phong-shading/no-fragment-renormalize"]
+    assert all(score == 100.0 and diagnosis is None for score, diagnosis in correct.values())
+    assert min(score for score, _ in mistake.values()) < 100.0
+    assert {diagnosis for score, diagnosis in mistake.values() if score < 100} == {"no-fragment-renormalize"}
+    assert data["flip_threshold"] > 0.0
+
+
+def test_the_floors_and_their_verdicts_follow_from_their_runs(quick_run):
+    out, data = quick_run
     floors = data["floors"]
+    assert floors["largest_assignment"] == "specular-phong"  # most scenes of the built-in assignments
     for label in ("default", "scoring", "flip"):
-        assert floors["single"][label]["max_ratio"] > 0
-        for row in floors["single"][label]["rows"]:  # the verdict's fastest runs are among the medians' runs
-            assert row["grade_min_ms"] <= row["grade_ms"] and row["raw_min_ms"] <= row["raw_ms"]
-            assert row["ratio_min"] == pytest.approx(row["grade_min_ms"] / row["raw_min_ms"])
-        assert all(r["status"] == "graded" for r in floors["single"][label]["rows"])
-        assert floors["throughput"][label]["per_s"] > 0
-    assert floors["comparator"]["ratio"] > 0
-    stages = {label: data["stages"][label]["stages_s"] for label in ("default", "scoring", "flip")}
+        single = floors["single"][label]
+        rows = single["rows"]
+        assert [r["case"] for r in rows] == ["specular-phong/shininess-ignored"]  # the quick run's submission
+        assert all(r["status"] == "graded" for r in rows)
+        for r in rows:  # the verdict's fastest runs are among the medians' runs
+            assert r["grade_min_ms"] <= r["grade_ms"] and r["raw_min_ms"] <= r["raw_ms"]
+            assert r["ratio_min"] == pytest.approx(r["grade_min_ms"] / r["raw_min_ms"])
+            assert r["ratio"] == pytest.approx(r["grade_ms"] / r["raw_ms"])
+        assert single["max_ratio"] == max(r["ratio_min"] for r in rows)
+        assert single["median_ratio"] == statistics.median(r["ratio_min"] for r in rows)
+        assert single["max_ratio_of_medians"] == max(r["ratio"] for r in rows)
+        tp = floors["throughput"][label]
+        assert tp["submissions"] == 2  # the quick run: two of the throughput cases, one batch
+        assert tp["per_s"] == pytest.approx(tp["submissions"] / tp["wall_s"])
+        assert tp["cpu_bound_per_s"] == pytest.approx(2 / tp["cpu_per_submission_s"])
+    assert floors["throughput_assignment"] == "ten-scenes"
+    cmp = floors["comparator"]
+    assert cmp["pairs"] == 3 and cmp["ratio"] == pytest.approx(cmp["tolerant_ms"] / cmp["naive_ms"])
+    assert cmp["compare_ratio"] == pytest.approx(cmp["compare_ms"] / cmp["naive_ms"])
+    table = _table((out / "bench.md").read_text(), "| floor | options |")[2:]
+    for row in table:  # | floor | options | before | now | target | verdict |
+        now, target = float(row[3].split()[0]), row[4]  # throughput: "CPU rate (wall rate)"
+        met = now <= float(target[3:]) if target.startswith("<=") else now >= float(target[3:])
+        assert row[5] == ("met" if met else "**missed**"), row
+    assert [row[1] for row in table] == ["default", "scoring", "flip"] * 2 + [""]
+    assert [float(row[3]) for row in table[:3]] == pytest.approx(
+        [floors["single"][label]["max_ratio"] for label in ("default", "scoring", "flip")], abs=0.0051)
+
+
+def test_the_stage_shares_add_up_and_the_extras_cover_the_corpus(quick_run):
+    out, data = quick_run
+    stages = {label: data["stages"][label] for label in ("default", "scoring", "flip")}
+    for label, v in stages.items():  # "other" is the rest of the total, never negative
+        total, named = sum(v["stages_s"].values()), sum(t for k, t in v["stages_s"].items() if k != "other")
+        assert total == pytest.approx(max(v["per_submission_s"], named)), label
     for name in ("compile", "render", "readback", "compare", "diagnosis", "png"):
-        assert name in stages["default"], name
-    assert "flip" not in stages["default"] and "png" not in stages["scoring"] and stages["flip"]["flip"] > 0
+        assert name in stages["default"]["stages_s"], name
+    assert "flip" not in stages["default"]["stages_s"] and "png" not in stages["scoring"]["stages_s"]
+    assert "flip" in stages["flip"]["stages_s"]
+    table = _table((out / "bench.md").read_text(), "| stage |")[2:]
+    assert {row[0] for row in table[:-1]} == {k for v in stages.values() for k in v["stages_s"]}
     on_demand = data["flip_on_demand"]
-    assert on_demand["scenes"] > 0 and 0 < on_demand["median_ms"] <= on_demand["max_ms"]
+    assert on_demand["scenes"] == data["scene_gradings"]  # one FLIP map per scene graded
+    assert on_demand["median_ms"] <= on_demand["max_ms"]
+    corpus_scenes = [(a, scene.name) for a in dict.fromkeys(c.split("/")[0] for c in data["corpus"])
+                     for _, scene in resolve_assignment(a).loaded_scenes]
+    assert [(o["assignment"], o["scene"]) for o in data["oracle"]] == corpus_scenes  # every scene, once
     assert all(o["max_diff"] < 0.01 for o in data["oracle"]), "the oracle and the GPU reference agree"
     assert all(s["max_diff"] < 1e-4 for s in data["specialisation"]), "specialisation does not change the image"
+
+
+# --- the corpus is passed in ---------------------------------------------------------------------------------------
+
+def test_a_missing_corpus_is_a_clear_error(tmp_path):
+    result = _grader("bench", "--quick", "--out", str(tmp_path / "out"), cwd=tmp_path)  # no tests/students here
+    assert result.returncode == 2
+    message = " ".join(result.stderr.split())
+    assert f"--corpus tests/students ({tmp_path / 'tests' / 'students'}): no such folder" in message
+    assert "Traceback" not in result.stderr and not (tmp_path / "out").exists()
+    other = tmp_path / "other"
+    shutil.copytree(REPO / "tests" / "students" / "phong-shading", other / "phong-shading")
+    for args in (["bench", "--quick", "--corpus", str(other)], ["bench", "--floors-only", "f.json", "--corpus",
+                                                                 str(other)]):
+        result = _grader(*args, cwd=tmp_path)
+        message = " ".join(result.stderr.split())
+        assert result.returncode == 2, args
+        assert f"--corpus {other}: not the benchmark's corpus" in message and "multiple-lights/" in message, args
+    assert not (tmp_path / "f.json").exists()
+
+
+def test_the_cases_are_read_from_the_corpus_they_name(tmp_path):
+    case = next(iter(THROUGHPUT_CORPUS["multiple-lights"]))
+    source = REPO / "tests" / "students" / "multiple-lights" / case
+    shutil.copytree(source, tmp_path / "multiple-lights" / case)
+    vertex, _ = find_shaders(tmp_path / "multiple-lights" / case)
+    vertex.write_text(vertex.read_text() + "\n// this copy\n")
+    (loaded,) = load_sources(cases_of(tmp_path, {"multiple-lights": (case,)}))
+    assert loaded.case.folder == tmp_path / "multiple-lights" / case
+    assert loaded.vertex.endswith("// this copy\n")
 
 
 # --- helpers -----------------------------------------------------------------------------------------------------

@@ -204,7 +204,7 @@ def serve(
 @app.command()
 @reports_errors
 def bench(
-    quick: Annotated[bool, typer.Option(help="a small corpus and grid (well under a minute): checks it runs")] = False,
+    quick: Annotated[bool, typer.Option(help="a small corpus and grid: a smoke run that checks every part runs")] = False,
     out: Annotated[Path, typer.Option("--out", "-o", help="folder for bench.md, bench.png and bench.json")] = Path("docs"),
     corpus: Annotated[Path, typer.Option(help="the submissions graded: a folder laid out as tests/students of a "
                                               "source checkout (<assignment>/<case>/ shaders)")] = Path(

@@ -10,8 +10,12 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from grader.core.errors import InputError
+
+if TYPE_CHECKING:
+    from grader.interface.profiles import Profile
 
 #: assignment -> its case folders: the sweep's corpus, the quick run's, and the throughput floor's submissions
 #: (written for every light kind, graded on the package's bench/ten-scenes.toml).
@@ -80,7 +84,7 @@ class Source:
     case: Case
     vertex: str
     fragment: str
-    profile: object  # grader.interface.profiles.Profile
+    profile: Profile
 
     def unique(self, tag: str) -> tuple[str, str]:
         """The sources with a comment that makes them new to the driver (no shader-cache hits across runs)."""

@@ -3,14 +3,19 @@ all-effects reference programs, the share of a grading run spent in each stage, 
 
 from __future__ import annotations
 
+import functools
 import statistics
 import time
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from grader.bench.corpus import Source
 from grader.bench.settings import Settings, is_analytic, scene_at
+
+if TYPE_CHECKING:
+    from grader.spec.scene import LightingModel, Scene
 
 
 def median_time(fn: Callable[[], object], n: int) -> float:
@@ -22,7 +27,7 @@ def median_time(fn: Callable[[], object], n: int) -> float:
     return statistics.median(times)
 
 
-def corpus_scenes(assignments: dict) -> list[tuple[str, object, object]]:
+def corpus_scenes(assignments: dict) -> list[tuple[str, Scene, LightingModel]]:
     """(assignment name, scene, model) for every scene of the corpus's assignments."""
     return [(a.name, scene, a.lighting_model) for a in assignments.values() for _, scene in a.loaded_scenes]
 
@@ -37,8 +42,8 @@ def oracle_vs_gpu(ctx, assignments: dict, reps: int) -> list[dict]:
         for name, scene, model in corpus_scenes(assignments):
             gpu = renderer.render_reference(scene, model)  # warm: program compiled and JIT-ed
             o = oracle.render(renderer, scene, model)
-            t_gpu = median_time(lambda s=scene, m=model: renderer.render_reference(s, m), reps)
-            t_oracle = median_time(lambda s=scene, m=model: oracle.render(renderer, s, m), max(1, reps // 2))
+            t_gpu = median_time(functools.partial(renderer.render_reference, scene, model), reps)
+            t_oracle = median_time(functools.partial(oracle.render, renderer, scene, model), max(1, reps // 2))
             ok = o.coverage & gpu.coverage & ~o.undecided
             diff = np.abs(np.clip(gpu.rgb.astype(np.float64), 0, 1) - o.colour)[ok].max(axis=-1) if ok.any() \
                 else np.zeros(1)
@@ -46,7 +51,7 @@ def oracle_vs_gpu(ctx, assignments: dict, reps: int) -> list[dict]:
                    "oracle_ms": t_oracle * 1e3, "max_diff": float(diff.max()), "mean_diff": float(diff.mean()),
                    "pixels": int(ok.sum()), "undecided": int((o.undecided & o.coverage).sum())}
             if is_analytic(scene, model):
-                t_ray = median_time(lambda s=scene, m=model: oracle.raycast_spheres(s, m), max(1, reps // 2))
+                t_ray = median_time(functools.partial(oracle.raycast_spheres, scene, model), max(1, reps // 2))
                 ray = oracle.raycast_spheres(scene, model, near=1e-3, grazing=0.2)
                 ok = ray.coverage & gpu.coverage & ~ray.undecided
                 d = np.abs(np.clip(gpu.rgb.astype(np.float64), 0, 1) - ray.colour)[ok].max(axis=-1)

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from grader.bench.corpus import THROUGHPUT_CORPUS, Source, assignment_cases, cases_of, check_corpus, load_sources
+from grader.bench.corpus import THROUGHPUT_CORPUS, Source, Spec, assignment_cases, cases_of, check_corpus, load_sources
 from grader.bench.extras import median_time
 from grader.bench.jobs import raw_render_job, timed_grade_job
 from grader.core.resources import data_dir
@@ -142,17 +142,27 @@ def option_sets() -> dict[str, object]:
     return {"default": GradeOptions(), "scoring": GradeOptions(images=False), "flip": GradeOptions(flip=True)}
 
 
+def largest_assignment():
+    """Floor 1's assignment: the built-in one with the most scenes (ties: most pixels)."""
+    from grader.spec.assignments import builtin_assignments, resolve_assignment
+
+    return max((resolve_assignment(n) for n in builtin_assignments()),
+               key=lambda a: (len(a.scenes), sum(s.image.width * s.image.height for _, s in a.loaded_scenes)))
+
+
+def check_floor_corpus(corpus: Path, *specs: Spec) -> None:
+    """InputError unless the corpus at `corpus` has every folder the floors grade (and those of `specs`)."""
+    check_corpus(corpus, *specs, THROUGHPUT_CORPUS, {largest_assignment().name: ()})
+
+
 def floors(ctx, corpus: Path, *, quick: bool) -> dict:
     """The three speed floors, each a ratio or rate measured in this run, on submissions of the corpus at
     `corpus`."""
-    from grader.spec.assignments import builtin_assignments, load_assignment, resolve_assignment
+    from grader.spec.assignments import load_assignment
 
-    check_corpus(corpus, THROUGHPUT_CORPUS)
-
+    check_floor_corpus(corpus)
     options = option_sets()
-    # the largest assignment: most scenes (ties: most pixels)
-    largest = max((resolve_assignment(n) for n in builtin_assignments()),
-                  key=lambda a: (len(a.scenes), sum(s.image.width * s.image.height for _, s in a.loaded_scenes)))
+    largest = largest_assignment()
     cases = list(assignment_cases(corpus, largest.name))
     if quick:
         cases = [c for c in cases if c.case == "shininess-ignored"] or cases[:1]

@@ -9,10 +9,11 @@ import platform
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
-from grader.bench.corpus import FULL_CORPUS, QUICK_CORPUS, THROUGHPUT_CORPUS, cases_of, check_corpus, load_sources
+from grader.bench.corpus import FULL_CORPUS, QUICK_CORPUS, cases_of, load_sources
 from grader.bench.extras import flip_on_demand, oracle_vs_gpu, specialised_vs_all_effects, stage_shares
-from grader.bench.floors import floors, option_sets
+from grader.bench.floors import check_floor_corpus, floors, option_sets
 from grader.bench.plot import plot
 from grader.bench.report import report
 from grader.bench.settings import FULL_GRID, QUICK_GRID
@@ -31,7 +32,7 @@ def run(*, corpus: Path, quick: bool = False, out: Path | None = None,
     from grader.grading.pipeline import _cache
 
     started = time.perf_counter()
-    check_corpus(corpus, QUICK_CORPUS if quick else FULL_CORPUS, THROUGHPUT_CORPUS)
+    check_floor_corpus(corpus, QUICK_CORPUS if quick else FULL_CORPUS)  # before anything is measured
     engine = _cache()  # the in-process engine cache: its context is the one GL context of this process
     return _run(engine, corpus, quick=quick, out=out, progress=progress, started=started)
 
@@ -70,7 +71,7 @@ def _run(engine, corpus: Path, *, quick: bool, out: Path | None, progress: Calla
     agreement = engine_agreement(sources, assignments, default)
     section("sweep")
 
-    rows = []
+    rows: list[dict[str, Any]] = []
     for r in results:
         e, e_smooth = errors(r, truth_mesh), errors(r, truth)
         rows.append({"axis": r.axis, "value": r.settings.value(r.axis) if r.axis != "default" else "defaults",
@@ -127,7 +128,7 @@ def run_floors_only(out: Path, *, corpus: Path, quick: bool = False) -> dict:
     bench/baseline.json was recorded, against an older engine)."""
     from grader.grading.pipeline import _cache
 
-    check_corpus(corpus, THROUGHPUT_CORPUS)
+    check_floor_corpus(corpus)
     data = {"floors": floors(_cache().renderer.ctx, corpus, quick=quick), "load": round(os.getloadavg()[0], 2),
             "date": time.strftime("%Y-%m-%d %H:%M")}
     out.parent.mkdir(parents=True, exist_ok=True)

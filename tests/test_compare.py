@@ -400,7 +400,7 @@ def test_score_partial_credit_is_linear_and_monotone():
     fractions = np.linspace(0.0, 0.4, 81)
     scores = [score_scene(_metrics_with_fraction(float(f))) for f in fractions]
     assert all(0.0 <= s <= 100.0 for s in scores)
-    assert all(later <= earlier for earlier, later in zip(scores, scores[1:]))
+    assert all(later <= earlier for earlier, later in zip(scores, scores[1:], strict=False))
     assert score_scene(_metrics_with_fraction(0.002)) == 100.0
     assert score_scene(_metrics_with_fraction(0.30)) == 0.0
     assert score_scene(_metrics_with_fraction(0.151)) == 50.0
@@ -441,7 +441,7 @@ def test_flip_heatmap_shape_dtype_and_monotone_brightness():
     image = flip_heatmap(flip)
     assert image.shape == (4, 8, 3) and image.dtype == np.uint8
     luminance = image.reshape(-1, 3).astype(int) @ np.array([2, 7, 1])
-    assert all(b >= a for a, b in zip(luminance, luminance[1:]))
+    assert all(b >= a for a, b in zip(luminance, luminance[1:], strict=False))
 
 
 def test_heatmaps_of_compare_maps():

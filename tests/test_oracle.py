@@ -1,4 +1,5 @@
-"""grader.engine.oracle on its own: `shade` against values computed by hand (no GL), and the analytic sphere ray cast."""
+"""grader.engine.oracle on its own: `shade` against values computed by hand (no GL), and the analytic sphere ray
+cast."""
 
 from __future__ import annotations
 
@@ -235,7 +236,7 @@ def test_shade_is_vectorised():
     N = np.tile(UP, (len(P), 1))
     mat = material(ambient=(0.4, 0.4, 0.4), diffuse=(0.5, 0.5, 0.5))
     out = oracle.shade(scene, None, P, N, mat)
-    one_by_one = np.array([shade1(scene, None, p, n, mat) for p, n in zip(P, N)])
+    one_by_one = np.array([shade1(scene, None, p, n, mat) for p, n in zip(P, N, strict=True)])
     np.testing.assert_array_equal(out, one_by_one)
 
 

@@ -14,7 +14,7 @@ Spheres are also checked against the analytic ray cast (no tessellation), with a
 from __future__ import annotations
 
 import math
-from functools import lru_cache
+from functools import cache
 
 import numpy as np
 import pytest
@@ -32,7 +32,7 @@ MAX_UNDECIDED = 0.25
 SCENE_PATHS = builtin_scene_paths()
 
 
-@lru_cache(maxsize=None)
+@cache
 def scene_named(name: str) -> Scene:
     return load_scene(SCENE_PATHS[name])
 

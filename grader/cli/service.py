@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import copy
-from typing import Annotated, Optional
+from typing import Annotated
 
 import typer
 
@@ -98,7 +98,7 @@ def log_config() -> dict:
     return config
 
 
-def serve(host: Optional[str] = None, port: Optional[int] = None) -> None:
+def serve(host: str | None = None, port: int | None = None) -> None:
     """Run the service with uvicorn until SIGINT/SIGTERM (settings: GRADER_* environment variables)."""
     import uvicorn
 

@@ -23,14 +23,14 @@ import time
 from collections import defaultdict
 from contextlib import AbstractContextManager, nullcontext
 
-_active: "StageTimer | None" = None
+_active: StageTimer | None = None
 _NULL = nullcontext()
 
 
 class _Stage:
     __slots__ = ("timer", "name", "started", "inner")
 
-    def __init__(self, timer: "StageTimer", name: str) -> None:
+    def __init__(self, timer: StageTimer, name: str) -> None:
         self.timer, self.name = timer, name
 
     def __enter__(self) -> None:
@@ -57,7 +57,7 @@ class StageTimer:
         self._stack: list[_Stage] = []
         self._previous: StageTimer | None = None
 
-    def __enter__(self) -> "StageTimer":
+    def __enter__(self) -> StageTimer:
         global _active
         self._previous, _active = _active, self
         return self

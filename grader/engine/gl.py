@@ -30,7 +30,8 @@ def create_context(*, require: int = REQUIRED_GL_VERSION) -> moderngl.Context:
     # must report the same diagnostics every time. Set MESA_SHADER_CACHE_DISABLE=false to opt back in.
     os.environ.setdefault("MESA_SHADER_CACHE_DISABLE", "true")
     try:
-        ctx = moderngl.create_standalone_context(backend=backend, require=require)
+        # moderngl's stub types each **setting as a dict; glcontext takes the backend's name
+        ctx = moderngl.create_standalone_context(backend=backend, require=require)  # type: ignore[arg-type]
     except Exception as exc:  # glcontext raises plain Exceptions with driver text
         raise GLUnavailableError(
             f"cannot create an OpenGL {require // 100}.{require % 100 // 10} core context with the "

@@ -81,7 +81,7 @@ def _merge(*meshes: Mesh) -> Mesh:
     return Mesh(
         np.concatenate([m.positions for m in meshes]),
         np.concatenate([m.normals for m in meshes]),
-        np.concatenate([m.indices.astype(np.int64) + o for m, o in zip(meshes, offsets)]),
+        np.concatenate([m.indices.astype(np.int64) + o for m, o in zip(meshes, offsets, strict=True)]),
     )
 
 

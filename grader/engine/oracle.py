@@ -240,7 +240,7 @@ def _per_object(scene: Scene, arrays: list[list[np.ndarray]], names: list[tuple[
         state["k"] += 1
         assert geometry.key == keys[k], "draw_objects drew the objects out of scene order"
         return [(renderer.ctx.buffer(np.ascontiguousarray(a, dtype=np.float32).tobytes()), fmt, name)
-                for a, (fmt, name) in zip(arrays[k], names)]
+                for a, (fmt, name) in zip(arrays[k], names, strict=True)]
 
     return extra
 
@@ -312,7 +312,7 @@ def render(renderer: Renderer, scene: Scene, model: LightingModel | None = None,
         return OracleFrame(colour, coverage, undecided)
 
     data = []
-    for obj, (P, N) in zip(scene.objects, vertices):
+    for obj, (P, N) in zip(scene.objects, vertices, strict=True):
         c, amount = shade_with_margin(scene, model, P, N, obj.material)
         data.append([P, np.concatenate([c, amount[:, None]], axis=1)])
     defines = {"ORACLE_FLAT": ""} if model.shading is Shading.FLAT else {}

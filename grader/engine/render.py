@@ -60,7 +60,7 @@ class Frame:
         return memo[mode]
 
 
-_PREPARED: "weakref.WeakKeyDictionary[Frame, dict]" = weakref.WeakKeyDictionary()
+_PREPARED: weakref.WeakKeyDictionary[Frame, dict] = weakref.WeakKeyDictionary()
 
 
 def scene_matrices(scene: Scene, size: tuple[int, int] | None = None) -> dict[str, np.ndarray]:
@@ -81,6 +81,8 @@ def set_uniform(program: moderngl.Program, name: str, value) -> bool:
     member = program.get(name, None)
     if member is None:
         return False
+    if not isinstance(member, moderngl.Uniform):
+        raise TypeError(f"{name!r} is a {type(member).__name__} of the program, not a uniform")
     arr = np.asarray(value, dtype=np.float64)
     if arr.ndim == 2:
         member.write(_gl(arr).tobytes())
@@ -122,7 +124,7 @@ class Renderer:
         """What, besides the scene and program, decides a render's pixels: (samples, colour_dtype)."""
         return (self.samples, self.colour_dtype)
 
-    def __enter__(self) -> "Renderer":
+    def __enter__(self) -> Renderer:
         return self
 
     def __exit__(self, *exc) -> None:
@@ -136,7 +138,8 @@ class Renderer:
         if self._owns_programs:
             self.programs.release()
         for vbo_p, vbo_n, ibo, _ in self._buffers.values():
-            vbo_p.release(), vbo_n.release(), ibo.release()
+            for buffer in (vbo_p, vbo_n, ibo):
+                buffer.release()
         self._buffers.clear()
         if self._owns_ctx:
             self.ctx.release()
@@ -162,7 +165,7 @@ class Renderer:
         target = self._targets.pop(key, None)
         if target is None:
             with timing.stage("render"):
-                target = _Target(ctx, tuple(size), msaa, factor, outputs, dtype)
+                target = _Target(ctx, (size[0], size[1]), msaa, factor, outputs, dtype)
         try:
             with timing.stage("render"):
                 target.fbo.use()
@@ -293,11 +296,12 @@ class _Target:
             else:
                 images = [np.frombuffer(src.read(components=4, attachment=i, dtype="f4"), np.float32)
                           .reshape(h, w, 4)[::-1].copy() for i in range(self.outputs)]
-            covered = np.frombuffer(src.read(components=1, attachment=-1, dtype="f4"), np.float32).reshape(h, w)[::-1] < 1.0
+            depth = np.frombuffer(src.read(components=1, attachment=-1, dtype="f4"), np.float32).reshape(h, w)
+            covered = depth[::-1] < 1.0
             if k > 1:
                 images = [np.ascontiguousarray(im.reshape(h // k, k, w // k, k, 4).mean(axis=(1, 3), dtype=np.float32))
                           for im in images]
-                covered = covered.reshape(h // k, k, w // k, k).any(axis=(1, 3))
+                covered = np.asarray(covered.reshape(h // k, k, w // k, k).any(axis=(1, 3)))
             return images, covered
 
     def release(self) -> None:

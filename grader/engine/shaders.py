@@ -139,5 +139,5 @@ class ProgramCache:
         self._programs.clear()
 
 
-__all__ = ["ProgramCache", "preprocess", "reference_defines", "all_effects_defines", "reference_version", "REFERENCE_DIR",
-           "INTERNAL_DIR", "Shading", "SpecularModel"]
+__all__ = ["ProgramCache", "preprocess", "reference_defines", "all_effects_defines", "reference_version",
+           "REFERENCE_DIR", "INTERNAL_DIR", "Shading", "SpecularModel"]

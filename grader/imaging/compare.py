@@ -272,7 +272,7 @@ def error_maps(a: PreparedImage, b: PreparedImage,
     return _error_maps(a, b, window)
 
 
-_MAPS: "weakref.WeakKeyDictionary[_Screen, weakref.WeakKeyDictionary]" = weakref.WeakKeyDictionary()
+_MAPS: weakref.WeakKeyDictionary[_Screen, weakref.WeakKeyDictionary] = weakref.WeakKeyDictionary()
 """Full error maps per pair of prepared screens (memoised: the score's comparison, the diagnosis's reference
 fit and model matching all ask for the student against the same reference). Read-only arrays."""
 
@@ -365,7 +365,7 @@ def difference_floor(a: PreparedImage, b: PreparedImage, window: tuple[int, int,
     return floor
 
 
-_FLOORS: "weakref.WeakKeyDictionary[PreparedImage, weakref.WeakKeyDictionary]" = weakref.WeakKeyDictionary()
+_FLOORS: weakref.WeakKeyDictionary[PreparedImage, weakref.WeakKeyDictionary] = weakref.WeakKeyDictionary()
 
 
 def tolerant_mean_bounds(reference: PreparedImage, student: PreparedImage) -> tuple[float, float]:
@@ -376,7 +376,7 @@ def tolerant_mean_bounds(reference: PreparedImage, student: PreparedImage) -> tu
         return max(_mean(low, union) - ROUNDING_MARGIN, 0.0), _mean(plain, union) + ROUNDING_MARGIN
 
 
-_VARIATIONS: "weakref.WeakKeyDictionary[PreparedImage, np.ndarray]" = weakref.WeakKeyDictionary()
+_VARIATIONS: weakref.WeakKeyDictionary[PreparedImage, np.ndarray] = weakref.WeakKeyDictionary()
 
 
 def variation(image: PreparedImage) -> np.ndarray:
@@ -401,7 +401,7 @@ def variation(image: PreparedImage) -> np.ndarray:
     return v
 
 
-_BOXES: "weakref.WeakKeyDictionary[PreparedImage, weakref.WeakKeyDictionary]" = weakref.WeakKeyDictionary()
+_BOXES: weakref.WeakKeyDictionary[PreparedImage, weakref.WeakKeyDictionary] = weakref.WeakKeyDictionary()
 
 
 def difference_box(a: PreparedImage, b: PreparedImage) -> tuple[int, int, int, int] | None:

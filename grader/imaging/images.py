@@ -10,7 +10,7 @@ import io
 import os
 import struct
 import zlib
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
 
 import numpy as np
@@ -151,6 +151,7 @@ def load_png(path: str | os.PathLike[str] | bytes, *, name: str | None = None) -
     Coverage is alpha > 0 when the PNG has alpha (including palette transparency), else all True.
     16-bit greyscale is scaled by 1/65535. Unreadable or non-PNG data raise InputError(file=name or path).
     """
+    source: io.BytesIO | str | os.PathLike[str]
     if isinstance(path, bytes):
         source, path = io.BytesIO(path), name or "PNG data"
     else:
@@ -227,11 +228,11 @@ def _ramp(stops: np.ndarray, colours: np.ndarray) -> np.ndarray:
     return table
 
 
-@lru_cache(maxsize=None)
+@cache
 def _hot() -> np.ndarray:
     return _ramp(_HOT_STOPS, _HOT_RGB)
 
 
-@lru_cache(maxsize=None)
+@cache
 def _magma() -> np.ndarray:
     return _ramp(_MAGMA_STOPS, _MAGMA_RGB)

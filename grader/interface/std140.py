@@ -69,7 +69,7 @@ class Field:
     size: int                 # bytes the member occupies (all elements, with padding)
     align: int
     stride: int               # array stride (element size with padding); for non-arrays, the size
-    members: tuple["Field", ...] = ()  # for structs, offsets relative to the struct
+    members: tuple[Field, ...] = ()  # for structs, offsets relative to the struct
 
     @property
     def is_struct(self) -> bool:

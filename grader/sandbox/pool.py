@@ -20,9 +20,10 @@ Outcome statuses:
 - ``crashed``: the worker died (any signal, ``os._exit``, a segfault in the driver) or ran out of memory (a
   ``MemoryError`` under the limit, or a death whose stderr says so); it is replaced.
 
-Workers import `preload` (default: grader.engine.render, i.e. numpy, moderngl and the scene model) before they report
-ready, so no job's timeout pays for imports. Inside a job, `worker_state()` gives the worker's long-lived state: ``.ctx`` (a GL context made on first use by
-`grader.engine.gl.create_context`, the one place contexts are made, and kept warm for later jobs), ``.renderer`` (a
+Workers import `preload` (default: grader.engine.render, i.e. numpy, moderngl and the scene model) before they
+report ready, so no job's timeout pays for imports. Inside a job, `worker_state()` gives the worker's long-lived
+state: ``.ctx`` (a GL context made on first use by `grader.engine.gl.create_context`, the one place contexts are
+made, and kept warm for later jobs), ``.renderer`` (a
 `grader.engine.render.Renderer` on it, with its program cache) and ``.cache`` (a dict jobs may fill, e.g. compiled
 programs keyed by source). It is per process and only exists inside a worker.
 
@@ -43,8 +44,9 @@ and LLVM, libgallium and the Python extensions map hundreds of MiB of shared cod
 one small render, VmSize / VmData): 727 / 156 MiB with the default threads of a 2-CPU machine, 1.42 GiB / 246
 MiB with ``LP_NUM_THREADS=8``, 1.80 GiB / 630 MiB with 32. So an RLIMIT_AS small enough to mean anything breaks
 context creation on big machines, while RLIMIT_DATA (private writable mappings: heap, anonymous mmap, thread
-stacks; Linux >= 4.7) counts what a runaway allocation actually grows. Over the limit, malloc/mmap fail: numpy raises MemoryError,
-Mesa reports GL_OUT_OF_MEMORY (a 4 GiB buffer or texture), LLVM aborts ("LLVM ERROR: out of memory").
+stacks; Linux >= 4.7) counts what a runaway allocation actually grows. Over the limit, malloc/mmap fail: numpy
+raises MemoryError, Mesa reports GL_OUT_OF_MEMORY (a 4 GiB buffer or texture), LLVM aborts ("LLVM ERROR: out of
+memory").
 
 Threads: llvmpipe starts one rasteriser thread per CPU in every worker by default; ``lp_num_threads``
 sets ``LP_NUM_THREADS`` in the workers (0 = render on the calling thread; None = leave the environment as it
@@ -240,6 +242,7 @@ def _run_job(data: bytes, fallback: bytes) -> bytes:
     try:
         try:
             fn, arg = pickle.loads(data)
+            assert _state is not None, "jobs run only in a worker (set by _worker_main)"
             _state.jobs_run += 1
             value = fn(arg)
         except BaseException as exc:  # noqa: BLE001 - report everything, SystemExit included
@@ -305,8 +308,8 @@ class _Worker:
         self._spawner = spawner
         self._config = config
         self.state = self.DEAD
-        self.process = None
-        self.conn = None
+        self.process: multiprocessing.process.BaseProcess | None = None
+        self.conn: multiprocessing.connection.Connection | None = None
         self.pid: int | None = None
         self.log_fd: int | None = None
         self.start_deadline = 0.0
@@ -325,9 +328,10 @@ class _Worker:
             os.unlink(path)  # nothing left behind, whatever happens to either process
             fcntl.fcntl(fd, fcntl.F_SETFL, fcntl.fcntl(fd, fcntl.F_GETFL) | os.O_APPEND)
             self.log_fd = fd
+        log = _InheritedFd(self.log_fd) if self.log_fd is not None else None
         parent_conn, child_conn = self._mp.Pipe(duplex=True)
         process = self._mp.Process(target=_worker_main, name="grader-sandbox-worker", daemon=True,
-                                   args=(child_conn, _InheritedFd(self.log_fd) if capture else None, self._config))
+                                   args=(child_conn, log, self._config))
         # Spawned from the pool's long-lived spawner thread: PR_SET_PDEATHSIG fires when the spawning *thread*
         # ends, and a caller's thread (a web server's pool thread) may end long before the pool does.
         self.spawned_at = time.monotonic()
@@ -346,9 +350,10 @@ class _Worker:
     def kill(self) -> None:
         """SIGKILL the worker's process group (the worker and anything a job started); does not reap."""
         process = self.process
-        if process is not None and process.exitcode is None:
+        if process is not None and process.pid is not None and process.exitcode is None:
             # exitcode None: alive, or a zombie not yet reaped, so its pid (= its process group id) is still ours
-            for kill in (lambda: os.killpg(process.pid, signal.SIGKILL), process.kill):
+            group = process.pid
+            for kill in (lambda: os.killpg(group, signal.SIGKILL), process.kill):
                 try:
                     kill()
                 except (ProcessLookupError, PermissionError):
@@ -372,6 +377,7 @@ class _Worker:
 
     def exit_description(self) -> str:
         """'died (signal 9: SIGKILL)' or 'exited unexpectedly (exit code 3)' for a process that has ended."""
+        assert self.process is not None, "a started worker"
         self.process.join(5.0)
         code = self.process.exitcode
         if code is None:
@@ -396,6 +402,7 @@ class _Worker:
     # --- messages -------------------------------------------------------------------------------------
 
     def readable(self) -> bool:
+        assert self.conn is not None, "a started worker"
         try:
             return self.conn.poll()
         except (OSError, EOFError):
@@ -403,10 +410,16 @@ class _Worker:
 
     def receive(self) -> bytes | None:
         """The next message, or None if the worker died (EOF or a torn message)."""
+        assert self.conn is not None, "a started worker"
         try:
             return self.conn.recv_bytes()
         except (EOFError, OSError):
             return None
+
+    def wait_handles(self) -> tuple[multiprocessing.connection.Connection, int]:
+        """What the pool waits on for a started worker: its pipe and its process's sentinel."""
+        assert self.process is not None and self.conn is not None, "a started worker"
+        return self.conn, self.process.sentinel
 
     def alive(self) -> bool:
         return self.process is not None and self.process.is_alive()
@@ -461,7 +474,8 @@ class WorkerPool:
         self.lp_num_threads = lp_num_threads
         config = _WorkerConfig(parent_pid=os.getpid(), memory_limit_bytes=memory_limit_bytes,
                                lp_num_threads=lp_num_threads, preload=tuple(preload))
-        self._spawner = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="grader-sandbox-spawner")
+        self._spawner = concurrent.futures.ThreadPoolExecutor(max_workers=1,
+                                                              thread_name_prefix="grader-sandbox-spawner")
         mp = multiprocessing.get_context("spawn")
         self._workers = [_Worker(mp, self._spawner, config) for _ in range(workers)]
         self._free: list[_Worker] = list(self._workers)
@@ -483,7 +497,7 @@ class WorkerPool:
 
     def pids(self) -> list[int]:
         """Process ids of the current worker processes (for monitoring and tests)."""
-        return [w.pid for w in self._workers if w.process is not None]
+        return [w.pid for w in self._workers if w.process is not None and w.pid is not None]
 
     def run(self, fn: Callable[[Any], Any], arg: Any = None, *, timeout_s: float | None = None) -> Outcome:
         """Run `fn(arg)` in a worker and wait for its `Outcome`."""
@@ -518,7 +532,7 @@ class WorkerPool:
             self._cond.wait_for(lambda: len(self._free) == len(self._workers), timeout=10.0)
         self._finalizer()
 
-    def __enter__(self) -> "WorkerPool":
+    def __enter__(self) -> WorkerPool:
         return self
 
     def __exit__(self, *exc) -> None:
@@ -582,7 +596,7 @@ class WorkerPool:
                             self._restart(w)
                 waiting = [w for w in workers if w.state in (_Worker.STARTING, _Worker.BUSY)]
                 deadlines = [running[w].deadline if w in running else w.start_deadline for w in waiting]
-                handles = [h for w in waiting for h in (w.conn, w.process.sentinel)]
+                handles = [h for w in waiting for h in w.wait_handles()]
                 multiprocessing.connection.wait(handles, timeout=max(0.0, min(deadlines) - time.monotonic()))
                 now = time.monotonic()
                 for w in waiting:
@@ -614,6 +628,7 @@ class WorkerPool:
         w.clear_output()
         job.started = time.monotonic()
         job.deadline = job.started + job.timeout_s
+        assert w.conn is not None, "a started worker"
         try:
             w.conn.send_bytes(job.data)
         except OSError:

@@ -52,7 +52,7 @@ class Server:
             self._clients[token] = httpx.Client(base_url=self.url, headers=headers, timeout=30)
         return self._clients[token]
 
-    def start(self, timeout_s: float = 90) -> "Server":
+    def start(self, timeout_s: float = 90) -> Server:
         env = {k: v for k, v in os.environ.items() if not k.startswith("GRADER_")} | self.env
         self.log = open(self.log_path, "ab")
         self.process = subprocess.Popen([str(GRADER), "serve", "--host", "127.0.0.1", "--port", str(self.port)],
@@ -93,7 +93,7 @@ class Server:
             self.process.kill()
             self.process.wait(10)
 
-    def __enter__(self) -> "Server":
+    def __enter__(self) -> Server:
         return self.start()
 
     def __exit__(self, *exc) -> None:

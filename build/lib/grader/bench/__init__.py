@@ -1,1 +1,0 @@
-"""`grader bench`: what accuracy costs in time, over a corpus passed in."""

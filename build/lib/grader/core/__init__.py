@@ -1,1 +1,0 @@
-"""Foundation: typed errors, the stage timer, TOML reading, where package data lives. Imports nothing of grader."""

@@ -1,1 +1,0 @@
-"""Package data: scenes, assignments, profiles, shaders (read through grader.core.resources)."""

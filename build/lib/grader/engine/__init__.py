@@ -1,1 +1,0 @@
-"""The GL engine: the one context factory, the shader loader, meshes, rendering, the float64 oracle."""

@@ -1,1 +1,0 @@
-"""The grading pipeline: mistakes, diagnosis, model matching, scores for one submission."""

@@ -1,1 +1,0 @@
-"""Image maths: small pure numpy functions (comparison, metrics, PNGs). No GL."""

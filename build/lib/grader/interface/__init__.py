@@ -1,1 +1,0 @@
-"""Interface profiles: how scene data binds to the names in a student's program (std140 blocks, uniforms)."""

@@ -1,1 +1,0 @@
-"""Scene and assignment files validated into typed, immutable objects at the edge."""

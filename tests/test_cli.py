@@ -67,3 +67,12 @@ def test_grade_reports_a_missing_shader_folder_clearly(tmp_path):
     (tmp_path / "a.vert").write_text("#version 430 core\nvoid main() {}\n")
     result = runner.invoke(app, ["grade", str(tmp_path), "--assignment", "ambient"])
     assert result.exit_code == 2 and "no fragment shader" in result.output
+
+
+def test_messages_and_help_holding_brackets_print_as_written(tmp_path):
+    # rich reads "[/SPECULAR]" as a closing markup tag: the message and --help used to end in a MarkupError
+    result = runner.invoke(app, ["render", "ads-pawns", "--model", "bogus", "--out", str(tmp_path / "x.png")])
+    assert result.exit_code == 2, result.output
+    assert "unknown lighting model 'bogus': expected SHADING[/SPECULAR]" in result.output
+    result = runner.invoke(app, ["render", "--help"])
+    assert result.exit_code == 0 and "SHADING/SPECULAR" in result.output

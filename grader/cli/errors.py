@@ -6,6 +6,7 @@ import functools
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 
 from grader.core.errors import GraderError
 
@@ -19,6 +20,7 @@ def reports_errors(fn):
         try:
             return fn(*args, **kwargs)
         except GraderError as exc:
-            err_console.print(f"[bold red]error:[/] {exc}", highlight=False, soft_wrap=True)
+            # the message is text, not markup: "SHADING[/SPECULAR]" or a student's "[x]" must print as written
+            err_console.print(f"[bold red]error:[/] {escape(str(exc))}", highlight=False, soft_wrap=True)
             raise typer.Exit(2) from None
     return wrapper

@@ -38,7 +38,7 @@ def scenes() -> None:
 def render(
     scene: Annotated[str, typer.Argument(help="built-in scene name (see `grader scenes`) or path to a .toml")],
     out: Annotated[Path, typer.Option("--out", "-o", help="PNG file to write")],
-    model: Annotated[Optional[str], typer.Option(help="SHADING[/SPECULAR], e.g. gouraud/phong")] = None,
+    model: Annotated[Optional[str], typer.Option(help="SHADING or SHADING/SPECULAR, e.g. gouraud/phong")] = None,
     samples: Annotated[int, typer.Option(help="MSAA samples (0 = off)")] = 0,
 ) -> None:
     """Render a scene with a reference lighting model to a PNG."""

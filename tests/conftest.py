@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import moderngl
 import pytest
 
@@ -31,3 +33,14 @@ def renderer(ctx: moderngl.Context) -> Renderer:
     r = Renderer(ctx)
     yield r
     r.release()
+
+
+API_TESTS = Path(__file__).resolve().parent / "api"
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """The service tests (tests/api/) are slow as a whole: real servers, a PostgreSQL cluster, a browser, a load
+    check (docs/development.md); they are marked `slow` here rather than module by module."""
+    for item in items:
+        if item.path.is_relative_to(API_TESTS):
+            item.add_marker(pytest.mark.slow)

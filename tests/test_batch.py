@@ -139,6 +139,7 @@ EXPECTED_STATUS = {"correct": "graded", "no-vertex-renormalize": "graded", "ligh
                    "ambiguous": "invalid", "missing": "invalid"}
 
 
+@pytest.mark.slow
 def test_every_student_gets_the_status_their_submission_deserves(graded):
     _, out, kinds, _, _ = graded
     for student, kind in kinds.items():
@@ -157,6 +158,7 @@ def test_every_student_gets_the_status_their_submission_deserves(graded):
             assert "did not finish" in r["message"]
 
 
+@pytest.mark.slow
 def test_a_broken_folder_is_reported_for_that_student_only(graded):
     _, out, kinds, cli, _ = graded
     ambiguous, missing = _result(out, "ambiguous-0"), _result(out, "missing-0")
@@ -170,6 +172,7 @@ def test_a_broken_folder_is_reported_for_that_student_only(graded):
     assert _result(out, "correct-00")["score"] == 100.0
 
 
+@pytest.mark.slow
 def test_per_student_files_follow_the_grade_json_schema(graded):
     _, out, kinds, _, _ = graded
     keys = {"status", "assignment", "profile", "score", "message", "compile", "scenes", "matched_model",
@@ -188,6 +191,7 @@ def test_per_student_files_follow_the_grade_json_schema(graded):
             assert (folder / name).stat().st_size > 0, (student, name)
 
 
+@pytest.mark.slow
 def test_summary_csv_matches_the_results(graded):
     _, out, kinds, _, _ = graded
     rows = list(csv.reader(io.StringIO((out / "summary.csv").read_text())))
@@ -202,6 +206,7 @@ def test_summary_csv_matches_the_results(graded):
             assert (cell == "") if name not in by_name else float(cell) == pytest.approx(by_name[name], abs=0.005)
 
 
+@pytest.mark.slow
 def test_gradescope_results_carry_exactly_the_documented_fields(graded):
     _, out, kinds, _, _ = graded
     specs = _specs()
@@ -224,6 +229,7 @@ def test_gradescope_results_carry_exactly_the_documented_fields(graded):
                 assert scene["diagnosis"]["hint"] in test["output"]
 
 
+@pytest.mark.slow
 def test_prairielearn_results_are_well_formed_and_under_1_mb(graded):
     _, out, kinds, _, _ = graded
     for student in kinds:
@@ -246,6 +252,7 @@ def test_prairielearn_results_are_well_formed_and_under_1_mb(graded):
     assert not any(t.get("images") for t in failing["tests"] if "hidden" in t["name"])
 
 
+@pytest.mark.slow
 def test_junit_has_a_suite_per_student_and_a_case_per_scene(graded):
     _, out, kinds, _, _ = graded
     root = ET.parse(out / "junit.xml").getroot()
@@ -264,6 +271,7 @@ def test_junit_has_a_suite_per_student_and_a_case_per_scene(graded):
             assert int(suite.get("failures")) == sum(s["score"] < 100 for s in r["scenes"])
 
 
+@pytest.mark.slow
 def test_report_html_is_one_offline_page_with_every_student(graded):
     _, out, kinds, _, _ = graded
     page = (out / "report.html").read_text()
@@ -278,6 +286,7 @@ def test_report_html_is_one_offline_page_with_every_student(graded):
     assert "normalize the normal" in renorm  # the diagnosis sentence
 
 
+@pytest.mark.slow
 def test_insights_count_mistakes_and_find_identical_work(graded):
     _, out, kinds, _, _ = graded
     ins = json.loads((out / "insights.json").read_text())
@@ -303,6 +312,7 @@ def test_insights_count_mistakes_and_find_identical_work(graded):
     assert not renders[renorm]["matches_reference"]
 
 
+@pytest.mark.slow
 def test_the_summary_table_and_progress_are_printed(graded):
     _, _, kinds, cli, _ = graded
     assert "graded" in cli.stdout and "timeout" in cli.stdout and "invalid" in cli.stdout
@@ -313,6 +323,7 @@ def test_the_summary_table_and_progress_are_printed(graded):
 
 # --- resumption --------------------------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_a_second_run_skips_everything_and_a_changed_submission_regrades_alone(graded):
     root, out, kinds, _, _ = graded
     manifest = json.loads((out / "manifest.json").read_text())
@@ -332,6 +343,7 @@ def test_a_second_run_skips_everything_and_a_changed_submission_regrades_alone(g
     assert _result(out, "correct-05")["score"] == 100.0
 
 
+@pytest.mark.slow
 def test_flip_option_adds_flip_maps_and_regrades_a_class_graded_without(tmp_path):
     root, out = tmp_path / "class", tmp_path / "out"
     _copy(CORRECT, root / "correct")
@@ -405,6 +417,7 @@ def _zip_bytes(files: dict[str, bytes | str]) -> bytes:
     return buffer.getvalue()
 
 
+@pytest.mark.slow
 def test_students_own_zips_and_lone_subfolders_are_looked_into(tmp_path):
     """What an LMS download gives: a folder per student holding the zip they uploaded, or one folder."""
     vs, fs = (CORRECT / "vertex.glsl").read_text(), (CORRECT / "fragment.glsl").read_text()
@@ -444,6 +457,7 @@ def test_students_own_zips_and_lone_subfolders_are_looked_into(tmp_path):
         assert (a["status"], a["score"], a["message"]) == (b["status"], b["score"], b["message"]), student
 
 
+@pytest.mark.slow
 def test_a_zip_of_student_folders_grades_and_force_regrades(tmp_path):
     vs, fs = (CORRECT / "vertex.glsl").read_text(), (CORRECT / "fragment.glsl").read_text()
     old, new = EDITS["light-direction-reversed"]

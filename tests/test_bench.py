@@ -37,6 +37,7 @@ def _main_table(markdown: str) -> list[list[str]]:
     return rows
 
 
+@pytest.mark.slow
 def test_quick_run_writes_a_well_formed_report(quick_run):
     out = quick_run
     markdown = (out / "bench.md").read_text()
@@ -66,6 +67,7 @@ def test_quick_run_writes_a_well_formed_report(quick_run):
     assert "](bench.png)" in markdown
 
 
+@pytest.mark.slow
 def test_quick_run_measures_the_floors_and_stages(quick_run):
     out = quick_run
     data = json.loads((out / "bench.json").read_text())

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from datetime import UTC
+
 import pytest
 
 from grader.spec.assignments import AssignmentError, builtin_assignments, load_assignment, resolve_assignment
@@ -61,10 +63,10 @@ def test_hidden_scene_choice_defaults_to_one_pass_fail_bit_with_no_release(tmp_p
 
 
 def test_hidden_release_is_a_toml_datetime_with_a_time_zone(tmp_path):
-    from datetime import datetime, timedelta, timezone
+    from datetime import datetime, timedelta
 
     a = _with(tmp_path, 'hidden_view = "scores"\nhidden_release = 2027-01-15T00:00:00+01:00\ndaily_submissions = 5')
-    assert a.hidden_release == datetime(2027, 1, 14, 23, tzinfo=timezone.utc) and a.daily_submissions == 5
+    assert a.hidden_release == datetime(2027, 1, 14, 23, tzinfo=UTC) and a.daily_submissions == 5
     assert not a.hidden_released(a.hidden_release - timedelta(seconds=1)) and a.hidden_released(a.hidden_release)
 
 

@@ -61,6 +61,7 @@ def _scene_count(labels: list[str]) -> int:
     return sum(len(resolve_assignment(label.split("/")[0]).loaded_scenes) for label in labels)
 
 
+@pytest.mark.slow
 def test_the_report_is_the_rendering_of_the_raw_numbers(quick_run):
     out, data = quick_run
     markdown = (out / "bench.md").read_text()
@@ -75,6 +76,7 @@ def test_the_report_is_the_rendering_of_the_raw_numbers(quick_run):
     assert "](bench.png)" in markdown
 
 
+@pytest.mark.slow
 def test_the_main_table_has_a_row_per_grid_value_recomputed_from_the_runs(quick_run):
     out, data = quick_run
     table = _table((out / "bench.md").read_text(), "| axis | value |")
@@ -97,6 +99,7 @@ def test_the_main_table_has_a_row_per_grid_value_recomputed_from_the_runs(quick_
     assert [i for i, row in enumerate(body) if row[-1] == "yes"] == sorted(front)
 
 
+@pytest.mark.slow
 def test_the_errors_are_recomputed_from_the_raw_scores(quick_run):
     out, data = quick_run
     table = _table((out / "bench.md").read_text(), "| axis | value |")[2:]
@@ -117,6 +120,7 @@ def test_the_errors_are_recomputed_from_the_raw_scores(quick_run):
         assert (row[6], row[7]) == (f"{e['verdicts_changed']} / {pairs}", f"{e['diagnoses_changed']} / {pairs}")
 
 
+@pytest.mark.slow
 def test_the_sweep_grades_like_the_engine_and_knows_a_mistake_from_a_correct_submission(quick_run):
     _, data = quick_run
     assert data["engine_agreement"] == [], "the sweep grades like grade_job at the defaults"
@@ -129,6 +133,7 @@ def test_the_sweep_grades_like_the_engine_and_knows_a_mistake_from_a_correct_sub
     assert data["flip_threshold"] > 0.0
 
 
+@pytest.mark.slow
 def test_the_floors_and_their_verdicts_follow_from_their_runs(quick_run):
     out, data = quick_run
     floors = data["floors"]
@@ -163,6 +168,7 @@ def test_the_floors_and_their_verdicts_follow_from_their_runs(quick_run):
         [floors["single"][label]["max_ratio"] for label in ("default", "scoring", "flip")], abs=0.0051)
 
 
+@pytest.mark.slow
 def test_the_stage_shares_add_up_and_the_extras_cover_the_corpus(quick_run):
     out, data = quick_run
     stages = {label: data["stages"][label] for label in ("default", "scoring", "flip")}

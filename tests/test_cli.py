@@ -78,7 +78,7 @@ def test_assignments_prints_scenes_and_the_mistakes_they_catch():
     assert "backlit-spheres (hidden, ×1)" in head and "per-pixel-pawns (visible, ×1)" in head
     columns = [c.strip() for c in head.strip("|").split("|")]
     row = next(line for line in lines if line.startswith("| specular-not-gated |"))
-    cells = dict(zip(columns, (c.strip() for c in row.strip("|").split("|"))))
+    cells = dict(zip(columns, (c.strip() for c in row.strip("|").split("|")), strict=True))
     assert cells["per-pixel-pawns (visible, ×1)"].startswith("(")  # applies there, not caught
     assert float(cells["backlit-spheres (hidden, ×1)"]) >= 10
     assert "13 of 13 applicable mistakes caught" in result.output
@@ -109,3 +109,12 @@ def test_grade_prints_the_model_parts_and_an_interface_note():
     assert result.exit_code == 0, result.output
     assert "note: the fragment output is named 'out_color'" in result.output
     assert "gouraud/undetermined: gouraud shading, specular undetermined" in result.output
+
+
+def test_messages_and_help_holding_brackets_print_as_written(tmp_path):
+    # rich reads "[/SPECULAR]" as a closing markup tag: the message and --help used to end in a MarkupError
+    result = runner.invoke(app, ["render", "ads-pawns", "--model", "bogus", "--out", str(tmp_path / "x.png")])
+    assert result.exit_code == 2, result.output
+    assert "unknown lighting model 'bogus': expected SHADING[/SPECULAR]" in result.output
+    result = runner.invoke(app, ["render", "--help"])
+    assert result.exit_code == 0 and "SHADING/SPECULAR" in result.output

@@ -3,14 +3,14 @@ records stored before the `visible` block existed, and an assignment that no lon
 
 from __future__ import annotations
 
-from datetime import datetime, timedelta, timezone
+from datetime import UTC, datetime, timedelta
 
 import pytest
 
 from grader.grading.visibility import hidden_block, student_result, student_score
 from grader.spec.assignments import load_assignment
 
-RELEASE = datetime(2027, 1, 15, tzinfo=timezone.utc)
+RELEASE = datetime(2027, 1, 15, tzinfo=UTC)
 
 
 def _assignment(tmp_path, extra: str = ""):

@@ -517,9 +517,10 @@ def _closest_reference(cache: _WorkerCache, scene: Scene, model: LightingModel, 
 
 class _ModelMatch:
     """The lighting model (of the candidates asked about) whose references the student's images match best:
-    the smallest sum over the scenes of the edge-tolerant mean error (ties: the model met first). Errors are given exactly, or as bounds with
-    a way to compute them (grader.imaging.compare.tolerant_mean_bounds); exact values are computed only while the
-    bounds leave more than one model in the running, so the answer is the one the exact sums give."""
+    the smallest sum over the scenes of the edge-tolerant mean error (ties: the model met first). Errors are
+    given exactly, or as bounds with a way to compute them (grader.imaging.compare.tolerant_mean_bounds); exact
+    values are computed only while the bounds leave more than one model in the running, so the answer is the
+    one the exact sums give."""
 
     def __init__(self) -> None:
         self._entries: dict[str, list[list]] = {}  # model -> per scene [low, high, compute or None]

@@ -17,14 +17,14 @@ come from compiling and linking, which no scene takes part in.
 
 from __future__ import annotations
 
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from typing import Any
 
 __all__ = ["hidden_block", "hidden_passed", "student_result", "student_score"]
 
 
 def _now(now: datetime | None) -> datetime:
-    return now if now is not None else datetime.now(timezone.utc)
+    return now if now is not None else datetime.now(UTC)
 
 
 def hidden_passed(result: dict, pass_score: float) -> bool | None:
@@ -57,7 +57,7 @@ def hidden_block(result: dict, assignment, now: datetime | None = None) -> dict 
                              "release_at": release.isoformat() if release is not None else None,
                              "scenes": count, "pass_score": pass_score if view == "pass_fail" else None,
                              "passed": None}
-    if view == "pass_fail":
+    if view == "pass_fail" and pass_score is not None:
         block["passed"] = hidden_passed(result, pass_score)
     return block
 

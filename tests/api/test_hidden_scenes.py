@@ -11,7 +11,7 @@ one thing the assignment's choice shows. A real server offers copies of `ambient
 from __future__ import annotations
 
 import json
-from datetime import datetime, timedelta, timezone
+from datetime import UTC, datetime, timedelta
 
 import pytest
 
@@ -170,7 +170,7 @@ def test_a_daily_budget_refuses_with_429_naming_it_and_when_it_resets(hidden_ser
         _post(student, "probe-budget", 2.0)
     r = student.post("/api/submissions", json={"assignment": "probe-budget", **probe(2.0)})
     assert r.status_code == 429
-    tomorrow = (datetime.now(timezone.utc) + timedelta(days=1)).strftime("%Y-%m-%d")
+    tomorrow = (datetime.now(UTC) + timedelta(days=1)).strftime("%Y-%m-%d")
     detail = r.json()["detail"]
     assert "daily budget of 2" in detail and "'probe-budget'" in detail and f"from {tomorrow} 00:00 UTC" in detail
     assert 0 < int(r.headers["retry-after"]) <= 86400

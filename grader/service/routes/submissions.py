@@ -7,7 +7,7 @@ import re
 import threading
 import uuid
 from dataclasses import dataclass
-from datetime import datetime, timedelta, timezone
+from datetime import UTC, datetime, timedelta
 from pathlib import Path, PurePath
 from typing import Annotated, Any
 from urllib.parse import quote
@@ -233,8 +233,8 @@ def _check_daily_budget(session: Session, student_id: int, assignment_name: str,
     budget = catalog.assignment(assignment_name).daily_submissions
     if budget is None:
         return
-    now = now or datetime.now(timezone.utc)
-    day = now.astimezone(timezone.utc).replace(hour=0, minute=0, second=0, microsecond=0)
+    now = now or datetime.now(UTC)
+    day = now.astimezone(UTC).replace(hour=0, minute=0, second=0, microsecond=0)
     made = session.scalar(select(func.count()).select_from(Submission).where(
         Submission.student_id == student_id, Submission.assignment == assignment_name,
         Submission.created_at >= day))

@@ -13,7 +13,8 @@ import time
 import numpy as np
 
 from grader.engine.compiler import compile_program
-from grader.sandbox.pool import worker_state
+from grader.engine.worker import gl_worker_state
+from grader.sandbox.pool import WorkerState, worker_state
 from grader.spec.scene import resolve_scene
 
 FULLSCREEN_VS = """#version 430 core
@@ -57,7 +58,8 @@ def render_scene(name: str) -> dict:
     frame = state.renderer.render_reference(resolve_scene(name), size=(72, 32))
     return {"shape": frame.colour.shape, "coverage": float(frame.coverage.mean()),
             "max": float(frame.rgb.max()), "pid": os.getpid(), "context": id(state.ctx),
-            "jobs_run": state.jobs_run, "renderer": state.ctx.info["GL_RENDERER"]}
+            "jobs_run": state.jobs_run, "renderer": state.ctx.info["GL_RENDERER"],
+            "state": f"{type(state).__module__}.{type(state).__qualname__}"}
 
 
 def render_fragment(job: tuple[str, tuple[int, int]]) -> np.ndarray:
@@ -175,3 +177,26 @@ def _refuse():
 def unloadable_result(_=None):
     os.environ["_SANDBOX_JOBS_WORKER"] = "1"
     return OnlyInWorkers()
+
+
+class TaggedState(WorkerState):
+    """A state with no GL, for pools made with `state=`."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.tag = f"tagged in {os.getpid()}"
+
+
+def tagged_state_facts(_=None) -> dict:
+    state = worker_state()
+    state.cache["calls"] = state.cache.get("calls", 0) + 1
+    try:
+        gl_worker_state()
+    except TypeError as exc:
+        gl = str(exc)
+    return {"type": type(state).__qualname__, "tag": state.tag, "calls": state.cache["calls"],
+            "jobs_run": state.jobs_run, "pid": os.getpid(), "gl_worker_state": gl}
+
+
+def not_a_state() -> dict:
+    return {}

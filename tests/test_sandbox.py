@@ -14,7 +14,7 @@ from pathlib import Path
 import _sandbox_jobs as jobs
 import pytest
 
-from grader.sandbox.pool import Outcome, WorkerPool, worker_state
+from grader.sandbox.pool import Outcome, WorkerPool, WorkerStartError, worker_state
 
 TIMEOUT_S = 3.0   # for the jobs that are meant to time out
 SLACK_S = 60.0    # for every other job: generous, so a loaded CI machine cannot turn a render into a timeout
@@ -59,6 +59,7 @@ def test_render_job_returns_ok_and_keeps_the_context_warm(pool):
     assert first.message == "" and first.value["shape"] == (32, 72, 4)
     assert 0.1 < first.value["coverage"] < 0.9 and first.value["max"] > 0.1
     assert first.value["renderer"]
+    assert first.value["state"] == "grader.engine.worker.GLWorkerState"  # the default state factory
     # same process, same GL context and Renderer, one more job on it
     assert first.pid == second.pid == first.value["pid"]
     assert first.value["context"] == second.value["context"]
@@ -293,7 +294,9 @@ def test_jobs_must_be_importable_functions_with_picklable_arguments(pool):
 
 
 @pytest.mark.parametrize("kwargs", [{"workers": 0}, {"timeout_s": 0}, {"timeout_s": float("inf")},
-                                    {"memory_limit_bytes": 0}, {"lp_num_threads": -1}])
+                                    {"memory_limit_bytes": 0}, {"lp_num_threads": -1},
+                                    {"state": "grader.engine.worker.GLWorkerState"}, {"state": "a:"},
+                                    {"state": 3}, {"state": lambda: None}])
 def test_bad_pool_settings_are_rejected(kwargs):
     with pytest.raises(ValueError):
         WorkerPool(**kwargs)
@@ -302,3 +305,50 @@ def test_bad_pool_settings_are_rejected(kwargs):
 def test_worker_state_exists_only_in_workers():
     with pytest.raises(RuntimeError, match="only available inside a job"):
         worker_state()
+
+
+# --------------------------------------------------------------------------------------------- worker state
+
+@pytest.mark.parametrize("state", ["_sandbox_jobs:TaggedState", jobs.TaggedState])
+def test_a_pool_made_with_another_state_factory(state):
+    with WorkerPool(timeout_s=SLACK_S, preload=(), state=state) as tagged:
+        first, second = tagged.run(jobs.tagged_state_facts), tagged.run(jobs.tagged_state_facts)
+    assert first.status == second.status == "ok", (first, second)
+    assert first.value["type"] == "TaggedState" and first.value["tag"] == f"tagged in {first.pid}"
+    assert (first.value["calls"], second.value["calls"]) == (1, 2)  # one state per worker, kept between jobs
+    assert second.value["jobs_run"] == first.value["jobs_run"] + 1
+    assert "not a GLWorkerState" in first.value["gl_worker_state"]
+
+
+def test_a_state_factory_that_returns_something_else_stops_the_worker():
+    with WorkerPool(preload=(), state="_sandbox_jobs:not_a_state") as broken:
+        with pytest.raises(WorkerStartError, match="returned dict, not a grader.sandbox.pool.WorkerState"):
+            broken.run(jobs.echo, 1)
+
+
+def test_the_sandbox_imports_no_gl(tmp_path):
+    """grader.sandbox is generic: neither importing it nor running its workers with another state loads the
+    GL engine (the default GL state is only a name, grader.engine.worker, imported by the workers)."""
+    (tmp_path / "plain_jobs.py").write_text(textwrap.dedent("""
+        import sys
+        from grader.sandbox.pool import WorkerState
+
+        def heavy_modules(_=None):
+            return sorted(m for m in sys.modules if m.split(".")[0] in ("moderngl", "glcontext", "numpy")
+                          or m.startswith("grader.") and not m.startswith(("grader.sandbox", "grader.core")))
+    """))
+    script = textwrap.dedent(f"""
+        import sys
+        sys.path[:0] = {[str(tmp_path), str(Path.cwd())]!r}
+        import grader.sandbox, grader.sandbox.pool
+        import plain_jobs
+        if __name__ == "__main__":  # not again when a spawned worker imports this script
+            print(plain_jobs.heavy_modules())
+            with grader.sandbox.pool.WorkerPool(preload=(), state="plain_jobs:WorkerState") as pool:
+                outcome = pool.run(plain_jobs.heavy_modules)
+            print(outcome.status, outcome.value, outcome.message)
+    """)
+    (tmp_path / "main.py").write_text(script)
+    run = subprocess.run([sys.executable, str(tmp_path / "main.py")], capture_output=True, text=True, timeout=60)
+    assert run.returncode == 0, run.stderr
+    assert run.stdout.splitlines() == ["[]", "ok [] "]

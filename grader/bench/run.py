@@ -584,11 +584,11 @@ def _raw_render_job(arg) -> tuple[float, float]:
     """In a worker: (first, warm) seconds to render and read back every scene of an assignment with a freshly
     compiled student program (the first render includes llvmpipe's JIT of it); compile and link not counted."""
     from grader.engine.compiler import compile_program
+    from grader.engine.worker import gl_worker_state
     from grader.grading.pipeline import render_student
-    from grader.sandbox.pool import worker_state
 
     assignment, profile, vs, fs = arg
-    renderer = worker_state().renderer
+    renderer = gl_worker_state().renderer
     program, _ = compile_program(renderer.ctx, vs, fs)
     binder = profile.binder(renderer.ctx, program, fragment_source=fs, vertex_source=vs)
     try:

@@ -1,1 +1,2 @@
-"""The GL engine: the one context factory, the shader loader, meshes, rendering, the float64 oracle."""
+"""The GL engine: the one context factory, the shader loader, meshes, rendering, the float64 oracle, the one raw-GL
+(ctypes) loader, and the GL state of a sandbox worker."""

@@ -188,7 +188,7 @@ def _cache() -> _WorkerCache:
     """The worker's cache (inside a sandbox worker) or a process-local one."""
     global _local_cache
     try:
-        from grader.sandbox.pool import worker_state
+        from grader.engine.worker import gl_worker_state as worker_state
         state = worker_state()
     except (ImportError, RuntimeError):
         state = None

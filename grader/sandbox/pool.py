@@ -21,10 +21,12 @@ Outcome statuses:
   ``MemoryError`` under the limit, or a death whose stderr says so); it is replaced.
 
 Workers import `preload` (default: grader.engine.render, i.e. numpy, moderngl and the scene model) before they report
-ready, so no job's timeout pays for imports. Inside a job, `worker_state()` gives the worker's long-lived state: ``.ctx`` (a GL context made on first use by
-`grader.engine.gl.create_context`, the one place contexts are made, and kept warm for later jobs), ``.renderer`` (a
-`grader.engine.render.Renderer` on it, with its program cache) and ``.cache`` (a dict jobs may fill, e.g. compiled
-programs keyed by source). It is per process and only exists inside a worker.
+ready, so no job's timeout pays for imports. Inside a job, `worker_state()` gives the worker's long-lived state, a
+`WorkerState` (``.cache``, a dict jobs may fill, e.g. compiled programs keyed by source; ``.jobs_run``) made once per
+worker, before it reports ready, by `state`: a factory named ``"module:name"`` (or a module-level callable), so a
+spawned worker can import it. The default, ``grader.engine.worker:GLWorkerState``, adds the worker's GL context and
+renderer (``.ctx``, ``.renderer``; see that module). It is per process and only exists inside a worker. Both
+defaults are names, resolved only in the workers: this package imports nothing of the GL engine (a test checks).
 
 Worker processes:
 - started with multiprocessing's "spawn" method (a fresh interpreter; never a fork of a process holding a GL
@@ -43,8 +45,9 @@ and LLVM, libgallium and the Python extensions map hundreds of MiB of shared cod
 one small render, VmSize / VmData): 727 / 156 MiB with the default threads of a 2-CPU machine, 1.42 GiB / 246
 MiB with ``LP_NUM_THREADS=8``, 1.80 GiB / 630 MiB with 32. So an RLIMIT_AS small enough to mean anything breaks
 context creation on big machines, while RLIMIT_DATA (private writable mappings: heap, anonymous mmap, thread
-stacks; Linux >= 4.7) counts what a runaway allocation actually grows. Over the limit, malloc/mmap fail: numpy raises MemoryError,
-Mesa reports GL_OUT_OF_MEMORY (a 4 GiB buffer or texture), LLVM aborts ("LLVM ERROR: out of memory").
+stacks; Linux >= 4.7) counts what a runaway allocation actually grows. Over the limit, malloc/mmap fail: numpy
+raises MemoryError, Mesa reports GL_OUT_OF_MEMORY (a 4 GiB buffer or texture), LLVM aborts ("LLVM ERROR: out of
+memory").
 
 Threads: llvmpipe starts one rasteriser thread per CPU in every worker by default; ``lp_num_threads``
 sets ``LP_NUM_THREADS`` in the workers (0 = render on the calling thread; None = leave the environment as it
@@ -89,7 +92,8 @@ from typing import Any, Literal
 
 from grader.core.errors import GraderError
 
-__all__ = ["Outcome", "WorkerPool", "WorkerStartError", "WorkerState", "worker_state"]
+__all__ = ["DEFAULT_PRELOAD", "DEFAULT_STATE", "Outcome", "WorkerPool", "WorkerStartError", "WorkerState",
+           "worker_state"]
 
 Status = Literal["ok", "timeout", "crashed", "error"]
 
@@ -98,6 +102,10 @@ START_TIMEOUT_S = 60.0
 #: How much of a job's worker output `Outcome.stderr` keeps (its end).
 STDERR_TAIL_BYTES = 8192
 _OOM_MARKERS = ("out of memory", "cannot allocate memory", "std::bad_alloc", "memoryerror")
+#: What workers import before they report ready, and their state factory, unless a pool says otherwise: the
+#: grader's GL worker. Names, imported only inside the workers (this package does not depend on the engine).
+DEFAULT_PRELOAD: tuple[str, ...] = ("grader.engine.render",)
+DEFAULT_STATE = "grader.engine.worker:GLWorkerState"
 
 
 class WorkerStartError(GraderError):
@@ -125,29 +133,15 @@ class Outcome:
 # =============================================================================================== worker side
 
 class WorkerState:
-    """Long-lived per-worker state for jobs; see the module docstring. Get it with `worker_state()`."""
+    """Long-lived per-worker state for jobs; see the module docstring. Get it with `worker_state()`.
+
+    A pool's `state` factory returns one of these, or of a subclass that adds what its jobs share (the default,
+    grader.engine.worker.GLWorkerState, adds a GL context and a renderer).
+    """
 
     def __init__(self) -> None:
-        self._ctx = None
-        self._renderer = None
         self.cache: dict[Any, Any] = {}
         self.jobs_run = 0            # jobs this worker has started, including the current one
-
-    @property
-    def ctx(self):
-        """The worker's moderngl context, created on first use and kept for every later job."""
-        if self._ctx is None:
-            from grader.engine.gl import create_context
-            self._ctx = create_context()
-        return self._ctx
-
-    @property
-    def renderer(self):
-        """A `grader.engine.render.Renderer` on `ctx` (its program cache lives as long as the worker)."""
-        if self._renderer is None:
-            from grader.engine.render import Renderer
-            self._renderer = Renderer(self.ctx)
-        return self._renderer
 
 
 _state: WorkerState | None = None
@@ -167,6 +161,40 @@ class _WorkerConfig:
     memory_limit_bytes: int | None
     lp_num_threads: int | None
     preload: tuple[str, ...]
+    state: str | Callable[[], WorkerState]
+
+
+def _check_state_factory(state: Any) -> str | Callable[[], WorkerState]:
+    """`state` as given, if it is a "module:name" or a callable a spawned worker can import; else ValueError."""
+    if isinstance(state, str):
+        module, _, name = state.partition(":")
+        if not (module and name) or not all(part.isidentifier() for part in (*module.split("."), *name.split("."))):
+            raise ValueError(f"state must name a factory as 'module:name' (e.g. {DEFAULT_STATE!r}), not {state!r}")
+        return state
+    if not callable(state):
+        raise ValueError(f"state must be a 'module:name' string or a module-level callable, not {state!r}")
+    try:
+        pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL)
+    except (pickle.PicklingError, AttributeError, TypeError) as exc:
+        raise ValueError(f"state {state!r} cannot be sent to a worker: it must be importable by qualified name "
+                         f"({exc})") from exc
+    return state
+
+
+def _make_state(state: str | Callable[[], WorkerState]) -> WorkerState:
+    """Import and call the state factory in a worker (an error here ends the worker before it reports ready)."""
+    if isinstance(state, str):
+        module, _, name = state.partition(":")
+        factory: Any = importlib.import_module(module)
+        for attribute in name.split("."):
+            factory = getattr(factory, attribute)
+    else:
+        factory = state
+    made = factory()
+    if not isinstance(made, WorkerState):
+        raise TypeError(f"the pool's state factory {state!r} returned {type(made).__qualname__}, not a "
+                        f"grader.sandbox.pool.WorkerState")
+    return made
 
 
 class _InheritedFd:
@@ -262,7 +290,7 @@ def _worker_main(conn, log_fd: int | None, config: _WorkerConfig) -> None:
     _worker_setup(log_fd, config)
     for module in config.preload:  # before "ready", so no job's timeout pays for the imports
         importlib.import_module(module)
-    _state = WorkerState()
+    _state = _make_state(config.state)
     fallback = pickle.dumps(("error", "MemoryError", "no memory left to report the job's result", "", True))
     conn.send_bytes(pickle.dumps(("ready", os.getpid(), time.perf_counter() - started)))
     while True:
@@ -444,12 +472,14 @@ class WorkerPool:
     worker (None: no limit); `lp_num_threads` sets LP_NUM_THREADS in the workers (None: inherit). `preload`
     names modules every worker imports before it reports ready, so that no job's timeout pays for them (the
     default, grader.engine.render, brings numpy, moderngl and the scene model: ~0.15 s on an idle machine, seconds on
-    a loaded one). The GL context itself is made by the first job that asks `worker_state()` for it (~40 ms).
+    a loaded one). `state` is the factory of each worker's `WorkerState` (see the module docstring); with the
+    default the GL context itself is made by the first job that asks `worker_state()` for it (~40 ms).
     """
 
     def __init__(self, workers: int = 1, *, timeout_s: float = 20.0,
                  memory_limit_bytes: int | None = 4 * 2**30, lp_num_threads: int | None = None,
-                 preload: tuple[str, ...] = ("grader.engine.render",)) -> None:
+                 preload: tuple[str, ...] = DEFAULT_PRELOAD,
+                 state: str | Callable[[], WorkerState] = DEFAULT_STATE) -> None:
         if not isinstance(workers, int) or workers < 1:
             raise ValueError(f"workers must be an integer >= 1, not {workers!r}")
         self.timeout_s = self._check_timeout(timeout_s)
@@ -460,8 +490,10 @@ class WorkerPool:
         self.memory_limit_bytes = memory_limit_bytes
         self.lp_num_threads = lp_num_threads
         config = _WorkerConfig(parent_pid=os.getpid(), memory_limit_bytes=memory_limit_bytes,
-                               lp_num_threads=lp_num_threads, preload=tuple(preload))
-        self._spawner = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="grader-sandbox-spawner")
+                               lp_num_threads=lp_num_threads, preload=tuple(preload),
+                               state=_check_state_factory(state))
+        self._spawner = concurrent.futures.ThreadPoolExecutor(max_workers=1,
+                                                              thread_name_prefix="grader-sandbox-spawner")
         mp = multiprocessing.get_context("spawn")
         self._workers = [_Worker(mp, self._spawner, config) for _ in range(workers)]
         self._free: list[_Worker] = list(self._workers)
@@ -518,7 +550,7 @@ class WorkerPool:
             self._cond.wait_for(lambda: len(self._free) == len(self._workers), timeout=10.0)
         self._finalizer()
 
-    def __enter__(self) -> "WorkerPool":
+    def __enter__(self) -> WorkerPool:
         return self
 
     def __exit__(self, *exc) -> None:

@@ -4,8 +4,8 @@ Why raw GL for compiling: moderngl 5.13's ``ctx.program()`` leaks GL objects whe
 compile (it creates the program object first and returns without deleting it or the stages already
 attached), stops at the first failing stage (so an error in both shaders only reports the vertex one)
 and never exposes the info log of a *successful* compile (so warnings are lost). ``compile_stage`` and
-``compile_program`` therefore compile and link with a dozen GL entry points loaded through the
-context's own loader (``ctx.mglo._context.load``, the same pointers moderngl uses) and always delete
+``compile_program`` therefore compile and link with a dozen GL entry points loaded by
+grader.engine.rawgl from the context's own loader (the same pointers moderngl uses) and always delete
 what they create; ``compile_program`` then asks moderngl for the real program only once the driver has
 accepted it (so a good program is compiled twice; cheap for coursework shaders, and the second time
 is usually a Mesa shader-cache hit). All calls go to the current context, like moderngl's own.
@@ -26,6 +26,7 @@ from dataclasses import asdict, dataclass
 import moderngl
 
 from grader.core.errors import InputError, ShaderError
+from grader.engine.rawgl import gl_functions
 
 STAGES = ("vertex", "fragment")
 
@@ -258,30 +259,13 @@ def parse_moderngl_error(text: str, *, sources: dict[str, str]) -> list[Diagnost
 class _GL:
     """The few GL entry points needed to compile and link, from the context's own loader."""
 
-    _SIGNATURES = {
-        "glCreateShader": (ctypes.c_uint, ctypes.c_uint),
-        "glShaderSource": (None, ctypes.c_uint, ctypes.c_int, ctypes.POINTER(ctypes.c_char_p),
-                           ctypes.POINTER(ctypes.c_int)),
-        "glCompileShader": (None, ctypes.c_uint),
-        "glGetShaderiv": (None, ctypes.c_uint, ctypes.c_uint, ctypes.POINTER(ctypes.c_int)),
-        "glGetShaderInfoLog": (None, ctypes.c_uint, ctypes.c_int, ctypes.POINTER(ctypes.c_int), ctypes.c_char_p),
-        "glDeleteShader": (None, ctypes.c_uint),
-        "glCreateProgram": (ctypes.c_uint,),
-        "glAttachShader": (None, ctypes.c_uint, ctypes.c_uint),
-        "glLinkProgram": (None, ctypes.c_uint),
-        "glGetProgramiv": (None, ctypes.c_uint, ctypes.c_uint, ctypes.POINTER(ctypes.c_int)),
-        "glGetProgramInfoLog": (None, ctypes.c_uint, ctypes.c_int, ctypes.POINTER(ctypes.c_int), ctypes.c_char_p),
-        "glDeleteProgram": (None, ctypes.c_uint),
-        "glGetError": (ctypes.c_uint,),
-    }
+    _NAMES = ("glCreateShader", "glShaderSource", "glCompileShader", "glGetShaderiv", "glGetShaderInfoLog",
+              "glDeleteShader", "glCreateProgram", "glAttachShader", "glLinkProgram", "glGetProgramiv",
+              "glGetProgramInfoLog", "glDeleteProgram", "glGetError")
 
     def __init__(self, ctx: moderngl.Context) -> None:
-        load = ctx.mglo._context.load
-        for name, (restype, *argtypes) in self._SIGNATURES.items():
-            address = load(name)
-            if not address:
-                raise RuntimeError(f"the GL context does not provide {name}")
-            setattr(self, name[2:], ctypes.CFUNCTYPE(restype, *argtypes)(address))
+        for name, function in zip(self._NAMES, gl_functions(ctx, *self._NAMES), strict=True):
+            setattr(self, name[2:], function)
 
     def _log(self, get_iv, get_log, obj: int) -> str:
         length = ctypes.c_int(0)

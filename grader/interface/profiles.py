@@ -38,6 +38,7 @@ from grader.core.errors import GraderError, InputError
 from grader.core.resources import data_dir
 from grader.core.tomlfile import read_toml
 from grader.engine.geometry import ObjectGeometry
+from grader.engine.rawgl import gl_functions
 from grader.engine.render import scene_matrices
 from grader.interface import std140
 from grader.spec.scene import Material, Scene, SceneObject, active_light_count
@@ -651,11 +652,8 @@ class _Introspection:
     """GL 4.3 program-interface queries moderngl does not expose (outputs, block member offsets)."""
 
     def __init__(self, ctx: moderngl.Context, program: moderngl.Program) -> None:
-        load = ctx.mglo._context.load
-        u, i, P = ctypes.c_uint, ctypes.c_int, ctypes.POINTER
-        self._iface = ctypes.CFUNCTYPE(None, u, u, u, P(i))(load("glGetProgramInterfaceiv"))
-        self._name = ctypes.CFUNCTYPE(None, u, u, u, i, P(i), ctypes.c_char_p)(load("glGetProgramResourceName"))
-        self._props = ctypes.CFUNCTYPE(None, u, u, u, i, P(u), i, P(i), P(i))(load("glGetProgramResourceiv"))
+        self._iface, self._name, self._props = gl_functions(
+            ctx, "glGetProgramInterfaceiv", "glGetProgramResourceName", "glGetProgramResourceiv")
         self.glo = program.glo
 
     def resources(self, interface: int, props: Sequence[int]) -> list[tuple[str, list[int]]]:

@@ -453,7 +453,13 @@ void main()
     vec3 color = vs_color;
     int i = 0;
     while (camera.eye_position.y > 1.0 && i < 8) {  // never ends where the camera is high: i stays 0
-        color += 1e-9 * vec3(sin(color.x + 1.0), cos(color.y), sin(color.z * 3.0));
+        // heavy enough per iteration that llvmpipe's cap (65535 iterations) still takes far longer than the
+        // test's 5 s limit on an idle machine
+        for (int k = 0; k < 8; ++k) {
+            color += 1e-9 * vec3(sin(color.x + 1.0), cos(color.y), sin(color.z * 3.0));
+            color += 1e-9 * vec3(pow(abs(color.y) + 1.0, 1.5), exp(-color.x), log(abs(color.z) + 2.0));
+            color -= 1e-9 * vec3(sqrt(abs(color.z) + 1.0), tan(color.x * 0.1), atan(color.y, 2.0));
+        }
     }
     final_color = vec4(color, 1.0);
 }

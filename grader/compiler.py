@@ -103,9 +103,11 @@ def check_source(source: bytes | str, *, stage: str, filename: str, max_bytes: i
         raise InputError(f"{kind} has no #version directive; {wanted}", file=filename)
     line, rest = found
     m = re.fullmatch(r"(\d+)(?:\s+(\w+))?", rest)
+    rest = rest if len(rest) <= 40 else rest[:37] + "..."  # as it is quoted in a message
     if not m:
         raise InputError(f"malformed #version directive '#version {rest}'; {wanted}", file=filename, line=line)
-    number, profile = int(m.group(1)), m.group(2)
+    digits, profile = m.group(1).lstrip("0") or "0", m.group(2)
+    number = int(digits) if len(digits) <= 9 else None  # int() refuses over 4300 digits; no version is that long
     if profile == "es":
         raise InputError(f"OpenGL ES shaders ('#version {rest}') are not supported: the grader runs desktop "
                          f"OpenGL core profile; {wanted}", file=filename, line=line)
@@ -113,7 +115,7 @@ def check_source(source: bytes | str, *, stage: str, filename: str, max_bytes: i
         raise InputError(f"the '{profile}' profile ('#version {rest}') is not supported: the grader runs an "
                          f"OpenGL core-profile context; use 'core'", file=filename, line=line)
     if number not in supported:
-        raise InputError(f"GLSL version {number} is not supported by this driver; supported versions: "
+        raise InputError(f"GLSL version {number if number is not None else digits[:12] + '...'} is not supported by this driver; supported versions: "
                          f"{', '.join(map(str, supported))}", file=filename, line=line)
     return text
 

@@ -264,6 +264,8 @@ def test_check_source_accepts_and_decodes():
     (b"#version 300 es\n", 1, ["OpenGL ES", "core profile"]),
     (b"\n#version 450 compatibility\n", 2, ["'compatibility' profile"]),
     (b"#version 330 core extra\n", 1, ["malformed #version"]),
+    (b"#version " + b"4" * 5000 + b" core\n", 1, ["GLSL version 444444444444... is not supported"]),
+    (b"#version " + b"4" * 5000 + b" x y\n", 1, ["malformed #version directive '#version 4444", "...'"]),
 ])
 def test_check_source_rejects(source, line, words):
     with pytest.raises(InputError) as err:

@@ -107,6 +107,17 @@ def test_pasted_form_and_missing_version_is_graded_invalid_not_refused(server, u
     assert detail["status"] == "invalid" and "#version" in detail["result"]["message"]
 
 
+def test_a_version_of_5000_digits_is_graded_invalid_not_crashed(server, unique):
+    student = server.client(new_student(server, unique()))
+    version = "#version " + "4" * 5000 + " core\nvoid main() {}\n"
+    r = student.post("/api/submissions", json={"assignment": "ambient", "vertex_shader": version,
+                                               "fragment_shader": version})
+    assert r.status_code == 202, r.text
+    detail = wait_done(student, r.json()["id"])
+    assert detail["status"] == "invalid" and "is not supported" in detail["result"]["message"]
+    assert len(detail["result"]["message"]) < 500
+
+
 def test_instructor_may_submit_too(server):
     sid = submit(server.instructor, "ambient", "correct-pv227")
     detail = wait_done(server.instructor, sid)

@@ -6,13 +6,14 @@ from __future__ import annotations
 import logging
 from contextlib import asynccontextmanager
 
+import anyio.to_thread
 from fastapi import FastAPI
 from starlette.concurrency import run_in_threadpool
 
 from .. import __version__
 from . import catalog
 from .config import Settings, instructor_token, load_settings
-from .db import Database
+from .db import REQUEST_THREADS, Database
 from .deps import Services
 from .errors import install_handlers
 from .limits import BodySizeLimit, RateLimiter
@@ -42,7 +43,10 @@ def start_services(settings: Settings) -> Services:
     db = Database(settings.resolved_database_url)
     db.create_all()
     store = ImageStore(data_dir)
-    queue = GradingQueue(settings, db, store)
+    # The grading threads (and /healthz, see routes/health.py) have their own engine: requests cannot take
+    # the connections grading needs.
+    queue = GradingQueue(settings, Database(settings.resolved_database_url, pool_size=settings.workers + 2,
+                                            max_overflow=2), store)
     queue.start()
     log.info("grading with %d sandboxed worker(s); database %s; data in %s", settings.workers,
              db.url.render_as_string(hide_password=True), data_dir)
@@ -51,6 +55,7 @@ def start_services(settings: Settings) -> Services:
 
 def stop_services(services: Services) -> None:
     services.queue.stop()
+    services.queue.db.dispose()
     services.db.dispose()
 
 
@@ -60,6 +65,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(app: FastAPI):
+        anyio.to_thread.current_default_thread_limiter().total_tokens = REQUEST_THREADS  # see db.POOL_SIZE
         app.state.services = await run_in_threadpool(start_services, settings)
         try:
             yield

@@ -19,29 +19,36 @@ from sqlalchemy.orm import Session, sessionmaker
 from .models import Base
 
 SQLITE_BUSY_TIMEOUT_MS = 30_000
-#: Connections: enough for every request thread (anyio's 40 by default) plus the grading threads; each
-#: request holds at most one at a time.
-POOL_SIZE, POOL_OVERFLOW = 10, 40
+#: Seconds to wait for PostgreSQL to accept a connection (an unreachable server fails start-up, not hangs it).
+CONNECT_TIMEOUT_S = 10
+#: Threads that run the request handlers (the app sets anyio's default thread limiter to this). Sessions live
+#: only inside a `with` block in one of these threads, never across awaiting or sending a response, so at most
+#: this many request connections are ever checked out: the request engine's pool has that many and a few
+#: more (the CLI's commands), and no request ever waits for a connection. The grading threads have an engine
+#: of their own (`Database(url, pool_size=workers + 2)`), so requests cannot exhaust theirs, and back.
+REQUEST_THREADS = 8
+POOL_SIZE, POOL_OVERFLOW = REQUEST_THREADS + 4, 4
 _WRITE = "grader_write"
 
 
 class Database:
     """Engine and session factories for one database URL."""
 
-    def __init__(self, url: str) -> None:
+    def __init__(self, url: str, *, pool_size: int = POOL_SIZE, max_overflow: int = POOL_OVERFLOW) -> None:
         self.url = make_url(url)
         self.dialect = self.url.get_backend_name()
         if self.dialect == "sqlite":
             if self.url.database and self.url.database != ":memory:":
                 from pathlib import Path
                 Path(self.url.database).parent.mkdir(parents=True, exist_ok=True)
-            self.engine = create_engine(self.url, pool_size=POOL_SIZE, max_overflow=POOL_OVERFLOW,
+            self.engine = create_engine(self.url, pool_size=pool_size, max_overflow=max_overflow,
                                         connect_args={"check_same_thread": False,
                                                       "timeout": SQLITE_BUSY_TIMEOUT_MS / 1000})
             _sqlite_transactions(self.engine)
         else:
-            self.engine = create_engine(self.url, pool_pre_ping=True, pool_size=POOL_SIZE,
-                                        max_overflow=POOL_OVERFLOW)
+            connect_args = {"connect_timeout": CONNECT_TIMEOUT_S} if self.dialect == "postgresql" else {}
+            self.engine = create_engine(self.url, pool_pre_ping=True, pool_size=pool_size,
+                                        max_overflow=max_overflow, connect_args=connect_args)
         self._read = sessionmaker(self.engine, expire_on_commit=False)
         self._write = sessionmaker(self.engine.execution_options(**{_WRITE: True}), expire_on_commit=False)
 
@@ -49,7 +56,8 @@ class Database:
         Base.metadata.create_all(self.engine)
 
     def session(self) -> Session:
-        """A session for reading (and for writes that are a single statement)."""
+        """A session for reading (and for writes that are a single statement); use it as `with db.session()`
+        and close it before the response is sent."""
         return self._read()
 
     @contextmanager

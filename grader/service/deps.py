@@ -1,15 +1,18 @@
-"""FastAPI dependencies: settings, database session, who is asking, the queue and the limiter."""
+"""FastAPI dependencies: settings, who is asking, the queue and the limiter.
+
+No dependency hands out a database session: a dependency's session would stay open until after the response
+is sent, holding a pooled connection while the response waits for the event loop and a thread (an exhausted
+pool under a burst of reads). Routes open `with services.db.session()` themselves, read what they need into
+plain data and close it before returning."""
 
 from __future__ import annotations
 
-from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Annotated
 
 from fastapi import Depends, Request
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from sqlalchemy import select
-from sqlalchemy.orm import Session
 
 from .config import Settings
 from .db import Database
@@ -44,13 +47,7 @@ def get_settings(services: ServicesDep) -> Settings:
     return services.settings
 
 
-def get_session(services: ServicesDep) -> Iterator[Session]:
-    with services.db.session() as session:
-        yield session
-
-
 SettingsDep = Annotated[Settings, Depends(get_settings)]
-SessionDep = Annotated[Session, Depends(get_session)]
 
 _bearer = HTTPBearer(auto_error=False, description="the instructor token, or a student's token")
 _BEARER_CHALLENGE = {"WWW-Authenticate": "Bearer"}
@@ -66,10 +63,10 @@ def get_principal(services: ServicesDep,
     # Its own short session, so the connection goes back to the pool at once: a request never holds one
     # connection while waiting for a second (a deadlock once the pool is exhausted by concurrent requests).
     with services.db.session() as session:
-        student = session.scalar(select(Student).where(Student.token_hash == hash_token(token)))
-    if student is None:
+        row = session.execute(select(Student.id, Student.name).where(Student.token_hash == hash_token(token))).first()
+    if row is None:
         raise APIError(401, "unknown token", headers=_BEARER_CHALLENGE)
-    return Principal("student", student.id, student.name)
+    return Principal("student", row.id, row.name)
 
 
 def get_optional_principal(services: ServicesDep,

@@ -7,7 +7,7 @@ from sqlalchemy import select
 from sqlalchemy.exc import IntegrityError
 
 from .. import crud
-from ..deps import InstructorDep, ServicesDep, SessionDep
+from ..deps import InstructorDep, ServicesDep
 from ..errors import APIError
 from ..models import Student
 from ..schemas import StudentCreate, StudentInfo, StudentWithToken
@@ -32,9 +32,11 @@ def create_student(body: StudentCreate, _: InstructorDep, services: ServicesDep)
 
 
 @router.get("", response_model=list[StudentInfo], responses=_ERRORS)
-def list_students(_: InstructorDep, session: SessionDep) -> list[Student]:
+def list_students(_: InstructorDep, services: ServicesDep) -> list[dict]:
     """List the students."""
-    return list(session.scalars(select(Student).order_by(Student.name)))
+    with services.db.session() as session:
+        return [{"id": s.id, "name": s.name, "created_at": s.created_at}
+                for s in session.scalars(select(Student).order_by(Student.name))]
 
 
 @router.post("/{student_id}/token", response_model=StudentWithToken,

@@ -23,7 +23,7 @@ from ...errors import InputError
 from ...grading import FLIP_MEAN_KEY, flip_image
 from ...images import png_text
 from .. import catalog
-from ..deps import PrincipalDep, ServicesDep, SessionDep, SettingsDep
+from ..deps import PrincipalDep, ServicesDep, SettingsDep
 from ..errors import APIError
 from ..models import PENDING_STATUSES, ImageFile, Student, Submission
 from ..schemas import ImageKind, Status, SubmissionAccepted, SubmissionCreate, SubmissionDetail, SubmissionPage
@@ -254,43 +254,48 @@ def _summary(sub: Submission) -> dict:
 
 
 @router.get("/{submission_id}", response_model=SubmissionDetail, responses=_pick(401, 404))
-def get_submission(submission_id: str, principal: PrincipalDep, session: SessionDep) -> dict:
+def get_submission(submission_id: str, principal: PrincipalDep, services: ServicesDep) -> dict:
     """Report a submission's status and, once it is done, its result object."""
-    sub = _visible_submission(session, principal, submission_id)
-    position = None
-    if sub.status == "queued":
-        position = session.scalar(select(func.count()).select_from(Submission).where(
-            Submission.status == "queued",
-            or_(Submission.created_at < sub.created_at,
-                and_(Submission.created_at == sub.created_at, Submission.id < sub.id))))
-    result = None
-    if sub.status not in PENDING_STATUSES and sub.result is not None:
-        result = present_result(sub.result.data, sub.id, instructor=principal.is_instructor)
-    return {**_summary(sub), "claimed_at": sub.claimed_at, "attempts": sub.attempts, "queue_position": position,
-            "vertex_shader": sub.vertex_source, "fragment_shader": sub.fragment_source,
-            "vertex_name": sub.vertex_name, "fragment_name": sub.fragment_name, "result": result}
+    with services.db.session() as session:  # closed before the answer is sent (see deps.py)
+        sub = _visible_submission(session, principal, submission_id)
+        position = None
+        if sub.status == "queued":
+            position = session.scalar(select(func.count()).select_from(Submission).where(
+                Submission.status == "queued",
+                or_(Submission.created_at < sub.created_at,
+                    and_(Submission.created_at == sub.created_at, Submission.id < sub.id))))
+        result = None
+        if sub.status not in PENDING_STATUSES and sub.result is not None:
+            result = present_result(sub.result.data, sub.id, instructor=principal.is_instructor)
+        return {**_summary(sub), "claimed_at": sub.claimed_at, "attempts": sub.attempts,
+                "queue_position": position, "vertex_shader": sub.vertex_source,
+                "fragment_shader": sub.fragment_source, "vertex_name": sub.vertex_name,
+                "fragment_name": sub.fragment_name, "result": result}
 
 
 @router.get("/{submission_id}/scenes/{scene}/{image}.png", response_class=FileResponse,
             responses={200: {"content": {"image/png": {}}, "description": "the PNG"}, **_pick(401, 404)})
 def get_image(submission_id: str, scene: str, image: ImageKind, principal: PrincipalDep,
-              session: SessionDep, services: ServicesDep) -> FileResponse:
+              services: ServicesDep) -> FileResponse:
     """Fetch one scene image of a graded submission: reference, student, diff or flip.
 
     The flip image (the FLIP perceptual error map) is made from the reference and student images the first
     time it is asked for, then kept; its response carries the map's mean in `X-FLIP-Mean`."""
-    sub = _visible_submission(session, principal, submission_id)
     missing = APIError(404, f"no {image} image of scene '{shown(scene)}' in this submission", field="scene")
-    if sub.result is None:
-        raise missing
-    visibility = {s.get("name"): s.get("visibility") for s in sub.result.data.get("scenes", [])}
-    if scene not in visibility or (visibility[scene] == "hidden" and not principal.is_instructor):
-        raise missing
-    path = _image_path(session, services, sub.id, scene, image)
+    with services.db.session() as session:  # closed before the file is sent (see deps.py)
+        sub = _visible_submission(session, principal, submission_id)
+        if sub.result is None:
+            raise missing
+        sid = sub.id
+        visibility = {s.get("name"): s.get("visibility") for s in sub.result.data.get("scenes", [])}
+        if scene not in visibility or (visibility[scene] == "hidden" and not principal.is_instructor):
+            raise missing
+        path = _image_path(session, services, sid, scene, image)
+        if path is None and image == "flip":
+            sources = (_image_path(session, services, sid, scene, "reference"),
+                       _image_path(session, services, sid, scene, "student"))
     if path is None and image == "flip":
-        path = _make_flip(services, sub.id, scene,
-                          _image_path(session, services, sub.id, scene, "reference"),
-                          _image_path(session, services, sub.id, scene, "student"))
+        path = _make_flip(services, sid, scene, *sources)
     if path is None:
         raise missing
     headers = {"Cache-Control": "private, max-age=86400"}
@@ -327,7 +332,7 @@ def _make_flip(services, submission_id: str, scene: str, reference: Path | None,
 
 @router.get("", response_model=SubmissionPage, responses=_pick(401))
 def list_submissions(
-    principal: PrincipalDep, session: SessionDep,
+    principal: PrincipalDep, services: ServicesDep,
     assignment: Annotated[str | None, Query(max_length=100, pattern=_SAFE_TEXT)] = None,
     student: Annotated[str | None, Query(max_length=100, pattern=_SAFE_TEXT,
                                          description="a student's name (the instructor's filter)")] = None,
@@ -345,8 +350,10 @@ def list_submissions(
         where.append(Submission.student_id.in_(select(Student.id).where(Student.name == student)))
     if status is not None:
         where.append(Submission.status == status)
-    total = session.scalar(select(func.count()).select_from(Submission).where(*where))
-    rows = session.scalars(select(Submission).where(*where)
-                           .order_by(Submission.created_at.desc(), Submission.id.desc())
-                           .limit(limit).offset(offset)).all()
-    return {"items": [_summary(s) for s in rows], "total": total, "limit": limit, "offset": offset}
+    with services.db.session() as session:  # closed before the answer is sent (see deps.py)
+        total = session.scalar(select(func.count()).select_from(Submission).where(*where))
+        rows = session.scalars(select(Submission).where(*where)
+                               .order_by(Submission.created_at.desc(), Submission.id.desc())
+                               .limit(limit).offset(offset)).all()
+        items = [_summary(s) for s in rows]
+    return {"items": items, "total": total, "limit": limit, "offset": offset}

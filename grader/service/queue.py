@@ -9,6 +9,12 @@ of the engine's statuses. The images are written to disk first; then one transac
 current one (`status = 'running' AND attempts = <this claim>`). So a result is never visible half-written,
 and a submission never gets two results.
 
+Fair order: the next submission claimed is the oldest queued one of the student whose grading started least
+recently (never graded first; the instructor's own submissions count as one more student), so one student's
+slow or looping submissions take at most one worker each time round and cannot starve the others. The rule is
+computed from existing columns (each student's latest `claimed_at`); it only picks which queued row the
+compare-and-set tries first, so it changes none of the guarantees above or below.
+
 Recovery: at start, every `running` submission (its server died, was SIGKILLed or stopped mid-grading) goes
 back to `queued` and is graded again; a stale claim that comes back after that cannot store its result (its
 attempt number is no longer current). A submission started `max_attempts` times without finishing is given
@@ -25,6 +31,7 @@ import socket
 import threading
 import time
 from dataclasses import dataclass
+from datetime import datetime, timezone
 
 from sqlalchemy import func, select, update
 from sqlalchemy.exc import IntegrityError
@@ -42,6 +49,10 @@ log = logging.getLogger("grader.service.queue")
 #: Seconds an idle grading thread sleeps before looking at the queue again (a new submission wakes it at once).
 POLL_S = 1.0
 _CLAIM_BATCH = 8
+#: Oldest queued submissions the fair order chooses among (each student has at most
+#: GRADER_MAX_PENDING_PER_STUDENT of them, so this covers hundreds of students).
+_CANDIDATES = 500
+_NEVER = datetime.min.replace(tzinfo=timezone.utc)
 
 
 @dataclass(frozen=True)
@@ -84,6 +95,7 @@ class GradingQueue:
         self._wake = threading.Event()
         self._stopping = threading.Event()
         self._threads: list[threading.Thread] = []
+        self._claiming = threading.Lock()  # this process's grading threads choose one at a time
 
     # --- lifecycle --------------------------------------------------------------------------------------
 
@@ -151,21 +163,37 @@ class GradingQueue:
             self._process(claim)
 
     def _claim(self) -> Claim | None:
-        with self.db.session() as s:
-            ids = s.scalars(select(Submission.id).where(Submission.status == "queued")
-                            .order_by(Submission.created_at, Submission.id).limit(_CLAIM_BATCH)).all()
-        for sid in ids:
-            with self.db.write() as s:
-                taken = s.execute(
-                    update(Submission).where(Submission.id == sid, Submission.status == "queued")
-                    .values(status="running", attempts=Submission.attempts + 1, claimed_at=utcnow(),
-                            claimed_by=f"{self.instance}/{threading.current_thread().name}")
-                    .execution_options(synchronize_session=False)).rowcount
-                if taken == 1:
-                    sub = s.get(Submission, sid)
-                    return Claim(sub.id, sub.attempts, sub.assignment, sub.profile, sub.vertex_source,
-                                 sub.fragment_source, sub.vertex_name, sub.fragment_name)
+        with self._claiming:
+            for sid in self._fair_order():
+                with self.db.write() as s:
+                    taken = s.execute(
+                        update(Submission).where(Submission.id == sid, Submission.status == "queued")
+                        .values(status="running", attempts=Submission.attempts + 1, claimed_at=utcnow(),
+                                claimed_by=f"{self.instance}/{threading.current_thread().name}")
+                        .execution_options(synchronize_session=False)).rowcount
+                    if taken == 1:
+                        sub = s.get(Submission, sid)
+                        return Claim(sub.id, sub.attempts, sub.assignment, sub.profile, sub.vertex_source,
+                                     sub.fragment_source, sub.vertex_name, sub.fragment_name)
         return None
+
+    def _fair_order(self) -> list[str]:
+        """Queued submission ids to try claiming, best first: by when their student's grading last started
+        (never: first), then oldest first; at most _CLAIM_BATCH of them."""
+        with self.db.session() as s:
+            queued = s.execute(select(Submission.id, Submission.student_id, Submission.created_at)
+                               .where(Submission.status == "queued")
+                               .order_by(Submission.created_at, Submission.id).limit(_CANDIDATES)).all()
+            if not queued:
+                return []
+            students = {row.student_id for row in queued}
+            last = dict(s.execute(select(Submission.student_id, func.max(Submission.claimed_at))
+                                  .where(Submission.student_id.in_(students - {None}))
+                                  .group_by(Submission.student_id)).all())
+            if None in students:
+                last[None] = s.scalar(select(func.max(Submission.claimed_at)).where(Submission.student_id.is_(None)))
+        ranked = sorted(queued, key=lambda row: (last.get(row.student_id) or _NEVER, row.created_at, row.id))
+        return [row.id for row in ranked[:_CLAIM_BATCH]]
 
     def _process(self, claim: Claim) -> None:
         try:

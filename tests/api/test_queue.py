@@ -135,3 +135,28 @@ def test_graceful_stop_puts_the_running_submission_back_in_the_queue(tmp_path, u
         assert (sub.status, sub.attempts) == ("queued", 0)
         assert s.scalar(select(func.count()).select_from(Result)) == 0
     db.dispose()
+
+
+def test_one_students_looping_submissions_do_not_starve_another_student(tmp_path, unique):
+    """Fair order: with one worker, a student's three looping submissions (each a timeout) and then another
+    student's quick one: the quick one is graded right after the first loop, before the looping student's
+    second (first in, first out would make it wait for all three)."""
+    server = Server(tmp_path / "data", GRADER_WORKERS="1", GRADER_TIMEOUT_S="2",
+                    GRADER_MAX_PENDING_PER_STUDENT="10").start()
+    try:
+        looper = server.client(new_student(server, unique()))
+        loops = [submit(looper, "ambient", "infinite-loop", source_assignment="phong-shading") for _ in range(3)]
+        deadline = time.monotonic() + 30
+        while looper.get(f"/api/submissions/{loops[0]}").json()["status"] != "running":
+            assert time.monotonic() < deadline
+            time.sleep(0.05)
+        other = server.client(new_student(server, unique()))
+        quick = wait_done(other, submit(other, "ambient", "correct-pv227"), timeout_s=60)
+        assert quick["status"] == "graded" and quick["score"] == 100.0
+        first, second, third = (looper.get(f"/api/submissions/{sid}").json() for sid in loops)
+        assert first["status"] == "timeout"
+        for later in (second, third):  # not claimed before the quick one was (claimed_at is an ISO time)
+            assert later["claimed_at"] is None or later["claimed_at"] > quick["claimed_at"]
+        assert second["status"] in ("queued", "running") and third["status"] == "queued"
+    finally:
+        server.stop()

@@ -6,10 +6,11 @@ import json
 import re
 import threading
 import uuid
+from contextlib import aclosing
 from dataclasses import dataclass
 from pathlib import Path, PurePath
 from typing import Annotated, Any
-from urllib.parse import quote
+from urllib.parse import quote, unquote_plus, unquote_to_bytes
 
 from fastapi import APIRouter, Depends, Query, Request, Response
 from fastapi.responses import FileResponse
@@ -17,7 +18,8 @@ from pydantic import ValidationError
 from sqlalchemy import and_, func, or_, select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
-from starlette.datastructures import UploadFile
+from starlette.datastructures import FormData, UploadFile
+from starlette.formparsers import FormParser, MultiPartException, MultiPartParser
 
 from ...errors import InputError
 from ...grading import FLIP_MEAN_KEY, flip_image
@@ -112,8 +114,60 @@ async def _from_json(request: Request, max_bytes: int) -> SubmissionInput:
                            "vertex shader", "fragment shader")
 
 
-async def _from_form(request: Request, max_bytes: int) -> SubmissionInput:
-    form = await request.form(max_files=2, max_fields=8, max_part_size=body_limit(max_bytes))
+class _RawMultiPartParser(MultiPartParser):
+    """Starlette's multipart parser, but a text field's value stays bytes (Starlette falls back to Latin-1 for
+    bytes that are not UTF-8: mojibake accepted silently); `_text` decodes it strictly."""
+
+    def on_part_end(self) -> None:
+        if self._current_part.file is None:
+            self.items.append((self._current_part.field_name, bytes(self._current_part.data)))
+        else:
+            super().on_part_end()
+
+
+class _RawFormParser(FormParser):
+    """Starlette's url-encoded parser, but values stay bytes (Starlette replaces bad UTF-8 with U+FFFD)."""
+
+    def on_field_end(self) -> None:
+        self._current_fields += 1
+        if self._current_fields > self.max_fields:
+            raise MultiPartException(f"Too many fields. Maximum number of fields is {self.max_fields}.")
+        name = unquote_plus(self._field_name.decode("latin-1"))
+        self._items.append((name, unquote_to_bytes(bytes(self._field_value).replace(b"+", b" "))))
+
+
+async def _parse_form(request: Request, media_type: str, max_bytes: int) -> FormData:
+    try:
+        async with aclosing(request.stream()) as stream:
+            if media_type == "multipart/form-data":
+                return await _RawMultiPartParser(request.headers, stream, max_files=2, max_fields=8,
+                                                 max_part_size=body_limit(max_bytes)).parse()
+            return await _RawFormParser(request.headers, stream, max_fields=8,
+                                        max_part_size=body_limit(max_bytes)).parse()
+    except MultiPartException as exc:
+        raise APIError(400, f"malformed form: {shown(exc.message, 200)}") from None
+
+
+def _text(value: Any, field: str) -> Any:
+    """A form text field's bytes as text, or a 422 naming the field (as a file part that is not UTF-8 gets)."""
+    if not isinstance(value, bytes):
+        return value
+    try:
+        return value.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise APIError(422, f"{field} is not UTF-8 text: invalid byte 0x{value[exc.start]:02x} at byte offset "
+                            f"{exc.start}", field=field) from None
+
+
+async def _from_form(request: Request, media_type: str, max_bytes: int) -> SubmissionInput:
+    form = await _parse_form(request, media_type, max_bytes)
+    try:
+        return await _form_input(form, max_bytes)
+    finally:
+        await form.close()
+
+
+async def _form_input(form: FormData, max_bytes: int) -> SubmissionInput:
     unknown = [k for k in form.keys() if k not in _FIELDS]
     if unknown:
         raise APIError(422, f"unknown form field '{shown(unknown[0])}': expected {', '.join(_FIELDS)}",
@@ -125,7 +179,7 @@ async def _from_form(request: Request, max_bytes: int) -> SubmissionInput:
     if isinstance(assignment, UploadFile) or isinstance(profile, UploadFile):
         raise APIError(422, "assignment and profile are text fields, not files",
                        field="assignment" if isinstance(assignment, UploadFile) else "profile")
-    assignment, profile = _names(assignment, profile)
+    assignment, profile = _names(_text(assignment, "assignment"), _text(profile, "profile"))
     sources, names = {}, {}
     for key in ("vertex_shader", "fragment_shader"):
         value = form.get(key)
@@ -134,7 +188,7 @@ async def _from_form(request: Request, max_bytes: int) -> SubmissionInput:
             names[key] = _filename(value.filename, _LABELS[key])
         else:
             data, names[key] = value, _LABELS[key]
-        sources[key] = _source(data, key, max_bytes)
+        sources[key] = _source(data, key, max_bytes)  # bytes: decoded strictly, a 422 naming the field
     return SubmissionInput(assignment, profile, sources["vertex_shader"], sources["fragment_shader"],
                            names["vertex_shader"], names["fragment_shader"])
 
@@ -150,7 +204,7 @@ async def read_submission(request: Request, settings: SettingsDep) -> Submission
     if media_type == "application/json":
         return await _from_json(request, settings.max_source_bytes)
     if media_type in ("multipart/form-data", "application/x-www-form-urlencoded"):
-        return await _from_form(request, settings.max_source_bytes)
+        return await _from_form(request, media_type, settings.max_source_bytes)
     raise APIError(415, f"unsupported content type '{shown(media_type)}': send application/json, "
                         f"multipart/form-data or application/x-www-form-urlencoded")
 

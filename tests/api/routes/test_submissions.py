@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 from concurrent.futures import ThreadPoolExecutor
+from urllib.parse import urlencode
 
 import pytest
 
@@ -157,6 +158,24 @@ def test_bad_input_is_a_4xx_that_names_the_problem(server, unique):
                 files={"vertex_shader": ("v.glsl", good["vertex_shader"].encode()),
                        "fragment_shader": ("f.glsl", bad_utf8)})
     assert body["field"] == "fragment_shader" and "not UTF-8" in body["detail"] and "0xff" in body["detail"]
+
+    for text_field in ({"vertex_shader": ("v.glsl", good["vertex_shader"].encode())},  # multipart text part
+                       None):  # url-encoded
+        fields = {"assignment": b"ambient", "fragment_shader": bad_utf8}
+        if text_field is None:
+            body = _bad(student, 422, content=urlencode({**fields, "vertex_shader": good["vertex_shader"]}),
+                        headers={"content-type": "application/x-www-form-urlencoded"})
+        else:
+            body = _bad(student, 422, data=fields, files=text_field)
+        assert body["field"] == "fragment_shader" and "not UTF-8" in body["detail"] and "0xff" in body["detail"]
+    body = _bad(student, 422, content=urlencode({**good, "assignment": b"amb\xe9ient"}),
+                headers={"content-type": "application/x-www-form-urlencoded"})
+    assert body["field"] == "assignment" and "not UTF-8" in body["detail"]
+    form = {"assignment": "ambient", "vertex_shader": good["vertex_shader"],  # good UTF-8 in a text field stays
+            "fragment_shader": good["fragment_shader"] + "// café ± ü\n"}
+    r = student.post("/api/submissions", data=form)
+    assert r.status_code == 202, r.text
+    assert student.get(f"/api/submissions/{r.json()['id']}").json()["fragment_shader"] == form["fragment_shader"]
 
     lone_surrogate = json.dumps({**good, "vertex_shader": "#version 430 core\n\ud800"})  # valid JSON text
     body = _bad(student, 422, content=lone_surrogate, headers={"content-type": "application/json"})

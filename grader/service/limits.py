@@ -22,8 +22,9 @@ class RateLimiter:
         self._events: dict[object, deque[float]] = {}
         self._lock = threading.Lock()
 
-    def hit(self, key: object) -> None:
-        """Count one event for `key`, or raise a 429 APIError (with Retry-After) if it is over the limit."""
+    def hit(self, key: object) -> float:
+        """Count one event for `key` and return its time stamp (for `forget`), or raise a 429 APIError (with
+        Retry-After) if it is over the limit."""
         now = self._clock()
         with self._lock:
             events = self._events.setdefault(key, deque())
@@ -37,6 +38,14 @@ class RateLimiter:
             if len(self._events) > 10_000:  # forget idle keys so memory stays bounded
                 for k in [k for k, v in self._events.items() if not v or v[-1] <= now - WINDOW_S]:
                     del self._events[k]
+        return now
+
+    def forget(self, key: object, stamp: float) -> None:
+        """Undo one `hit` (the event it counted was refused after all: it uses up none of the budget)."""
+        with self._lock:
+            events = self._events.get(key)
+            if events is not None and stamp in events:
+                events.remove(stamp)
 
 
 class BodySizeLimit:

@@ -33,14 +33,29 @@ def test_rate_limit(strict, unique):
     assert _post(student, assignment="nope").status_code == 429  # refused before the body is read
 
 
+def test_refused_posts_use_up_none_of_the_budget(strict, unique):
+    student = strict.client(new_student(strict, unique()))
+    for _ in range(10):  # malformed, unknown assignment, too large: each refused, none counted
+        assert student.post("/api/submissions", content=b"{nope", headers={"content-type": "application/json"}
+                            ).status_code == 400
+        assert _post(student, assignment="nope").status_code == 422
+        assert _post(student, vertex_shader="x" * 70_000).status_code == 413
+    for _ in range(4):  # the whole budget is still there
+        r = _post(student)
+        assert r.status_code == 202, r.text
+        wait_done(student, r.json()["id"])
+    assert _post(student).status_code == 429
+
+
 def test_pending_limit(strict, unique):
     student = strict.client(new_student(strict, unique()))
     loop = shaders("phong-shading", "infinite-loop")  # runs until the 3 s timeout: stays pending
     first, second = _post(student, **loop), _post(student, **loop)
     assert first.status_code == second.status_code == 202
-    r = _post(student)
-    assert r.status_code == 429
-    assert "2 submissions waiting" in r.json()["detail"] and "at most 2" in r.json()["detail"]
+    for _ in range(4):  # refused for the pending limit: the rate budget (4) is not used up by them
+        r = _post(student)
+        assert r.status_code == 429
+        assert "2 submissions waiting" in r.json()["detail"] and "at most 2" in r.json()["detail"]
     assert strict.instructor.post("/api/submissions", json={"assignment": "ambient", **loop}).status_code == 202
     detail = wait_done(student, first.json()["id"], timeout_s=60)
     assert detail["status"] == "timeout" and "3.0 s" in detail["result"]["message"]

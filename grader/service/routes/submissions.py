@@ -6,6 +6,7 @@ import json
 import re
 import threading
 import uuid
+from collections.abc import Iterator
 from contextlib import aclosing
 from dataclasses import dataclass
 from pathlib import Path, PurePath
@@ -193,10 +194,19 @@ async def _form_input(form: FormData, max_bytes: int) -> SubmissionInput:
                            names["vertex_shader"], names["fragment_shader"])
 
 
-def _rate_limited(principal: PrincipalDep, services: ServicesDep) -> Principal:
-    if not principal.is_instructor:
-        services.limiter.hit(principal.student_id)
-    return principal
+def _rate_limited(principal: PrincipalDep, services: ServicesDep) -> Iterator[Principal]:
+    """Counts a student's post before its body is read (a student over the limit is refused at once), and
+    takes it back if the post is refused after all (bad input, too many pending): only accepted submissions
+    use up the per-minute budget."""
+    if principal.is_instructor:
+        yield principal
+        return
+    stamp = services.limiter.hit(principal.student_id)
+    try:
+        yield principal
+    except BaseException:
+        services.limiter.forget(principal.student_id, stamp)
+        raise
 
 
 async def read_submission(request: Request, settings: SettingsDep) -> SubmissionInput:
@@ -246,7 +256,7 @@ def _pick(*codes: int) -> dict:
                  "multipart/form-data": {"schema": _MULTIPART_SCHEMA},
                  "application/x-www-form-urlencoded": {"schema": _FORM_SCHEMA},
              }}})
-def create_submission(principal: Annotated[Principal, Depends(_rate_limited)],
+def create_submission(principal: Annotated[Principal, Depends(_rate_limited, scope="function")],
                       body: Annotated[SubmissionInput, Depends(read_submission)],
                       services: ServicesDep, response: Response) -> SubmissionAccepted:
     """Queue a submission for grading; poll the returned URL for its status and result."""

@@ -41,6 +41,10 @@ def install_handlers(app: FastAPI) -> None:
         errors = [{"loc": [shown(p) if isinstance(p, str) else p for p in e.get("loc", ())],
                    "msg": shown(e.get("msg", ""), 300), "type": e.get("type")} for e in exc.errors()]
         first = errors[0] if errors else {"loc": [], "msg": "invalid request"}
+        if first.get("type") == "json_invalid":  # malformed, not invalid: a 400, as POST /api/submissions
+            reason = (exc.errors()[0].get("ctx") or {}).get("error", "")
+            return JSONResponse({"detail": shown(f"the body is not valid JSON: {reason}", 300), "field": None},
+                                status_code=400)
         field = ".".join(str(p) for p in first["loc"][1:]) or None  # loc[0] is body / query / path
         where = f"{first['loc'][0]} " if first["loc"] else ""
         detail = f"{where}{field}: {first['msg']}" if field else first["msg"]

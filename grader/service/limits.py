@@ -8,6 +8,8 @@ import threading
 import time
 from collections import deque
 
+from starlette.exceptions import HTTPException
+
 from .errors import APIError
 
 WINDOW_S = 60.0
@@ -76,10 +78,12 @@ class BodySizeLimit:
             if message["type"] == "http.request":
                 received += len(message.get("body", b""))
                 if received > self.max_bytes:
-                    raise APIError(413, self._message())
+                    # An HTTPException, not an APIError: FastAPI re-raises it from its own body reading
+                    # (other errors there become a 400); the app's handler answers it as a 413
+                    raise HTTPException(413, self._message())
             return message
 
-        await self.app(scope, limited_receive, send)  # the APIError reaches the app's handler: a 413
+        await self.app(scope, limited_receive, send)
 
     def _message(self) -> str:
         return f"request body over the {self.max_bytes}-byte limit"

@@ -46,3 +46,16 @@ def test_bad_names_are_422(server):
         r = server.instructor.post("/api/students", json={"name": name})
         assert r.status_code == 422, (name, r.text)
         assert r.json()["field"] == "name"
+
+
+def test_malformed_and_oversized_bodies_are_400_and_413(server):
+    """As POST /api/submissions answers them (docs/service.md, Bad input)."""
+    post = server.instructor.post
+    r = post("/api/students", content=b'{"name": "x"', headers={"content-type": "application/json"})
+    assert r.status_code == 400 and "not valid JSON" in r.json()["detail"], r.text
+    chunks = (b" " * 100_000 for _ in range(10))  # 1 MB, no Content-Length: counted while reading
+    r = post("/api/students", content=chunks, headers={"content-type": "application/json"})
+    assert r.status_code == 413 and "request body" in r.json()["detail"], r.text
+    r = post("/api/students", content=b" " * 2**20 + b"{}", headers={"content-type": "application/json"})
+    assert r.status_code == 413, r.text
+    assert post("/api/students", json={"nom": "x"}).status_code == 422  # well-formed but wrong: still 422

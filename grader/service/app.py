@@ -72,7 +72,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         finally:
             await run_in_threadpool(stop_services, app.state.services)
 
-    app = FastAPI(title="shader-grader", version=__version__, description=DESCRIPTION, lifespan=lifespan)
+    # No /docs or /redoc: FastAPI's pages load unpinned scripts from a CDN, on the origin whose page keeps the
+    # tokens in localStorage. The schema is at /openapi.json (open it in any OpenAPI viewer).
+    app = FastAPI(title="shader-grader", version=__version__, description=DESCRIPTION, lifespan=lifespan,
+                  docs_url=None, redoc_url=None)
     app.add_middleware(BodySizeLimit, max_bytes=submissions.body_limit(settings.max_source_bytes))
     install_handlers(app)
     for module in (submissions, assignments, profiles, students, me, health, pages):

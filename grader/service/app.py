@@ -4,13 +4,17 @@ middleware, error handlers and one router per resource."""
 from __future__ import annotations
 
 import logging
+import os
 from contextlib import asynccontextmanager
+from pathlib import Path
 
 import anyio.to_thread
 from fastapi import FastAPI
+from sqlalchemy.exc import ArgumentError, NoSuchModuleError, SQLAlchemyError
 from starlette.concurrency import run_in_threadpool
 
 from .. import __version__
+from ..errors import InputError
 from . import catalog
 from .config import Settings, instructor_token, load_settings
 from .db import REQUEST_THREADS, Database
@@ -29,10 +33,50 @@ poll the submission, read its result object (docs/results.md) and per-scene imag
 submissions (hidden scenes: the score only)."""
 
 
+def prepare_data_dir(settings: Settings) -> Path:
+    """The data folder, made if missing and private (0700: the database, images and token file inside are
+    the instructor's only); an InputError naming GRADER_DATA_DIR if it cannot be used."""
+    data_dir = settings.resolved_data_dir
+    try:
+        data_dir.mkdir(parents=True, exist_ok=True, mode=0o700)
+        if data_dir.stat().st_uid == os.geteuid():
+            os.chmod(data_dir, 0o700)
+        probe = data_dir / f".write-check.{os.getpid()}"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as err:
+        raise InputError(f"cannot use the data folder {data_dir}: {err.strerror or err}",
+                         field="GRADER_DATA_DIR") from None
+    return data_dir
+
+
+def open_database(settings: Settings, **pool) -> Database:
+    """The database with its tables created; an InputError naming GRADER_DATABASE_URL (with the password
+    hidden) if the URL is malformed, its driver unknown or the database unreachable."""
+    try:
+        db = Database(settings.resolved_database_url, **pool)
+    except (ArgumentError, NoSuchModuleError, ImportError, ValueError, OSError) as err:
+        raise InputError(f"not a usable database URL: {err}", field="GRADER_DATABASE_URL") from None
+    try:
+        db.create_all()
+    except (SQLAlchemyError, OSError) as err:
+        db.dispose()
+        reason = str(getattr(err, "orig", None) or err).strip().splitlines()[0]
+        raise InputError(f"cannot open the database {db.url.render_as_string(hide_password=True)}: {reason}",
+                         field="GRADER_DATABASE_URL") from None
+    return db
+
+
+def check_startup(settings: Settings) -> None:
+    """What `grader serve` checks before it starts the server: a bad data folder or database is a clear
+    message (an InputError: exit code 2), not a traceback from the server's start-up."""
+    prepare_data_dir(settings)
+    open_database(settings, pool_size=1, max_overflow=0).dispose()
+
+
 def start_services(settings: Settings) -> Services:
     """Open the database (creating the tables), resolve the instructor token, start the grading queue."""
-    data_dir = settings.resolved_data_dir
-    data_dir.mkdir(parents=True, exist_ok=True)
+    data_dir = prepare_data_dir(settings)
     token = instructor_token(settings)
     if token.generated:
         log.warning("instructor token generated and stored in %s (read it from there)", token.source)
@@ -40,13 +84,11 @@ def start_services(settings: Settings) -> Services:
         log.info("instructor token: from %s", token.source)
     for name in catalog.assignment_names():  # load every assignment and its scenes once, at start
         catalog.assignment(name)
-    db = Database(settings.resolved_database_url)
-    db.create_all()
+    db = open_database(settings)
     store = ImageStore(data_dir)
     # The grading threads (and /healthz, see routes/health.py) have their own engine: requests cannot take
     # the connections grading needs.
-    queue = GradingQueue(settings, Database(settings.resolved_database_url, pool_size=settings.workers + 2,
-                                            max_overflow=2), store)
+    queue = GradingQueue(settings, open_database(settings, pool_size=settings.workers + 2, max_overflow=2), store)
     queue.start()
     log.info("grading with %d sandboxed worker(s); database %s; data in %s", settings.workers,
              db.url.render_as_string(hide_password=True), data_dir)

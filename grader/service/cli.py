@@ -16,12 +16,10 @@ students_app = typer.Typer(no_args_is_help=True, help="Manage the service's stud
 
 
 def _database():
+    from .app import open_database
     from .config import load_settings
-    from .db import Database
 
-    db = Database(load_settings().resolved_database_url)
-    db.create_all()
-    return db
+    return open_database(load_settings(), pool_size=1, max_overflow=0)
 
 
 def _valid_name(name: str) -> str:
@@ -100,12 +98,16 @@ def log_config() -> dict:
 
 def serve(host: Optional[str] = None, port: Optional[int] = None) -> None:
     """Run the service with uvicorn until SIGINT/SIGTERM (settings: GRADER_* environment variables)."""
+    import os
+
     import uvicorn
 
-    from .app import create_app
+    from .app import check_startup, create_app
     from .config import load_settings
 
+    os.umask(0o077)  # what the server writes (database, images, token) is the instructor's only
     settings = load_settings()
+    check_startup(settings)
     app = create_app(settings)
     uvicorn.run(app, host=host or settings.host, port=port or settings.port, log_config=log_config(),
                 timeout_graceful_shutdown=10)

@@ -9,8 +9,10 @@ UPDATEs (compare-and-set on the status) plus unique constraints.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Iterator
 from contextlib import contextmanager
+from pathlib import Path
 
 from sqlalchemy import create_engine, event
 from sqlalchemy.engine import Engine, make_url
@@ -39,8 +41,7 @@ class Database:
         self.dialect = self.url.get_backend_name()
         if self.dialect == "sqlite":
             if self.url.database and self.url.database != ":memory:":
-                from pathlib import Path
-                Path(self.url.database).parent.mkdir(parents=True, exist_ok=True)
+                _private_file(Path(self.url.database))
             self.engine = create_engine(self.url, pool_size=pool_size, max_overflow=max_overflow,
                                         connect_args={"check_same_thread": False,
                                                       "timeout": SQLITE_BUSY_TIMEOUT_MS / 1000})
@@ -68,6 +69,18 @@ class Database:
 
     def dispose(self) -> None:
         self.engine.dispose()
+
+
+def _private_file(path: Path) -> None:
+    """Make the SQLite file 0600 (SQLite gives its -wal and -shm files the same mode). An existing file is
+    never opened here: closing any descriptor of it would drop the POSIX locks this process's SQLite
+    connections hold on it."""
+    path.parent.mkdir(parents=True, exist_ok=True, mode=0o700)
+    try:
+        os.close(os.open(path, os.O_RDWR | os.O_CREAT | os.O_EXCL, 0o600))
+    except FileExistsError:
+        if path.stat().st_uid == os.geteuid():
+            os.chmod(path, 0o600)
 
 
 def _sqlite_transactions(engine: Engine) -> None:

@@ -36,7 +36,7 @@ class ImageStore:
             shutil.rmtree(folder)
         stored = []
         for scene, kinds in images.items():
-            (folder / _safe(scene)).mkdir(parents=True, exist_ok=True)
+            _private_dirs(folder / _safe(scene), self.data_dir)
             for kind, data in kinds.items():
                 relative = f"{_safe(scene)}/{_safe(kind)}.png"
                 target = folder / relative
@@ -63,11 +63,22 @@ class ImageStore:
         return path
 
 
+def _private_dirs(folder: Path, top: Path) -> None:
+    """`folder` and its missing parents below `top`, each 0700 (made so whatever the umask)."""
+    missing = []
+    while not folder.exists() and folder != top:
+        missing.append(folder)
+        folder = folder.parent
+    for path in reversed(missing):
+        path.mkdir(mode=0o700, exist_ok=True)
+        os.chmod(path, 0o700)
+
+
 def _write_whole(target: Path, data: bytes) -> None:
-    """Write `target` through a temporary file unique to this thread, fsynced and renamed over it: readers
-    and concurrent writers of the same image only ever see a whole file."""
+    """Write `target` (mode 0600) through a temporary file unique to this thread, fsynced and renamed over it:
+    readers and concurrent writers of the same image only ever see a whole file."""
     tmp = target.with_name(f"{target.name}.{os.getpid()}.{threading.get_ident()}.tmp")
-    with open(tmp, "wb") as f:
+    with os.fdopen(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600), "wb") as f:
         f.write(data)
         f.flush()
         os.fsync(f.fileno())

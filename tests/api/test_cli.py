@@ -42,3 +42,27 @@ def test_serve_refuses_bad_settings_naming_the_variable(tmp_path):
     assert done.returncode == 2 and "GRADER_WORKERS" in done.stderr
     done = _grader("serve", env={"GRADER_DATA_DIR": str(tmp_path), "GRADER_TIMEOUT_S": "-1"})
     assert done.returncode == 2 and "GRADER_TIMEOUT_S" in done.stderr
+
+
+def test_serve_refuses_an_unusable_database_or_data_folder_with_exit_2(tmp_path):
+    """A clear message naming the variable and exit code 2, not a traceback from the server's start-up (3)."""
+    from ._server import free_port
+
+    blocker = tmp_path / "a-file"
+    blocker.write_text("")
+    data = str(tmp_path / "data")
+    cases = [({"GRADER_DATA_DIR": str(blocker / "data")}, "GRADER_DATA_DIR", "cannot use the data folder"),
+             ({"GRADER_DATA_DIR": data, "GRADER_DATABASE_URL": "not a url"}, "GRADER_DATABASE_URL",
+              "not a usable database URL"),
+             ({"GRADER_DATA_DIR": data, "GRADER_DATABASE_URL": "nosuchdb://x/y"}, "GRADER_DATABASE_URL",
+              "not a usable database URL"),
+             ({"GRADER_DATA_DIR": data, "GRADER_DATABASE_URL": f"sqlite:///{blocker}/grader.db"},
+              "GRADER_DATABASE_URL", "database URL"),
+             ({"GRADER_DATA_DIR": data,
+               "GRADER_DATABASE_URL": f"postgresql+psycopg://u:hunter2@127.0.0.1:{free_port()}/db"},
+              "GRADER_DATABASE_URL", "cannot open the database postgresql+psycopg://u:***@127.0.0.1")]
+    for env, variable, words in cases:
+        done = _grader("serve", "--port", str(free_port()), env=env)
+        assert done.returncode == 2, (env, done.stdout, done.stderr)
+        assert variable in done.stderr and words in done.stderr, (env, done.stderr)
+        assert "Traceback" not in done.stderr + done.stdout and "hunter2" not in done.stderr

@@ -9,7 +9,7 @@ import pytest
 from grader.errors import InputError
 from grader.service.config import INSTRUCTOR_TOKEN_FILE, instructor_token, load_settings
 
-from ._server import Server
+from ._server import Server, new_student, submit, wait_done
 
 
 def test_defaults_and_environment(monkeypatch, tmp_path):
@@ -52,3 +52,15 @@ def test_server_prints_where_the_generated_token_is(tmp_path):
         token = path.read_text().strip()
         assert token not in server.output(tail=None)
         assert server.client(token).get("/api/me").json()["role"] == "instructor"
+
+
+def test_the_data_folder_is_private(server, unique):
+    """The database, its WAL, the images (flip made on demand included) and the folders: the owner's only."""
+    student = server.client(new_student(server, unique()))
+    detail = wait_done(student, submit(student, "ambient", "correct-pv227"))
+    assert student.get(detail["result"]["scenes"][0]["images"]["flip"]).status_code == 200
+    paths = [server.data_dir, *server.data_dir.rglob("*")]
+    assert any(p.name == "grader.db" for p in paths) and any(p.name == "flip.png" for p in paths)
+    loose = [(str(p), oct(stat.S_IMODE(p.stat().st_mode))) for p in paths if p.stat().st_mode & 0o077]
+    assert not loose
+    assert stat.S_IMODE(server.data_dir.stat().st_mode) == 0o700

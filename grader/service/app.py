@@ -118,7 +118,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     # tokens in localStorage. The schema is at /openapi.json (open it in any OpenAPI viewer).
     app = FastAPI(title="shader-grader", version=__version__, description=DESCRIPTION, lifespan=lifespan,
                   docs_url=None, redoc_url=None)
-    app.add_middleware(BodySizeLimit, max_bytes=submissions.body_limit(settings.max_source_bytes))
+    app.add_middleware(BodySizeLimit, max_bytes=submissions.body_limit(settings.max_source_bytes),
+                       stall_timeout_s=settings.body_timeout_s)
     install_handlers(app)
     for module in (submissions, assignments, profiles, students, me, health, pages):
         app.include_router(module.router)

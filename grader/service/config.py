@@ -33,6 +33,8 @@ class Settings(BaseSettings):
     max_source_bytes: int = Field(64 * 1024, ge=1024, le=64 * 1024,
                                   description="size limit of each shader source, bytes (the engine's limit "
                                               "is 64 KiB)")
+    body_timeout_s: float = Field(30.0, gt=0, le=3600, description="seconds a request body may stall (nothing "
+                                                                  "received) before the request is answered 408")
     max_pending_per_student: int = Field(3, ge=1, description="queued + running submissions a student may have")
     submissions_per_minute: int = Field(10, ge=1, description="submissions a student may post per minute")
     max_attempts: int = Field(3, ge=1, description="times a submission is started before it is given up as "

@@ -1,7 +1,9 @@
-"""Request limits: submissions per student per minute (in memory, per server process) and request body size."""
+"""Request limits: submissions per student per minute (in memory, per server process), request body size and
+how long a request body may stall."""
 
 from __future__ import annotations
 
+import asyncio
 import json
 import math
 import threading
@@ -51,11 +53,14 @@ class RateLimiter:
 
 
 class BodySizeLimit:
-    """ASGI middleware: a request body over `max_bytes` is answered 413 (by Content-Length, or while reading)."""
+    """ASGI middleware: a request body over `max_bytes` is answered 413 (by Content-Length, or while reading);
+    one that stalls (no chunk for `stall_timeout_s` while more is announced) is answered 408 and its
+    connection closed. (uvicorn's timeouts are for idle connections, not for a body that stops halfway.)"""
 
-    def __init__(self, app, max_bytes: int) -> None:
+    def __init__(self, app, max_bytes: int, stall_timeout_s: float = 30.0) -> None:
         self.app = app
         self.max_bytes = max_bytes
+        self.stall_timeout_s = stall_timeout_s
 
     async def __call__(self, scope, receive, send) -> None:
         if scope["type"] != "http":
@@ -71,10 +76,19 @@ class BodySizeLimit:
                 await self._reject(send)
                 return
         received = 0
+        body_done = False
 
         async def limited_receive():
-            nonlocal received
-            message = await receive()
+            nonlocal received, body_done
+            if body_done:  # after the body, receive() waits for the disconnect: no timeout then
+                return await receive()
+            try:
+                message = await asyncio.wait_for(receive(), self.stall_timeout_s)
+            except TimeoutError:
+                raise HTTPException(408, f"the request body stalled: nothing received for "
+                                         f"{self.stall_timeout_s:g} s", headers={"Connection": "close"}) from None
+            if message["type"] != "http.request" or not message.get("more_body", False):
+                body_done = True
             if message["type"] == "http.request":
                 received += len(message.get("body", b""))
                 if received > self.max_bytes:

@@ -2,15 +2,19 @@
 
 from __future__ import annotations
 
+import socket
+import time
+
 import pytest
 
-from ._server import Server, new_student, shaders, wait_done
+from ._server import INSTRUCTOR_TOKEN, Server, new_student, shaders, wait_done
 
 
 @pytest.fixture(scope="module")
 def strict(tmp_path_factory):
     with Server(tmp_path_factory.mktemp("limits") / "data", GRADER_WORKERS="1", GRADER_TIMEOUT_S="3",
-                GRADER_MAX_PENDING_PER_STUDENT="2", GRADER_SUBMISSIONS_PER_MINUTE="4") as s:
+                GRADER_MAX_PENDING_PER_STUDENT="2", GRADER_SUBMISSIONS_PER_MINUTE="4",
+                GRADER_BODY_TIMEOUT_S="1") as s:
         yield s
 
 
@@ -59,3 +63,21 @@ def test_pending_limit(strict, unique):
     assert strict.instructor.post("/api/submissions", json={"assignment": "ambient", **loop}).status_code == 202
     detail = wait_done(student, first.json()["id"], timeout_s=60)
     assert detail["status"] == "timeout" and "3.0 s" in detail["result"]["message"]
+
+
+@pytest.mark.parametrize("path", ["/api/submissions", "/api/students"])
+def test_a_body_that_stalls_halfway_is_answered_408_and_closed(strict, path):
+    """Headers and half the announced body, then nothing: 408 after GRADER_BODY_TIMEOUT_S (1 s), connection
+    closed; the server goes on answering."""
+    head = (f"POST {path} HTTP/1.1\r\nHost: 127.0.0.1\r\nAuthorization: Bearer {INSTRUCTOR_TOKEN}\r\n"
+            f"Content-Type: application/json\r\nContent-Length: 1000\r\n\r\n").encode()
+    with socket.create_connection(("127.0.0.1", strict.port), timeout=15) as sock:
+        started = time.monotonic()
+        sock.sendall(head + b'{"name": "' + b"x" * 490)
+        answer = b""
+        while chunk := sock.recv(65536):  # until the server closes the connection
+            answer += chunk
+        elapsed = time.monotonic() - started
+    assert answer.startswith(b"HTTP/1.1 408"), answer
+    assert b"stalled" in answer and 0.9 < elapsed < 10, (answer, elapsed)
+    assert strict.client().get("/healthz").status_code == 200

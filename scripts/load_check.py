@@ -1,10 +1,13 @@
 #!/usr/bin/env python3
 """Load check for the grading service: N submissions posted at once, from this separate process, to a running
-server; every one must be graded (none lost, each with its result), and /healthz must keep answering.
-Prints POST latency, time-to-result p50/p95 and /healthz latency. Exit code 0 when all is well, 1 otherwise.
+server, while rounds of R concurrent reads (the results' images, submission details, lists, as a class
+opening its results) go on until all are graded; every submission must be graded (none lost, each with its
+result), no read may fail or be a 5xx, and /healthz must keep answering. Prints POST latency,
+time-to-result p50/p95, the reads' status counts and latency, and /healthz latency. Exit code 0 when all is
+well, 1 otherwise.
 
     scripts/load_check.py                                  # starts `grader serve` itself (temp data folder)
-    scripts/load_check.py --url http://127.0.0.1:8000 --token INSTRUCTOR_TOKEN [--count 50]
+    scripts/load_check.py --url http://127.0.0.1:8000 --token INSTRUCTOR_TOKEN [--count 50] [--reads 300]
 
 Each submission comes from its own student (created through the API with the instructor token), so the
 per-student limits (pending, rate) do not apply; the mix is correct ambient shaders for the `pv227` and the
@@ -15,6 +18,7 @@ timed test: the numbers depend on the machine and on GRADER_WORKERS.
 from __future__ import annotations
 
 import argparse
+import asyncio
 import os
 import secrets
 import signal
@@ -104,7 +108,47 @@ class HealthWatch(threading.Thread):
         self.join()
 
 
-def run(url: str, token: str, count: int, timeout_s: float) -> bool:
+class ReadLoad(threading.Thread):
+    """Rounds of `concurrency` GETs at once (each round on fresh connections) until stopped, each a path and
+    token from `targets()`; records status counts, failures and latencies."""
+
+    def __init__(self, url: str, concurrency: int, targets) -> None:
+        super().__init__(daemon=True)
+        self.url, self.concurrency, self.targets = url, concurrency, targets
+        self.statuses: dict[int, int] = {}
+        self.failures: list[str] = []
+        self.latencies: list[float] = []
+        self.rounds = 0
+        self._stopped = threading.Event()
+
+    def run(self) -> None:
+        asyncio.run(self._rounds())
+
+    async def _rounds(self) -> None:
+        limits = httpx.Limits(max_connections=self.concurrency, max_keepalive_connections=self.concurrency)
+        while not self._stopped.is_set() or self.rounds == 0:
+            targets = self.targets()
+            async with httpx.AsyncClient(base_url=self.url, timeout=60, limits=limits) as client:
+                async def one(path: str, token: str) -> None:
+                    started = time.perf_counter()
+                    try:
+                        r = await client.get(path, headers={"Authorization": f"Bearer {token}"})
+                        self.latencies.append(time.perf_counter() - started)
+                        self.statuses[r.status_code] = self.statuses.get(r.status_code, 0) + 1
+                        if r.status_code != 200:
+                            self.failures.append(f"GET {path}: HTTP {r.status_code} {r.text[:120]}")
+                    except httpx.HTTPError as exc:
+                        self.failures.append(f"GET {path}: {type(exc).__name__}: {exc}")
+
+                await asyncio.gather(*(one(*targets[i % len(targets)]) for i in range(self.concurrency)))
+            self.rounds += 1
+
+    def stop(self) -> None:
+        self._stopped.set()
+        self.join()
+
+
+def run(url: str, token: str, count: int, timeout_s: float, reads: int = 300) -> bool:
     limits = httpx.Limits(max_connections=count + 10, max_keepalive_connections=count + 10)
     admin = httpx.Client(base_url=url, headers={"Authorization": f"Bearer {token}"}, timeout=60, limits=limits)
     run_id = secrets.token_hex(3)
@@ -133,17 +177,34 @@ def run(url: str, token: str, count: int, timeout_s: float) -> bool:
         sid = r.json().get("id") if r.status_code == 202 else None
         return i, started, time.monotonic() - started, sid, f"{r.status_code} {r.text[:200]}"
 
+    done: dict[str, tuple[float, dict]] = {}
+    owners: dict[str, str] = {}  # submission id -> its student's token
+
+    def read_targets() -> list[tuple[str, str]]:
+        """What a class opening its results reads: each graded submission's images and detail, lists."""
+        targets = [("/api/submissions?limit=20", owner) for owner in students[:10]]
+        for sid, (_, detail) in list(done.items()):
+            owner = owners[sid]
+            targets.append((f"/api/submissions/{sid}", owner))
+            for scene in (detail.get("result") or {}).get("scenes", []):
+                targets += [(image, owner) for image in (scene.get("images") or {}).values()]
+        targets += [(f"/api/submissions/{sid}", owner) for sid, owner in list(owners.items())[:20]]
+        return targets
+
+    reader = ReadLoad(url, reads, read_targets) if reads else None
     t0 = time.monotonic()
     with ThreadPoolExecutor(max_workers=count) as pool:
         posted = list(pool.map(post, range(count)))
     post_wall = time.monotonic() - t0
+    owners.update({sid: students[i] for i, _, _, sid, _ in posted if sid is not None})
+    if reader is not None:
+        reader.start()
     ok = True
     rejected = [(i, answer) for i, _, _, sid, answer in posted if sid is None]
     for i, answer in rejected:
         print(f"  POST {i} was not accepted: {answer}")
         ok = False
     pending = {sid: (i, started) for i, started, _, sid, _ in posted if sid is not None}
-    done: dict[str, tuple[float, dict]] = {}
     deadline = time.monotonic() + timeout_s
     while pending and time.monotonic() < deadline:
         for sid, (i, started) in list(pending.items()):
@@ -152,6 +213,8 @@ def run(url: str, token: str, count: int, timeout_s: float) -> bool:
                 done[sid] = (time.monotonic() - started, r.json())
                 del pending[sid]
         time.sleep(0.2)
+    if reader is not None:
+        reader.stop()  # after the round under way (and at least one round with every result there)
     health.stop()
     total_wall = time.monotonic() - t0
 
@@ -183,6 +246,17 @@ def run(url: str, token: str, count: int, timeout_s: float) -> bool:
           f"lost {len(pending)}, all within {total_wall:.1f} s ({len(done) / total_wall:.2f} per second)")
     print(f"time-to-result:  p50 {percentile(ttr, .5):.2f} s, p95 {percentile(ttr, .95):.2f} s, "
           f"max {max(ttr, default=float('nan')):.2f} s")
+    if reader is not None:
+        r = reader.latencies
+        server_errors = sum(n for status, n in reader.statuses.items() if status >= 500)
+        print(f"reads:           {sum(reader.statuses.values())} in {reader.rounds} rounds of {reads} at once "
+              f"({', '.join(f'HTTP {k} {v}' for k, v in sorted(reader.statuses.items()))}), 5xx {server_errors}, "
+              f"failed {len(reader.failures)}; latency p50 {percentile(r, .5) * 1000:.0f} ms, p95 "
+              f"{percentile(r, .95) * 1000:.0f} ms, max {max(r, default=float('nan')) * 1000:.0f} ms")
+        for failure in reader.failures[:5]:
+            print(f"  read failed: {failure}")
+        if reader.failures or not r:
+            ok = False
     h = health.latencies
     print(f"/healthz:        {len(h)} checks, {len(health.failures)} failed, latency p50 "
           f"{percentile(h, .5) * 1000:.0f} ms, p95 {percentile(h, .95) * 1000:.0f} ms, max "
@@ -202,19 +276,23 @@ def main() -> int:
     parser.add_argument("--url", help="a running server (default: start one with a temporary data folder)")
     parser.add_argument("--token", help="the instructor token of --url's server")
     parser.add_argument("--count", type=int, default=50, help="submissions to post at once (default 50)")
+    parser.add_argument("--reads", type=int, default=300, help="concurrent reads in each round while grading "
+                                                               "goes on (default 300; 0: none)")
     parser.add_argument("--timeout", type=float, default=600, help="seconds to wait for all results")
     args = parser.parse_args()
     if args.url and not args.token:
         parser.error("--url needs --token (the server's instructor token)")
     if args.count < 1:
         parser.error("--count must be at least 1")
+    if args.reads < 0:
+        parser.error("--reads must be 0 or more")
     if args.url:
-        return 0 if run(args.url.rstrip("/"), args.token, args.count, args.timeout) else 1
+        return 0 if run(args.url.rstrip("/"), args.token, args.count, args.timeout, args.reads) else 1
     with tempfile.TemporaryDirectory(prefix="grader-load-") as tmp:
         token = secrets.token_urlsafe(24)
         process, url = start_server(Path(tmp) / "data", token)
         try:
-            return 0 if run(url, token, args.count, args.timeout) else 1
+            return 0 if run(url, token, args.count, args.timeout, args.reads) else 1
         finally:
             process.send_signal(signal.SIGTERM)
             try:

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import multiprocessing
 import os
 import secrets
 import signal
@@ -77,35 +78,44 @@ def start_server(data_dir: Path, token: str) -> tuple[subprocess.Popen, str]:
     raise SystemExit("the server did not come up within 90 s")
 
 
-class HealthWatch(threading.Thread):
-    """GET /healthz every HEALTH_EVERY_S until stopped; records latencies and failures."""
+def _watch_health(url: str, stopped, results) -> None:
+    latencies, failures, max_queued = [], [], 0
+    with httpx.Client(timeout=HEALTH_TIMEOUT_S) as client:
+        while not stopped.is_set():
+            started = time.perf_counter()
+            try:
+                r = client.get(f"{url}/healthz")
+                latencies.append(time.perf_counter() - started)
+                if r.status_code != 200:
+                    failures.append(f"HTTP {r.status_code}")
+                else:
+                    max_queued = max(max_queued, r.json()["queued"])
+            except httpx.HTTPError as exc:
+                failures.append(f"{type(exc).__name__}: {exc}")
+            stopped.wait(HEALTH_EVERY_S)
+    results.put((latencies, failures, max_queued))
+
+
+class HealthWatch:
+    """GET /healthz every HEALTH_EVERY_S until stopped, from a process of its own (in this one it would time
+    the load's own contention for the GIL); records latencies and failures."""
 
     def __init__(self, url: str) -> None:
-        super().__init__(daemon=True)
-        self.url = url
+        context = multiprocessing.get_context("spawn")
+        self._stopped, self._results = context.Event(), context.Queue()
+        self._process = context.Process(target=_watch_health, args=(url, self._stopped, self._results),
+                                        daemon=True)
         self.latencies: list[float] = []
         self.failures: list[str] = []
         self.max_queued = 0
-        self._stopped = threading.Event()
 
-    def run(self) -> None:
-        with httpx.Client(timeout=HEALTH_TIMEOUT_S) as client:
-            while not self._stopped.is_set():
-                started = time.perf_counter()
-                try:
-                    r = client.get(f"{self.url}/healthz")
-                    self.latencies.append(time.perf_counter() - started)
-                    if r.status_code != 200:
-                        self.failures.append(f"HTTP {r.status_code}")
-                    else:
-                        self.max_queued = max(self.max_queued, r.json()["queued"])
-                except httpx.HTTPError as exc:
-                    self.failures.append(f"{type(exc).__name__}: {exc}")
-                self._stopped.wait(HEALTH_EVERY_S)
+    def start(self) -> None:
+        self._process.start()
 
     def stop(self) -> None:
         self._stopped.set()
-        self.join()
+        self.latencies, self.failures, self.max_queued = self._results.get(timeout=60)
+        self._process.join(10)
 
 
 class ReadLoad(threading.Thread):

@@ -20,7 +20,7 @@ from .config import Settings, instructor_token, load_settings
 from .db import REQUEST_THREADS, Database
 from .deps import Services
 from .errors import install_handlers
-from .limits import BodySizeLimit, RateLimiter
+from .limits import BodySizeLimit, RateLimiter, ReadConcurrencyLimit
 from .queue import GradingQueue
 from .routes import assignments, health, me, pages, profiles, students, submissions
 from .storage import ImageStore
@@ -120,6 +120,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                   docs_url=None, redoc_url=None)
     app.add_middleware(BodySizeLimit, max_bytes=submissions.body_limit(settings.max_source_bytes),
                        stall_timeout_s=settings.body_timeout_s)
+    app.add_middleware(ReadConcurrencyLimit, limit=REQUEST_THREADS)
     install_handlers(app)
     for module in (submissions, assignments, profiles, students, me, health, pages):
         app.include_router(module.router)

@@ -99,6 +99,7 @@ def log_config() -> dict:
 def serve(host: Optional[str] = None, port: Optional[int] = None) -> None:
     """Run the service with uvicorn until SIGINT/SIGTERM (settings: GRADER_* environment variables)."""
     import os
+    import sys
 
     import uvicorn
 
@@ -106,6 +107,9 @@ def serve(host: Optional[str] = None, port: Optional[int] = None) -> None:
     from .config import load_settings
 
     os.umask(0o077)  # what the server writes (database, images, token) is the instructor's only
+    # The event loop, the request threads and the grading threads share the GIL: hand it over every 1 ms
+    # (not 5) so that the loop (and /healthz) are not kept waiting by busy request threads.
+    sys.setswitchinterval(0.001)
     settings = load_settings()
     check_startup(settings)
     app = create_app(settings)

@@ -107,3 +107,23 @@ class BodySizeLimit:
         await send({"type": "http.response.start", "status": 413,
                     "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]})
         await send({"type": "http.response.body", "body": body})
+
+
+class ReadConcurrencyLimit:
+    """ASGI middleware: at most `limit` GET/HEAD requests are handled at once; the others wait (parked, costing
+    nothing) in arrival order. A burst of hundreds of reads then keeps the event loop's every turn short, so
+    what is exempt (`/healthz`) and the posts are answered promptly. Only reads are held back: they have no
+    body, and their answers (JSON, PNGs of tens of KiB) fit the socket's buffer, so no slow client keeps a
+    slot."""
+
+    def __init__(self, app, limit: int, exempt: tuple[str, ...] = ("/healthz",)) -> None:
+        self.app = app
+        self.exempt = exempt
+        self._slots = asyncio.Semaphore(limit)
+
+    async def __call__(self, scope, receive, send) -> None:
+        if scope["type"] != "http" or scope["method"] not in ("GET", "HEAD") or scope["path"] in self.exempt:
+            await self.app(scope, receive, send)
+            return
+        async with self._slots:
+            await self.app(scope, receive, send)

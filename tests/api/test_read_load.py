@@ -5,6 +5,9 @@ submission posted during the load must be graded."""
 from __future__ import annotations
 
 import asyncio
+import json
+import subprocess
+import sys
 import threading
 import time
 
@@ -16,26 +19,26 @@ CONCURRENT = 300
 ROUNDS = 3
 
 
-class HealthWatch(threading.Thread):
-    """GET /healthz every 0.1 s on its own connection; the latencies, and any failure."""
-
-    def __init__(self, url: str) -> None:
-        super().__init__(daemon=True)
-        self.url, self.latencies, self.failures = url, [], []
-        self.stopped = threading.Event()
-
-    def run(self) -> None:
-        with httpx.Client(timeout=10) as client:
-            while not self.stopped.is_set():
-                started = time.perf_counter()
-                try:
-                    status = client.get(f"{self.url}/healthz").status_code
-                    if status != 200:
-                        self.failures.append(status)
-                except httpx.HTTPError as exc:
-                    self.failures.append(repr(exc))
-                self.latencies.append(time.perf_counter() - started)
-                self.stopped.wait(0.1)
+#: /healthz polled every 0.1 s from a process of its own (a thread beside the 300-connection client would
+#: measure the client's own contention for the GIL), until the stop file exists; prints the latencies.
+_HEALTH_WATCH = """
+import json, os, sys, time
+import httpx
+url, stop = sys.argv[1], sys.argv[2]
+latencies, failures = [], []
+with httpx.Client(timeout=10) as client:
+    while not os.path.exists(stop):
+        started = time.perf_counter()
+        try:
+            status = client.get(url + "/healthz").status_code
+            if status != 200:
+                failures.append(status)
+        except httpx.HTTPError as exc:
+            failures.append(repr(exc))
+        latencies.append(time.perf_counter() - started)
+        time.sleep(0.1)
+print(json.dumps({"latencies": latencies, "failures": failures}))
+"""
 
 
 async def _reads(url: str, token: str, paths: list[str]) -> list[int | str]:
@@ -67,8 +70,9 @@ def test_hundreds_of_concurrent_reads_no_5xx_health_answers_and_grading_goes_on(
                  "/api/submissions?limit=20", "/api/me"]
         other = server.client(new_student(server, "writer"))
 
-        health = HealthWatch(server.url)
-        health.start()
+        stop = tmp_path / "stop-health-watch"
+        health = subprocess.Popen([sys.executable, "-c", _HEALTH_WATCH, server.url, str(stop)],
+                                  stdout=subprocess.PIPE, text=True)
         posted: list[str] = []
 
         def post_during_load() -> None:
@@ -83,15 +87,17 @@ def test_hundreds_of_concurrent_reads_no_5xx_health_answers_and_grading_goes_on(
         elapsed = time.monotonic() - started
         poster.join()
         graded = wait_done(other, posted[0], timeout_s=60) if len(posted[0]) == 32 else None
-        health.stopped.set()
-        health.join()
+        stop.touch()
+        watched = json.loads(health.communicate(timeout=30)[0])
+        latencies, failures = watched["latencies"], watched["failures"]
 
         counts: dict = {}
         for status in statuses:
             counts[status] = counts.get(status, 0) + 1
         assert counts == {200: CONCURRENT * ROUNDS}, (counts, server.output())
         assert graded is not None and graded["status"] == "graded" and graded["score"] == 100.0, posted
-        assert not health.failures and len(health.latencies) >= 5, health.failures
-        print(f"{CONCURRENT * ROUNDS} reads in {elapsed:.1f} s; /healthz max {max(health.latencies) * 1000:.0f} ms")
-        assert max(health.latencies) < 1.0, (sorted(health.latencies)[-5:], elapsed)
+        assert not failures and len(latencies) >= 5, failures
+        print(f"{CONCURRENT * ROUNDS} reads in {elapsed:.1f} s; /healthz: {len(latencies)} checks, max "
+              f"{max(latencies) * 1000:.0f} ms")
+        assert max(latencies) < 1.0, (sorted(latencies)[-5:], elapsed)
         assert "QueuePool limit" not in server.output(None)

@@ -115,7 +115,8 @@ def check_source(source: bytes | str, *, stage: str, filename: str, max_bytes: i
         raise InputError(f"the '{profile}' profile ('#version {rest}') is not supported: the grader runs an "
                          f"OpenGL core-profile context; use 'core'", file=filename, line=line)
     if number not in supported:
-        raise InputError(f"GLSL version {number if number is not None else digits[:12] + '...'} is not supported by this driver; supported versions: "
+        shown_number = number if number is not None else digits[:12] + "..."
+        raise InputError(f"GLSL version {shown_number} is not supported by this driver; supported versions: "
                          f"{', '.join(map(str, supported))}", file=filename, line=line)
     return text
 

@@ -88,7 +88,8 @@ def start_services(settings: Settings) -> Services:
     store = ImageStore(data_dir)
     # The grading threads (and /healthz, see routes/health.py) have their own engine: requests cannot take
     # the connections grading needs.
-    queue = GradingQueue(settings, open_database(settings, pool_size=settings.workers + 2, max_overflow=2), store)
+    grading_db = open_database(settings, pool_size=settings.workers + 2, max_overflow=2)
+    queue = GradingQueue(settings, grading_db, store)
     queue.start()
     log.info("grading with %d sandboxed worker(s); database %s; data in %s", settings.workers,
              db.url.render_as_string(hide_password=True), data_dir)

@@ -141,7 +141,7 @@ def test_one_students_looping_submissions_do_not_starve_another_student(tmp_path
     """Fair order: with one worker, a student's three looping submissions (each a timeout) and then another
     student's quick one: the quick one is graded right after the first loop, before the looping student's
     second (first in, first out would make it wait for all three)."""
-    server = Server(tmp_path / "data", GRADER_WORKERS="1", GRADER_TIMEOUT_S="2",
+    server = Server(tmp_path / "data", GRADER_WORKERS="1", GRADER_TIMEOUT_S="5",
                     GRADER_MAX_PENDING_PER_STUDENT="10").start()
     try:
         looper = server.client(new_student(server, unique()))

@@ -16,12 +16,10 @@ students_app = typer.Typer(no_args_is_help=True, help="Manage the service's stud
 
 
 def _database():
+    from grader.service.app import open_database
     from grader.service.config import load_settings
-    from grader.service.db import Database
 
-    db = Database(load_settings().resolved_database_url)
-    db.create_all()
-    return db
+    return open_database(load_settings(), pool_size=1, max_overflow=0)
 
 
 def _valid_name(name: str) -> str:
@@ -100,12 +98,20 @@ def log_config() -> dict:
 
 def serve(host: str | None = None, port: int | None = None) -> None:
     """Run the service with uvicorn until SIGINT/SIGTERM (settings: GRADER_* environment variables)."""
+    import os
+    import sys
+
     import uvicorn
 
-    from grader.service.app import create_app
+    from grader.service.app import check_startup, create_app
     from grader.service.config import load_settings
 
+    os.umask(0o077)  # what the server writes (database, images, token) is the instructor's only
+    # The event loop, the request threads and the grading threads share the GIL: hand it over every 1 ms
+    # (not 5) so that the loop (and /healthz) are not kept waiting by busy request threads.
+    sys.setswitchinterval(0.001)
     settings = load_settings()
+    check_startup(settings)
     app = create_app(settings)
     uvicorn.run(app, host=host or settings.host, port=port or settings.port, log_config=log_config(),
                 timeout_graceful_shutdown=10)

@@ -4,19 +4,23 @@ middleware, error handlers and one router per resource."""
 from __future__ import annotations
 
 import logging
+import os
 from contextlib import asynccontextmanager
+from pathlib import Path
 
+import anyio.to_thread
 from fastapi import FastAPI
+from sqlalchemy.exc import ArgumentError, NoSuchModuleError, SQLAlchemyError
 from starlette.concurrency import run_in_threadpool
 
 from grader import __version__
 from grader.core.errors import InputError
 from grader.service import catalog
 from grader.service.config import Settings, instructor_token, load_settings
-from grader.service.db import Database
+from grader.service.db import REQUEST_THREADS, Database
 from grader.service.deps import Services
 from grader.service.errors import install_handlers
-from grader.service.limits import BodySizeLimit, RateLimiter
+from grader.service.limits import BodySizeLimit, RateLimiter, ReadConcurrencyLimit
 from grader.service.queue import GradingQueue
 from grader.service.routes import assignments, health, me, pages, profiles, students, submissions
 from grader.service.storage import ImageStore
@@ -30,10 +34,50 @@ submissions (hidden scenes: as each assignment chooses -- nothing, one pass/fail
 their scores)."""
 
 
+def prepare_data_dir(settings: Settings) -> Path:
+    """The data folder, made if missing and private (0700: the database, images and token file inside are
+    the instructor's only); an InputError naming GRADER_DATA_DIR if it cannot be used."""
+    data_dir = settings.resolved_data_dir
+    try:
+        data_dir.mkdir(parents=True, exist_ok=True, mode=0o700)
+        if data_dir.stat().st_uid == os.geteuid():
+            os.chmod(data_dir, 0o700)
+        probe = data_dir / f".write-check.{os.getpid()}"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as err:
+        raise InputError(f"cannot use the data folder {data_dir}: {err.strerror or err}",
+                         field="GRADER_DATA_DIR") from None
+    return data_dir
+
+
+def open_database(settings: Settings, **pool) -> Database:
+    """The database with its tables created; an InputError naming GRADER_DATABASE_URL (with the password
+    hidden) if the URL is malformed, its driver unknown or the database unreachable."""
+    try:
+        db = Database(settings.resolved_database_url, **pool)
+    except (ArgumentError, NoSuchModuleError, ImportError, ValueError, OSError) as err:
+        raise InputError(f"not a usable database URL: {err}", field="GRADER_DATABASE_URL") from None
+    try:
+        db.create_all()
+    except (SQLAlchemyError, OSError) as err:
+        db.dispose()
+        reason = str(getattr(err, "orig", None) or err).strip().splitlines()[0]
+        raise InputError(f"cannot open the database {db.url.render_as_string(hide_password=True)}: {reason}",
+                         field="GRADER_DATABASE_URL") from None
+    return db
+
+
+def check_startup(settings: Settings) -> None:
+    """What `grader serve` checks before it starts the server: a bad data folder or database is a clear
+    message (an InputError: exit code 2), not a traceback from the server's start-up."""
+    prepare_data_dir(settings)
+    open_database(settings, pool_size=1, max_overflow=0).dispose()
+
+
 def start_services(settings: Settings) -> Services:
     """Open the database (creating the tables), resolve the instructor token, start the grading queue."""
-    data_dir = settings.resolved_data_dir
-    data_dir.mkdir(parents=True, exist_ok=True)
+    data_dir = prepare_data_dir(settings)
     token = instructor_token(settings)
     if token.generated:
         log.warning("instructor token generated and stored in %s (read it from there)", token.source)
@@ -45,10 +89,12 @@ def start_services(settings: Settings) -> Services:
     catalog.use_assignments_dir(settings.assignments_dir.resolve() if settings.assignments_dir else None)
     for name in catalog.assignment_names():  # load every assignment and its scenes once, at start
         catalog.assignment(name)
-    db = Database(settings.resolved_database_url)
-    db.create_all()
+    db = open_database(settings)
     store = ImageStore(data_dir)
-    queue = GradingQueue(settings, db, store)
+    # The grading threads (and /healthz, see routes/health.py) have their own engine: requests cannot take
+    # the connections grading needs.
+    grading_db = open_database(settings, pool_size=settings.workers + 2, max_overflow=2)
+    queue = GradingQueue(settings, grading_db, store)
     queue.start()
     log.info("grading with %d sandboxed worker(s); database %s; data in %s", settings.workers,
              db.url.render_as_string(hide_password=True), data_dir)
@@ -57,6 +103,7 @@ def start_services(settings: Settings) -> Services:
 
 def stop_services(services: Services) -> None:
     services.queue.stop()
+    services.queue.db.dispose()
     services.db.dispose()
 
 
@@ -66,14 +113,20 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(app: FastAPI):
+        anyio.to_thread.current_default_thread_limiter().total_tokens = REQUEST_THREADS  # see db.POOL_SIZE
         app.state.services = await run_in_threadpool(start_services, settings)
         try:
             yield
         finally:
             await run_in_threadpool(stop_services, app.state.services)
 
-    app = FastAPI(title="shader-grader", version=__version__, description=DESCRIPTION, lifespan=lifespan)
-    app.add_middleware(BodySizeLimit, max_bytes=submissions.body_limit(settings.max_source_bytes))
+    # No /docs or /redoc: FastAPI's pages load unpinned scripts from a CDN, on the origin whose page keeps the
+    # tokens in localStorage. The schema is at /openapi.json (open it in any OpenAPI viewer).
+    app = FastAPI(title="shader-grader", version=__version__, description=DESCRIPTION, lifespan=lifespan,
+                  docs_url=None, redoc_url=None)
+    app.add_middleware(BodySizeLimit, max_bytes=submissions.body_limit(settings.max_source_bytes),
+                       stall_timeout_s=settings.body_timeout_s)
+    app.add_middleware(ReadConcurrencyLimit, limit=REQUEST_THREADS)
     install_handlers(app)
     for module in (submissions, assignments, profiles, students, me, health, pages):
         app.include_router(module.router)

@@ -1,12 +1,16 @@
-"""Request limits: submissions per student per minute (in memory, per server process) and request body size."""
+"""Request limits: submissions per student per minute (in memory, per server process), request body size and
+how long a request body may stall."""
 
 from __future__ import annotations
 
+import asyncio
 import json
 import math
 import threading
 import time
 from collections import deque
+
+from starlette.exceptions import HTTPException
 
 from grader.service.errors import APIError
 
@@ -22,8 +26,9 @@ class RateLimiter:
         self._events: dict[object, deque[float]] = {}
         self._lock = threading.Lock()
 
-    def hit(self, key: object) -> None:
-        """Count one event for `key`, or raise a 429 APIError (with Retry-After) if it is over the limit."""
+    def hit(self, key: object) -> float:
+        """Count one event for `key` and return its time stamp (for `forget`), or raise a 429 APIError (with
+        Retry-After) if it is over the limit."""
         now = self._clock()
         with self._lock:
             events = self._events.setdefault(key, deque())
@@ -37,14 +42,25 @@ class RateLimiter:
             if len(self._events) > 10_000:  # forget idle keys so memory stays bounded
                 for k in [k for k, v in self._events.items() if not v or v[-1] <= now - WINDOW_S]:
                     del self._events[k]
+        return now
+
+    def forget(self, key: object, stamp: float) -> None:
+        """Undo one `hit` (the event it counted was refused after all: it uses up none of the budget)."""
+        with self._lock:
+            events = self._events.get(key)
+            if events is not None and stamp in events:
+                events.remove(stamp)
 
 
 class BodySizeLimit:
-    """ASGI middleware: a request body over `max_bytes` is answered 413 (by Content-Length, or while reading)."""
+    """ASGI middleware: a request body over `max_bytes` is answered 413 (by Content-Length, or while reading);
+    one that stalls (no chunk for `stall_timeout_s` while more is announced) is answered 408 and its
+    connection closed. (uvicorn's timeouts are for idle connections, not for a body that stops halfway.)"""
 
-    def __init__(self, app, max_bytes: int) -> None:
+    def __init__(self, app, max_bytes: int, stall_timeout_s: float = 30.0) -> None:
         self.app = app
         self.max_bytes = max_bytes
+        self.stall_timeout_s = stall_timeout_s
 
     async def __call__(self, scope, receive, send) -> None:
         if scope["type"] != "http":
@@ -60,17 +76,28 @@ class BodySizeLimit:
                 await self._reject(send)
                 return
         received = 0
+        body_done = False
 
         async def limited_receive():
-            nonlocal received
-            message = await receive()
+            nonlocal received, body_done
+            if body_done:  # after the body, receive() waits for the disconnect: no timeout then
+                return await receive()
+            try:
+                message = await asyncio.wait_for(receive(), self.stall_timeout_s)
+            except TimeoutError:
+                raise HTTPException(408, f"the request body stalled: nothing received for "
+                                         f"{self.stall_timeout_s:g} s", headers={"Connection": "close"}) from None
+            if message["type"] != "http.request" or not message.get("more_body", False):
+                body_done = True
             if message["type"] == "http.request":
                 received += len(message.get("body", b""))
                 if received > self.max_bytes:
-                    raise APIError(413, self._message())
+                    # An HTTPException, not an APIError: FastAPI re-raises it from its own body reading
+                    # (other errors there become a 400); the app's handler answers it as a 413
+                    raise HTTPException(413, self._message())
             return message
 
-        await self.app(scope, limited_receive, send)  # the APIError reaches the app's handler: a 413
+        await self.app(scope, limited_receive, send)
 
     def _message(self) -> str:
         return f"request body over the {self.max_bytes}-byte limit"
@@ -80,3 +107,23 @@ class BodySizeLimit:
         await send({"type": "http.response.start", "status": 413,
                     "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]})
         await send({"type": "http.response.body", "body": body})
+
+
+class ReadConcurrencyLimit:
+    """ASGI middleware: at most `limit` GET/HEAD requests are handled at once; the others wait (parked, costing
+    nothing) in arrival order. A burst of hundreds of reads then keeps the event loop's every turn short, so
+    what is exempt (`/healthz`) and the posts are answered promptly. Only reads are held back: they have no
+    body, and their answers (JSON, PNGs of tens of KiB) fit the socket's buffer, so no slow client keeps a
+    slot."""
+
+    def __init__(self, app, limit: int, exempt: tuple[str, ...] = ("/healthz",)) -> None:
+        self.app = app
+        self.exempt = exempt
+        self._slots = asyncio.Semaphore(limit)
+
+    async def __call__(self, scope, receive, send) -> None:
+        if scope["type"] != "http" or scope["method"] not in ("GET", "HEAD") or scope["path"] in self.exempt:
+            await self.app(scope, receive, send)
+            return
+        async with self._slots:
+            await self.app(scope, receive, send)

@@ -7,7 +7,7 @@ from sqlalchemy import select
 from sqlalchemy.exc import IntegrityError
 
 from grader.service import crud
-from grader.service.deps import InstructorDep, ServicesDep, SessionDep
+from grader.service.deps import InstructorDep, ServicesDep
 from grader.service.errors import APIError
 from grader.service.models import Student
 from grader.service.schemas import StudentCreate, StudentInfo, StudentWithToken
@@ -32,9 +32,11 @@ def create_student(body: StudentCreate, _: InstructorDep, services: ServicesDep)
 
 
 @router.get("", response_model=list[StudentInfo], responses=_ERRORS)
-def list_students(_: InstructorDep, session: SessionDep) -> list[Student]:
+def list_students(_: InstructorDep, services: ServicesDep) -> list[dict]:
     """List the students."""
-    return list(session.scalars(select(Student).order_by(Student.name)))
+    with services.db.session() as session:
+        return [{"id": s.id, "name": s.name, "created_at": s.created_at}
+                for s in session.scalars(select(Student).order_by(Student.name))]
 
 
 @router.post("/{student_id}/token", response_model=StudentWithToken,

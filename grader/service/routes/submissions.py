@@ -6,11 +6,13 @@ import json
 import re
 import threading
 import uuid
+from collections.abc import Iterator
+from contextlib import aclosing
 from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
 from pathlib import Path, PurePath
 from typing import Annotated, Any
-from urllib.parse import quote
+from urllib.parse import quote, unquote_plus, unquote_to_bytes
 
 from fastapi import APIRouter, Depends, Query, Request, Response
 from fastapi.responses import FileResponse
@@ -18,14 +20,15 @@ from pydantic import ValidationError
 from sqlalchemy import and_, func, or_, select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, selectinload
-from starlette.datastructures import UploadFile
+from starlette.datastructures import FormData, UploadFile
+from starlette.formparsers import FormParser, MultiPartException, MultiPartParser
 
 from grader.core.errors import InputError
 from grader.grading import visibility
 from grader.grading.pipeline import FLIP_MEAN_KEY, flip_image
 from grader.imaging.images import png_text
 from grader.service import catalog
-from grader.service.deps import PrincipalDep, ServicesDep, SessionDep, SettingsDep
+from grader.service.deps import PrincipalDep, ServicesDep, SettingsDep
 from grader.service.errors import APIError
 from grader.service.models import PENDING_STATUSES, ImageFile, Student, Submission
 from grader.service.schemas import (
@@ -121,8 +124,60 @@ async def _from_json(request: Request, max_bytes: int) -> SubmissionInput:
                            "vertex shader", "fragment shader")
 
 
-async def _from_form(request: Request, max_bytes: int) -> SubmissionInput:
-    form = await request.form(max_files=2, max_fields=8, max_part_size=body_limit(max_bytes))
+class _RawMultiPartParser(MultiPartParser):
+    """Starlette's multipart parser, but a text field's value stays bytes (Starlette falls back to Latin-1 for
+    bytes that are not UTF-8: mojibake accepted silently); `_text` decodes it strictly."""
+
+    def on_part_end(self) -> None:
+        if self._current_part.file is None:
+            self.items.append((self._current_part.field_name, bytes(self._current_part.data)))
+        else:
+            super().on_part_end()
+
+
+class _RawFormParser(FormParser):
+    """Starlette's url-encoded parser, but values stay bytes (Starlette replaces bad UTF-8 with U+FFFD)."""
+
+    def on_field_end(self) -> None:
+        self._current_fields += 1
+        if self._current_fields > self.max_fields:
+            raise MultiPartException(f"Too many fields. Maximum number of fields is {self.max_fields}.")
+        name = unquote_plus(self._field_name.decode("latin-1"))
+        self._items.append((name, unquote_to_bytes(bytes(self._field_value).replace(b"+", b" "))))
+
+
+async def _parse_form(request: Request, media_type: str, max_bytes: int) -> FormData:
+    try:
+        async with aclosing(request.stream()) as stream:
+            if media_type == "multipart/form-data":
+                return await _RawMultiPartParser(request.headers, stream, max_files=2, max_fields=8,
+                                                 max_part_size=body_limit(max_bytes)).parse()
+            return await _RawFormParser(request.headers, stream, max_fields=8,
+                                        max_part_size=body_limit(max_bytes)).parse()
+    except MultiPartException as exc:
+        raise APIError(400, f"malformed form: {shown(exc.message, 200)}") from None
+
+
+def _text(value: Any, field: str) -> Any:
+    """A form text field's bytes as text, or a 422 naming the field (as a file part that is not UTF-8 gets)."""
+    if not isinstance(value, bytes):
+        return value
+    try:
+        return value.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise APIError(422, f"{field} is not UTF-8 text: invalid byte 0x{value[exc.start]:02x} at byte offset "
+                            f"{exc.start}", field=field) from None
+
+
+async def _from_form(request: Request, media_type: str, max_bytes: int) -> SubmissionInput:
+    form = await _parse_form(request, media_type, max_bytes)
+    try:
+        return await _form_input(form, max_bytes)
+    finally:
+        await form.close()
+
+
+async def _form_input(form: FormData, max_bytes: int) -> SubmissionInput:
     unknown = [k for k in form.keys() if k not in _FIELDS]
     if unknown:
         raise APIError(422, f"unknown form field '{shown(unknown[0])}': expected {', '.join(_FIELDS)}",
@@ -134,7 +189,7 @@ async def _from_form(request: Request, max_bytes: int) -> SubmissionInput:
     if isinstance(assignment, UploadFile) or isinstance(profile, UploadFile):
         raise APIError(422, "assignment and profile are text fields, not files",
                        field="assignment" if isinstance(assignment, UploadFile) else "profile")
-    assignment, profile = _names(assignment, profile)
+    assignment, profile = _names(_text(assignment, "assignment"), _text(profile, "profile"))
     sources, names = {}, {}
     for key in ("vertex_shader", "fragment_shader"):
         value = form.get(key)
@@ -143,15 +198,24 @@ async def _from_form(request: Request, max_bytes: int) -> SubmissionInput:
             names[key] = _filename(value.filename, _LABELS[key])
         else:
             data, names[key] = value, _LABELS[key]
-        sources[key] = _source(data, key, max_bytes)
+        sources[key] = _source(data, key, max_bytes)  # bytes: decoded strictly, a 422 naming the field
     return SubmissionInput(assignment, profile, sources["vertex_shader"], sources["fragment_shader"],
                            names["vertex_shader"], names["fragment_shader"])
 
 
-def _rate_limited(principal: PrincipalDep, services: ServicesDep) -> Principal:
-    if not principal.is_instructor:
-        services.limiter.hit(principal.student_id)
-    return principal
+def _rate_limited(principal: PrincipalDep, services: ServicesDep) -> Iterator[Principal]:
+    """Counts a student's post before its body is read (a student over the limit is refused at once), and
+    takes it back if the post is refused after all (bad input, too many pending): only accepted submissions
+    use up the per-minute budget."""
+    if principal.is_instructor:
+        yield principal
+        return
+    stamp = services.limiter.hit(principal.student_id)
+    try:
+        yield principal
+    except BaseException:
+        services.limiter.forget(principal.student_id, stamp)
+        raise
 
 
 async def read_submission(request: Request, settings: SettingsDep) -> SubmissionInput:
@@ -159,7 +223,7 @@ async def read_submission(request: Request, settings: SettingsDep) -> Submission
     if media_type == "application/json":
         return await _from_json(request, settings.max_source_bytes)
     if media_type in ("multipart/form-data", "application/x-www-form-urlencoded"):
-        return await _from_form(request, settings.max_source_bytes)
+        return await _from_form(request, media_type, settings.max_source_bytes)
     raise APIError(415, f"unsupported content type '{shown(media_type)}': send application/json, "
                         f"multipart/form-data or application/x-www-form-urlencoded")
 
@@ -202,7 +266,7 @@ def _pick(*codes: int) -> dict:
                  "multipart/form-data": {"schema": _MULTIPART_SCHEMA},
                  "application/x-www-form-urlencoded": {"schema": _FORM_SCHEMA},
              }}})
-def create_submission(principal: Annotated[Principal, Depends(_rate_limited)],
+def create_submission(principal: Annotated[Principal, Depends(_rate_limited, scope="function")],
                       body: Annotated[SubmissionInput, Depends(read_submission)],
                       services: ServicesDep, response: Response) -> SubmissionAccepted:
     """Queue a submission for grading; poll the returned URL for its status and result."""
@@ -292,45 +356,49 @@ def _summary(sub: Submission, principal: Principal | None = None) -> dict:
 
 
 @router.get("/{submission_id}", response_model=SubmissionDetail, responses=_pick(401, 404))
-def get_submission(submission_id: str, principal: PrincipalDep, session: SessionDep) -> dict:
+def get_submission(submission_id: str, principal: PrincipalDep, services: ServicesDep) -> dict:
     """Report a submission's status and, once it is done, its result object."""
-    sub = _visible_submission(session, principal, submission_id)
-    position = None
-    if sub.status == "queued":
-        position = session.scalar(select(func.count()).select_from(Submission).where(
-            Submission.status == "queued",
-            or_(Submission.created_at < sub.created_at,
-                and_(Submission.created_at == sub.created_at, Submission.id < sub.id))))
-    result = None
-    if sub.status not in PENDING_STATUSES and sub.result is not None:
-        result = present_result(sub.result.data, sub.id, instructor=principal.is_instructor,
-                                assignment=catalog.assignment(sub.assignment))
-    return {**_summary(sub, principal), "claimed_at": sub.claimed_at, "attempts": sub.attempts,
-            "queue_position": position,
-            "vertex_shader": sub.vertex_source, "fragment_shader": sub.fragment_source,
-            "vertex_name": sub.vertex_name, "fragment_name": sub.fragment_name, "result": result}
+    with services.db.session() as session:  # closed before the answer is sent (see deps.py)
+        sub = _visible_submission(session, principal, submission_id)
+        position = None
+        if sub.status == "queued":
+            position = session.scalar(select(func.count()).select_from(Submission).where(
+                Submission.status == "queued",
+                or_(Submission.created_at < sub.created_at,
+                    and_(Submission.created_at == sub.created_at, Submission.id < sub.id))))
+        result = None
+        if sub.status not in PENDING_STATUSES and sub.result is not None:
+            result = present_result(sub.result.data, sub.id, instructor=principal.is_instructor,
+                                    assignment=catalog.assignment(sub.assignment))
+        return {**_summary(sub, principal), "claimed_at": sub.claimed_at, "attempts": sub.attempts,
+                "queue_position": position, "vertex_shader": sub.vertex_source,
+                "fragment_shader": sub.fragment_source, "vertex_name": sub.vertex_name,
+                "fragment_name": sub.fragment_name, "result": result}
 
 
 @router.get("/{submission_id}/scenes/{scene}/{image}.png", response_class=FileResponse,
             responses={200: {"content": {"image/png": {}}, "description": "the PNG"}, **_pick(401, 404)})
 def get_image(submission_id: str, scene: str, image: ImageKind, principal: PrincipalDep,
-              session: SessionDep, services: ServicesDep) -> FileResponse:
+              services: ServicesDep) -> FileResponse:
     """Fetch one scene image of a graded submission: reference, student, diff or flip.
 
     The flip image (the FLIP perceptual error map) is made from the reference and student images the first
     time it is asked for, then kept; its response carries the map's mean in `X-FLIP-Mean`."""
-    sub = _visible_submission(session, principal, submission_id)
     missing = APIError(404, f"no {image} image of scene '{shown(scene)}' in this submission", field="scene")
-    if sub.result is None:
-        raise missing
-    visibility = {s.get("name"): s.get("visibility") for s in sub.result.data.get("scenes", [])}
-    if scene not in visibility or (visibility[scene] == "hidden" and not principal.is_instructor):
-        raise missing
-    path = _image_path(session, services, sub.id, scene, image)
+    with services.db.session() as session:  # closed before the file is sent (see deps.py)
+        sub = _visible_submission(session, principal, submission_id)
+        if sub.result is None:
+            raise missing
+        sid = sub.id
+        shown_as = {s.get("name"): s.get("visibility") for s in sub.result.data.get("scenes", [])}
+        if scene not in shown_as or (shown_as[scene] == "hidden" and not principal.is_instructor):
+            raise missing
+        path = _image_path(session, services, sid, scene, image)
+        if path is None and image == "flip":
+            sources = (_image_path(session, services, sid, scene, "reference"),
+                       _image_path(session, services, sid, scene, "student"))
     if path is None and image == "flip":
-        path = _make_flip(services, sub.id, scene,
-                          _image_path(session, services, sub.id, scene, "reference"),
-                          _image_path(session, services, sub.id, scene, "student"))
+        path = _make_flip(services, sid, scene, *sources)
     if path is None:
         raise missing
     headers = {"Cache-Control": "private, max-age=86400"}
@@ -367,7 +435,7 @@ def _make_flip(services, submission_id: str, scene: str, reference: Path | None,
 
 @router.get("", response_model=SubmissionPage, responses=_pick(401))
 def list_submissions(
-    principal: PrincipalDep, session: SessionDep,
+    principal: PrincipalDep, services: ServicesDep,
     assignment: Annotated[str | None, Query(max_length=100, pattern=_SAFE_TEXT)] = None,
     student: Annotated[str | None, Query(max_length=100, pattern=_SAFE_TEXT,
                                          description="a student's name (the instructor's filter)")] = None,
@@ -385,9 +453,11 @@ def list_submissions(
         where.append(Submission.student_id.in_(select(Student.id).where(Student.name == student)))
     if status is not None:
         where.append(Submission.status == status)
-    total = session.scalar(select(func.count()).select_from(Submission).where(*where))
-    query = select(Submission).where(*where).order_by(Submission.created_at.desc(), Submission.id.desc())
-    if not principal.is_instructor:  # a student's scores come from the stored records (visibility.student_score)
-        query = query.options(selectinload(Submission.result))
-    rows = session.scalars(query.limit(limit).offset(offset)).all()
-    return {"items": [_summary(s, principal) for s in rows], "total": total, "limit": limit, "offset": offset}
+    with services.db.session() as session:  # closed before the answer is sent (see deps.py)
+        total = session.scalar(select(func.count()).select_from(Submission).where(*where))
+        query = select(Submission).where(*where).order_by(Submission.created_at.desc(), Submission.id.desc())
+        if not principal.is_instructor:  # a student's scores come from the stored records (visibility.student_score)
+            query = query.options(selectinload(Submission.result))
+        rows = session.scalars(query.limit(limit).offset(offset)).all()
+        items = [_summary(s, principal) for s in rows]
+    return {"items": items, "total": total, "limit": limit, "offset": offset}

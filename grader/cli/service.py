@@ -16,11 +16,19 @@ students_app = typer.Typer(no_args_is_help=True, help="Manage the service's stud
 
 
 def _database():
+    """The service's database, at this release's schema revision. An empty one gets the tables; an older one is
+    refused (DatabaseSchemaError, exit code 2) rather than upgraded: `grader serve` upgrades, at start, so the
+    schema never changes under a running server of the previous release."""
     from grader.service.config import load_settings
     from grader.service.db import Database
+    from grader.service.migrate import prepare_database
 
     db = Database(load_settings().resolved_database_url)
-    db.create_all()
+    try:
+        prepare_database(db, upgrade_existing=False)
+    except BaseException:
+        db.dispose()
+        raise
     return db
 
 
@@ -98,6 +106,25 @@ def log_config() -> dict:
     return config
 
 
+def _upgrade_database(settings) -> None:
+    """Upgrade the database to this release's schema before listening: a database it cannot use (newer, not
+    grader's) stops `grader serve` here with a message and exit code 2, not as a failed app start-up."""
+    import logging
+    import logging.config
+
+    from grader.service.db import Database
+    from grader.service.migrate import prepare_database
+
+    logging.config.dictConfig(log_config())
+    db = Database(settings.resolved_database_url)
+    try:
+        state = prepare_database(db)
+    finally:
+        db.dispose()
+    if state.action != "current":
+        logging.getLogger("grader.service").info("%s", state.describe())
+
+
 def serve(host: Optional[str] = None, port: Optional[int] = None) -> None:
     """Run the service with uvicorn until SIGINT/SIGTERM (settings: GRADER_* environment variables)."""
     import uvicorn
@@ -106,6 +133,7 @@ def serve(host: Optional[str] = None, port: Optional[int] = None) -> None:
     from grader.service.config import load_settings
 
     settings = load_settings()
+    _upgrade_database(settings)
     app = create_app(settings)
     uvicorn.run(app, host=host or settings.host, port=port or settings.port, log_config=log_config(),
                 timeout_graceful_shutdown=10)

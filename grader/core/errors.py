@@ -37,3 +37,7 @@ class ShaderError(GraderError):
     def __init__(self, message: str, diagnostics: list | None = None) -> None:
         self.diagnostics = list(diagnostics or [])
         super().__init__(message)
+
+
+class DatabaseSchemaError(GraderError):
+    """The service's database cannot be used by this release: newer, not a grader database, or not upgraded."""

@@ -16,6 +16,7 @@ from grader.service.db import Database
 from grader.service.deps import Services
 from grader.service.errors import install_handlers
 from grader.service.limits import BodySizeLimit, RateLimiter
+from grader.service.migrate import prepare_database
 from grader.service.queue import GradingQueue
 from grader.service.routes import assignments, health, me, pages, profiles, students, submissions
 from grader.service.storage import ImageStore
@@ -29,7 +30,8 @@ submissions (hidden scenes: the score only)."""
 
 
 def start_services(settings: Settings) -> Services:
-    """Open the database (creating the tables), resolve the instructor token, start the grading queue."""
+    """Open the database (creating or upgrading its schema: grader.service.migrate), resolve the instructor token,
+    start the grading queue."""
     data_dir = settings.resolved_data_dir
     data_dir.mkdir(parents=True, exist_ok=True)
     token = instructor_token(settings)
@@ -40,7 +42,11 @@ def start_services(settings: Settings) -> Services:
     for name in catalog.assignment_names():  # load every assignment and its scenes once, at start
         catalog.assignment(name)
     db = Database(settings.resolved_database_url)
-    db.create_all()
+    try:
+        log.info("%s", prepare_database(db).describe())
+    except Exception:
+        db.dispose()
+        raise
     store = ImageStore(data_dir)
     queue = GradingQueue(settings, db, store)
     queue.start()

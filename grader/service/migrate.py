@@ -26,6 +26,7 @@ from alembic.runtime.migration import MigrationContext
 from alembic.script import ScriptDirectory
 from sqlalchemy import create_engine, event, inspect, text
 from sqlalchemy.engine import Connection
+from sqlalchemy.exc import OperationalError
 from sqlalchemy.pool import NullPool
 
 from grader import __version__
@@ -92,7 +93,17 @@ def prepare_database(db: Database, *, upgrade_existing: bool = True, migrations:
     An empty database is created at the head. A database of release 0.1.0 (its tables, no alembic_version) is
     stamped BASELINE, then upgraded. With `upgrade_existing=False` an existing database below the head is
     refused instead of upgraded. `migrations`: another migrations folder (tests add a revision to a copy).
+    A database that cannot be reached or opened is a DatabaseSchemaError too.
     """
+    try:
+        return _prepare(db, upgrade_existing, migrations)
+    except OperationalError as err:
+        reason = str(err.orig or err).strip().splitlines()[0]
+        raise DatabaseSchemaError(f"cannot use the database {db.url.render_as_string(hide_password=True)}: "
+                                  f"{reason}") from err
+
+
+def _prepare(db: Database, upgrade_existing: bool, migrations: Path) -> SchemaState:
     config = alembic_config(migrations=migrations)
     script = ScriptDirectory.from_config(config)
     head = head_revision(script)

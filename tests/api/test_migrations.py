@@ -36,7 +36,7 @@ from grader.service.models import Base, ImageFile, Result, Student, Submission
 from grader.service.security import hash_token
 from grader.service.storage import ImageStore
 
-from ._server import GRADER, REPO, Server
+from ._server import GRADER, REPO, Server, free_port
 
 TOKEN = "student-token-of-release-0.1"
 
@@ -194,6 +194,13 @@ def test_a_database_of_a_newer_release_is_refused_with_exit_code_2(url, tmp_path
         assert "schema revision 0999_future" in done.stderr and "newer grader" in done.stderr, done.stderr
         assert "Traceback" not in done.stderr
     assert _revisions(url) == ("0999_future",)  # untouched
+
+
+def test_a_database_that_cannot_be_reached_is_refused_with_exit_code_2(tmp_path):
+    url = f"postgresql+psycopg://grader@127.0.0.1:{free_port()}/nowhere"  # nothing listens there
+    done = _grader("students", "list", env={"GRADER_DATA_DIR": str(tmp_path / "data"), "GRADER_DATABASE_URL": url})
+    assert done.returncode == 2 and "cannot use the database postgresql+psycopg://grader@127.0.0.1" in done.stderr
+    assert "Traceback" not in done.stderr
 
 
 def test_a_database_that_is_not_graders_is_refused(url, tmp_path):

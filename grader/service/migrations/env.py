@@ -54,12 +54,13 @@ def run() -> None:
         _configure(url=_url())
         with context.begin_transaction():
             context.run_migrations()
-    else:
+    else:  # the `alembic` command: the same transaction as the service's (foreign keys off on SQLite)
         from grader.service.db import Database
+        from grader.service.migrate import migration_transaction
 
         db = Database(_url())
         try:
-            with db.engine.connect() as connection:
+            with migration_transaction(db) as connection:
                 _configure(connection)
                 with context.begin_transaction():
                     context.run_migrations()

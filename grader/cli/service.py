@@ -13,13 +13,14 @@ students_app = typer.Typer(no_args_is_help=True, help="Manage the service's stud
                                                        "(in the database GRADER_DATABASE_URL names).")
 
 
-
-
 def _database():
+    """The service's database, at this release's schema revision. An empty one gets the tables; an older one is
+    refused (DatabaseSchemaError, exit code 2) rather than upgraded: `grader serve` upgrades, at start, so the
+    schema never changes under a running server of the previous release."""
     from grader.service.app import open_database
     from grader.service.config import load_settings
 
-    return open_database(load_settings(), pool_size=1, max_overflow=0)
+    return open_database(load_settings(), upgrade_existing=False, pool_size=1, max_overflow=0)
 
 
 def _valid_name(name: str) -> str:
@@ -98,6 +99,7 @@ def log_config() -> dict:
 
 def serve(host: str | None = None, port: int | None = None) -> None:
     """Run the service with uvicorn until SIGINT/SIGTERM (settings: GRADER_* environment variables)."""
+    import logging.config
     import os
     import sys
 
@@ -111,6 +113,7 @@ def serve(host: str | None = None, port: int | None = None) -> None:
     # (not 5) so that the loop (and /healthz) are not kept waiting by busy request threads.
     sys.setswitchinterval(0.001)
     settings = load_settings()
+    logging.config.dictConfig(log_config())  # start-up's messages (a schema upgrade) as the server's will be
     check_startup(settings)
     app = create_app(settings)
     uvicorn.run(app, host=host or settings.host, port=port or settings.port, log_config=log_config(),

@@ -10,17 +10,18 @@ from pathlib import Path
 
 import anyio.to_thread
 from fastapi import FastAPI
-from sqlalchemy.exc import ArgumentError, NoSuchModuleError, SQLAlchemyError
+from sqlalchemy.exc import ArgumentError, NoSuchModuleError, OperationalError, SQLAlchemyError
 from starlette.concurrency import run_in_threadpool
 
 from grader import __version__
-from grader.core.errors import InputError
+from grader.core.errors import DatabaseSchemaError, InputError
 from grader.service import catalog
 from grader.service.config import Settings, instructor_token, load_settings
 from grader.service.db import REQUEST_THREADS, Database
 from grader.service.deps import Services
 from grader.service.errors import install_handlers
 from grader.service.limits import BodySizeLimit, RateLimiter, ReadConcurrencyLimit
+from grader.service.migrate import prepare_database
 from grader.service.queue import GradingQueue
 from grader.service.routes import assignments, health, me, pages, profiles, students, submissions
 from grader.service.storage import ImageStore
@@ -51,32 +52,46 @@ def prepare_data_dir(settings: Settings) -> Path:
     return data_dir
 
 
-def open_database(settings: Settings, **pool) -> Database:
-    """The database with its tables created; an InputError naming GRADER_DATABASE_URL (with the password
-    hidden) if the URL is malformed, its driver unknown or the database unreachable."""
+def open_database(settings: Settings, *, upgrade_existing: bool = True, **pool) -> Database:
+    """The database at this release's schema revision (grader.service.migrate: an empty one gets the tables, an
+    older one is upgraded unless `upgrade_existing` is false); an InputError naming GRADER_DATABASE_URL (with
+    the password hidden) if the URL is malformed, its driver unknown or the database unreachable, a
+    DatabaseSchemaError if its schema is not one this release can use."""
     try:
         db = Database(settings.resolved_database_url, **pool)
     except (ArgumentError, NoSuchModuleError, ImportError, ValueError, OSError) as err:
         raise InputError(f"not a usable database URL: {err}", field="GRADER_DATABASE_URL") from None
     try:
-        db.create_all()
+        state = prepare_database(db, upgrade_existing=upgrade_existing)
     except (SQLAlchemyError, OSError) as err:
         db.dispose()
         reason = str(getattr(err, "orig", None) or err).strip().splitlines()[0]
         raise InputError(f"cannot open the database {db.url.render_as_string(hide_password=True)}: {reason}",
                          field="GRADER_DATABASE_URL") from None
+    except DatabaseSchemaError as err:
+        db.dispose()
+        if isinstance(err.__cause__, OperationalError):  # unreachable: the variable is what to look at
+            raise InputError(str(err), field="GRADER_DATABASE_URL") from None
+        raise
+    except BaseException:
+        db.dispose()
+        raise
+    if state.action != "current":
+        log.info("%s", state.describe())
     return db
 
 
 def check_startup(settings: Settings) -> None:
-    """What `grader serve` checks before it starts the server: a bad data folder or database is a clear
-    message (an InputError: exit code 2), not a traceback from the server's start-up."""
+    """What `grader serve` checks before it starts the server, upgrading the database's schema on the way: a
+    bad data folder or database is a clear message (an InputError or DatabaseSchemaError: exit code 2), not a
+    traceback from the server's start-up."""
     prepare_data_dir(settings)
     open_database(settings, pool_size=1, max_overflow=0).dispose()
 
 
 def start_services(settings: Settings) -> Services:
-    """Open the database (creating the tables), resolve the instructor token, start the grading queue."""
+    """Open the database (creating or upgrading its schema: grader.service.migrate), resolve the instructor token,
+    start the grading queue."""
     data_dir = prepare_data_dir(settings)
     token = instructor_token(settings)
     if token.generated:

@@ -64,7 +64,9 @@ class ImageStore:
 
 
 def _private_dirs(folder: Path, top: Path) -> None:
-    """`folder` and its missing parents below `top`, each 0700 (made so whatever the umask)."""
+    """`folder` and its missing parents below `top`, each 0700 (made so whatever the umask); `top` itself is
+    made (0700) if missing."""
+    top.mkdir(mode=0o700, parents=True, exist_ok=True)
     missing = []
     while not folder.exists() and folder != top:
         missing.append(folder)

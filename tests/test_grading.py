@@ -355,14 +355,14 @@ def test_worker_killed_mid_render_is_crashed_and_the_pool_carries_on(pool):
 def test_model_match_decides_like_the_exact_sums_and_computes_little():
     import random
 
-    from grader.grading.pipeline import _ModelMatch
+    from grader.grading.matching import ModelMatch
 
     rng = random.Random(5)
     for trial in range(200):
         models = [f"m{k}" for k in range(rng.randint(1, 6))]
         exact = {m: [rng.choice([rng.uniform(0, 1), 0.25]) for _ in range(3)] for m in models}  # ties happen
         computed = []
-        matcher = _ModelMatch()
+        matcher = ModelMatch()
         for scene in range(3):
             for m in models:
                 e = exact[m][scene]
@@ -373,29 +373,30 @@ def test_model_match_decides_like_the_exact_sums_and_computes_little():
                     matcher.add(m, bounds=(lo, hi), compute=lambda e=e: computed.append(e) or e)
         sums = {m: sum(exact[m]) for m in models}
         assert matcher.best() == min(sums, key=sums.get), trial
-    matcher = _ModelMatch()
+    matcher = ModelMatch()
     matcher.add("a", bounds=(0.0, 0.1), compute=lambda: pytest.fail("no need to compute"))
     matcher.add("b", bounds=(0.5, 0.9), compute=lambda: pytest.fail("no need to compute"))
-    assert matcher.best() == "a" and _ModelMatch().best() is None
+    assert matcher.best() == "a" and ModelMatch().best() is None
 
 
 def test_matched_model_equals_the_brute_force_argmin():
     from grader.engine.render import Frame
-    from grader.grading.pipeline import _add_model_errors, _cache, _closest_reference, _ModelMatch, _WorkerCache
+    from grader.grading.matching import ModelMatch, add_model_errors
+    from grader.grading.references import WorkerCache, closest_reference, worker_cache
     from grader.imaging.compare import compare
     from grader.spec.scene import LightingModel, all_models
 
     a = resolve_assignment("specular-phong")
-    cache = _WorkerCache(_cache().renderer)  # the renderer grade() uses here: one GL context for this file
+    cache = WorkerCache(worker_cache().renderer)  # the renderer grade() uses here: one GL context for this file
     for looks_like in ("gouraud/phong", "gouraud/blinn-phong", "phong/phong", "flat/phong"):
-        matcher, sums = _ModelMatch(), {}
+        matcher, sums = ModelMatch(), {}
         rng = np.random.default_rng(1)
         for _, scene in a.loaded_scenes:
             frame = cache.reference(scene, LightingModel.parse(looks_like))
             noise = rng.uniform(-2 / 255, 2 / 255, frame.colour.shape).astype(np.float32) * frame.coverage[..., None]
             stu = Frame(frame.colour + noise, frame.coverage)
-            ref, cmp = _closest_reference(cache, scene, a.lighting_model, stu, a.tolerances, with_flip=False)
-            _add_model_errors(matcher, cache, scene, stu, ref, cmp, a.tolerances)
+            ref, cmp = closest_reference(cache, scene, a.lighting_model, stu, a.tolerances, with_flip=False)
+            add_model_errors(matcher, cache, scene, stu, ref, cmp, a.tolerances)
             for m in all_models(scene.effects):
                 r = cache.reference(scene, m)
                 e = compare(r.rgb, r.coverage, stu.rgb, stu.coverage, with_flip=False).metrics.tolerant_mean_error
@@ -521,21 +522,22 @@ def test_model_report_never_names_a_model_the_diagnosis_rules_out():
 
 
 def test_report_model_says_undetermined_where_no_scene_tells_models_apart_or_diagnoses_disagree():
-    from grader.grading.pipeline import UNDETERMINED, _cache, _ModelMatch, _report_model, _WorkerCache
+    from grader.grading.matching import UNDETERMINED, ModelMatch, report_model
+    from grader.grading.references import WorkerCache, worker_cache
 
     a = resolve_assignment("ambient")  # no light direction reaches the image: shading cannot be told
-    cache = _WorkerCache(_cache().renderer)
+    cache = WorkerCache(worker_cache().renderer)
     scenes = [s for _, s in a.loaded_scenes]
-    matcher = _ModelMatch()
+    matcher = ModelMatch()
     for m in ("flat", "gouraud", "phong"):
         for sp in ("phong", "blinn-phong"):
             matcher.add(f"{m}/{sp}", exact={"flat": 0.3, "gouraud": 0.1, "phong": 0.2}[m])
-    assert _report_model(matcher, cache, scenes, [], a.tolerances) == (UNDETERMINED, UNDETERMINED)
+    assert report_model(matcher, cache, scenes, [], a.tolerances) == (UNDETERMINED, UNDETERMINED)
     b = resolve_assignment("phong-shading")
     scenes = [s for _, s in b.loaded_scenes]
-    assert _report_model(matcher, cache, scenes, [], b.tolerances) == ("gouraud", "phong")  # the first on a tie
+    assert report_model(matcher, cache, scenes, [], b.tolerances) == ("gouraud", "phong")  # the first on a tie
     # the diagnoses disagree on the shading (one scene per-fragment, one Gouraud): shading is undetermined
     both = ["no-fragment-renormalize", "gouraud-instead-of-phong"]
-    assert _report_model(matcher, cache, scenes, both, b.tolerances)[0] == UNDETERMINED
+    assert report_model(matcher, cache, scenes, both, b.tolerances)[0] == UNDETERMINED
     # a diagnosis that fixes the shading wins over a smaller error of a model it rules out
-    assert _report_model(matcher, cache, scenes, ["no-fragment-renormalize"], b.tolerances)[0] == "phong"
+    assert report_model(matcher, cache, scenes, ["no-fragment-renormalize"], b.tolerances)[0] == "phong"

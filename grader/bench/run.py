@@ -29,11 +29,11 @@ def run(*, corpus: Path, quick: bool = False, out: Path | None = None,
     """Run the benchmark on the corpus folder `corpus` (laid out as tests/students); write bench.md, bench.png and
     bench.json into `out` (if given); return the data. A corpus folder without the benchmark's submissions is an
     InputError, raised before anything is measured."""
-    from grader.grading.pipeline import _cache
+    from grader.grading.references import worker_cache
 
     started = time.perf_counter()
     check_floor_corpus(corpus, QUICK_CORPUS if quick else FULL_CORPUS)  # before anything is measured
-    engine = _cache()  # the in-process engine cache: its context is the one GL context of this process
+    engine = worker_cache()  # the in-process engine cache: its context is the one GL context of this process
     return _run(engine, corpus, quick=quick, out=out, progress=progress, started=started)
 
 
@@ -126,10 +126,10 @@ def _run(engine, corpus: Path, *, quick: bool, out: Path | None, progress: Calla
 def run_floors_only(out: Path, *, corpus: Path, quick: bool = False) -> dict:
     """Just the floors, written to the JSON file `out` (`grader bench --floors-only FILE`: how the package's
     bench/baseline.json was recorded, against an older engine)."""
-    from grader.grading.pipeline import _cache
+    from grader.grading.references import worker_cache
 
     check_floor_corpus(corpus)
-    data = {"floors": floors(_cache().renderer.ctx, corpus, quick=quick), "load": round(os.getloadavg()[0], 2),
+    data = {"floors": floors(worker_cache().renderer.ctx, corpus, quick=quick), "load": round(os.getloadavg()[0], 2),
             "date": time.strftime("%Y-%m-%d %H:%M")}
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(data, indent=1))

@@ -58,11 +58,11 @@ class _Point:
 
     def __post_init__(self) -> None:
         from grader.engine.render import Renderer
-        from grader.grading.pipeline import _WorkerCache
+        from grader.grading.references import WorkerCache
 
         self.renderer = Renderer(self.ctx, samples=self.settings.samples, colour_dtype=self.settings.colour_dtype,
                                  programs=self.programs)
-        self.cache = _WorkerCache(self.renderer)
+        self.cache = WorkerCache(self.renderer)
         self.point_renderer = None  # one sample per pixel, for scenes compared with the analytic ray cast
         self.point_cache = None
         self.scenes: dict[tuple[str, str], object] = {}
@@ -88,11 +88,11 @@ class _Point:
             return self.renderer, self.cache, None
         if self.point_renderer is None:
             from grader.engine.render import Renderer
-            from grader.grading.pipeline import _WorkerCache
+            from grader.grading.references import WorkerCache
 
             self.point_renderer = Renderer(self.ctx, samples=0, colour_dtype=self.settings.colour_dtype,
                                            programs=self.programs)
-            self.point_cache = _WorkerCache(self.point_renderer)
+            self.point_cache = WorkerCache(self.point_renderer)
         key = (assignment.name, scene.name)
         if key not in self.analytic_frames:
             from grader.engine import oracle
@@ -109,7 +109,8 @@ def _grade_source(point: _Point, source: Source, assignment, tag: str, *, diagno
     """{scene: (score, diagnosed mistake id)} of one submission at `point`'s settings."""
     from grader.engine.compiler import compile_program
     from grader.grading.diagnosis import diagnose as diagnose_image
-    from grader.grading.pipeline import CLAMP_AFTER_INTERPOLATION, _closest_reference, render_student
+    from grader.grading.pipeline import render_student
+    from grader.grading.references import CLAMP_AFTER_INTERPOLATION, closest_reference
     from grader.imaging.compare import STUDENT, STUDENT_PENALISED, fit, score_scene
     from grader.spec.scene import Shading
 
@@ -130,7 +131,7 @@ def _grade_source(point: _Point, source: Source, assignment, tag: str, *, diagno
                                                             else STUDENT),
                                threshold=tol.threshold).fraction_over_threshold
             elif comparator == "tolerant":
-                ref, cmp = _closest_reference(cache, scene, model, stu, tol, with_flip=False)
+                ref, cmp = closest_reference(cache, scene, model, stu, tol, with_flip=False)
                 fraction = cmp.metrics.fraction_over_threshold
             else:
                 student = stu.prepared(STUDENT_PENALISED if tol.penalise_out_of_range else STUDENT)

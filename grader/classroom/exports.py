@@ -152,7 +152,7 @@ def result_summary(result: dict) -> str:
         text = (f"Score {result['score']:.2f} / 100 on {part}assignment '{result['assignment']}' "
                 f"(interface profile '{result['profile']}').")
         if result.get("matched_model"):
-            from grader.grading.pipeline import describe_model
+            from grader.grading.matching import describe_model
             words = describe_model(result.get("matched_shading"), result.get("matched_specular"))
             text += f" Your images match the reference lighting model {result['matched_model']} best" + \
                 (f" ({words})." if words else ".")

@@ -198,7 +198,7 @@ def _print_result(result) -> None:
                           d["hint"] if d else "")
         console.print(table)
     if result.matched_model:
-        from grader.grading.pipeline import describe_model
+        from grader.grading.matching import describe_model
         console.print(f"best matching reference model: {result.matched_model}: "
                       f"{describe_model(result.matched_shading, result.matched_specular)}", highlight=False)
 

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 from grader.grading.diagnosis import variant_frame
 from grader.grading.mistakes import MISTAKES, Mistake
-from grader.grading.pipeline import _cache, _closest_reference
+from grader.grading.references import closest_reference, worker_cache
 from grader.imaging.compare import score_scene
 from grader.spec.assignments import Assignment
 
@@ -59,13 +59,13 @@ class AssignmentCoverage:
 
 def variant_loss(assignment: Assignment, scene, mistake: Mistake) -> float:
     """Points `mistake`'s variant loses when graded on `scene` as `assignment` grades (0..100)."""
-    cache = _cache()
+    cache = worker_cache()
     model, tol = assignment.lighting_model, assignment.tolerances
     size = (scene.image.width, scene.image.height)
     if len(cache.variants) > 256:
         cache.variants.clear()
     student = variant_frame(cache.renderer, scene, model, mistake, size, cache.variants)
-    _, cmp = _closest_reference(cache, scene, model, student, tol, with_flip=False)
+    _, cmp = closest_reference(cache, scene, model, student, tol, with_flip=False)
     return 100.0 - score_scene(cmp.metrics, pass_fraction=tol.pass_fraction, fail_fraction=tol.fail_fraction)
 
 

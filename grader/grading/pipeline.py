@@ -10,42 +10,33 @@ from __future__ import annotations
 
 import hashlib
 import time
-import weakref
 from dataclasses import dataclass, field
 from pathlib import Path
-
-import numpy as np
 
 from grader import __version__
 from grader.core.errors import InputError, ShaderError
 from grader.core.timing import stage
 from grader.engine.compiler import Diagnostic, check_source, compile_program
 from grader.engine.render import Frame, Renderer
-from grader.engine.shaders import reference_version
-from grader.grading.mistakes import MISTAKES_BY_ID, Mistake, scene_digest
+from grader.grading.matching import ModelMatch, ModelTee, add_model_errors, report_model
+from grader.grading.mistakes import MISTAKES_BY_ID
+from grader.grading.references import (
+    closest_reference,
+    reference_png,
+    worker_cache,
+)
 from grader.imaging.compare import (
-    REFERENCE,
-    STUDENT,
-    STUDENT_PENALISED,
     Comparison,
-    compare_prepared,
-    difference_box,
-    error_maps,
-    fit,
     flip_screen_map,
     score_scene,
-    tolerant_map,
-    tolerant_mean_bounds,
 )
 from grader.imaging.images import error_heatmap_png, flip_heatmap_png, load_png, png_bytes, to_uint8
 from grader.interface.profiles import Profile
 from grader.spec.assignments import Assignment
-from grader.spec.scene import Effect, LightingModel, Scene, Shading, SpecularModel, all_models
+from grader.spec.scene import Scene
 
 STATUSES = ("graded", "compile_error", "timeout", "crashed", "invalid")
 IMAGE_KINDS = ("reference", "student", "diff", "flip")
-UNDETERMINED = "undetermined"
-"""matched_shading / matched_specular when the scenes cannot tell that part of the lighting model."""
 INTERFACE = "interface"
 """The `compile.errors` stage of a program that compiles but does not match its profile (names, types, layout)."""
 FLIP_MEAN_KEY = "FLIP mean"
@@ -226,52 +217,6 @@ def _checkpoint(value) -> None:
 
 # --- worker side -----------------------------------------------------------------------------------------
 
-class _WorkerCache:
-    """Per-process warm state: the renderer and reference / mistake renders keyed by what determines them
-    (scene contents, lighting model, extra defines, the renderer's settings, the reference version)."""
-
-    def __init__(self, renderer: Renderer) -> None:
-        self.renderer = renderer
-        self.frames: dict[tuple, Frame] = {}
-        self.variants: dict[tuple, Frame] = {}  # grader.grading.diagnosis's cache, keyed by mistakes.variant_key
-        self.reference_pngs: weakref.WeakKeyDictionary[Frame, bytes] = weakref.WeakKeyDictionary()
-        self.distinct: dict[tuple, bool] = {}  # _tells_apart's answers
-
-    def reference_key(self, scene: Scene, model: LightingModel, extra: tuple = ()) -> tuple:
-        return (scene_digest(scene), str(model), extra, self.renderer.settings, reference_version())
-
-    def reference(self, scene: Scene, model: LightingModel, extra: tuple = ()) -> Frame:
-        key = self.reference_key(scene, model, extra)
-        frame = self.frames.get(key)
-        if frame is None:
-            if len(self.frames) > 512:
-                self.frames.clear()
-            frame = self.renderer.render_reference(scene, model, extra_defines=extra) if extra else \
-                self.renderer.render_reference(scene, model)
-            self.frames[key] = frame
-        return frame
-
-
-_local_cache: _WorkerCache | None = None
-
-
-def _cache() -> _WorkerCache:
-    """The worker's cache (inside a sandbox worker) or a process-local one."""
-    global _local_cache
-    try:
-        from grader.engine.worker import gl_worker_state as worker_state
-        state = worker_state()
-    except (ImportError, RuntimeError):
-        state = None
-    if state is not None:  # a sandbox.WorkerState: its renderer lives on the worker's context
-        if "grading" not in state.cache:
-            state.cache["grading"] = _WorkerCache(state.renderer)
-        return state.cache["grading"]
-    if _local_cache is None:
-        _local_cache = _WorkerCache(Renderer())
-    return _local_cache
-
-
 def render_student(renderer: Renderer, program, binder, scene: Scene, profile: Profile) -> Frame:
     """The student's program drawn on `scene`, with the renderer's settings (multisampling, colour format)."""
     size = (scene.image.width, scene.image.height)
@@ -335,7 +280,7 @@ def flip_image(reference_png: bytes, student_png: bytes) -> tuple[bytes, float]:
 def grade_job(job: GradeJob) -> GradeResult:
     """Compile, render, compare, score and diagnose; runs where the GL context is (a sandbox worker)."""
     started = time.perf_counter()
-    cache = _cache()
+    cache = worker_cache()
     renderer = cache.renderer
     a, tol, model = job.assignment, job.assignment.tolerances, job.assignment.lighting_model
     result = GradeResult("graded", a.name, job.profile.name)
@@ -362,11 +307,11 @@ def grade_job(job: GradeJob) -> GradeResult:
             return result
         result.warnings += [Diagnostic(INTERFACE, None, None, "warning", note, None).to_dict()
                             for note in binder.notes]  # accepted, but the student should know
-        matcher = _ModelMatch()
+        matcher = ModelMatch()
         entries = a.loaded_scenes
         any_hidden = any(entry.visibility == "hidden" for entry, _ in entries)
-        visible_matcher = _ModelMatch() if any_hidden else matcher
-        models = _Tee(matcher, visible_matcher)
+        visible_matcher = ModelMatch() if any_hidden else matcher
+        models = ModelTee(matcher, visible_matcher)
         diagnosed: list[str] = []  # mistake ids, all scenes
         visible_diagnosed: list[str] = []
         total_weight = sum(entry.weight for entry, _ in entries)
@@ -384,7 +329,7 @@ def grade_job(job: GradeJob) -> GradeResult:
             if not (job.options.match_model and visible_count):
                 return None
             with stage("match_model"):
-                return _report_model(visible_matcher, cache, visible_scenes, visible_diagnosed, tol)
+                return report_model(visible_matcher, cache, visible_scenes, visible_diagnosed, tol)
 
         def send_visible() -> None:
             """The visible scenes' grade, to the sandbox parent: what stands if a hidden scene never ends."""
@@ -401,7 +346,7 @@ def grade_job(job: GradeJob) -> GradeResult:
             entry, scene = entries[i]
             visible = entry.visibility == "visible"
             stu = render_student(renderer, program, binder, scene, job.profile)
-            ref, cmp = _closest_reference(cache, scene, model, stu, tol, with_flip=job.options.flip)
+            ref, cmp = closest_reference(cache, scene, model, stu, tol, with_flip=job.options.flip)
             score = score_scene(cmp.metrics, pass_fraction=tol.pass_fraction, fail_fraction=tol.fail_fraction)
             diagnosis = None
             if job.options.diagnose and score < 100:
@@ -418,13 +363,13 @@ def grade_job(job: GradeJob) -> GradeResult:
             if job.options.match_model:
                 with stage("match_model"):
                     mistake = MISTAKES_BY_ID[diagnosis["mistake_id"]] if diagnosis else None
-                    _add_model_errors(models if visible else matcher, cache, scene, stu, ref, cmp, tol, mistake)
+                    add_model_errors(models if visible else matcher, cache, scene, stu, ref, cmp, tol, mistake)
             graded[i] = {
                 "name": scene.name, "score": score, "weight": entry.weight, "visibility": entry.visibility,
                 "metrics": cmp.metrics.to_dict(), "diagnosis": diagnosis, "notes": _notes(cmp.metrics),
             }
             if job.options.images:
-                result.images[scene.name] = _scene_images(ref, stu, cmp, tol.threshold, _reference_png(cache, ref))
+                result.images[scene.name] = _scene_images(ref, stu, cmp, tol.threshold, reference_png(cache, ref))
             if visible:
                 visible_score += score * entry.weight / visible_weight
                 visible_done = time.perf_counter()
@@ -437,7 +382,7 @@ def grade_job(job: GradeJob) -> GradeResult:
         result.score = round(result.score, 2)
         if job.options.match_model:
             with stage("match_model"):
-                shading, specular = _report_model(matcher, cache, [s for _, s in entries], diagnosed, tol)
+                shading, specular = report_model(matcher, cache, [s for _, s in entries], diagnosed, tol)
                 result.matched_shading, result.matched_specular = shading, specular
                 result.matched_model = f"{shading}/{specular}"
         if any_hidden:
@@ -450,17 +395,6 @@ def grade_job(job: GradeJob) -> GradeResult:
             binder.release()
         program.release()
         result.duration_s = time.perf_counter() - started
-
-
-def describe_model(shading: str | None, specular: str | None) -> str | None:
-    """The matched model in words (CLI, exports): 'phong shading, blinn-phong specular', 'undetermined' parts
-    explained; None when nothing was matched."""
-    if shading is None or specular is None:
-        return None
-    parts = [f"{shading} shading" if shading != UNDETERMINED else "shading undetermined",
-             f"{specular} specular" if specular != UNDETERMINED else "specular undetermined"]
-    why = " (the scenes cannot tell it, or their diagnoses disagree)" if UNDETERMINED in (shading, specular) else ""
-    return ", ".join(parts) + why
 
 
 def _interface_error(result: GradeResult, err: InputError, renderer: Renderer, program, job: GradeJob) -> None:
@@ -478,232 +412,3 @@ def _interface_error(result: GradeResult, err: InputError, renderer: Renderer, p
         head += "\nIt binds with " + " and with ".join(
             f"profile '{name}' (--profile {name})" for name in result.binds_with) + "."
     result.message = head + ("\n" + rest if rest else "")
-
-
-CLAMP_AFTER_INTERPOLATION = (("CLAMP_AFTER_INTERPOLATION", ""),)
-
-
-def _closest_reference(cache: _WorkerCache, scene: Scene, model: LightingModel, stu: Frame, tol,
-                       *, with_flip: bool) -> tuple[Frame, Comparison]:
-    """The reference to grade against, and the comparison with it.
-
-    Gouraud shading has two correct readings of "clamped to [0, 1]": clamp each vertex colour, or
-    interpolate and let the fragment stage (or the 8-bit framebuffer) clamp. They differ where vertex
-    colours exceed 1, so the student is compared with the reading their image is closer to (fewer pixels
-    over the threshold, then smaller tolerant mean error; the first on a tie). The second reading's
-    tolerant map is computed only where the two readings differ (grader.imaging.compare.difference_box): elsewhere
-    it is the first's.
-    """
-    student = stu.prepared(STUDENT_PENALISED if tol.penalise_out_of_range else STUDENT)
-    ref = cache.reference(scene, model)
-    prepared = ref.prepared()
-    plain, tolerant = error_maps(prepared, student)
-    if model.shading is Shading.GOURAUD:
-        other = cache.reference(scene, model, CLAMP_AFTER_INTERPOLATION)
-        other_prepared = other.prepared()
-        box = difference_box(other_prepared, prepared)
-        if box is not None:
-            y0, y1, x0, x1 = box
-            other_plain, other_tolerant = plain.copy(), tolerant.copy()
-            other_plain[y0:y1, x0:x1], other_tolerant[y0:y1, x0:x1] = error_maps(other_prepared, student, box)
-            first = fit(prepared, student, threshold=tol.threshold, tolerant=tolerant)
-            second = fit(other_prepared, student, threshold=tol.threshold, tolerant=other_tolerant)
-            if (second.fraction_over_threshold, second.tolerant_mean_error) < \
-                    (first.fraction_over_threshold, first.tolerant_mean_error):
-                ref, prepared, plain, tolerant = other, other_prepared, other_plain, other_tolerant
-    return ref, compare_prepared(prepared, student, threshold=tol.threshold, with_flip=with_flip,
-                                 tolerant=tolerant, plain=plain)
-
-
-class _ModelMatch:
-    """The lighting model (of the candidates asked about) whose references the student's images match best:
-    the smallest sum over the scenes of the edge-tolerant mean error (ties: the model met first). Errors are
-    given exactly, or as bounds with a way to compute them (grader.imaging.compare.tolerant_mean_bounds); exact
-    values are computed only while the bounds leave more than one model in the running, so the answer is the
-    one the exact sums give."""
-
-    def __init__(self) -> None:
-        self._entries: dict[str, list[list]] = {}  # model -> per scene [low, high, compute or None]
-
-    def add(self, model: str, *, exact: float | None = None, bounds: tuple[float, float] | None = None,
-            compute=None) -> list:
-        """Add a scene's error of `model`; returns its entry (for :meth:`share`)."""
-        entry = [exact, exact, None] if exact is not None else [bounds[0], bounds[1], compute]
-        self._entries.setdefault(model, []).append(entry)
-        return entry
-
-    def share(self, model: str, entry: list) -> None:
-        """Count another model's entry for `model` too (a scene where the two render the same image)."""
-        self._entries.setdefault(model, []).append(entry)
-
-    def best(self, candidates: set[str] | None = None) -> str | None:
-        """The best model, of `candidates` when given (those with errors)."""
-        entries = {m: es for m, es in self._entries.items() if candidates is None or m in candidates}
-        if not entries:
-            return None
-        while True:
-            low = {m: sum(e[0] for e in es) for m, es in entries.items()}
-            best_high = min(sum(e[1] for e in es) for es in entries.values())
-            running = [m for m in entries if low[m] <= best_high]
-            if len(running) == 1:
-                return running[0]
-            open_ = [(e[1] - e[0], e) for m in running for e in entries[m] if e[2] is not None]
-            if not open_:
-                break
-            _, widest = max(open_, key=lambda item: item[0])
-            widest[0] = widest[1] = widest[2]()
-            widest[2] = None
-        totals = {}
-        for m in running:  # all exact: summed in scene order, as the plain sum would be
-            total = 0.0
-            for e in entries[m]:
-                total += e[0]
-            totals[m] = total
-        return min(totals, key=totals.get)
-
-
-class _Tee:
-    """Adds each model error to several _ModelMatch at once (the whole result's and the visible scenes'): they
-    share one entry, so an error computed on demand for one is known to all."""
-
-    def __init__(self, *matchers: _ModelMatch) -> None:
-        self.matchers = list(dict.fromkeys(matchers))  # the same matcher once
-
-    def add(self, model: str, *, exact: float | None = None, bounds: tuple[float, float] | None = None,
-            compute=None) -> list:
-        entry = self.matchers[0].add(model, exact=exact, bounds=bounds, compute=compute)
-        for m in self.matchers[1:]:
-            m.share(model, entry)
-        return entry
-
-    def share(self, model: str, entry: list) -> None:
-        for m in self.matchers:
-            m.share(model, entry)
-
-
-#: A model's reference that differs from the graded one over at most this share of the image has its error
-#: computed at once (in that window); over more, it gets cheap bounds first (_ModelMatch).
-EXACT_WINDOW_SHARE = 0.25
-
-
-def _add_model_errors(matcher: _ModelMatch | _Tee, cache: _WorkerCache, scene: Scene, stu: Frame, ref: Frame,
-                      cmp: Comparison, tol, mistake: Mistake | None = None) -> None:
-    """The student's edge-tolerant mean error against the reference of every lighting model that makes a
-    difference for the scene (compared as compare() does by default: NaN and Inf fail).
-
-    When the scene's diagnosis names `mistake`, the image is compared with that mistake's variant of each
-    model it applies to (its render as grader.grading.diagnosis caches it): a student who forgot to renormalise the
-    interpolated normal is matched by a Blinn-Phong variant without the renormalisation, not by whichever
-    correct reference their darkened highlights happen to resemble.
-
-    Another model's reference mostly looks like the graded one (Phong and Blinn-Phong differ in the
-    highlights): outside the window where the two differ (grader.imaging.compare.difference_box) the student's
-    tolerant map against it is the one against the graded reference, so only the window is compared."""
-    student = stu.prepared(STUDENT)
-    graded = ref.prepared(REFERENCE)
-    base: np.ndarray | None = None  # the student's tolerant map against the graded reference, when first needed
-
-    def windowed(p, box) -> float:
-        nonlocal base
-        if base is None:
-            base = tolerant_map(graded, student)
-        tolerant = base.copy()
-        y0, y1, x0, x1 = box
-        tolerant[y0:y1, x0:x1] = tolerant_map(p, student, box)
-        return fit(p, student, threshold=tol.threshold, tolerant=tolerant).tolerant_mean_error
-
-    height, width = graded.shape
-    for m in all_models(scene.effects):
-        if mistake is not None and mistake.defines and mistake.applies(scene, m):
-            from grader.grading.diagnosis import variant_frame
-            variant = variant_frame(cache.renderer, scene, m, mistake, (scene.image.width, scene.image.height),
-                                    cache.variants)
-            entry = matcher.add(str(m), exact=fit(variant.prepared(REFERENCE), student,
-                                                  threshold=tol.threshold).tolerant_mean_error)
-            _share_specular(matcher, scene, m, entry)
-            continue
-        frame = cache.reference(scene, m)
-        if frame is ref and not tol.penalise_out_of_range:
-            entry = matcher.add(str(m), exact=cmp.metrics.tolerant_mean_error)  # this very comparison gave the score
-        else:
-            prepared = frame.prepared(REFERENCE)
-            box = difference_box(prepared, graded)
-            if box is None:  # looks exactly like the graded reference
-                entry = matcher.add(str(m), exact=fit(graded, student, threshold=tol.threshold).tolerant_mean_error)
-            elif (box[1] - box[0]) * (box[3] - box[2]) <= EXACT_WINDOW_SHARE * height * width:
-                entry = matcher.add(str(m), exact=windowed(prepared, box))
-            else:
-                entry = matcher.add(str(m), bounds=tolerant_mean_bounds(prepared, student),
-                                    compute=lambda p=prepared, b=box: windowed(p, b))
-        _share_specular(matcher, scene, m, entry)
-
-
-def _share_specular(matcher: _ModelMatch | _Tee, scene: Scene, m: LightingModel, entry: list) -> None:
-    """A scene without specular renders alike under every specular model: m's entry counts for them all."""
-    if Effect.SPECULAR not in scene.effects:
-        for sp in SpecularModel:
-            if sp != m.specular:
-                matcher.share(str(m.model_copy(update={"specular": sp})), entry)
-
-
-def _tells_apart(cache: _WorkerCache, scene: Scene, a: LightingModel, b: LightingModel, tol) -> bool:
-    """Whether `scene` tells lighting models `a` and `b` apart: a student drawing exactly a's reference would
-    lose points against b's (more than the assignment's pass_fraction of pixels over its threshold).
-    Answers are cached per worker (they depend on reference images only)."""
-    if a == b or (a.shading == b.shading and Effect.SPECULAR not in scene.effects):
-        return False
-    key = (cache.reference_key(scene, a), str(b), tol.threshold, tol.pass_fraction)
-    known = cache.distinct.get(key)
-    if known is None:
-        if len(cache.distinct) > 4096:
-            cache.distinct.clear()
-        fa, fb = cache.reference(scene, a), cache.reference(scene, b)
-        pa = fa.prepared(REFERENCE)
-        if difference_box(pa, fb.prepared(REFERENCE)) is None:
-            known = False
-        else:
-            known = fit(pa, fb.prepared(STUDENT), threshold=tol.threshold).fraction_over_threshold > \
-                tol.pass_fraction
-        cache.distinct[key] = known
-    return known
-
-
-def _report_model(matcher: _ModelMatch, cache: _WorkerCache, scenes: list[Scene], diagnosed: list[str],
-                  tol) -> tuple[str, str]:
-    """(shading, specular) the student's images match, each a model's value or UNDETERMINED.
-
-    Candidates are the models every diagnosed mistake allows (Mistake.possible_shading / possible_specular;
-    a part the diagnoses disagree on is UNDETERMINED). The best candidate is _ModelMatch's. A part is
-    reported only when the diagnoses fix it, or when the scenes tell the best model apart (_tells_apart, on
-    at least one scene) from every other candidate that differs from it in that part alone: a diffuse-only
-    assignment has no specular to tell, so its specular model is UNDETERMINED.
-    """
-    shadings, speculars = set(Shading), set(SpecularModel)
-    for mistake_id in diagnosed:
-        mistake = MISTAKES_BY_ID[mistake_id]
-        shadings &= mistake.possible_shading
-        speculars &= mistake.possible_specular
-    shading_conflict, specular_conflict = not shadings, not speculars
-    shadings, speculars = shadings or set(Shading), speculars or set(SpecularModel)
-    candidates = {str(LightingModel(shading=sh, specular=sp)) for sh in shadings for sp in speculars}
-    found = matcher.best(candidates)
-    if found is None:
-        return UNDETERMINED, UNDETERMINED
-    best = LightingModel.parse(found)
-
-    def told_apart(values: set, part: str) -> bool:
-        others = [best.model_copy(update={part: v}) for v in values if v != getattr(best, part)]
-        return all(any(_tells_apart(cache, scene, best, other, tol) for scene in scenes) for other in others)
-
-    shading = UNDETERMINED if shading_conflict or not told_apart(shadings, "shading") else best.shading.value
-    specular = UNDETERMINED if specular_conflict or not told_apart(speculars, "specular") else best.specular.value
-    return shading, specular
-
-
-def _reference_png(cache: _WorkerCache, ref: Frame) -> bytes:
-    """The reference image's PNG, encoded once per worker (it is the same for every submission)."""
-    png = cache.reference_pngs.get(ref)
-    if png is None:
-        with stage("png"):
-            png = cache.reference_pngs[ref] = png_bytes(to_uint8(ref.rgb))
-    return png

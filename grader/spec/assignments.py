@@ -12,8 +12,9 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from grader.core.errors import InputError
 from grader.core.resources import data_dir
 from grader.core.tomlfile import read_toml
+from grader.core.validation import field_messages
 from grader.imaging.compare import DEFAULT_THRESHOLD
-from grader.spec.scene import LightingModel, ModelName, Scene, _messages, builtin_scene_paths, load_scene
+from grader.spec.scene import LightingModel, ModelName, Scene, builtin_scene_paths, load_scene
 
 ASSIGNMENTS_DIR = data_dir("assignments")
 
@@ -116,7 +117,7 @@ def load_assignment(path: str | Path) -> Assignment:
     try:
         assignment = Assignment.model_validate({**data, "base_dir": path.resolve().parent})
     except ValidationError as err:
-        field, msg = _messages(err)[0]
+        field, msg = field_messages(err)[0]
         raise AssignmentError(msg, file=str(path), field=field) from None
     assignment.loaded_scenes  # noqa: B018 - validate scene references at the edge
     return assignment

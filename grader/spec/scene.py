@@ -24,6 +24,7 @@ from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationErr
 from grader.core.errors import SceneError
 from grader.core.resources import data_dir
 from grader.core.tomlfile import read_toml
+from grader.core.validation import field_messages
 
 SCENES_DIR = data_dir("scenes")
 
@@ -391,28 +392,12 @@ def active_light_count(scene: Scene) -> int:
 
 # --- loading -----------------------------------------------------------------------------------------------
 
-def _field_path(loc: tuple) -> str:
-    out = ""
-    for part in loc:
-        if isinstance(part, int):
-            out += f"[{part}]"
-        elif part in ("sphere", "pawn", "plane", "cube", "torus", "inline", "function-after", "tagged-union"):
-            continue  # pydantic's union tags are not part of the user's field path
-        else:
-            out += f".{part}" if out else str(part)
-    return out or "(top level)"
-
-
-def _messages(err: ValidationError) -> list[tuple[str, str]]:
-    return [(_field_path(e["loc"]), e["msg"].removeprefix("Value error, ")) for e in err.errors()]
-
-
 def parse_scene(data: dict, *, source: str = "<scene>") -> Scene:
     """Validate a decoded scene table; raises SceneError naming the source, the field and the problem."""
     try:
         return Scene.model_validate(data)
     except ValidationError as err:
-        problems = _messages(err)
+        problems = field_messages(err)
         field, msg = problems[0]
         more = "" if len(problems) == 1 else "; also " + "; ".join(f"{f}: {m}" for f, m in problems[1:4])
         raise SceneError(msg + more, file=source, field=field) from None

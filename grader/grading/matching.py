@@ -1,0 +1,224 @@
+"""Model matching: which lighting model (shading and specular, each possibly undetermined) a student's images
+match, over the scenes that can tell the models apart and the models a diagnosed mistake allows."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from grader.engine.render import Frame
+from grader.grading.mistakes import MISTAKES_BY_ID, Mistake
+from grader.grading.references import WorkerCache
+from grader.imaging.compare import (
+    REFERENCE,
+    STUDENT,
+    Comparison,
+    difference_box,
+    fit,
+    tolerant_map,
+    tolerant_mean_bounds,
+)
+from grader.spec.scene import Effect, LightingModel, Scene, Shading, SpecularModel, all_models
+
+UNDETERMINED = "undetermined"
+"""matched_shading / matched_specular when the scenes cannot tell that part of the lighting model."""
+
+
+class ModelMatch:
+    """The lighting model (of the candidates asked about) whose references the student's images match best:
+    the smallest sum over the scenes of the edge-tolerant mean error (ties: the model met first). Errors are
+    given exactly, or as bounds with a way to compute them (grader.imaging.compare.tolerant_mean_bounds); exact
+    values are computed only while the bounds leave more than one model in the running, so the answer is the
+    one the exact sums give."""
+
+    def __init__(self) -> None:
+        self._entries: dict[str, list[list]] = {}  # model -> per scene [low, high, compute or None]
+
+    def add(self, model: str, *, exact: float | None = None, bounds: tuple[float, float] | None = None,
+            compute=None) -> list:
+        """Add a scene's error of `model`; returns its entry (for :meth:`share`)."""
+        if exact is not None:
+            entry = [exact, exact, None]
+        elif bounds is not None:
+            entry = [bounds[0], bounds[1], compute]
+        else:
+            raise ValueError("add() needs an exact error or bounds")
+        self._entries.setdefault(model, []).append(entry)
+        return entry
+
+    def share(self, model: str, entry: list) -> None:
+        """Count another model's entry for `model` too (a scene where the two render the same image)."""
+        self._entries.setdefault(model, []).append(entry)
+
+    def best(self, candidates: set[str] | None = None) -> str | None:
+        """The best model, of `candidates` when given (those with errors)."""
+        entries = {m: es for m, es in self._entries.items() if candidates is None or m in candidates}
+        if not entries:
+            return None
+        while True:
+            low = {m: sum(e[0] for e in es) for m, es in entries.items()}
+            best_high = min(sum(e[1] for e in es) for es in entries.values())
+            running = [m for m in entries if low[m] <= best_high]
+            if len(running) == 1:
+                return running[0]
+            open_ = [(e[1] - e[0], e) for m in running for e in entries[m] if e[2] is not None]
+            if not open_:
+                break
+            _, widest = max(open_, key=lambda item: item[0])
+            widest[0] = widest[1] = widest[2]()
+            widest[2] = None
+        totals: dict[str, float] = {}
+        for m in running:  # all exact: summed in scene order, as the plain sum would be
+            total = 0.0
+            for e in entries[m]:
+                total += e[0]
+            totals[m] = total
+        return min(totals, key=lambda m: totals[m])
+
+
+class ModelTee:
+    """Adds each model error to several ModelMatch at once (the whole result's and the visible scenes'): they
+    share one entry, so an error computed on demand for one is known to all."""
+
+    def __init__(self, *matchers: ModelMatch) -> None:
+        self.matchers = list(dict.fromkeys(matchers))  # the same matcher once
+
+    def add(self, model: str, *, exact: float | None = None, bounds: tuple[float, float] | None = None,
+            compute=None) -> list:
+        entry = self.matchers[0].add(model, exact=exact, bounds=bounds, compute=compute)
+        for m in self.matchers[1:]:
+            m.share(model, entry)
+        return entry
+
+    def share(self, model: str, entry: list) -> None:
+        for m in self.matchers:
+            m.share(model, entry)
+
+
+#: A model's reference that differs from the graded one over at most this share of the image has its error
+#: computed at once (in that window); over more, it gets cheap bounds first (ModelMatch).
+EXACT_WINDOW_SHARE = 0.25
+
+
+def add_model_errors(matcher: ModelMatch | ModelTee, cache: WorkerCache, scene: Scene, stu: Frame, ref: Frame,
+                      cmp: Comparison, tol, mistake: Mistake | None = None) -> None:
+    """The student's edge-tolerant mean error against the reference of every lighting model that makes a
+    difference for the scene (compared as compare() does by default: NaN and Inf fail).
+
+    When the scene's diagnosis names `mistake`, the image is compared with that mistake's variant of each
+    model it applies to (its render as grader.grading.diagnosis caches it): a student who forgot to renormalise the
+    interpolated normal is matched by a Blinn-Phong variant without the renormalisation, not by whichever
+    correct reference their darkened highlights happen to resemble.
+
+    Another model's reference mostly looks like the graded one (Phong and Blinn-Phong differ in the
+    highlights): outside the window where the two differ (grader.imaging.compare.difference_box) the student's
+    tolerant map against it is the one against the graded reference, so only the window is compared."""
+    student = stu.prepared(STUDENT)
+    graded = ref.prepared(REFERENCE)
+    base: np.ndarray | None = None  # the student's tolerant map against the graded reference, when first needed
+
+    def windowed(p, box) -> float:
+        nonlocal base
+        if base is None:
+            base = tolerant_map(graded, student)
+        tolerant = base.copy()
+        y0, y1, x0, x1 = box
+        tolerant[y0:y1, x0:x1] = tolerant_map(p, student, box)
+        return fit(p, student, threshold=tol.threshold, tolerant=tolerant).tolerant_mean_error
+
+    height, width = graded.shape
+    for m in all_models(scene.effects):
+        if mistake is not None and mistake.defines and mistake.applies(scene, m):
+            from grader.grading.diagnosis import variant_frame
+            variant = variant_frame(cache.renderer, scene, m, mistake, (scene.image.width, scene.image.height),
+                                    cache.variants)
+            entry = matcher.add(str(m), exact=fit(variant.prepared(REFERENCE), student,
+                                                  threshold=tol.threshold).tolerant_mean_error)
+            _share_specular(matcher, scene, m, entry)
+            continue
+        frame = cache.reference(scene, m)
+        if frame is ref and not tol.penalise_out_of_range:
+            entry = matcher.add(str(m), exact=cmp.metrics.tolerant_mean_error)  # this very comparison gave the score
+        else:
+            prepared = frame.prepared(REFERENCE)
+            box = difference_box(prepared, graded)
+            if box is None:  # looks exactly like the graded reference
+                entry = matcher.add(str(m), exact=fit(graded, student, threshold=tol.threshold).tolerant_mean_error)
+            elif (box[1] - box[0]) * (box[3] - box[2]) <= EXACT_WINDOW_SHARE * height * width:
+                entry = matcher.add(str(m), exact=windowed(prepared, box))
+            else:
+                entry = matcher.add(str(m), bounds=tolerant_mean_bounds(prepared, student),
+                                    compute=lambda p=prepared, b=box: windowed(p, b))
+        _share_specular(matcher, scene, m, entry)
+
+
+def _share_specular(matcher: ModelMatch | ModelTee, scene: Scene, m: LightingModel, entry: list) -> None:
+    """A scene without specular renders alike under every specular model: m's entry counts for them all."""
+    if Effect.SPECULAR not in scene.effects:
+        for sp in SpecularModel:
+            if sp != m.specular:
+                matcher.share(str(m.model_copy(update={"specular": sp})), entry)
+
+
+def _tells_apart(cache: WorkerCache, scene: Scene, a: LightingModel, b: LightingModel, tol) -> bool:
+    """Whether `scene` tells lighting models `a` and `b` apart: a student drawing exactly a's reference would
+    lose points against b's (more than the assignment's pass_fraction of pixels over its threshold).
+    Answers are cached per worker (they depend on reference images only)."""
+    if a == b or (a.shading == b.shading and Effect.SPECULAR not in scene.effects):
+        return False
+    key = (cache.reference_key(scene, a), str(b), tol.threshold, tol.pass_fraction)
+    known = cache.distinct.get(key)
+    if known is None:
+        if len(cache.distinct) > 4096:
+            cache.distinct.clear()
+        fa, fb = cache.reference(scene, a), cache.reference(scene, b)
+        pa = fa.prepared(REFERENCE)
+        if difference_box(pa, fb.prepared(REFERENCE)) is None:
+            known = False
+        else:
+            known = fit(pa, fb.prepared(STUDENT), threshold=tol.threshold).fraction_over_threshold > \
+                tol.pass_fraction
+        cache.distinct[key] = known
+    return known
+
+
+def report_model(matcher: ModelMatch, cache: WorkerCache, scenes: list[Scene], diagnosed: list[str],
+                  tol) -> tuple[str, str]:
+    """(shading, specular) the student's images match, each a model's value or UNDETERMINED.
+
+    Candidates are the models every diagnosed mistake allows (Mistake.possible_shading / possible_specular;
+    a part the diagnoses disagree on is UNDETERMINED). The best candidate is ModelMatch's. A part is
+    reported only when the diagnoses fix it, or when the scenes tell the best model apart (_tells_apart, on
+    at least one scene) from every other candidate that differs from it in that part alone: a diffuse-only
+    assignment has no specular to tell, so its specular model is UNDETERMINED.
+    """
+    shadings, speculars = set(Shading), set(SpecularModel)
+    for mistake_id in diagnosed:
+        mistake = MISTAKES_BY_ID[mistake_id]
+        shadings &= mistake.possible_shading
+        speculars &= mistake.possible_specular
+    shading_conflict, specular_conflict = not shadings, not speculars
+    shadings, speculars = shadings or set(Shading), speculars or set(SpecularModel)
+    candidates = {str(LightingModel(shading=sh, specular=sp)) for sh in shadings for sp in speculars}
+    found = matcher.best(candidates)
+    if found is None:
+        return UNDETERMINED, UNDETERMINED
+    best = LightingModel.parse(found)
+
+    def told_apart(values: set, part: str) -> bool:
+        others = [best.model_copy(update={part: v}) for v in values if v != getattr(best, part)]
+        return all(any(_tells_apart(cache, scene, best, other, tol) for scene in scenes) for other in others)
+
+    shading = UNDETERMINED if shading_conflict or not told_apart(shadings, "shading") else best.shading.value
+    specular = UNDETERMINED if specular_conflict or not told_apart(speculars, "specular") else best.specular.value
+    return shading, specular
+
+
+def describe_model(shading: str | None, specular: str | None) -> str | None:
+    """The matched model in words (CLI, exports): 'phong shading, blinn-phong specular', 'undetermined' parts
+    explained; None when nothing was matched."""
+    if shading is None or specular is None:
+        return None
+    parts = [f"{shading} shading" if shading != UNDETERMINED else "shading undetermined",
+             f"{specular} specular" if specular != UNDETERMINED else "specular undetermined"]
+    why = " (the scenes cannot tell it, or their diagnoses disagree)" if UNDETERMINED in (shading, specular) else ""
+    return ", ".join(parts) + why

@@ -7,16 +7,15 @@ from pathlib import Path
 import moderngl
 import pytest
 
-from grader.engine.gl import create_context
+from grader.engine.gl import shared_context
 from grader.engine.render import Renderer
 
 
 @pytest.fixture(scope="session")
 def ctx() -> moderngl.Context:
-    """The session's GL context (made by grader.engine.gl.create_context, the only place contexts are made)."""
-    context = create_context()
-    yield context
-    context.release()
+    """The session's GL context: the process's one context (grader.engine.gl.shared_context, made by
+    create_context, the only place contexts are made), which in-process grading and CLI commands use too."""
+    return shared_context()
 
 
 @pytest.fixture()

@@ -40,6 +40,23 @@ def create_context(*, require: int = REQUIRED_GL_VERSION) -> moderngl.Context:
     return ctx
 
 
+_shared: moderngl.Context | None = None
+_shared_pid: int | None = None
+
+
+def shared_context() -> moderngl.Context:
+    """The process's one GL context, made by `create_context` on first use and kept until the process ends.
+
+    Everything in a process that renders uses it (renderers made without a context, sandbox workers, the
+    tests' fixtures): moderngl issues each call on whichever standalone context is current, so a second
+    context in the same process -- made, used and released by a CLI command run in-process, say -- leaves the
+    first one's objects unusable (GL_INVALID_OPERATION, wrong images) in whatever runs next."""
+    global _shared, _shared_pid
+    if _shared is None or _shared_pid != os.getpid():
+        _shared, _shared_pid = create_context(), os.getpid()
+    return _shared
+
+
 def describe(ctx: moderngl.Context) -> dict[str, str]:
     """Vendor, renderer and version strings of a context (for reports and cache keys)."""
     return {k: str(ctx.info.get(k, "")) for k in ("GL_VENDOR", "GL_RENDERER", "GL_VERSION")}

@@ -18,7 +18,7 @@ import numpy as np
 
 from grader.core import timing
 from grader.engine.geometry import ObjectGeometry, object_geometry
-from grader.engine.gl import create_context
+from grader.engine.gl import shared_context
 from grader.engine.shaders import REFERENCE_DIR, Defines, ProgramCache, reference_defines
 from grader.spec.scene import LightingModel, Scene, SceneObject, active_light_count
 
@@ -105,8 +105,7 @@ class Renderer:
             raise ValueError(f"colour_dtype must be one of {COLOUR_DTYPES}, got {colour_dtype!r}")
         if programs is not None and ctx is None:
             raise ValueError("a shared program cache needs the context it was made on")
-        self._owns_ctx = ctx is None
-        self.ctx = ctx or create_context()
+        self.ctx = ctx or shared_context()  # never released here: the process's context outlives a renderer
         self.samples = samples
         self.colour_dtype = colour_dtype
         """Format of the colour attachment of reference and student renders (see COLOUR_DTYPES)."""
@@ -141,8 +140,6 @@ class Renderer:
             for buffer in (vbo_p, vbo_n, ibo):
                 buffer.release()
         self._buffers.clear()
-        if self._owns_ctx:
-            self.ctx.release()
 
     # --- framebuffers ----------------------------------------------------------------------------------
 

@@ -1,10 +1,10 @@
 """The GL state of a sandbox worker: the state factory `grader.sandbox.pool.WorkerPool` uses by default.
 
 Inside a pool job, ``worker_state()`` (grader.sandbox.pool, or `gl_worker_state` here, typed) gives the worker's
-`GLWorkerState`: ``.ctx`` (a GL context made on first use by `grader.engine.gl.create_context`, the one place
-contexts are made, and kept warm for later jobs), ``.renderer`` (a `grader.engine.render.Renderer` on it, with its
-program cache) and, from the generic `WorkerState`, ``.cache`` (a dict jobs may fill, e.g. compiled programs keyed
-by source) and ``.jobs_run``. It is per process and only exists inside a worker.
+`GLWorkerState`: ``.ctx`` (the process's GL context, `grader.engine.gl.shared_context`, made on first use by
+the one place contexts are made, and kept warm for later jobs), ``.renderer`` (a `grader.engine.render.Renderer`
+on it, with its program cache) and, from the generic `WorkerState`, ``.cache`` (a dict jobs may fill, e.g.
+compiled programs keyed by source) and ``.jobs_run``. It is per process and only exists inside a worker.
 
 The pool names the factory (``grader.engine.worker:GLWorkerState``) and each spawned worker imports it before it
 reports ready; the GL modules are imported on first use, so a pool with ``preload=()`` still starts its workers
@@ -37,8 +37,8 @@ class GLWorkerState(WorkerState):
     def ctx(self) -> moderngl.Context:
         """The worker's moderngl context, created on first use and kept for every later job."""
         if self._ctx is None:
-            from grader.engine.gl import create_context
-            self._ctx = create_context()
+            from grader.engine.gl import shared_context
+            self._ctx = shared_context()
         return self._ctx
 
     @property

@@ -137,7 +137,7 @@ def test_the_sweep_grades_like_the_engine_and_knows_a_mistake_from_a_correct_sub
 def test_the_floors_and_their_verdicts_follow_from_their_runs(quick_run):
     out, data = quick_run
     floors = data["floors"]
-    assert floors["largest_assignment"] == "specular-phong"  # most scenes of the built-in assignments
+    assert floors["largest_assignment"] == "specular-phong"  # the floor's assignment (FLOOR_ONE_ASSIGNMENT)
     for label in ("default", "scoring", "flip"):
         single = floors["single"][label]
         rows = single["rows"]

@@ -20,3 +20,14 @@ def test_missing_backend_is_a_clear_error(monkeypatch):
         create_context()
     message = str(err.value)
     assert "no-such-backend" in message and "libegl-mesa0" in message and "libgl1-mesa-dri" in message
+
+
+def test_renderers_share_the_process_context_and_releasing_one_keeps_it_usable(gl):
+    from grader.engine.render import Renderer
+
+    renderer = Renderer()
+    assert renderer.ctx is gl  # one context per process: a second one would break the first one's objects
+    renderer.release()
+    buffer = gl.buffer(b"four")
+    assert buffer.read() == b"four"
+    buffer.release()

@@ -100,9 +100,9 @@ def test_grades_an_example_from_another_folder(installed):
                           cwd=elsewhere, env=env, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
     result = json.loads(proc.stdout)
-    # examples/README.md: carol forgot to renormalise after the normal matrix (1 of 3 scenes right)
+    # examples/README.md: carol forgot to renormalise after the normal matrix (2 of 4 scenes right)
     assert result["status"] == "graded" and result["assignment"] == "diffuse"
-    assert result["score"] == pytest.approx(33.33, abs=0.01)
+    assert result["score"] == pytest.approx(50.0, abs=0.01)
     diagnosed = {s["diagnosis"]["mistake_id"] for s in result["scenes"] if s["diagnosis"]}
     assert diagnosed == {"no-vertex-renormalize"}
 

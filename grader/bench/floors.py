@@ -142,12 +142,16 @@ def option_sets() -> dict[str, object]:
     return {"default": GradeOptions(), "scoring": GradeOptions(images=False), "flip": GradeOptions(flip=True)}
 
 
-def largest_assignment():
-    """Floor 1's assignment: the built-in one with the most scenes (ties: most pixels)."""
-    from grader.spec.assignments import builtin_assignments, resolve_assignment
+#: Floor 1's assignment, as the floor was set (then the built-in assignment with the most scenes; since the
+#: mistake-coverage scenes, specular-blinn-phong ties with it). Named, so the floor measures the same work.
+FLOOR_ONE_ASSIGNMENT = "specular-phong"
 
-    return max((resolve_assignment(n) for n in builtin_assignments()),
-               key=lambda a: (len(a.scenes), sum(s.image.width * s.image.height for _, s in a.loaded_scenes)))
+
+def largest_assignment():
+    """Floor 1's assignment (FLOOR_ONE_ASSIGNMENT)."""
+    from grader.spec.assignments import resolve_assignment
+
+    return resolve_assignment(FLOOR_ONE_ASSIGNMENT)
 
 
 def check_floor_corpus(corpus: Path, *specs: Spec) -> None:

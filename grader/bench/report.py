@@ -248,7 +248,7 @@ def _floors_text(data: dict) -> str:
     for label in single:
         before = bf.get("single", {}).get(BASELINE_LABELS.get(label, label), {}).get("max_ratio")
         now = single[label]["max_ratio"]
-        lines.append(f"| 1. one submission of `{f['largest_assignment']}` (most scenes) on a warm worker / raw render "
+        lines.append(f"| 1. one submission of `{f['largest_assignment']}` (among the most scenes) on a warm worker / raw render "
                      "+ readback of its scenes: worst submission (median submission "
                      f"{single[label]['median_ratio']:.2f};"
                      f" worst ratio of medians {single[label]['max_ratio_of_medians']:.2f}) | {label} | "

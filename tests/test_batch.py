@@ -25,11 +25,12 @@ import pytest
 from PIL import Image
 from typer.testing import CliRunner
 
-from grader.classroom import batch, exports
+from grader.classroom import batch, exports, intake, manifest
 from grader.classroom.insights import normalise_glsl, source_fingerprint
 from grader.cli.main import app
+from grader.engine.shaders import REFERENCE_DIR
 from grader.interface.profiles import load_profile
-from grader.spec.assignments import resolve_assignment
+from grader.spec.assignments import builtin_assignments, resolve_assignment
 
 STUDENTS = Path(__file__).resolve().parent / "students"
 CORRECT = STUDENTS / "diffuse" / "correct-pv227"
@@ -407,37 +408,37 @@ def test_flip_option_adds_flip_maps_and_regrades_a_class_graded_without(tmp_path
 
 def test_resumption_keys_follow_assignment_profile_version_and_reference(tmp_path, monkeypatch):
     a, p = resolve_assignment(ASSIGNMENT), load_profile("pv227")
-    base = batch.context_digests(ASSIGNMENT, a, p)
-    assert batch.context_digests(ASSIGNMENT, a, p) == base
+    base = manifest.context_digests(ASSIGNMENT, a, p)
+    assert manifest.context_digests(ASSIGNMENT, a, p) == base
 
     copy = tmp_path / "diffuse.toml"
-    text = (Path(batch.builtin_assignments()[ASSIGNMENT])).read_text()
+    text = (Path(builtin_assignments()[ASSIGNMENT])).read_text()
     copy.write_text(text)
-    assert batch.context_digests(copy, resolve_assignment(copy), p)["assignment"] == base["assignment"]
+    assert manifest.context_digests(copy, resolve_assignment(copy), p)["assignment"] == base["assignment"]
     copy.write_text(text + "\n[tolerances]\npass_fraction = 0.01\n")
-    assert batch.context_digests(copy, resolve_assignment(copy), p)["assignment"] != base["assignment"]
+    assert manifest.context_digests(copy, resolve_assignment(copy), p)["assignment"] != base["assignment"]
 
-    assert batch.context_digests(ASSIGNMENT, a, load_profile("uniforms"))["profile"] != base["profile"]
-    monkeypatch.setattr(batch, "__version__", "99.0")
-    assert batch.context_digests(ASSIGNMENT, a, p)["grader_version"] != base["grader_version"]
+    assert manifest.context_digests(ASSIGNMENT, a, load_profile("uniforms"))["profile"] != base["profile"]
+    monkeypatch.setattr(manifest, "__version__", "99.0")
+    assert manifest.context_digests(ASSIGNMENT, a, p)["grader_version"] != base["grader_version"]
     reference = tmp_path / "reference_shaders"
-    shutil.copytree(batch.REFERENCE_DIR, reference)
-    monkeypatch.setattr(batch, "REFERENCE_DIR", reference)
-    unchanged = batch.context_digests(ASSIGNMENT, a, p)["reference_shaders"]
+    shutil.copytree(REFERENCE_DIR, reference)
+    monkeypatch.setattr(manifest, "REFERENCE_DIR", reference)
+    unchanged = manifest.context_digests(ASSIGNMENT, a, p)["reference_shaders"]
     assert unchanged == base["reference_shaders"]
     with (reference / "lighting.glsl").open("a") as f:
         f.write("\n// changed\n")
-    assert batch.context_digests(ASSIGNMENT, a, p)["reference_shaders"] != unchanged
+    assert manifest.context_digests(ASSIGNMENT, a, p)["reference_shaders"] != unchanged
 
 
 def test_a_timeout_is_kept_only_while_the_limit_is_not_raised(tmp_path):
     (tmp_path / "result.json").write_text("{}")
     entry = {"key": "k", "status": "timeout", "timeout_s": 5.0}
-    assert batch._is_fresh(entry, "k", 5.0, tmp_path)
-    assert not batch._is_fresh(entry, "k", 10.0, tmp_path)
-    assert not batch._is_fresh(entry, "other", 5.0, tmp_path)
-    assert batch._is_fresh({**entry, "status": "graded"}, "k", 10.0, tmp_path)
-    assert not batch._is_fresh({**entry, "status": "graded"}, "k", 10.0, tmp_path / "missing")
+    assert manifest.is_fresh(entry, "k", 5.0, tmp_path)
+    assert not manifest.is_fresh(entry, "k", 10.0, tmp_path)
+    assert not manifest.is_fresh(entry, "other", 5.0, tmp_path)
+    assert manifest.is_fresh({**entry, "status": "graded"}, "k", 10.0, tmp_path)
+    assert not manifest.is_fresh({**entry, "status": "graded"}, "k", 10.0, tmp_path / "missing")
 
 
 # --- zip input ---------------------------------------------------------------------------------------------
@@ -539,22 +540,22 @@ def test_a_zip_that_points_outside_is_refused_whole(tmp_path, member):
 
 def test_an_oversized_shader_in_a_zip_is_left_out_and_reported_for_its_student(tmp_path):
     vs, fs = (CORRECT / "vertex.glsl").read_text(), (CORRECT / "fragment.glsl").read_text()
-    huge = vs + "//" + " " * (batch.MAX_SHADER_FILE_BYTES + 10) + "\n"
+    huge = vs + "//" + " " * (intake.MAX_SHADER_FILE_BYTES + 10) + "\n"
     archive = _zip(tmp_path / "class.zip", {"anna/vertex.glsl": vs, "anna/fragment.glsl": fs,
                                             "bob/vertex.glsl": huge, "bob/fragment.glsl": fs})
     assert archive.stat().st_size < 100_000  # compresses well: the declared size is what is checked
-    with batch.open_class(archive) as students:
+    with intake.open_class(archive) as students:
         by_id = {s.id: s for s in students}
         assert by_id["anna"].submission is not None
         assert by_id["bob"].submission is None
         assert "over the 1048576-byte limit" in str(by_id["bob"].problem)
-        assert not any(p.stat().st_size > batch.MAX_SHADER_FILE_BYTES for p in by_id["bob"].folder.iterdir())
+        assert not any(p.stat().st_size > intake.MAX_SHADER_FILE_BYTES for p in by_id["bob"].folder.iterdir())
 
 
 def test_a_zip_too_large_in_total_is_refused(tmp_path):
     archive = _zip(tmp_path / "class.zip", {f"s{i}/vertex.glsl": " " * 1000 for i in range(5)})
-    with pytest.raises(batch.BatchError, match="add up to 5000 bytes"):
-        batch.safe_extract(archive, tmp_path / "x", max_total_bytes=4000)
+    with pytest.raises(intake.BatchError, match="add up to 5000 bytes"):
+        intake.safe_extract(archive, tmp_path / "x", max_total_bytes=4000)
 
 
 def test_a_folder_without_student_folders_is_an_error(tmp_path):
@@ -666,7 +667,7 @@ def test_normalised_sources_ignore_comments_and_whitespace_only():
 
 def test_the_examples_class_is_what_the_readme_shows():
     examples = Path(__file__).resolve().parent.parent / "examples" / "diffuse-class"
-    with batch.open_class(examples) as students:
+    with intake.open_class(examples) as students:
         by_id = {s.id: s for s in students}
     assert list(by_id) == ["alice", "bob", "carol", "dave", "erin", "frank", "grace", "heidi"]
     assert "ambiguous vertex shader" in str(by_id["heidi"].problem)

@@ -168,7 +168,8 @@ def batch(
     flip: Annotated[bool, typer.Option("--flip", help=FLIP_HELP)] = False,
 ) -> None:
     """Grade a class (resumable), write per-student results, exports and an HTML report (docs/batch.md)."""
-    from grader.classroom.batch import RichProgress, print_summary, run_batch
+    from grader.classroom.batch import run_batch
+    from grader.cli.batch_ui import RichProgress, print_summary
 
     summary = run_batch(source, assignment, out, profile_ref=profile, workers=workers, timeout_s=timeout,
                         force=force, flip=flip, progress=RichProgress(err_console))

@@ -31,7 +31,7 @@ def test_readme_layout_names_every_subpackage_and_data_folder():
 
 def test_development_guide_lists_the_layers_of_the_import_contract():
     config = tomllib.loads((ROOT / "pyproject.toml").read_text())
-    (contract,) = config["tool"]["importlinter"]["contracts"]
+    (contract,) = [c for c in config["tool"]["importlinter"]["contracts"] if c["type"] == "layers"]
     layers = [name.strip() for layer in contract["layers"] for name in layer.split("|")]
     guide = (ROOT / "docs" / "development.md").read_text().splitlines()
     rows = [line for line in guide if line.startswith("| `grader.")]

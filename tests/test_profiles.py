@@ -789,12 +789,17 @@ mvp = "model_view_projection"
     ('[[blocks]]\nname = "B"\nbinding = 0\nmembers = [{ type = "vec3", name = "m", quantity = "model" }]',
      "blocks[0] (B).members[0] (m).quantity", "type vec3 does not fit quantity 'model', which is mat4"),
     ('[[blocks]]\nname = "B"\nbinding = 0\nmembers = [{ type = "mat4", name = "m", quantiy = "model" }]',
-     "blocks[0] (B).members[0].quantiy", "unknown key 'quantiy' (did you mean 'quantity'?)"),
+     "blocks[0] (B).members[0] (m).quantiy", "unknown key 'quantiy' (did you mean 'quantity'?)"),
     ('[[blocks]]\nname = "B"\nbinding = 0\nmembers = [{ type = "Light", name = "l", quantity = "light[0]" }]',
      "blocks[0] (B)", "unknown type 'Light'"),
     ('[[blocks]]\nname = "B"\nbinding = 0\nlayout = "std430"\nmembers = [{ type = "mat4", name = "m" }]',
      "blocks[0] (B).layout", 'layout must be "std140"'),
-    ('[[blocks]]\nname = "B"\nmembers = [{ type = "mat4", name = "m" }]', "blocks[0].binding", "missing required key"),
+    ('[[blocks]]\nname = "B"\nbinding = true\nmembers = [{ type = "mat4", name = "m" }]', "blocks[0] (B).binding",
+     "must be an integer, not bool (True)"),
+    ('glsl_version = "430"', "glsl_version", "must be an integer, not str ('430')"),
+    ('[uniforms]\na = 1\nb = "model"\nc = 2', "uniforms.a", "must be a string, not int (1); also uniforms.c: must be"),
+    ('[[blocks]]\nname = "B"\nmembers = [{ type = "mat4", name = "m" }]', "blocks[0] (B).binding",
+     "missing required key 'binding'"),
     ('[structs]\nS = [{ type = "vec3", name = "a", quantity = "ambient" }]\n[[blocks]]\nname = "B"\nbinding = 0\n'
      'members = [{ type = "S[4]", name = "s", quantity = "light[0]" }]',
      "structs.S[0] (a).quantity", "needs the light index '{i}'"),
@@ -921,11 +926,11 @@ def test_every_direction_handed_over_is_a_unit_vector():
     through every quantity a profile (built-in or a course's own) can map, whatever length the scene wrote
     (EIGHT_LIGHTS writes lengths from 1.02 to 7.6)."""
     from grader.engine.render import scene_matrices
-    from grader.interface.profiles import _Frame
+    from grader.interface.profiles import FrameContext
 
     scene = EIGHT_LIGHTS
     m = scene_matrices(scene, (64, 48))
-    frame = _Frame(scene, m["view"], m["projection"], 8)
+    frame = FrameContext(scene, m["view"], m["projection"], 8)
     written = [np.linalg.norm(v) for v in ([1.0 + k, 2.0, -0.5 * k] if k % 3 == 0 else [0.1 * k, -1.0, 0.2]
                                            for k in range(8) if k % 3 != 1)]
     assert max(abs(n - 1.0) for n in written) > 0.01  # the file's vectors are not unit

@@ -3,7 +3,7 @@
 Pointers come from the context's own loader (``ctx.mglo._context.load``, the same ones moderngl uses), and every
 function has its C signature here, so a call with wrong arguments fails in ctypes instead of in the driver. Calls go
 to the current context, like moderngl's own. Users: grader.engine.compiler (compile and link with every info log,
-deleting what it creates) and grader.interface.profiles (GL 4.3 program-interface queries).
+deleting what it creates) and grader.interface.introspect (GL 4.3 program-interface queries).
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ SIGNATURES: dict[str, tuple[Any, ...]] = {
     "glGetProgramInfoLog": (None, _u, _i, _P(_i), ctypes.c_char_p),
     "glDeleteProgram": (None, _u),
     "glGetError": (_u,),
-    # program-interface queries, GL 4.3 (grader.interface.profiles)
+    # program-interface queries, GL 4.3 (grader.interface.introspect)
     "glGetProgramInterfaceiv": (None, _u, _u, _u, _P(_i)),
     "glGetProgramResourceName": (None, _u, _u, _u, _i, _P(_i), ctypes.c_char_p),
     "glGetProgramResourceiv": (None, _u, _u, _u, _i, _P(_u), _i, _P(_i), _P(_i)),

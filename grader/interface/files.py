@@ -1,0 +1,506 @@
+"""Interface profile files: the TOML a course writes, validated at the edge, and the `Profile` it describes.
+
+`ProfileFile` (pydantic) checks the file's shape: known keys, types, required entries. `parse_profile` then
+checks what the shape cannot say (quantity references, GLSL names, std140 layouts, unique bindings) and
+builds the `Profile`. Every problem is a `ProfileError` naming the file and the field, blocks and members
+by index and name: `blocks[0] (Lights).members[1] (lamps).quantity`.
+"""
+
+from __future__ import annotations
+
+import difflib
+import re
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any, Union, get_args, get_origin
+
+import moderngl
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+from grader.core.errors import InputError
+from grader.core.resources import data_dir
+from grader.core.tomlfile import read_toml
+from grader.interface import std140
+from grader.interface.binder import Binder, ProgramMatch
+from grader.interface.vocabulary import MAX_LIGHTS, VOCABULARY, Quantity, canonical_quantity, parse_quantity
+
+PROFILES_DIR = data_dir("profiles")
+DEFAULT_PROFILE = "pv227"
+
+
+class ProfileError(InputError):
+    """A profile file is malformed, or a program does not match its profile. `problems` lists each issue."""
+
+    def __init__(self, message: str, *, problems: Sequence[str] = (), file: str | None = None,
+                 field: str | None = None, line: int | None = None) -> None:
+        self.problems = list(problems)
+        super().__init__(message, file=file, field=field, line=line)
+
+
+# =========================================================================== the file's shape (pydantic)
+
+
+class _Table(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
+
+
+class AttributeEntry(_Table):
+    name: str
+    location: int | None = Field(default=None, ge=0)
+    type: list[str] | None = None  # None: every type the role allows
+
+    @field_validator("type", mode="before")
+    @classmethod
+    def _one_type(cls, value: object) -> object:
+        return [value] if isinstance(value, str) else value
+
+
+class AttributesTable(_Table):
+    position: AttributeEntry
+    normal: AttributeEntry
+
+
+class OutputEntry(_Table):
+    name: str
+    location: int | None = None
+
+
+class MemberEntry(_Table):
+    type: str
+    name: str
+    quantity: str | None = None
+
+
+class BlockEntry(_Table):
+    name: str
+    binding: int = Field(ge=0)
+    layout: str = "std140"
+    members: list[MemberEntry]
+
+
+class ProfileFile(_Table):
+    """A profile file as written (docs/profiles.md)."""
+
+    name: str | None = None
+    description: str = ""
+    glsl_version: int | None = None
+    attributes: AttributesTable
+    output: OutputEntry
+    uniforms: dict[str, str] = {}
+    blocks: list[BlockEntry] = []
+    structs: dict[str, list[MemberEntry]] = {}
+
+
+_KINDS = {"string_type": "a string", "int_type": "an integer", "model_type": "a table", "dict_type": "a table",
+          "list_type": "an array"}
+
+
+def _table_at(loc: Sequence[str | int]) -> type[BaseModel] | None:
+    """The model of the table at `loc` inside a ProfileFile (None if `loc` is not a table)."""
+    t: Any = ProfileFile
+    for part in loc:
+        while get_origin(t) is Union or type(t).__name__ == "UnionType":
+            t = next(a for a in get_args(t) if a is not type(None))
+        if isinstance(t, type) and issubclass(t, BaseModel):
+            t = t.model_fields[str(part)].annotation
+        elif get_origin(t) in (list, dict):
+            t = get_args(t)[-1]
+        else:
+            return None
+    while get_origin(t) is Union or type(t).__name__ == "UnionType":
+        t = next(a for a in get_args(t) if a is not type(None))
+    return t if isinstance(t, type) and issubclass(t, BaseModel) else None
+
+
+def field_path(loc: Sequence[str | int], data: object) -> str:
+    """`("blocks", 0, "members", 1, "quantity")` -> `blocks[0] (Lights).members[1] (lamps).quantity`: entries of
+    arrays are named by their `name` when they have one."""
+    out, node = "", data
+    for part in loc:
+        if isinstance(part, int):
+            node = node[part] if isinstance(node, list) and part < len(node) else None
+            name = node.get("name") if isinstance(node, dict) else None
+            out += f"[{part}]" + (f" ({name})" if isinstance(name, str) and re.fullmatch(_NAME, name) else "")
+        else:
+            node = node.get(part) if isinstance(node, dict) else None
+            out += f".{part}" if out else part
+    return out
+
+
+def _message(error: Any) -> str:
+    kind, loc = error["type"], error["loc"]
+    if kind == "extra_forbidden":
+        key = loc[-1]
+        table = _table_at(loc[:-1])
+        allowed = list(table.model_fields) if table else []
+        close = difflib.get_close_matches(str(key), allowed, n=1)
+        hint = f" (did you mean '{close[0]}'?)" if close else ""
+        return f"unknown key '{key}'{hint}; allowed here: {', '.join(allowed)}"
+    if kind == "missing":
+        return f"missing required key '{loc[-1]}'"
+    if kind in _KINDS:
+        value = error["input"]
+        return f"must be {_KINDS[kind]}, not {type(value).__name__} ({value!r})"
+    if kind == "greater_than_equal":
+        return f"must be >= {error['ctx']['ge']}"
+    return str(error["msg"])
+
+
+def _shape(data: dict[str, Any], source: str) -> ProfileFile:
+    try:
+        return ProfileFile.model_validate(data)
+    except ValidationError as err:
+        errors = err.errors()
+        problems = [(field_path(e["loc"], data) or "(top level)", _message(e)) for e in errors]
+        fld, msg = problems[0]
+        more = "" if len(problems) == 1 else "; also " + "; ".join(f"{f}: {m}" for f, m in problems[1:4])
+        raise ProfileError(msg + more, file=source, field=fld) from None
+
+
+# =========================================================================== what a Profile holds
+
+_NAME = r"[A-Za-z_]\w*"
+_UNIFORM_KEY = re.compile(rf"^{_NAME}(?:\[(?:\d+|\{{i\}})\])?(?:\.{_NAME}(?:\[(?:\d+|\{{i\}})\])?)*$")
+ROLES = ("position", "normal")
+_ROLE_TYPES = {"position": ("vec3", "vec4"), "normal": ("vec3",)}
+
+
+@dataclass(frozen=True)
+class AttributeSpec:
+    role: str                 # "position" | "normal"
+    name: str
+    location: int | None      # None: any location
+    types: tuple[str, ...]
+
+    def decl(self) -> str:
+        loc = "" if self.location is None else f"layout(location = {self.location}) "
+        return f"{loc}in {self.types[-1]} {self.name};"
+
+
+@dataclass(frozen=True)
+class OutputSpec:
+    name: str
+    location: int | None
+
+    def decl(self) -> str:
+        loc = "" if self.location is None else f"layout(location = {self.location}) "
+        return f"{loc}out vec4 {self.name};"
+
+
+@dataclass(frozen=True)
+class UniformSpec:
+    key: str                  # GLSL name, `{i}` standing for a light index
+    quantity: str             # vocabulary reference, `{i}` where the key has it
+    regex: re.Pattern = field(repr=False, compare=False)
+
+    def match(self, glsl_name: str) -> str | None:
+        """The quantity reference (index filled in) if `glsl_name` is this entry's, else None."""
+        m = self.regex.fullmatch(glsl_name)
+        if not m:
+            return None
+        return self.quantity.replace("{i}", m.group("i")) if "i" in m.groupdict() else self.quantity
+
+    @property
+    def display(self) -> str:
+        return self.key.replace("{i}", "i")
+
+
+@dataclass(frozen=True)
+class MemberSpec:
+    type: str                 # as written, e.g. "PhongLight[8]"
+    name: str
+    quantity: str | None      # leaf: vocabulary reference; struct: prefix; None: padding / no prefix
+
+
+@dataclass(frozen=True)
+class BlockLeaf:
+    leaf: std140.Leaf
+    quantities: tuple[tuple[Quantity, int | None] | None, ...]  # one per array element; None: padding
+
+
+@dataclass(frozen=True)
+class BlockSpec:
+    name: str
+    binding: int
+    members: tuple[MemberSpec, ...]
+    fields: tuple[std140.Field, ...]
+    end: int                  # std140: end of the last member
+    leaves: tuple[BlockLeaf, ...]
+    declaration: str          # GLSL declaring it, for messages
+
+    @property
+    def size(self) -> int:
+        return std140.block_size(self.end)
+
+    @property
+    def scope(self) -> str:
+        per_object = any(q is not None and q[0].scope == "object" for b in self.leaves for q in b.quantities)
+        return "object" if per_object else "frame"
+
+
+def _err(msg: str, file: str, field_: str | None = None) -> ProfileError:
+    return ProfileError(msg, file=file, field=field_)
+
+
+def _check_ref(text: str, types: Sequence[str] | None, file: str, fld: str, *, indexed: bool
+               ) -> tuple[Quantity, str | int | None]:
+    try:
+        q, index = parse_quantity(text)
+    except KeyError as exc:
+        raise _err(exc.args[0], file, fld) from None
+    if isinstance(index, int) and not 0 <= index < MAX_LIGHTS:
+        raise _err(f"light index {index} in '{text}' is out of range 0..{MAX_LIGHTS - 1}", file, fld)
+    if indexed and index != "{i}":
+        raise _err(f"'{text}' needs the light index '{{i}}' (its name or array has one)", file, fld)
+    if not indexed and index == "{i}":
+        raise _err(f"'{text}' uses '{{i}}' but its GLSL name has no '[{{i}}]' (nor an array around it)", file, fld)
+    if types is not None:
+        bad = [t for t in types if t not in q.types]
+        if bad:
+            raise _err(f"type {bad[0]} does not fit quantity '{q.name}', which is {' or '.join(q.types)}",
+                       file, fld)
+    return q, index
+
+
+def _members(entries: list[MemberEntry], file: str, fld: str) -> tuple[MemberSpec, ...]:
+    if not entries:
+        raise _err("must list at least one member", file, fld)
+    out: list[MemberSpec] = []
+    seen: set[str] = set()
+    for k, m in enumerate(entries):
+        mf = f"{fld}[{k}]"
+        if not re.fullmatch(_NAME, m.name):
+            raise _err(f"'{m.name}' is not a GLSL identifier", file, f"{mf}.name")
+        mf = f"{mf} ({m.name})"
+        if m.name in seen:
+            raise _err(f"member '{m.name}' declared twice", file, f"{mf}.name")
+        seen.add(m.name)
+        try:
+            std140.parse_type(m.type)
+        except std140.LayoutError as exc:
+            raise _err(str(exc), file, f"{mf}.type") from None
+        out.append(MemberSpec(m.type, m.name, m.quantity))
+    return tuple(out)
+
+
+def _resolve_block(members: tuple[MemberSpec, ...], structs: dict[str, tuple[MemberSpec, ...]],
+                   file: str, fld: str) -> tuple[list[std140.Field], int, list[BlockLeaf]]:
+    pairs = {s: [(m.type, m.name) for m in ms] for s, ms in structs.items()}
+    try:
+        fields, end = std140.layout([(m.type, m.name) for m in members], pairs)
+    except std140.LayoutError as exc:
+        raise _err(str(exc), file, fld) from None
+
+    # Check every member's quantity once (with a symbolic index), naming the member that is wrong.
+    def check(specs: tuple[MemberSpec, ...], prefix: str, indexed: bool, where: str, depth: int) -> None:
+        if depth > 8:
+            raise _err("structs nest too deep", file, where)
+        for k, spec in enumerate(specs):
+            mf = f"{where}[{k}] ({spec.name})"
+            base, count = std140.parse_type(spec.type)
+            if count is not None and indexed:
+                raise _err("arrays nested in arrays are not supported", file, mf)
+            inner_indexed = indexed or count is not None
+            part = spec.quantity or ""
+            full = f"{prefix}.{part}" if prefix and part else prefix or part
+            if base in std140.BASIC_TYPES:
+                if spec.quantity is None:
+                    continue  # padding: written as zeros
+                _check_ref(full, [base], file, f"{mf}.quantity", indexed=inner_indexed)
+            else:
+                if full and not re.fullmatch(r"light\[(\{i\}|\d+)\]|material", full):
+                    raise _err(f"'{full}' is not a struct prefix: a struct member's quantity is 'light[{{i}}]', "
+                               f"'light[N]' or 'material' (its members name the rest), or left out",
+                               file, f"{mf}.quantity")
+                check(structs[base], full, inner_indexed, f"structs.{base}", depth + 1)
+
+    check(members, "", False, f"{fld}.members", 0)
+
+    def quantity_of(path: tuple[tuple[str, int | None], ...]) -> list[tuple[Quantity, int | None] | None]:
+        specs, text, count = members, "", None
+        for member_name, index in path:
+            spec = next(s for s in specs if s.name == member_name)
+            base, n = std140.parse_type(spec.type)
+            part = spec.quantity or ""
+            if spec.quantity is None and base in std140.BASIC_TYPES:
+                return [None] * (n or 1)
+            if index is not None:
+                part = part.replace("{i}", str(index))
+                text = text.replace("{i}", str(index))
+            text = f"{text}.{part}" if text and part else text or part
+            if base in std140.BASIC_TYPES:
+                count = n
+            else:
+                specs = structs[base]
+        if count is None:
+            q, idx = parse_quantity(text)
+            return [(q, idx if isinstance(idx, int) else None)]
+        out: list[tuple[Quantity, int | None] | None] = []
+        for k in range(count):
+            q, idx = parse_quantity(text.replace("{i}", str(k)))
+            out.append((q, idx if isinstance(idx, int) else None))
+        return out
+
+    leaves = [BlockLeaf(leaf, tuple(quantity_of(leaf.field_path))) for leaf in std140.leaves(fields)]
+    return fields, end, leaves
+
+
+@dataclass(frozen=True)
+class Profile:
+    name: str
+    description: str
+    glsl_version: int | None
+    path: Path | None
+    attributes: dict[str, AttributeSpec]
+    output: OutputSpec
+    uniforms: tuple[UniformSpec, ...]
+    blocks: tuple[BlockSpec, ...]
+    structs: dict[str, tuple[MemberSpec, ...]]
+    raw: dict[str, Any] = field(default_factory=dict, compare=False, repr=False)  # the parsed file, for pickling
+
+    def __reduce__(self) -> tuple[Callable[..., Profile], tuple[dict[str, Any], str, Path | None]]:
+        """Pickled as its file's data (quantities hold functions), re-validated on load: sandbox workers get it."""
+        return _unpickle_profile, (self.raw, self.name, self.path)
+
+    @property
+    def attribute_names(self) -> tuple[str, str]:
+        """(position input name, normal input name), as `Renderer.draw_objects(attributes=...)` wants."""
+        return self.attributes["position"].name, self.attributes["normal"].name
+
+    @property
+    def output_name(self) -> str:
+        return self.output.name
+
+    def resolve_uniform(self, glsl_name: str) -> tuple[Quantity, int | None] | None:
+        """The quantity (and light index) behind a GLSL uniform name, or None if the profile lacks it."""
+        for spec in sorted(self.uniforms, key=lambda s: "{i}" in s.key):  # exact names first
+            ref = spec.match(glsl_name)
+            if ref is not None:
+                q, index = parse_quantity(ref)
+                return q, index if isinstance(index, int) else None
+        return None
+
+    def offers(self) -> str:
+        """A one-line summary of the names the profile gives a program (for error messages)."""
+        parts = [f"{u.display} ({'|'.join(VOCABULARY[canonical_quantity(u.quantity)].types)})" for u in self.uniforms]
+        blocks = [f"block {b.name} (binding {b.binding})" for b in self.blocks]
+        return ", ".join(parts + blocks) or "nothing"
+
+    def check(self, ctx: moderngl.Context, program: moderngl.Program, *, vertex_source: str | None = None,
+              fragment_source: str | None = None) -> list[str]:
+        """Every way `program` does not match this profile (empty if it matches)."""
+        return ProgramMatch(self, ctx, program, vertex_source, fragment_source).problems
+
+    def binder(self, ctx: moderngl.Context, program: moderngl.Program, *, vertex_source: str | None = None,
+               fragment_source: str | None = None) -> Binder:
+        """A binder for `program`; raises ProfileError naming every mismatch with the profile."""
+        analysis = ProgramMatch(self, ctx, program, vertex_source, fragment_source)
+        if analysis.problems:
+            raise ProfileError(
+                f"the program compiles but does not match the course's interface (profile '{self.name}'):\n"
+                + "\n".join(f"  - {p}" for p in analysis.problems), problems=analysis.problems)
+        return Binder(self, ctx, program, analysis)
+
+    def notes(self, ctx: moderngl.Context, program: moderngl.Program, *, vertex_source: str | None = None,
+              fragment_source: str | None = None) -> list[str]:
+        """What the profile accepts from `program` but a student should know (a renamed fragment output)."""
+        return ProgramMatch(self, ctx, program, vertex_source, fragment_source).notes
+
+
+def parse_profile(data: dict[str, Any], *, source: str = "<profile>", default_name: str = "profile") -> Profile:
+    """Validate a parsed profile file; every problem is a ProfileError naming `source` and the field."""
+    f = source
+    file = _shape(data, f)
+    attributes = {}
+    for role in ROLES:
+        a: AttributeEntry = getattr(file.attributes, role)
+        types = a.type if a.type is not None else list(_ROLE_TYPES[role])
+        for t in types:
+            if t not in _ROLE_TYPES[role]:
+                raise _err(f"the {role} input can be {' or '.join(_ROLE_TYPES[role])}, not {t!r}", f,
+                           f"attributes.{role}.type")
+        attributes[role] = AttributeSpec(role, a.name, a.location, tuple(types))
+    if attributes["position"].name == attributes["normal"].name:
+        raise _err("position and normal inputs need different names", f, "attributes")
+    output = OutputSpec(file.output.name, file.output.location)
+
+    uniforms = []
+    for key, ref in file.uniforms.items():
+        fld = f"uniforms.{key}"
+        if not _UNIFORM_KEY.match(key) or key.count("{i}") > 1:
+            raise _err(f"'{key}' is not a GLSL uniform name (identifiers, '.', and [N] or one [{{i}}])", f, fld)
+        _check_ref(ref, None, f, fld, indexed="{i}" in key)
+        regex = re.compile(re.escape(key).replace(re.escape("{i}"), r"(?P<i>\d+)"))
+        uniforms.append(UniformSpec(key, ref, regex))
+
+    structs: dict[str, tuple[MemberSpec, ...]] = {}
+    for sname, entries in file.structs.items():
+        if not re.fullmatch(_NAME, sname) or sname in std140.BASIC_TYPES:
+            raise _err(f"'{sname}' is not a valid struct name", f, f"structs.{sname}")
+        structs[sname] = _members(entries, f, f"structs.{sname}")
+
+    blocks = []
+    bindings: dict[int, str] = {}
+    for k, b in enumerate(file.blocks):
+        if not re.fullmatch(_NAME, b.name):
+            raise _err(f"'{b.name}' is not a GLSL identifier", f, f"blocks[{k}].name")
+        fld = f"blocks[{k}] ({b.name})"
+        if b.binding in bindings:
+            raise _err(f"binding {b.binding} is already used by block {bindings[b.binding]}", f, f"{fld}.binding")
+        bindings[b.binding] = b.name
+        if b.layout != "std140":
+            raise _err(f"layout must be \"std140\", not {b.layout!r}", f, f"{fld}.layout")
+        members = _members(b.members, f, f"{fld}.members")
+        fields, end, leaves = _resolve_block(members, structs, f, fld)
+        pairs = {s: [(m.type, m.name) for m in ms] for s, ms in structs.items()}
+        blocks.append(BlockSpec(b.name, b.binding, members, tuple(fields), end, tuple(leaves),
+                                std140.declaration(b.name, fields, binding=b.binding, structs=pairs)))
+    if len({b.name for b in blocks}) != len(blocks):
+        raise _err("two blocks share a name", f, "blocks")
+    return Profile(file.name if file.name is not None else default_name, file.description, file.glsl_version,
+                   None, attributes, output, tuple(uniforms), tuple(blocks), structs, data)
+
+
+def _unpickle_profile(raw: dict[str, Any], name: str, path: Path | None) -> Profile:
+    return replace(parse_profile(raw, source=str(path or name), default_name=name), path=path)
+
+
+def load_profile_file(path: str | Path) -> Profile:
+    """The profile in a TOML file (named by its stem unless it says `name`)."""
+    path = Path(path)
+    data = read_toml(path, ProfileError, "profile")
+    return replace(parse_profile(data, source=str(path), default_name=path.stem), path=path)
+
+
+def builtin_profile_paths() -> dict[str, Path]:
+    """Built-in profiles by name: `profiles/NAME.toml`, and `profiles/examples/NAME.toml` as `examples/NAME`."""
+    out = {p.stem: p for p in sorted(PROFILES_DIR.glob("*.toml"))}
+    out.update({f"examples/{p.stem}": p for p in sorted((PROFILES_DIR / "examples").glob("*.toml"))})
+    return out
+
+
+def load_profile(name_or_path: str | Path = DEFAULT_PROFILE) -> Profile:
+    """A built-in profile by name (`pv227`, `uniforms`, `examples/cookbook`, ...), else a profile file."""
+    builtins = builtin_profile_paths()
+    key = str(name_or_path)
+    if key in builtins:
+        return load_profile_file(builtins[key])
+    path = Path(name_or_path)
+    if path.suffix == ".toml" or path.exists():
+        return load_profile_file(path)
+    raise ProfileError(f"unknown profile '{key}': not a built-in profile ({', '.join(builtins)}) nor a file")
+
+
+def profiles_that_bind(ctx: moderngl.Context, program: moderngl.Program, *, vertex_source: str | None = None,
+                       fragment_source: str | None = None, besides: str | None = None) -> list[str]:
+    """The built-in profiles (by name, builtin_profile_paths' order) `program` matches, other than `besides`."""
+    out = []
+    for name in builtin_profile_paths():
+        if name == besides:
+            continue
+        profile = load_profile(name)
+        if profile.name != besides and not profile.check(ctx, program, vertex_source=vertex_source,
+                                                         fragment_source=fragment_source):
+            out.append(name)
+    return out

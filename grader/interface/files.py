@@ -13,6 +13,7 @@ import re
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from types import UnionType
 from typing import Any, Union, get_args, get_origin
 
 import moderngl
@@ -27,6 +28,11 @@ from grader.interface.vocabulary import MAX_LIGHTS, VOCABULARY, Quantity, canoni
 
 PROFILES_DIR = data_dir("profiles")
 DEFAULT_PROFILE = "pv227"
+
+_NAME = r"[A-Za-z_]\w*"
+_UNIFORM_KEY = re.compile(rf"^{_NAME}(?:\[(?:\d+|\{{i\}})\])?(?:\.{_NAME}(?:\[(?:\d+|\{{i\}})\])?)*$")
+ROLES = ("position", "normal")
+_ROLE_TYPES = {"position": ("vec3", "vec4"), "normal": ("vec3",)}
 
 
 class ProfileError(InputError):
@@ -96,20 +102,25 @@ _KINDS = {"string_type": "a string", "int_type": "an integer", "model_type": "a 
           "list_type": "an array"}
 
 
+def _unwrap(t: Any) -> Any:
+    """`X | None` -> X."""
+    if get_origin(t) in (Union, UnionType):
+        return next(a for a in get_args(t) if a is not type(None))
+    return t
+
+
 def _table_at(loc: Sequence[str | int]) -> type[BaseModel] | None:
     """The model of the table at `loc` inside a ProfileFile (None if `loc` is not a table)."""
     t: Any = ProfileFile
     for part in loc:
-        while get_origin(t) is Union or type(t).__name__ == "UnionType":
-            t = next(a for a in get_args(t) if a is not type(None))
+        t = _unwrap(t)
         if isinstance(t, type) and issubclass(t, BaseModel):
             t = t.model_fields[str(part)].annotation
         elif get_origin(t) in (list, dict):
-            t = get_args(t)[-1]
+            t = get_args(t)[-1]  # list[X] by index, dict[str, X] by key
         else:
             return None
-    while get_origin(t) is Union or type(t).__name__ == "UnionType":
-        t = next(a for a in get_args(t) if a is not type(None))
+    t = _unwrap(t)
     return t if isinstance(t, type) and issubclass(t, BaseModel) else None
 
 
@@ -159,11 +170,6 @@ def _shape(data: dict[str, Any], source: str) -> ProfileFile:
 
 
 # =========================================================================== what a Profile holds
-
-_NAME = r"[A-Za-z_]\w*"
-_UNIFORM_KEY = re.compile(rf"^{_NAME}(?:\[(?:\d+|\{{i\}})\])?(?:\.{_NAME}(?:\[(?:\d+|\{{i\}})\])?)*$")
-ROLES = ("position", "normal")
-_ROLE_TYPES = {"position": ("vec3", "vec4"), "normal": ("vec3",)}
 
 
 @dataclass(frozen=True)
@@ -237,6 +243,9 @@ class BlockSpec:
     def scope(self) -> str:
         per_object = any(q is not None and q[0].scope == "object" for b in self.leaves for q in b.quantities)
         return "object" if per_object else "frame"
+
+
+# =========================================================================== what the shape cannot say
 
 
 def _err(msg: str, file: str, field_: str | None = None) -> ProfileError:
@@ -348,6 +357,9 @@ def _resolve_block(members: tuple[MemberSpec, ...], structs: dict[str, tuple[Mem
 
 @dataclass(frozen=True)
 class Profile:
+    """A validated profile: the inputs it feeds, the output it reads, its uniforms and blocks (see the module
+    docstring of grader.interface.profiles for how it is used)."""
+
     name: str
     description: str
     glsl_version: int | None

@@ -20,7 +20,7 @@ import moderngl
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from grader.core.errors import InputError
-from grader.core.resources import data_dir
+from grader.core.resources import builtin_or_file, data_dir
 from grader.core.tomlfile import read_toml
 from grader.interface import std140
 from grader.interface.binder import Binder, ProgramMatch
@@ -494,14 +494,7 @@ def builtin_profile_paths() -> dict[str, Path]:
 
 def load_profile(name_or_path: str | Path = DEFAULT_PROFILE) -> Profile:
     """A built-in profile by name (`pv227`, `uniforms`, `examples/cookbook`, ...), else a profile file."""
-    builtins = builtin_profile_paths()
-    key = str(name_or_path)
-    if key in builtins:
-        return load_profile_file(builtins[key])
-    path = Path(name_or_path)
-    if path.suffix == ".toml" or path.exists():
-        return load_profile_file(path)
-    raise ProfileError(f"unknown profile '{key}': not a built-in profile ({', '.join(builtins)}) nor a file")
+    return load_profile_file(builtin_or_file(name_or_path, builtin_profile_paths(), "profile", ProfileError))
 
 
 def profiles_that_bind(ctx: moderngl.Context, program: moderngl.Program, *, vertex_source: str | None = None,

@@ -10,7 +10,7 @@ from typing import Literal
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from grader.core.errors import InputError
-from grader.core.resources import data_dir
+from grader.core.resources import builtin_or_file, data_dir
 from grader.core.tomlfile import read_toml
 from grader.core.validation import field_messages
 from grader.imaging.compare import DEFAULT_THRESHOLD
@@ -128,10 +128,5 @@ def builtin_assignments() -> dict[str, Path]:
 
 
 def resolve_assignment(name_or_path: str | Path) -> Assignment:
-    builtins = builtin_assignments()
-    if str(name_or_path) in builtins:
-        return load_assignment(builtins[str(name_or_path)])
-    path = Path(name_or_path)
-    if path.suffix == ".toml" or path.exists():
-        return load_assignment(path)
-    raise AssignmentError(f"unknown assignment '{name_or_path}': built-in ones are {', '.join(builtins)}")
+    """A built-in assignment by name, or an assignment file by path."""
+    return load_assignment(builtin_or_file(name_or_path, builtin_assignments(), "assignment", AssignmentError))

@@ -22,7 +22,7 @@ import numpy as np
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from grader.core.errors import SceneError
-from grader.core.resources import data_dir
+from grader.core.resources import builtin_or_file, data_dir
 from grader.core.tomlfile import read_toml
 from grader.core.validation import field_messages
 
@@ -420,11 +420,4 @@ def builtin_scene_paths() -> dict[str, Path]:
 
 def resolve_scene(name_or_path: str | Path) -> Scene:
     """A built-in scene by name, or a scene file by path."""
-    builtins = builtin_scene_paths()
-    key = str(name_or_path)
-    if key in builtins:
-        return load_scene(builtins[key])
-    path = Path(name_or_path)
-    if path.suffix == ".toml" or path.exists():
-        return load_scene(path)
-    raise SceneError(f"unknown scene '{key}': not a built-in scene ({', '.join(builtins)}) nor a file")
+    return load_scene(builtin_or_file(name_or_path, builtin_scene_paths(), "scene", SceneError))

@@ -5,8 +5,10 @@ from __future__ import annotations
 
 import logging
 import os
+from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from pathlib import Path
+from typing import Any
 
 import anyio.to_thread
 from fastapi import FastAPI
@@ -17,7 +19,7 @@ from grader import __version__
 from grader.core.errors import DatabaseSchemaError, InputError
 from grader.service import catalog
 from grader.service.config import Settings, instructor_token, load_settings
-from grader.service.db import REQUEST_THREADS, Database
+from grader.service.db import POOL_OVERFLOW, POOL_SIZE, REQUEST_THREADS, Database
 from grader.service.deps import Services
 from grader.service.errors import install_handlers
 from grader.service.limits import BodySizeLimit, RateLimiter, ReadConcurrencyLimit
@@ -52,13 +54,14 @@ def prepare_data_dir(settings: Settings) -> Path:
     return data_dir
 
 
-def open_database(settings: Settings, *, upgrade_existing: bool = True, **pool) -> Database:
+def open_database(settings: Settings, *, upgrade_existing: bool = True, pool_size: int = POOL_SIZE,
+                  max_overflow: int = POOL_OVERFLOW) -> Database:
     """The database at this release's schema revision (grader.service.migrate: an empty one gets the tables, an
     older one is upgraded unless `upgrade_existing` is false); an InputError naming GRADER_DATABASE_URL (with
     the password hidden) if the URL is malformed, its driver unknown or the database unreachable, a
     DatabaseSchemaError if its schema is not one this release can use."""
     try:
-        db = Database(settings.resolved_database_url, **pool)
+        db = Database(settings.resolved_database_url, pool_size=pool_size, max_overflow=max_overflow)
     except (ArgumentError, NoSuchModuleError, ImportError, ValueError, OSError) as err:
         raise InputError(f"not a usable database URL: {err}", field="GRADER_DATABASE_URL") from None
     try:
@@ -127,7 +130,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     settings = settings if settings is not None else load_settings()
 
     @asynccontextmanager
-    async def lifespan(app: FastAPI):
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         anyio.to_thread.current_default_thread_limiter().total_tokens = REQUEST_THREADS  # see db.POOL_SIZE
         app.state.services = await run_in_threadpool(start_services, settings)
         try:
@@ -153,7 +156,7 @@ def _name_choices_in_schema(app: FastAPI) -> None:
     """OpenAPI lists the assignments and profiles a submission may name (they are fixed while it runs)."""
     default_openapi = app.openapi
 
-    def openapi() -> dict:
+    def openapi() -> dict[str, Any]:
         if app.openapi_schema is None:
             schema = default_openapi()
             body = schema["paths"]["/api/submissions"]["post"]["requestBody"]["content"]
@@ -164,4 +167,4 @@ def _name_choices_in_schema(app: FastAPI) -> None:
             app.openapi_schema = schema
         return app.openapi_schema
 
-    app.openapi = openapi
+    app.openapi = openapi  # type: ignore[method-assign]  # FastAPI's documented way to extend the schema

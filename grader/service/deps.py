@@ -37,7 +37,10 @@ class Services:
 
 
 def get_services(request: Request) -> Services:
-    return request.app.state.services
+    services = request.app.state.services  # Starlette's State holds Any
+    if not isinstance(services, Services):
+        raise RuntimeError("app.state.services is not set: the app's lifespan has not started")
+    return services
 
 
 ServicesDep = Annotated[Services, Depends(get_services)]

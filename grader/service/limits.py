@@ -9,8 +9,10 @@ import math
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 
 from starlette.exceptions import HTTPException
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from grader.service.errors import APIError
 
@@ -20,7 +22,7 @@ WINDOW_S = 60.0
 class RateLimiter:
     """At most `per_minute` events per key in any 60-second window (a sliding log of timestamps)."""
 
-    def __init__(self, per_minute: int, *, clock=time.monotonic) -> None:
+    def __init__(self, per_minute: int, *, clock: Callable[[], float] = time.monotonic) -> None:
         self.per_minute = per_minute
         self._clock = clock
         self._events: dict[object, deque[float]] = {}
@@ -57,12 +59,12 @@ class BodySizeLimit:
     one that stalls (no chunk for `stall_timeout_s` while more is announced) is answered 408 and its
     connection closed. (uvicorn's timeouts are for idle connections, not for a body that stops halfway.)"""
 
-    def __init__(self, app, max_bytes: int, stall_timeout_s: float = 30.0) -> None:
+    def __init__(self, app: ASGIApp, max_bytes: int, stall_timeout_s: float = 30.0) -> None:
         self.app = app
         self.max_bytes = max_bytes
         self.stall_timeout_s = stall_timeout_s
 
-    async def __call__(self, scope, receive, send) -> None:
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
             await self.app(scope, receive, send)
             return
@@ -78,7 +80,7 @@ class BodySizeLimit:
         received = 0
         body_done = False
 
-        async def limited_receive():
+        async def limited_receive() -> Message:
             nonlocal received, body_done
             if body_done:  # after the body, receive() waits for the disconnect: no timeout then
                 return await receive()
@@ -102,7 +104,7 @@ class BodySizeLimit:
     def _message(self) -> str:
         return f"request body over the {self.max_bytes}-byte limit"
 
-    async def _reject(self, send) -> None:
+    async def _reject(self, send: Send) -> None:
         body = json.dumps({"detail": self._message(), "field": None}).encode()
         await send({"type": "http.response.start", "status": 413,
                     "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]})
@@ -116,12 +118,12 @@ class ReadConcurrencyLimit:
     body, and their answers (JSON, PNGs of tens of KiB) fit the socket's buffer, so no slow client keeps a
     slot."""
 
-    def __init__(self, app, limit: int, exempt: tuple[str, ...] = ("/healthz",)) -> None:
+    def __init__(self, app: ASGIApp, limit: int, exempt: tuple[str, ...] = ("/healthz",)) -> None:
         self.app = app
         self.exempt = exempt
         self._slots = asyncio.Semaphore(limit)
 
-    async def __call__(self, scope, receive, send) -> None:
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http" or scope["method"] not in ("GET", "HEAD") or scope["path"] in self.exempt:
             await self.app(scope, receive, send)
             return

@@ -32,8 +32,10 @@ import threading
 import time
 from dataclasses import dataclass
 from datetime import UTC, datetime
+from typing import Any, overload
 
-from sqlalchemy import func, select, update
+from sqlalchemy import CursorResult, func, select, update
+from sqlalchemy import Result as SQLResult
 from sqlalchemy.exc import IntegrityError
 
 from grader.grading.pipeline import GradeOptions, GradeResult, grade
@@ -72,7 +74,11 @@ class _Superseded(Exception):
     """The claim is no longer the current one (the submission was requeued and claimed again)."""
 
 
-def finite(value):
+@overload
+def finite(value: dict[str, Any]) -> dict[str, Any]: ...
+@overload
+def finite(value: object) -> object: ...
+def finite(value: object) -> object:
     """The result object with non-finite floats as None (JSON has no NaN; PostgreSQL's JSON refuses it)."""
     if isinstance(value, float):
         return value if math.isfinite(value) else None
@@ -81,6 +87,13 @@ def finite(value):
     if isinstance(value, (list, tuple)):
         return [finite(v) for v in value]
     return value
+
+
+def _rowcount(result: SQLResult[Any]) -> int:
+    """Rows an UPDATE matched (Session.execute is typed as returning a Result; an UPDATE's is a CursorResult)."""
+    if not isinstance(result, CursorResult):
+        raise TypeError(f"expected the CursorResult of an UPDATE, got {type(result).__name__}")
+    return result.rowcount
 
 
 class GradingQueue:
@@ -167,13 +180,15 @@ class GradingQueue:
         with self._claiming:
             for sid in self._fair_order():
                 with self.db.write() as s:
-                    taken = s.execute(
+                    taken = _rowcount(s.execute(
                         update(Submission).where(Submission.id == sid, Submission.status == "queued")
                         .values(status="running", attempts=Submission.attempts + 1, claimed_at=utcnow(),
                                 claimed_by=f"{self.instance}/{threading.current_thread().name}")
-                        .execution_options(synchronize_session=False)).rowcount
+                        .execution_options(synchronize_session=False)))
                     if taken == 1:
                         sub = s.get(Submission, sid)
+                        if sub is None:  # cannot happen: this transaction has just updated the row
+                            raise RuntimeError(f"claimed submission {sid} is not in the database")
                         return Claim(sub.id, sub.attempts, sub.assignment, sub.profile, sub.vertex_source,
                                      sub.fragment_source, sub.vertex_name, sub.fragment_name)
         return None
@@ -255,11 +270,11 @@ class GradingQueue:
                 s.add_all(ImageFile(submission_id=claim.id, scene=i.scene, kind=i.kind, path=i.path,
                                     size_bytes=i.size_bytes) for i in stored)
                 s.flush()  # the result and its images first ...
-                flipped = s.execute(  # ... then the status, in the same transaction, if the claim is current
+                flipped = _rowcount(s.execute(  # ... then the status, in the same transaction, if the claim is current
                     update(Submission).where(Submission.id == claim.id, Submission.status == "running",
                                              Submission.attempts == claim.attempt)
                     .values(status=result.status, score=data["score"], finished_at=utcnow())
-                    .execution_options(synchronize_session=False)).rowcount
+                    .execution_options(synchronize_session=False)))
                 if flipped != 1:
                     raise _Superseded
         except IntegrityError:

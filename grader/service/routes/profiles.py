@@ -13,8 +13,10 @@ router = APIRouter(prefix="/api/profiles", tags=["profiles"])
 @router.get("", response_model=list[ProfileInfo])
 def list_profiles() -> list[ProfileInfo]:
     """List the built-in interface profiles."""
-    out = []
+    out: list[ProfileInfo] = []
     for name in catalog.profile_names():
         p = catalog.profile(name)
+        if p is None:  # cannot happen: the name is one of the built-in ones
+            raise RuntimeError(f"built-in profile '{name}' is missing")
         out.append(ProfileInfo(name=name, description=p.description, glsl_version=p.glsl_version))
     return out

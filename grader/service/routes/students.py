@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 from fastapi import APIRouter
 from sqlalchemy import select
 from sqlalchemy.exc import IntegrityError
@@ -14,12 +16,13 @@ from grader.service.schemas import StudentCreate, StudentInfo, StudentWithToken
 
 router = APIRouter(prefix="/api/students", tags=["students"])
 
-_ERRORS = {401: {"description": "missing or unknown token"}, 403: {"description": "not the instructor"}}
+_ERRORS: dict[int | str, dict[str, Any]] = {401: {"description": "missing or unknown token"},
+                                            403: {"description": "not the instructor"}}
 
 
 @router.post("", status_code=201, response_model=StudentWithToken,
              responses={**_ERRORS, 409: {"description": "a student of that name exists"}})
-def create_student(body: StudentCreate, _: InstructorDep, services: ServicesDep) -> dict:
+def create_student(body: StudentCreate, _: InstructorDep, services: ServicesDep) -> dict[str, Any]:
     """Create a student and return their token (shown only this once)."""
     try:
         with services.db.write() as session:
@@ -32,7 +35,7 @@ def create_student(body: StudentCreate, _: InstructorDep, services: ServicesDep)
 
 
 @router.get("", response_model=list[StudentInfo], responses=_ERRORS)
-def list_students(_: InstructorDep, services: ServicesDep) -> list[dict]:
+def list_students(_: InstructorDep, services: ServicesDep) -> list[dict[str, Any]]:
     """List the students."""
     with services.db.session() as session:
         return [{"id": s.id, "name": s.name, "created_at": s.created_at}
@@ -41,7 +44,7 @@ def list_students(_: InstructorDep, services: ServicesDep) -> list[dict]:
 
 @router.post("/{student_id}/token", response_model=StudentWithToken,
              responses={**_ERRORS, 404: {"description": "no such student"}})
-def replace_token(student_id: int, _: InstructorDep, services: ServicesDep) -> dict:
+def replace_token(student_id: int, _: InstructorDep, services: ServicesDep) -> dict[str, Any]:
     """Give a student a new token (the old one stops working)."""
     with services.db.write() as session:
         student = session.get(Student, student_id) if 0 < student_id < 2**31 else None

@@ -21,7 +21,9 @@ from __future__ import annotations
 
 import ctypes
 import re
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
+from typing import Any
 
 import moderngl
 
@@ -266,11 +268,28 @@ class _GL:
               "glDeleteShader", "glCreateProgram", "glAttachShader", "glLinkProgram", "glGetProgramiv",
               "glGetProgramInfoLog", "glDeleteProgram", "glGetError")
 
-    def __init__(self, ctx: moderngl.Context) -> None:
-        for name, function in zip(self._NAMES, gl_functions(ctx, *self._NAMES), strict=True):
-            setattr(self, name[2:], function)
+    # ctypes functions with the C signatures of grader.engine.rawgl.SIGNATURES (pointer arguments: ctypes objects)
+    CreateShader: Callable[[int], int]
+    ShaderSource: Callable[[int, int, Any, Any], None]
+    CompileShader: Callable[[int], None]
+    GetShaderiv: Callable[[int, int, Any], None]
+    GetShaderInfoLog: Callable[[int, int, Any, Any], None]
+    DeleteShader: Callable[[int], None]
+    CreateProgram: Callable[[], int]
+    AttachShader: Callable[[int, int], None]
+    LinkProgram: Callable[[int], None]
+    GetProgramiv: Callable[[int, int, Any], None]
+    GetProgramInfoLog: Callable[[int, int, Any, Any], None]
+    DeleteProgram: Callable[[int], None]
+    GetError: Callable[[], int]
 
-    def _log(self, get_iv, get_log, obj: int) -> str:
+    def __init__(self, ctx: moderngl.Context) -> None:
+        (self.CreateShader, self.ShaderSource, self.CompileShader, self.GetShaderiv, self.GetShaderInfoLog,
+         self.DeleteShader, self.CreateProgram, self.AttachShader, self.LinkProgram, self.GetProgramiv,
+         self.GetProgramInfoLog, self.DeleteProgram, self.GetError) = gl_functions(ctx, *self._NAMES)
+
+    def _log(self, get_iv: Callable[[int, int, Any], None], get_log: Callable[[int, int, Any, Any], None],
+             obj: int) -> str:
         length = ctypes.c_int(0)
         get_iv(obj, _GL_INFO_LOG_LENGTH, ctypes.byref(length))
         if length.value <= 1:

@@ -247,7 +247,7 @@ def match_model(renderer: Renderer, scene: Scene, student_frame: Frame,
     for model in parsed:
         frame = variant_frame(renderer, scene, model, None, size, cache)
         errors.setdefault(str(model), _fit(frame, student_frame, threshold).error)
-    best = min(errors, key=errors.get)
+    best = min(errors, key=errors.__getitem__)
     return best, errors
 
 

@@ -58,7 +58,7 @@ class Mistake:
 
     def variant_model(self, model: LightingModel) -> LightingModel:
         """The lighting model the variant is rendered with."""
-        update = {}
+        update: dict[str, Shading | SpecularModel] = {}
         if self.shading is not None:
             update["shading"] = self.shading
         if self.specular is not None:

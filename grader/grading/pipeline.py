@@ -180,6 +180,15 @@ def grade(submission: Submission, assignment: Assignment, profile: Profile, *, p
                        duration_s=outcome.duration_s)
 
 
+def _matched_pair(result: GradeResult) -> tuple[str, str] | None:
+    """(shading, specular) of the result's matched model, or None if it has none."""
+    if not result.matched_model:
+        return None
+    if result.matched_shading is None or result.matched_specular is None:
+        raise ValueError(f"matched model {result.matched_model} without its shading and specular")
+    return result.matched_shading, result.matched_specular
+
+
 def _hidden_unfinished(partial: GradeResult, assignment: Assignment, status: str, message: str,
                        duration_s: float) -> GradeResult:
     """The grade of a submission whose visible scenes were graded (`partial`, the job's checkpoint) but which
@@ -199,8 +208,7 @@ def _hidden_unfinished(partial: GradeResult, assignment: Assignment, status: str
                          warnings=partial.warnings, scenes=scenes, matched_model=partial.matched_model,
                          matched_shading=partial.matched_shading, matched_specular=partial.matched_specular,
                          duration_s=duration_s, images=partial.images, visible_score=partial.score,
-                         visible_model=(partial.matched_shading, partial.matched_specular)
-                         if partial.matched_model else None, visible_duration_s=partial.duration_s)
+                         visible_model=_matched_pair(partial), visible_duration_s=partial.duration_s)
     result.score = round(sum(s["score"] * s["weight"] for s in scenes) / total_weight, 2)
     return result
 

@@ -269,7 +269,8 @@ def _unit(v: Vec3 | None) -> Vec3 | None:
     if not m > 0:
         raise ValueError("must not be the zero vector (it is a direction)")
     a = a / m
-    return tuple(float(c) for c in a / math.sqrt(float(a @ a)))
+    x, y, z = (float(c) for c in a / math.sqrt(float(a @ a)))
+    return (x, y, z)
 
 
 class Light(_Strict):
@@ -319,12 +320,22 @@ class Light(_Strict):
     @property
     def position_w(self) -> tuple[float, float, float, float]:
         """The lab framework's vec4 position: (to_light, 0) with a unit to_light, or (position, 1), world space."""
-        return (*self.to_light, 0.0) if self.type == "directional" else (*self.position, 1.0)
+        if self.type == "directional":
+            if self.to_light is None:  # _check requires it
+                raise ValueError("a directional light needs 'to_light'")
+            return (*self.to_light, 0.0)
+        if self.position is None:  # _check requires it
+            raise ValueError(f"a {self.type} light needs 'position'")
+        return (*self.position, 1.0)
 
     @property
     def spot_cos_cutoff(self) -> float:
         """cos(cutoff half-angle); -1 for lights that are not spots (the lab framework's convention)."""
-        return math.cos(math.radians(self.spot_cutoff_deg)) if self.type == "spot" else -1.0
+        if self.type != "spot":
+            return -1.0
+        if self.spot_cutoff_deg is None:  # _check requires it
+            raise ValueError("a spot light needs 'spot_cutoff_deg'")
+        return math.cos(math.radians(self.spot_cutoff_deg))
 
 
 class Scene(_Strict):

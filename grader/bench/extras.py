@@ -15,6 +15,7 @@ from grader.bench.corpus import Source
 from grader.bench.settings import Settings, is_analytic, scene_at
 
 if TYPE_CHECKING:
+    from grader.grading.pipeline import GradeOptions
     from grader.spec.scene import LightingModel, Scene
 
 
@@ -77,7 +78,7 @@ def specialised_vs_all_effects(ctx, assignments: dict, reps: int, large_px: int 
             seen.add((scene.name, str(model)))
             variants = {"specialised": reference_defines(scene, model),
                         "all_effects": all_effects_defines(model, max(1, active_light_count(scene)))}
-            row = {"assignment": name, "scene": scene.name, "model": str(model)}
+            row: dict[str, str | float] = {"assignment": name, "scene": scene.name, "model": str(model)}
             frames, draws, caches = {}, {}, []
             try:
                 for kind, defines in variants.items():
@@ -103,7 +104,7 @@ def specialised_vs_all_effects(ctx, assignments: dict, reps: int, large_px: int 
                 for draw in draws.values():
                     draw(large)
                 for label, target, n in (("", scene, reps), ("_large", large, max(1, reps // 2))):
-                    times = {kind: [] for kind in draws}
+                    times: dict[str, list[float]] = {kind: [] for kind in draws}
                     for _ in range(n):  # alternating, so both programs see the same machine
                         for kind, draw in draws.items():
                             started = time.perf_counter()
@@ -120,7 +121,7 @@ def specialised_vs_all_effects(ctx, assignments: dict, reps: int, large_px: int 
     return rows
 
 
-def stage_shares(sources: list[Source], assignments: dict, options: dict[str, object], runs: int) -> dict:
+def stage_shares(sources: list[Source], assignments: dict, options: dict[str, GradeOptions], runs: int) -> dict:
     """Per option set: seconds per submission in each grading stage (grader.core.timing), engine grade_job
     in-process."""
     from grader.core.timing import StageTimer

@@ -8,6 +8,7 @@ import os
 import statistics
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -15,6 +16,9 @@ from grader.bench.corpus import THROUGHPUT_CORPUS, Source, Spec, assignment_case
 from grader.bench.extras import median_time
 from grader.bench.jobs import raw_render_job, timed_grade_job
 from grader.core.resources import data_dir
+
+if TYPE_CHECKING:
+    from grader.grading.pipeline import GradeOptions
 
 #: The throughput floor's assignment: ten scenes, every light kind (package data).
 TEN_SCENES = data_dir("bench") / "ten-scenes.toml"
@@ -27,7 +31,7 @@ def _submission(source: Source, tag: str):
     return Submission(vs, fs)
 
 
-def floor_single(sources: list[Source], assignment, options: dict[str, object], reps: int) -> dict:
+def floor_single(sources: list[Source], assignment, options: dict[str, GradeOptions], reps: int) -> dict:
     """Floor 1: one submission of `assignment` on a warm worker <= 2x the raw render + readback of its scenes."""
     from grader.grading.pipeline import grade
     from grader.sandbox.pool import WorkerPool
@@ -65,7 +69,7 @@ def floor_single(sources: list[Source], assignment, options: dict[str, object], 
     return out
 
 
-def floor_throughput(sources: list[Source], assignment, options: dict[str, object], batches: int) -> dict:
+def floor_throughput(sources: list[Source], assignment, options: dict[str, GradeOptions], batches: int) -> dict:
     """Floor 2: submissions per second through a 2-worker pool (1 llvmpipe thread each, as grader batch sets it)."""
     from grader.grading.pipeline import prepare
     from grader.sandbox.pool import WorkerPool
@@ -123,6 +127,8 @@ def floor_comparator(ctx, reps: int) -> dict:
                 q = bp[:, dy:dy + h, dx:dx + w]
                 d = np.maximum(np.maximum(np.abs(ap[0] - q[0]), np.abs(ap[1] - q[1])), np.abs(ap[2] - q[2]))
                 best = d if best is None else np.minimum(best, d, out=best)
+        if best is None:  # cannot happen: nine shifts
+            raise RuntimeError("no shift compared")
         return best
 
     def each(fn):
@@ -135,7 +141,7 @@ def floor_comparator(ctx, reps: int) -> dict:
             "ratio": t_tolerant / t_naive, "compare_ratio": t_compare / t_naive, "pairs": len(pairs)}
 
 
-def option_sets() -> dict[str, object]:
+def option_sets() -> dict[str, GradeOptions]:
     """The grading options measured: `default` is what `grader batch` and the service use."""
     from grader.grading.pipeline import GradeOptions
 

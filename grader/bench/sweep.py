@@ -11,12 +11,17 @@ import statistics
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
-from types import SimpleNamespace
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from grader.bench.corpus import Source
 from grader.bench.settings import Settings, is_analytic, scene_at
+
+if TYPE_CHECKING:
+    import moderngl
+
+    from grader.engine.shaders import ProgramCache
 
 _FLIP_THRESHOLDS: dict[float, float] = {}
 
@@ -52,8 +57,8 @@ class _Point:
     """The engine objects of one setting: renderers (cold caches) and the corpus's scenes at that setting."""
 
     settings: Settings
-    ctx: object
-    programs: object  # a grader.engine.shaders.ProgramCache shared by every point: reference programs compile once
+    ctx: moderngl.Context
+    programs: ProgramCache  # shared by every point: reference programs compile once
     analytic: bool = False  # ground truth: analytic references for smooth-sphere scenes
 
     def __post_init__(self) -> None:
@@ -104,6 +109,13 @@ class _Point:
         return self.point_renderer, self.point_cache, self.analytic_frames[key]
 
 
+@dataclass(frozen=True)
+class _Fraction:
+    """A plain or FLIP comparator's result, as score_scene reads it."""
+
+    fraction_over_threshold: float
+
+
 def _grade_source(point: _Point, source: Source, assignment, tag: str, *, diagnose: bool = True
                   ) -> dict[str, tuple[float, str | None]]:
     """{scene: (score, diagnosed mistake id)} of one submission at `point`'s settings."""
@@ -142,7 +154,7 @@ def _grade_source(point: _Point, source: Source, assignment, tag: str, *, diagno
                           for k, c in enumerate(candidates)]
                 fraction, k = min(scored)
                 ref = candidates[k]
-            score = score_scene(SimpleNamespace(fraction_over_threshold=fraction), pass_fraction=tol.pass_fraction,
+            score = score_scene(_Fraction(fraction), pass_fraction=tol.pass_fraction,
                                 fail_fraction=tol.fail_fraction)
             found = None
             if diagnose and score < 100:
@@ -209,7 +221,8 @@ class Errors:
 
 def errors(result: PointResult, truth: PointResult) -> Errors:
     """Per (submission, scene): |score - truth|, full marks or not, the diagnosis; over the corpus."""
-    diffs, verdicts, diagnoses, worst = [], 0, 0, ""
+    diffs: list[float] = []
+    verdicts, diagnoses, worst = 0, 0, ""
     for case, scenes in truth.scores.items():
         for scene, (score_t, diag_t) in scenes.items():
             score, diag = result.scores[case][scene]

@@ -224,14 +224,14 @@ def compare_images(
         raise InputError(f"image is {stu_rgb.shape[1]}x{stu_rgb.shape[0]} but the reference is "
                          f"{ref_rgb.shape[1]}x{ref_rgb.shape[0]}", file=str(student))
     metrics = compare(ref_rgb, ref_cov, stu_rgb, stu_cov, threshold=threshold).metrics
-    data = {"score": score_scene(metrics), "metrics": metrics.to_dict()}
+    score, values = score_scene(metrics), metrics.to_dict()
     if as_json:
-        typer.echo(json.dumps(data, indent=2))
+        typer.echo(json.dumps({"score": score, "metrics": values}, indent=2))
         return
     table = Table("metric", "value")
-    for k, v in data["metrics"].items():
+    for k, v in values.items():
         table.add_row(k, f"{v:.6g}" if isinstance(v, float) else str(v))
-    table.add_row("score", f"{data['score']:.2f}")
+    table.add_row("score", f"{score:.2f}")
     console.print(table)
 
 

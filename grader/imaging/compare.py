@@ -23,6 +23,7 @@ import dataclasses
 import weakref
 from dataclasses import asdict, dataclass
 from functools import cached_property
+from typing import Protocol
 
 import numpy as np
 
@@ -36,6 +37,13 @@ _OFFSETS = tuple((dy, dx) for dy in (-1, 0, 1) for dx in (-1, 0, 1))
 _CENTRE = _OFFSETS.index((0, 0))
 _UNMATCHABLE = np.float32(2.0)
 """Colour given to failing pixels: at distance >= 1 from every display colour in [0, 1]."""
+
+
+class FractionOver(Protocol):
+    """What score_scene reads of a comparison: Metrics, or a bench's own comparator's result."""
+
+    @property
+    def fraction_over_threshold(self) -> float: ...
 
 
 @dataclass(frozen=True)
@@ -428,7 +436,7 @@ def _difference_box(a: PreparedImage, b: PreparedImage) -> tuple[int, int, int, 
             max(int(cols[0]) - 1, 0), min(int(cols[-1]) + 2, width))
 
 
-def score_scene(metrics: Metrics, *, pass_fraction: float = 0.002,
+def score_scene(metrics: FractionOver, *, pass_fraction: float = 0.002,
                 fail_fraction: float = 0.30) -> float:
     """Score one scene in [0, 100] from the fraction f of compared pixels over the threshold.
 

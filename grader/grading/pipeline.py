@@ -23,6 +23,7 @@ from grader.engine.compiler import Diagnostic, check_source, compile_program
 from grader.engine.render import Frame, Renderer
 from grader.engine.shaders import reference_version
 from grader.grading.mistakes import MISTAKES_BY_ID, Mistake, scene_digest
+from grader.grading.result import GradeRecord
 from grader.imaging.compare import (
     REFERENCE,
     STUDENT,
@@ -112,9 +113,11 @@ class GradeResult:
         return {"matched_model": f"{shading}/{specular}" if self.visible_model else None,
                 "matched_shading": shading, "matched_specular": specular}
 
-    def to_dict(self, image_paths: dict[str, dict[str, str]] | None = None) -> dict:
+    def to_model(self, image_paths: dict[str, dict[str, str]] | None = None) -> GradeRecord:
+        """The typed record (grader.grading.result); `image_paths` (scene -> kind -> path) fill the scenes'
+        `images`."""
         scenes = [{**s, "images": (image_paths or {}).get(s["name"], {})} for s in self.scenes]
-        return {
+        return GradeRecord.model_validate({
             "status": self.status, "assignment": self.assignment, "profile": self.profile,
             "score": self.score, "message": self.message,
             "compile": {"ok": self.compile_ok, "errors": self.errors, "warnings": self.warnings,
@@ -128,7 +131,11 @@ class GradeResult:
                 "duration_s": round(self.duration_s if self.visible_duration_s is None else self.visible_duration_s,
                                     3),
             },
-        }
+        })
+
+    def to_dict(self, image_paths: dict[str, dict[str, str]] | None = None) -> dict:
+        """The result object as JSON data (docs/results.md)."""
+        return self.to_model(image_paths).model_dump(mode="json")
 
     def write_images(self, out: Path, scenes: set[str] | None = None) -> dict[str, dict[str, str]]:
         """Write each scene's PNGs (of `scenes` only, when given) as OUT/SCENE/KIND.png; their paths relative to

@@ -10,9 +10,11 @@ from sqlalchemy import JSON, DateTime, Float, ForeignKey, Index, Integer, String
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 from sqlalchemy.types import TypeDecorator
 
+from grader.grading.result import FINAL_STATUSES as RESULT_STATUSES
+
 #: Submission statuses: waiting and being graded, then the engine's result statuses.
 PENDING_STATUSES = ("queued", "running")
-FINAL_STATUSES = ("graded", "compile_error", "timeout", "crashed", "invalid")
+FINAL_STATUSES: tuple[str, ...] = RESULT_STATUSES  # grader.grading.result.Status
 STATUSES = PENDING_STATUSES + FINAL_STATUSES
 
 

@@ -1,5 +1,5 @@
-"""Bodies of the API (what OpenAPI at /docs shows). The result object mirrors docs/results.md; its models
-allow extra fields, so whatever the engine adds reaches clients unchanged."""
+"""Bodies of the API (what OpenAPI at /docs shows). The result object is grader.grading.result's (docs/results.md);
+its models allow extra fields, so whatever the engine adds reaches clients unchanged."""
 
 from __future__ import annotations
 
@@ -8,6 +8,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, StringConstraints
 
+from grader.grading.result import HiddenView, ResultObject
 from grader.service.models import STATUSES
 
 Status = Literal[STATUSES]  # type: ignore[valid-type]
@@ -58,89 +59,6 @@ class SubmissionPage(BaseModel):
     offset: int
 
 
-class CompileDiagnostic(BaseModel):
-    model_config = ConfigDict(extra="allow")
-
-    stage: str | None = None
-    line: int | None = None
-    column: int | None = None
-    message: str | None = None
-    source_line: str | None = None
-
-
-class CompileInfo(BaseModel):
-    model_config = ConfigDict(extra="allow")
-
-    ok: bool
-    errors: list[CompileDiagnostic]
-    warnings: list[CompileDiagnostic]
-    binds_with: list[str] = Field([], description="built-in profiles a program that does not match its interface "
-                                                  "profile would bind with (errors of stage 'interface')")
-
-
-class SceneResult(BaseModel):
-    """One scene's outcome. A student sees hidden scenes only under the `scores` choice, each with only its
-    score and weight, named `hidden-1`, `hidden-2`, ..."""
-
-    model_config = ConfigDict(extra="allow")
-
-    name: str
-    score: float | None
-    weight: float
-    visibility: Literal["visible", "hidden"]
-    metrics: dict[str, Any] | None = None
-    diagnosis: dict[str, Any] | None = None
-    notes: list[str] = []
-    images: dict[str, str] = Field({}, description="image kind -> URL of its PNG")
-
-
-class HiddenInfo(BaseModel):
-    """What a student is shown of the hidden scenes (grader.grading.visibility.hidden_block)."""
-
-    view: Literal["nothing", "pass_fail", "scores"] = Field(description="the choice in effect now (`nothing` "
-                                                                          "before the release time)")
-    chosen: Literal["nothing", "pass_fail", "scores"] = Field(description="the assignment's choice")
-    release_at: datetime | None = Field(description="when the choice takes effect; null: from the start")
-    scenes: int = Field(description="how many hidden scenes the assignment has")
-    pass_score: float | None = Field(description="pass_fail: each hidden scene must score at least this")
-    passed: bool | None = Field(description="pass_fail, graded: every hidden scene scored at least pass_score")
-
-
-class VisibleInfo(BaseModel):
-    """The result over the visible scenes alone (the instructor's record; a student's `score`,
-    `matched_model` and `duration_s` are these unless the hidden scenes' scores are shown)."""
-
-    model_config = ConfigDict(extra="allow")
-
-    score: float | None
-    matched_model: str | None
-    duration_s: float | None
-
-
-class ResultObject(BaseModel):
-    """The engine's result object (docs/results.md), the one `grader grade --json` prints."""
-
-    model_config = ConfigDict(extra="allow")
-
-    status: Literal["graded", "compile_error", "timeout", "crashed", "invalid"]
-    assignment: str
-    profile: str
-    score: float | None
-    message: str
-    compile: CompileInfo
-    scenes: list[SceneResult]
-    matched_model: str | None = Field(description="SHADING/SPECULAR the images match best; either part may be "
-                                                  "'undetermined' (the scenes cannot tell it)")
-    matched_shading: Literal["flat", "gouraud", "phong", "undetermined"] | None = Field(
-        None, description="the shading part of matched_model; null: not matched (older results too)")
-    matched_specular: Literal["phong", "blinn-phong", "undetermined"] | None = Field(
-        None, description="the specular part of matched_model")
-    grader_version: str | None = None
-    duration_s: float | None = None
-    visible: VisibleInfo | None = Field(None, description="the instructor's record only")
-    hidden: HiddenInfo | None = Field(None, description="null when the assignment has no hidden scene")
-
-
 class SubmissionDetail(SubmissionSummary):
     claimed_at: datetime | None
     attempts: int = Field(description="times grading started (more than 1 after a server restart)")
@@ -161,7 +79,7 @@ class AssignmentSummary(BaseModel):
     model: str = Field(description="the lighting model asked for, SHADING/SPECULAR")
     visible_scenes: int
     hidden_scenes: int
-    hidden_view: Literal["nothing", "pass_fail", "scores"] = Field(
+    hidden_view: HiddenView = Field(
         description="what a student sees of the hidden scenes: nothing, one pass/fail for all of them, or "
                     "each one's score")
     hidden_release: datetime | None = Field(description="before this time students see nothing of them")

@@ -1,0 +1,169 @@
+"""The result object, typed: what `grader grade --json` prints, the service stores and returns, and the class
+exports, reports and insights read (docs/results.md, whose field table `results_table()` renders).
+
+`GradeRecord` is the instructor's record (with `visible`), `StudentResult` the student view
+(grader.grading.visibility: `visible` left out, `hidden` added) and `ResultObject` either of them, as the service
+answers. The field order is that of the JSON, unchanged from the dicts these models replace, and every model
+allows extra fields and gives defaults to what older stored results lack, so stored records validate leniently
+and whatever the engine adds reaches clients unchanged.
+"""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Any, Literal, get_args
+
+from pydantic import BaseModel, ConfigDict, Field, SerializerFunctionWrapHandler, model_serializer
+
+__all__ = ["FINAL_STATUSES", "CompileDiagnostic", "CompileInfo", "GradeRecord", "HiddenInfo", "HiddenView",
+           "ResultObject", "SceneResult", "Status", "StudentResult", "VisibleInfo", "results_table"]
+
+#: A final status: how grading ended (the service adds `queued` and `running` before it).
+Status = Literal["graded", "compile_error", "timeout", "crashed", "invalid"]
+FINAL_STATUSES: tuple[Status, ...] = get_args(Status)
+#: What a student is shown of the hidden scenes (an assignment's `hidden_view`).
+HiddenView = Literal["nothing", "pass_fail", "scores"]
+Visibility = Literal["visible", "hidden"]
+
+_STATUS_MEANING = (
+    "`graded` · `compile_error` (compile or link failed, or the program does not match its interface profile: "
+    "`compile.errors` of stage `interface`) · `timeout` (the submission did not finish within the limit; infinite "
+    "loops are real) · `crashed` (the sandboxed worker died, e.g. out of memory) · `invalid` (the sources break a "
+    "limit: size, UTF-8, `#version`)")
+
+
+class _Lenient(BaseModel):
+    model_config = ConfigDict(extra="allow")
+
+
+class CompileDiagnostic(_Lenient):
+    """One compiler, linker or interface message. Only the keys it was given are written back (a source-limit
+    error of an `invalid` result has `file` and no `severity`)."""
+
+    stage: str | None = Field(None, description="vertex, fragment, link, source or interface")
+    file: str | None = Field(None, description="the file a source-limit error is in (stage `source`)")
+    line: int | None = Field(None, description="1-based line in the student's file; null if unknown")
+    column: int | None = Field(None, description="1-based column in source_line, when the driver gives one")
+    severity: str | None = Field(None, description="error or warning")
+    message: str | None = None
+    source_line: str | None = Field(None, description="the text of the offending line")
+
+    @model_serializer(mode="wrap")
+    def _given_keys(self, handler: SerializerFunctionWrapHandler) -> dict[str, Any]:
+        data: dict[str, Any] = handler(self)
+        return {k: v for k, v in data.items() if k in self.model_fields_set or k not in type(self).model_fields}
+
+
+class CompileInfo(_Lenient):
+    ok: bool = Field(description="compiled and linked")
+    errors: list[CompileDiagnostic] = []
+    warnings: list[CompileDiagnostic] = []
+    binds_with: list[str] = Field([], description="built-in profiles a program that does not match its interface "
+                                                  "profile would bind with (errors of stage 'interface')")
+
+
+class SceneResult(_Lenient):
+    """One scene's outcome. A student sees hidden scenes only under the `scores` choice, each with only its
+    score and weight, named `hidden-1`, `hidden-2`, ..."""
+
+    name: str
+    score: float | None = Field(description="0-100")
+    weight: float | None
+    visibility: Visibility = "visible"
+    metrics: dict[str, Any] | None = Field(None, description="grader.imaging.compare's metrics; null when not "
+                                                             "rendered to the end, or a student's hidden scene")
+    diagnosis: dict[str, Any] | None = Field(None, description="the known mistake that explains the image, or null")
+    notes: list[str] = []
+    images: dict[str, str] = Field({}, description="image kind -> path (grader) or URL (service) of its PNG")
+
+
+class VisibleInfo(_Lenient):
+    """The result over the visible scenes alone (the instructor's record; a student's `score`,
+    `matched_model` and `duration_s` are these unless the hidden scenes' scores are shown)."""
+
+    score: float | None = None
+    matched_model: str | None = None
+    matched_shading: str | None = None
+    matched_specular: str | None = None
+    duration_s: float | None = None
+
+
+class HiddenInfo(BaseModel):
+    """What a student is shown of the hidden scenes (grader.grading.visibility.hidden_block)."""
+
+    view: HiddenView = Field(description="the choice in effect now (`nothing` before the release time)")
+    chosen: HiddenView = Field(description="the assignment's choice")
+    release_at: datetime | None = Field(description="when the choice takes effect; null: from the start")
+    scenes: int = Field(description="how many hidden scenes the assignment has")
+    pass_score: float | None = Field(description="pass_fail: each hidden scene must score at least this")
+    passed: bool | None = Field(description="pass_fail, graded: every hidden scene scored at least pass_score")
+
+
+class _ResultBase(_Lenient):
+    status: Status = Field(description=_STATUS_MEANING)
+    assignment: str = Field(description="name of the assignment it was graded against")
+    profile: str = Field(description="name of the interface profile it was graded against")
+    score: float | None = Field(0.0, description="0–100: the weighted mean of the scene scores (0 unless "
+                                                 "`graded`)")
+    message: str = Field("", description="one human sentence for anything but a clean grade")
+    compile: CompileInfo = Field(
+        default_factory=lambda: CompileInfo(ok=False),
+        description="`{ok, errors: [...], warnings: [...], binds_with}`; each entry `{stage, line, column, "
+                    "severity, message, source_line}` with `stage` one of `vertex`, `fragment`, `link`, `source`, "
+                    "`interface` (it compiled but does not match the interface profile: one error per problem, no "
+                    "line; a `warning` for what is accepted anyway, e.g. a renamed only fragment output); lines are "
+                    "1-based in the student's file; `binds_with`: the other built-in profiles the program binds "
+                    "with when it does not match the chosen one (else `[]`)")
+    scenes: list[SceneResult] = Field([], description="one per assignment scene: `{name, score, weight, "
+                                                      "visibility, metrics, diagnosis, notes, images}`")
+    matched_model: str | None = Field(
+        None, description="the reference lighting model the student's images match best, `SHADING/SPECULAR`; "
+                          "either part may be `undetermined` (below); `null` when not matched (not graded, or "
+                          "`match_model` off)")
+    matched_shading: Literal["flat", "gouraud", "phong", "undetermined"] | None = Field(
+        None, description="its shading part: `flat` · `gouraud` · `phong` · `undetermined`, or `null`")
+    matched_specular: Literal["phong", "blinn-phong", "undetermined"] | None = Field(
+        None, description="its specular part: `phong` · `blinn-phong` · `undetermined`, or `null`")
+    grader_version: str | None = Field(None, description="the grader's version")
+    duration_s: float | None = Field(None, description="seconds the grade took")
+
+
+_VISIBLE = ("`{score, matched_model, matched_shading, matched_specular, duration_s}` over the visible scenes "
+            "alone (they are graded first); for a result without scenes the whole result's values. A student's "
+            "view replaces the top-level ones with these and leaves this block out (docs/service.md, \"Access "
+            "control and hidden scenes\")")
+_HIDDEN = ("in the service's answers and the student's batch files only: `{view, chosen, release_at, scenes, "
+           "pass_score, passed}` or null when the assignment has no hidden scene")
+
+
+class GradeRecord(_ResultBase):
+    """The engine's result object, the instructor's record (`grader grade --json`)."""
+
+    visible: VisibleInfo | None = Field(None, description=_VISIBLE)
+
+
+class StudentResult(_ResultBase):
+    """The student view of a record (grader.grading.visibility.student_result)."""
+
+    hidden: HiddenInfo | None = Field(None, description=_HIDDEN)
+
+
+class ResultObject(_ResultBase):
+    """The engine's result object (docs/results.md) as the service returns it: the instructor's record, with
+    `hidden` added, or a student's view (`visible` left out)."""
+
+    visible: VisibleInfo | None = Field(None, description="the instructor's record only: " + _VISIBLE)
+    hidden: HiddenInfo | None = Field(None, description=_HIDDEN)
+
+
+def results_table() -> str:
+    """docs/results.md's field table, rendered from the models' fields and their descriptions (the record's
+    fields, then the student view's `hidden`)."""
+    fields = {**GradeRecord.model_fields, "hidden": StudentResult.model_fields["hidden"]}
+    rows = ["| field | meaning |", "|---|---|"]
+    rows += [f"| `{name}` | {info.description or ''} |" for name, info in fields.items()]
+    return "\n".join(rows) + "\n"
+
+
+if __name__ == "__main__":  # python -m grader.grading.result > the table for docs/results.md
+    print(results_table(), end="")

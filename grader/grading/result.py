@@ -16,7 +16,7 @@ from typing import Any, Literal, get_args
 from pydantic import BaseModel, ConfigDict, Field, SerializerFunctionWrapHandler, model_serializer
 
 __all__ = ["FINAL_STATUSES", "CompileDiagnostic", "CompileInfo", "GradeRecord", "HiddenInfo", "HiddenView",
-           "ResultObject", "SceneResult", "Status", "StudentResult", "VisibleInfo", "results_table"]
+           "ResultObject", "SceneDiagnosis", "SceneResult", "Status", "StudentResult", "VisibleInfo", "results_table"]
 
 #: A final status: how grading ended (the service adds `queued` and `running` before it).
 Status = Literal["graded", "compile_error", "timeout", "crashed", "invalid"]
@@ -36,9 +36,19 @@ class _Lenient(BaseModel):
     model_config = ConfigDict(extra="allow")
 
 
-class CompileDiagnostic(_Lenient):
-    """One compiler, linker or interface message. Only the keys it was given are written back (a source-limit
-    error of an `invalid` result has `file` and no `severity`)."""
+class _GivenKeys(_Lenient):
+    """Writes back only the fields it was given (and its extra ones): an entry of an older or other kind keeps
+    its keys."""
+
+    @model_serializer(mode="wrap")
+    def _given_keys(self, handler: SerializerFunctionWrapHandler) -> dict[str, Any]:
+        data: dict[str, Any] = handler(self)
+        return {k: v for k, v in data.items() if k in self.model_fields_set or k not in type(self).model_fields}
+
+
+class CompileDiagnostic(_GivenKeys):
+    """One compiler, linker or interface message (a source-limit error of an `invalid` result has `file` and no
+    `severity`)."""
 
     stage: str | None = Field(None, description="vertex, fragment, link, source or interface")
     file: str | None = Field(None, description="the file a source-limit error is in (stage `source`)")
@@ -48,10 +58,19 @@ class CompileDiagnostic(_Lenient):
     message: str | None = None
     source_line: str | None = Field(None, description="the text of the offending line")
 
-    @model_serializer(mode="wrap")
-    def _given_keys(self, handler: SerializerFunctionWrapHandler) -> dict[str, Any]:
-        data: dict[str, Any] = handler(self)
-        return {k: v for k, v in data.items() if k in self.model_fields_set or k not in type(self).model_fields}
+
+class SceneDiagnosis(_GivenKeys):
+    """The known mistake that explains a scene's image clearly better than the reference
+    (grader.grading.diagnosis.Diagnosis)."""
+
+    mistake_id: str
+    title: str = ""
+    hint: str = Field("", description="one sentence telling the student what to look at")
+    error_vs_reference: float | None = None
+    error_vs_variant: float | None = None
+    fraction_over_threshold_vs_reference: float | None = None
+    fraction_over_threshold_vs_variant: float | None = None
+    alternatives: list[str] = Field([], description="ids of other mistakes that explain the image about as well")
 
 
 class CompileInfo(_Lenient):
@@ -72,7 +91,7 @@ class SceneResult(_Lenient):
     visibility: Visibility = "visible"
     metrics: dict[str, Any] | None = Field(None, description="grader.imaging.compare's metrics; null when not "
                                                              "rendered to the end, or a student's hidden scene")
-    diagnosis: dict[str, Any] | None = Field(None, description="the known mistake that explains the image, or null")
+    diagnosis: SceneDiagnosis | None = Field(None, description="the known mistake that explains the image, or null")
     notes: list[str] = []
     images: dict[str, str] = Field({}, description="image kind -> path (grader) or URL (service) of its PNG")
 

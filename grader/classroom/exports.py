@@ -43,6 +43,7 @@ from dataclasses import dataclass
 
 from PIL import Image
 
+from grader.grading.result import Status
 from grader.grading.visibility import hidden_passed, student_result
 
 #: The name of the extra test that carries the pass/fail bit of the hidden scenes.
@@ -51,7 +52,8 @@ HIDDEN_TEST_NAME = "hidden scenes (all together)"
 PRAIRIELEARN_MAX_BYTES = 1_000_000
 #: Images are not downscaled below this width (pixels); below it they are left out.
 MIN_IMAGE_WIDTH_PX = 24
-NOT_GRADABLE = ("compile_error", "invalid")
+#: Statuses whose submission could not be graded at all (Status: grader.grading.result).
+NOT_GRADABLE: tuple[Status, ...] = ("compile_error", "invalid")
 
 _IMAGE_LABELS = {"diff": "difference from the reference (brighter = larger error)", "student": "your image",
                  "reference": "reference image"}

@@ -22,6 +22,8 @@ from collections import defaultdict
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 
+from grader.grading.result import ResultObject
+
 _COMMENT = re.compile(r"//[^\n]*|/\*.*?(?:\*/|\Z)", re.DOTALL)
 _SPACE = re.compile(r"\s+")
 _AROUND_PUNCTUATION = re.compile(r" ?([^\w ]) ?")
@@ -69,7 +71,7 @@ class StudentRow:
     """What the insights need of one student."""
 
     student: str
-    result: dict                       # the result object (to_dict)
+    result: dict                       # the result object (to_dict; read as grader.grading.result.ResultObject)
     source: str | None = None          # source_fingerprint (None: no readable submission)
     raw_source: str | None = None      # raw_fingerprint
     render: str | None = None          # render_fingerprint
@@ -78,23 +80,24 @@ class StudentRow:
 def class_insights(rows: Iterable[StudentRow]) -> dict:
     """Statuses, score statistics, mistake frequencies and clusters of identical sources / renders."""
     rows = list(rows)
+    records = [ResultObject.model_validate(r.result) for r in rows]
     statuses: dict[str, int] = defaultdict(int)
-    for r in rows:
-        statuses[r.result["status"]] += 1
-    scores = [float(r.result["score"]) for r in rows]
+    for rec in records:
+        statuses[rec.status] += 1
+    scores = [float(rec.score or 0.0) for rec in records]
     mistakes: dict[str, dict] = {}
     undiagnosed = []
-    for r in rows:
+    for r, rec in zip(rows, records, strict=True):
         seen = False
-        for scene in r.result.get("scenes", []):
-            d = scene.get("diagnosis")
+        for scene in rec.scenes:
+            d = scene.diagnosis
             if d:
-                entry = mistakes.setdefault(d["mistake_id"], {"mistake_id": d["mistake_id"], "title": d["title"],
-                                                              "hint": d["hint"], "students": [], "scenes": 0})
+                entry = mistakes.setdefault(d.mistake_id, {"mistake_id": d.mistake_id, "title": d.title,
+                                                           "hint": d.hint, "students": [], "scenes": 0})
                 entry["scenes"] += 1
                 if r.student not in entry["students"]:
                     entry["students"].append(r.student)
-            elif scene["score"] < 100:
+            elif (scene.score or 0.0) < 100:
                 seen = True
         if seen:
             undiagnosed.append(r.student)
@@ -102,7 +105,7 @@ def class_insights(rows: Iterable[StudentRow]) -> dict:
     for m in mistake_list:
         m["count"] = len(m["students"])
 
-    by_score = {r.student: float(r.result["score"]) for r in rows}
+    by_score = {r.student: score for r, score in zip(rows, scores, strict=True)}
     sources = _clusters((r.student, r.source) for r in rows)
     raw = {r.student: r.raw_source for r in rows}
     source_of = {r.student: r.source for r in rows}

@@ -18,6 +18,7 @@ from jinja2 import Environment, PackageLoader, StrictUndefined
 from markupsafe import Markup
 
 from grader.classroom.exports import SceneSpec, format_errors, hidden_sentence, scene_feedback
+from grader.grading.result import ResultObject
 
 _ENV = Environment(loader=PackageLoader("grader.classroom", "templates"), autoescape=True,
                    undefined=StrictUndefined, trim_blocks=True, lstrip_blocks=True, keep_trailing_newline=True)
@@ -74,17 +75,18 @@ def class_report_html(*, assignment: Any, profile: str, specs: Sequence[SceneSpe
                       results: Sequence[tuple[str, dict]], insights: dict, generated: str, version: str) -> str:
     """The class page: summary, histogram, sortable table (one row per student) and insights."""
     rows = []
-    for student, r in results:
-        by_name = {s["name"]: s for s in r.get("scenes", [])}
-        mistakes = sorted({s["diagnosis"]["mistake_id"] for s in r.get("scenes", []) if s.get("diagnosis")})
-        note = ", ".join(mistakes) if r["status"] == "graded" else (r["message"].splitlines() or [""])[0]
-        rows.append({"student": student, "status": r["status"], "score": r["score"], "note": note,
+    for student, data in results:
+        r = ResultObject.model_validate(data)
+        by_name = {s.name: s for s in r.scenes}
+        mistakes = sorted({s.diagnosis.mistake_id for s in r.scenes if s.diagnosis})
+        note = ", ".join(mistakes) if r.status == "graded" else (r.message.splitlines() or [""])[0]
+        rows.append({"student": student, "status": r.status, "score": r.score or 0.0, "note": note,
                      "cells": [by_name.get(spec.name) for spec in specs]})
     return _ENV.get_template("class_report.html").render(
         title=f"{assignment.title} ({assignment.name}) - class report", profile=profile, specs=specs, rows=rows,
         statuses=", ".join(f"{n} {s}" for s, n in insights["statuses"].items()), insights=insights,
         generated=generated, version=version, sortable=True,
-        histogram=Markup(histogram_svg([r["score"] for _, r in results])))  # numbers only: nothing to escape
+        histogram=Markup(histogram_svg([row["score"] for row in rows])))  # numbers only: nothing to escape
 
 
 # --- student page ----------------------------------------------------------------------------------------
@@ -101,10 +103,10 @@ def student_page_html(*, student: str, result: dict, specs: Sequence[SceneSpec],
     The student's page is given the student view (grader.grading.visibility.student_result), its scenes
     (exports.student_specs) and the visible scenes' images; the instructor's page (`instructor`) the grade
     record, every scene and image, and `hidden` (visibility.hidden_block), and says whose page it is."""
-    r = result
-    visible_only = bool(r.get("hidden") and r["hidden"]["view"] != "scores")
+    r = ResultObject.model_validate(result)
+    visible_only = bool(r.hidden and r.hidden.view != "scores")
     hidden_choice = hidden_summary = None
-    block = hidden if instructor else r.get("hidden")
+    block = hidden if instructor else result.get("hidden")
     if block and instructor:
         release = f" from {block['release_at']}" if block.get("release_at") else ""
         hidden_choice = (f"The student is shown {_VIEWS[block['chosen']]} of the {block['scenes']} hidden scene(s)"
@@ -115,21 +117,18 @@ def student_page_html(*, student: str, result: dict, specs: Sequence[SceneSpec],
             later = (f" until {block['release_at']}" if block.get("release_at") and block["chosen"] != "nothing"
                      else "")
             hidden_summary = f"The {block['scenes']} hidden scene(s) are not shown{later}."
-    errors = format_errors(r)
-    if not any(x.get("source_line") for x in r["compile"]["errors"]):
-        errors = []
-    warnings = [f"{w.get('stage')}:{w.get('line')}: {w['message']}" for w in r["compile"].get("warnings") or []]
-    by_name = {s["name"]: s for s in r.get("scenes", [])}
+    errors = format_errors(result) if any(x.source_line for x in r.compile.errors) else []
+    warnings = [f"{w.stage}:{w.line}: {w.message}" for w in r.compile.warnings]
+    by_name = {s.name: s for s in r.scenes}
     scenes = []
     for spec in specs:
         s = by_name.get(spec.name)
-        feedback = scene_feedback(s, r["status"])
-        d = s.get("diagnosis") if s else None
-        if d:
-            feedback = "\n".join(s.get("notes", [])) if s else ""
+        d = s.diagnosis if s else None
+        feedback = "\n".join(s.notes) if s and d else scene_feedback(
+            s.model_dump(mode="json") if s else None, r.status)
         metrics = None
-        if s and s.get("metrics") is not None:
-            m = s["metrics"]
+        if s and s.metrics is not None:
+            m = s.metrics
             flip = "" if m.get("flip_mean") is None else f"; FLIP mean {m['flip_mean']:.4f}"
             metrics = (f"{100 * m['fraction_over_threshold']:.2f} % of pixels over the threshold "
                        f"({m['threshold']:.4f}); tolerant mean error {m['tolerant_mean_error']:.4f}{flip}; "
@@ -140,7 +139,7 @@ def student_page_html(*, student: str, result: dict, specs: Sequence[SceneSpec],
         scenes.append({"spec": spec, "result": s, "diagnosis": d, "feedback": (feedback or "").splitlines(),
                        "metrics": metrics, "figures": figures})
     return _ENV.get_template("student_page.html").render(
-        title=f"{student} - {r['assignment']}" + (" (instructor)" if instructor else ""), student=student, r=r,
+        title=f"{student} - {r.assignment}" + (" (instructor)" if instructor else ""), student=student, r=r,
         instructor=instructor, visible_only=visible_only, hidden_choice=hidden_choice,
         hidden_summary=hidden_summary, errors=errors, warnings=warnings, scenes=scenes, sources=sources,
         sortable=False)

@@ -55,3 +55,13 @@ def test_dump_gives_back_the_same_json():
         "hidden": {"view": "pass_fail", "chosen": "pass_fail", "release_at": "2026-01-01T00:00:00Z", "scenes": 2,
                    "pass_score": 100.0, "passed": None}}
     assert StudentResult.model_validate(student).model_dump(mode="json") == student
+
+
+def test_the_schema_describes_every_field_of_the_entries():
+    """OpenAPI shows response bodies in serialization mode: the entries that write back only their given keys
+    still describe their fields there."""
+    defs = ResultObject.model_json_schema(mode="serialization")["$defs"]
+    assert {"stage", "line", "column", "severity", "message", "source_line"} <= set(
+        defs["CompileDiagnostic"]["properties"])
+    assert {"mistake_id", "title", "hint", "alternatives"} <= set(defs["SceneDiagnosis"]["properties"])
+    assert defs["SceneResult"]["properties"]["score"]["description"] == "0-100"

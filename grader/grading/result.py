@@ -11,9 +11,12 @@ and whatever the engine adds reaches clients unchanged.
 from __future__ import annotations
 
 from datetime import datetime
-from typing import Any, Literal, get_args
+from typing import Any, Literal, cast, get_args
 
-from pydantic import BaseModel, ConfigDict, Field, SerializerFunctionWrapHandler, model_serializer
+from pydantic import (BaseModel, ConfigDict, Field, GetJsonSchemaHandler, SerializerFunctionWrapHandler,
+                      model_serializer)
+from pydantic.json_schema import JsonSchemaValue
+from pydantic_core import CoreSchema
 
 __all__ = ["FINAL_STATUSES", "CompileDiagnostic", "CompileInfo", "GradeRecord", "HiddenInfo", "HiddenView",
            "ResultObject", "SceneDiagnosis", "SceneResult", "Status", "StudentResult", "VisibleInfo", "results_table"]
@@ -38,7 +41,12 @@ class _Lenient(BaseModel):
 
 class _GivenKeys(_Lenient):
     """Writes back only the fields it was given (and its extra ones): an entry of an older or other kind keeps
-    its keys."""
+    its keys. Its JSON schema is the fields' (the serializer returns the same fields)."""
+
+    @classmethod
+    def __get_pydantic_json_schema__(cls, schema: CoreSchema, handler: GetJsonSchemaHandler) -> JsonSchemaValue:
+        plain = {k: v for k, v in schema.items() if k != "serialization"}  # describe the fields, not the function
+        return handler(cast(CoreSchema, plain))
 
     @model_serializer(mode="wrap")
     def _given_keys(self, handler: SerializerFunctionWrapHandler) -> dict[str, Any]:

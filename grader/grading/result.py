@@ -13,8 +13,7 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Any, Literal, cast, get_args
 
-from pydantic import (BaseModel, ConfigDict, Field, GetJsonSchemaHandler, SerializerFunctionWrapHandler,
-                      model_serializer)
+from pydantic import BaseModel, ConfigDict, Field, GetJsonSchemaHandler, SerializerFunctionWrapHandler, model_serializer
 from pydantic.json_schema import JsonSchemaValue
 from pydantic_core import CoreSchema
 

@@ -21,6 +21,7 @@ import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
 
+import markupsafe
 import pytest
 from PIL import Image
 from typer.testing import CliRunner
@@ -696,7 +697,8 @@ def test_the_students_folder_shows_hidden_scenes_as_the_assignment_chooses(tmp_p
                      *(f"diffuse-spheres/{k}.png" for k in ("reference", "student", "diff"))}
     text = "".join((own / f).read_text() for f in files if not f.endswith(".png"))
     assert "diffuse-ellipsoids" not in text
-    assert hidden["diagnosis"]["hint"] not in text and html.escape(hidden["diagnosis"]["hint"]) not in text
+    hint = hidden["diagnosis"]["hint"]
+    assert hint not in text and html.escape(hint) not in text and str(markupsafe.escape(hint)) not in text
     view, pl = _view(out, "renorm"), json.loads((own / "prairielearn" / "results.json").read_text())
     page = (own / "report.html").read_text()
     assert page.count("data:image/png;base64,") == 3  # the visible scene's images only
@@ -716,6 +718,6 @@ def test_the_students_folder_shows_hidden_scenes_as_the_assignment_chooses(tmp_p
         assert "hidden-1" not in page and "not shown" in page
     assert view["hidden"]["view"] == shown and view["matched_model"] == record["visible"]["matched_model"]
     staff = (out / "instructor" / "renorm" / "instructor.html").read_text()
-    assert "diffuse-ellipsoids" in staff and html.escape(hidden["diagnosis"]["hint"]) in staff
+    assert "diffuse-ellipsoids" in staff and str(markupsafe.escape(hint)) in staff  # the templates' escaping
     assert "Instructor's page" in staff
     assert report.results[0][1] == record

@@ -65,3 +65,29 @@ def test_the_schema_describes_every_field_of_the_entries():
         defs["CompileDiagnostic"]["properties"])
     assert {"mistake_id", "title", "hint", "alternatives"} <= set(defs["SceneDiagnosis"]["properties"])
     assert defs["SceneResult"]["properties"]["score"]["description"] == "0-100"
+
+
+def test_a_real_grade_round_trips_through_the_models():
+    """What the engine writes validates as a record and as the service's result and dumps back unchanged
+    (a graded one with a diagnosis, a compile error, a source-limit violation)."""
+    from grader.grading.pipeline import GradeOptions, Submission, grade
+    from grader.interface.profiles import load_profile
+    from grader.spec.assignments import resolve_assignment
+
+    folder = Path(__file__).resolve().parent / "students" / "diffuse"
+    vertex = (folder / "no-vertex-renormalize" / "vertex.glsl").read_text()
+    fragment = (folder / "no-vertex-renormalize" / "fragment.glsl").read_text()
+    assignment, profile = resolve_assignment("diffuse"), load_profile("pv227")
+    statuses = []
+    for frag in (fragment, fragment + "\nnot glsl\n", "\x00"):
+        result = grade(Submission(vertex, frag, "vertex.glsl", "fragment.glsl"), assignment, profile,
+                       options=GradeOptions(match_model=False))
+        data = json.loads(json.dumps(result.to_dict()))
+        assert json.dumps(GradeRecord.model_validate(data).model_dump(mode="json")) == json.dumps(data)
+        # the service's answer: the same, plus `hidden` (null here: the service fills it in)
+        served = ResultObject.model_validate(data).model_dump(mode="json")
+        assert served.pop("hidden") is None and json.dumps(served) == json.dumps(data)
+        statuses.append(result.status)
+        if result.status == "graded":
+            assert any(s["diagnosis"] for s in data["scenes"])
+    assert statuses == ["graded", "compile_error", "invalid"]

@@ -23,7 +23,7 @@ from grader.engine.compiler import Diagnostic, check_source, compile_program
 from grader.engine.render import Frame, Renderer
 from grader.engine.shaders import reference_version
 from grader.grading.mistakes import MISTAKES_BY_ID, Mistake, scene_digest
-from grader.grading.result import GradeRecord
+from grader.grading.result import GradeRecord, Status
 from grader.imaging.compare import (
     REFERENCE,
     STUDENT,
@@ -83,7 +83,7 @@ class GradeOptions:
 class GradeResult:
     """The result object; `to_dict()` is what `grader grade --json` prints and the API returns."""
 
-    status: str
+    status: Status
     assignment: str
     profile: str
     score: float = 0.0

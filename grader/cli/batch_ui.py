@@ -18,6 +18,7 @@ from rich.table import Table
 from rich.text import Text
 
 from grader.classroom.batch import BatchReport
+from grader.grading.result import FINAL_STATUSES
 
 
 class _Rate(ProgressColumn):
@@ -74,7 +75,7 @@ def print_summary(r: BatchReport, console: Console) -> None:
     by_status: dict[str, list[float]] = {}
     for _, data in r.results:
         by_status.setdefault(data["status"], []).append(float(data["score"]))
-    for status in ("graded", "compile_error", "timeout", "crashed", "invalid"):
+    for status in FINAL_STATUSES:
         if status in by_status:
             scores = by_status[status]
             table.add_row(status, str(len(scores)), f"{sum(scores) / len(scores):.2f}")

@@ -25,6 +25,7 @@ from grader.grading.references import (
     reference_png,
     worker_cache,
 )
+from grader.grading.result import GradeRecord, Status
 from grader.imaging.compare import (
     Comparison,
     flip_screen_map,
@@ -35,7 +36,6 @@ from grader.interface.profiles import Profile
 from grader.spec.assignments import Assignment
 from grader.spec.scene import Scene
 
-STATUSES = ("graded", "compile_error", "timeout", "crashed", "invalid")
 IMAGE_KINDS = ("reference", "student", "diff", "flip")
 INTERFACE = "interface"
 """The `compile.errors` stage of a program that compiles but does not match its profile (names, types, layout)."""
@@ -73,7 +73,7 @@ class GradeOptions:
 class GradeResult:
     """The result object; `to_dict()` is what `grader grade --json` prints and the API returns."""
 
-    status: str
+    status: Status
     assignment: str
     profile: str
     score: float = 0.0
@@ -103,9 +103,11 @@ class GradeResult:
         return {"matched_model": f"{shading}/{specular}" if self.visible_model else None,
                 "matched_shading": shading, "matched_specular": specular}
 
-    def to_dict(self, image_paths: dict[str, dict[str, str]] | None = None) -> dict:
+    def to_model(self, image_paths: dict[str, dict[str, str]] | None = None) -> GradeRecord:
+        """The typed record (grader.grading.result); `image_paths` (scene -> kind -> path) fill the scenes'
+        `images`."""
         scenes = [{**s, "images": (image_paths or {}).get(s["name"], {})} for s in self.scenes]
-        return {
+        return GradeRecord.model_validate({
             "status": self.status, "assignment": self.assignment, "profile": self.profile,
             "score": self.score, "message": self.message,
             "compile": {"ok": self.compile_ok, "errors": self.errors, "warnings": self.warnings,
@@ -119,7 +121,11 @@ class GradeResult:
                 "duration_s": round(self.duration_s if self.visible_duration_s is None else self.visible_duration_s,
                                     3),
             },
-        }
+        })
+
+    def to_dict(self, image_paths: dict[str, dict[str, str]] | None = None) -> dict:
+        """The result object as JSON data (docs/results.md)."""
+        return self.to_model(image_paths).model_dump(mode="json")
 
     def write_images(self, out: Path, scenes: set[str] | None = None) -> dict[str, dict[str, str]]:
         """Write each scene's PNGs (of `scenes` only, when given) as OUT/SCENE/KIND.png; their paths relative to
@@ -175,7 +181,7 @@ def grade(submission: Submission, assignment: Assignment, profile: Profile, *, p
     if outcome.status in ("timeout", "crashed") and isinstance(outcome.checkpoint, GradeResult):
         return _hidden_unfinished(outcome.checkpoint, assignment, outcome.status, outcome.message,
                                   outcome.duration_s)
-    status = outcome.status if outcome.status in ("timeout", "crashed") else "crashed"
+    status: Status = "timeout" if outcome.status == "timeout" else "crashed"
     return GradeResult(status, assignment.name, profile.name, message=outcome.message, compile_ok=True,
                        duration_s=outcome.duration_s)
 

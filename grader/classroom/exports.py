@@ -254,7 +254,7 @@ def _candidates(specs, result, images) -> list[tuple[int, str, str]]:
                and s.name in scores]
     failing = [(i, s) for i, s in visible if scores[s.name] < 100]
     passing = [(i, s) for i, s in visible if scores[s.name] >= 100]
-    out = []
+    out: list[tuple[int, str, str]] = []
     for group, kinds in ((failing, ("diff", "student", "reference")), (passing, ("student", "reference", "diff"))):
         for kind in kinds:
             out.extend((i, kind, _IMAGE_LABELS[kind]) for i, s in group if kind in images[s.name])

@@ -114,13 +114,18 @@ def class_insights(rows: Iterable[StudentRow]) -> dict:
         "byte_identical": len({raw[s] for s in members}) == 1,
         "scores": [by_score[s] for s in members],
     } for members in sources]
+
+    def matches_reference(members: list[str]) -> bool:
+        return all(by_score[s] >= 100.0 for s in members)
+
+    renders = _clusters((r.student, r.render) for r in rows)
+    renders.sort(key=lambda members: (matches_reference(members), -len(members), members))
     identical_renders = [{
         "students": members,
         "scores": [by_score[s] for s in members],
-        "matches_reference": all(by_score[s] >= 100.0 for s in members),
+        "matches_reference": matches_reference(members),
         "distinct_sources": len({source_of[s] for s in members}),
-    } for members in _clusters((r.student, r.render) for r in rows)]
-    identical_renders.sort(key=lambda c: (c["matches_reference"], -len(c["students"]), c["students"]))
+    } for members in renders]
     return {
         "students": len(rows),
         "statuses": dict(sorted(statuses.items())),

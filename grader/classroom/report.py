@@ -75,6 +75,7 @@ def class_report_html(*, assignment: Any, profile: str, specs: Sequence[SceneSpe
                       results: Sequence[tuple[str, dict]], insights: dict, generated: str, version: str) -> str:
     """The class page: summary, histogram, sortable table (one row per student) and insights."""
     rows = []
+    scores: list[float] = []
     for student, data in results:
         r = ResultObject.model_validate(data)
         by_name = {s.name: s for s in r.scenes}
@@ -82,11 +83,12 @@ def class_report_html(*, assignment: Any, profile: str, specs: Sequence[SceneSpe
         note = ", ".join(mistakes) if r.status == "graded" else (r.message.splitlines() or [""])[0]
         rows.append({"student": student, "status": r.status, "score": r.score or 0.0, "note": note,
                      "cells": [by_name.get(spec.name) for spec in specs]})
+        scores.append(r.score or 0.0)
     return _ENV.get_template("class_report.html").render(
         title=f"{assignment.title} ({assignment.name}) - class report", profile=profile, specs=specs, rows=rows,
         statuses=", ".join(f"{n} {s}" for s, n in insights["statuses"].items()), insights=insights,
         generated=generated, version=version, sortable=True,
-        histogram=Markup(histogram_svg([row["score"] for row in rows])))  # numbers only: nothing to escape
+        histogram=Markup(histogram_svg(scores)))  # numbers only: nothing to escape
 
 
 # --- student page ----------------------------------------------------------------------------------------

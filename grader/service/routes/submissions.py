@@ -6,7 +6,7 @@ import json
 import re
 import threading
 import uuid
-from collections.abc import Iterator
+from collections.abc import AsyncGenerator, Iterator
 from contextlib import aclosing
 from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
@@ -20,7 +20,8 @@ from pydantic import ValidationError
 from sqlalchemy import and_, func, or_, select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, selectinload
-from starlette.datastructures import FormData, UploadFile
+from sqlalchemy.sql import ColumnElement
+from starlette.datastructures import Headers, ImmutableMultiDict, UploadFile
 from starlette.formparsers import FormParser, MultiPartException, MultiPartParser
 
 from grader.core.errors import InputError
@@ -28,7 +29,7 @@ from grader.grading import visibility
 from grader.grading.pipeline import FLIP_MEAN_KEY, flip_image
 from grader.imaging.images import png_text
 from grader.service import catalog
-from grader.service.deps import PrincipalDep, ServicesDep, SettingsDep
+from grader.service.deps import PrincipalDep, Services, ServicesDep, SettingsDep
 from grader.service.errors import APIError
 from grader.service.models import PENDING_STATUSES, ImageFile, Student, Submission
 from grader.service.schemas import (
@@ -41,6 +42,7 @@ from grader.service.schemas import (
 )
 from grader.service.security import Principal
 from grader.service.text import shown
+from grader.spec.assignments import Assignment
 
 router = APIRouter(prefix="/api/submissions", tags=["submissions"])
 
@@ -124,41 +126,69 @@ async def _from_json(request: Request, max_bytes: int) -> SubmissionInput:
                            "vertex shader", "fragment shader")
 
 
+class _RawForm(ImmutableMultiDict[str, bytes | UploadFile]):
+    """A form as the parsers below read it: a text field's value is its bytes, a file part an UploadFile
+    (Starlette's FormData, whose text values are str)."""
+
+    async def close(self) -> None:  # as FormData.close
+        for _key, value in self.multi_items():
+            if isinstance(value, UploadFile):
+                await value.close()
+
+
 class _RawMultiPartParser(MultiPartParser):
     """Starlette's multipart parser, but a text field's value stays bytes (Starlette falls back to Latin-1 for
     bytes that are not UTF-8: mojibake accepted silently); `_text` decodes it strictly."""
 
+    def __init__(self, headers: Headers, stream: AsyncGenerator[bytes, None], **limits: int) -> None:
+        super().__init__(headers, stream, **limits)
+        self.raw_items: list[tuple[str, bytes | UploadFile]] = []
+
+    async def read(self) -> _RawForm:
+        await self.parse()  # fills raw_items (Starlette's own items hold the file parts only)
+        return _RawForm(self.raw_items)
+
     def on_part_end(self) -> None:
-        if self._current_part.file is None:
-            self.items.append((self._current_part.field_name, bytes(self._current_part.data)))
+        part = self._current_part
+        if part.file is None:
+            self.raw_items.append((part.field_name, bytes(part.data)))
         else:
             super().on_part_end()
+            self.raw_items.append((part.field_name, part.file))
 
 
 class _RawFormParser(FormParser):
     """Starlette's url-encoded parser, but values stay bytes (Starlette replaces bad UTF-8 with U+FFFD)."""
+
+    def __init__(self, headers: Headers, stream: AsyncGenerator[bytes, None], **limits: int) -> None:
+        super().__init__(headers, stream, **limits)
+        self.raw_items: list[tuple[str, bytes | UploadFile]] = []
+
+    async def read(self) -> _RawForm:
+        await self.parse()  # fills raw_items (Starlette's own items stay empty)
+        return _RawForm(self.raw_items)
 
     def on_field_end(self) -> None:
         self._current_fields += 1
         if self._current_fields > self.max_fields:
             raise MultiPartException(f"Too many fields. Maximum number of fields is {self.max_fields}.")
         name = unquote_plus(self._field_name.decode("latin-1"))
-        self._items.append((name, unquote_to_bytes(bytes(self._field_value).replace(b"+", b" "))))
+        self.raw_items.append((name, unquote_to_bytes(bytes(self._field_value).replace(b"+", b" "))))
 
 
-async def _parse_form(request: Request, media_type: str, max_bytes: int) -> FormData:
+async def _parse_form(request: Request, media_type: str, max_bytes: int) -> _RawForm:
     try:
         async with aclosing(request.stream()) as stream:
             if media_type == "multipart/form-data":
                 return await _RawMultiPartParser(request.headers, stream, max_files=2, max_fields=8,
-                                                 max_part_size=body_limit(max_bytes)).parse()
+                                                 max_part_size=body_limit(max_bytes)).read()
             return await _RawFormParser(request.headers, stream, max_fields=8,
-                                        max_part_size=body_limit(max_bytes)).parse()
+                                        max_part_size=body_limit(max_bytes)).read()
     except MultiPartException as exc:
         raise APIError(400, f"malformed form: {shown(exc.message, 200)}") from None
 
 
-def _text(value: Any, field: str) -> Any:
+def _text(value: str | bytes, field: str) -> str:
     """A form text field's bytes as text, or a 422 naming the field (as a file part that is not UTF-8 gets)."""
     if not isinstance(value, bytes):
         return value
@@ -177,22 +207,29 @@ async def _from_form(request: Request, media_type: str, max_bytes: int) -> Submi
         await form.close()
 
 
-async def _form_input(form: FormData, max_bytes: int) -> SubmissionInput:
+def _required(form: _RawForm, key: str) -> bytes | UploadFile:
+    value = form.get(key)
+    if value is None:
+        raise APIError(422, f"missing form field '{key}'", field=key)
+    return value
+
+
+async def _form_input(form: _RawForm, max_bytes: int) -> SubmissionInput:
     unknown = [k for k in form.keys() if k not in _FIELDS]
     if unknown:
         raise APIError(422, f"unknown form field '{shown(unknown[0])}': expected {', '.join(_FIELDS)}",
                        field=shown(unknown[0]))
     for key in ("assignment", "vertex_shader", "fragment_shader"):
-        if key not in form:
-            raise APIError(422, f"missing form field '{key}'", field=key)
-    assignment, profile = form.get("assignment"), form.get("profile", catalog.DEFAULT_PROFILE)
-    if isinstance(assignment, UploadFile) or isinstance(profile, UploadFile):
+        _required(form, key)
+    raw_assignment, raw_profile = _required(form, "assignment"), form.get("profile", catalog.DEFAULT_PROFILE)
+    if isinstance(raw_assignment, UploadFile) or isinstance(raw_profile, UploadFile):
         raise APIError(422, "assignment and profile are text fields, not files",
-                       field="assignment" if isinstance(assignment, UploadFile) else "profile")
-    assignment, profile = _names(_text(assignment, "assignment"), _text(profile, "profile"))
-    sources, names = {}, {}
+                       field="assignment" if isinstance(raw_assignment, UploadFile) else "profile")
+    assignment, profile = _names(_text(raw_assignment, "assignment"), _text(raw_profile, "profile"))
+    sources: dict[str, str] = {}
+    names: dict[str, str] = {}
     for key in ("vertex_shader", "fragment_shader"):
-        value = form.get(key)
+        value = _required(form, key)
         if isinstance(value, UploadFile):
             data = await value.read(max_bytes + 1)
             names[key] = _filename(value.filename, _LABELS[key])
@@ -228,7 +265,7 @@ async def read_submission(request: Request, settings: SettingsDep) -> Submission
                         f"multipart/form-data or application/x-www-form-urlencoded")
 
 
-_MULTIPART_SCHEMA = {
+_MULTIPART_SCHEMA: dict[str, Any] = {
     "type": "object",
     "required": ["assignment", "vertex_shader", "fragment_shader"],
     "properties": {
@@ -238,7 +275,7 @@ _MULTIPART_SCHEMA = {
         "fragment_shader": {"type": "string", "format": "binary", "description": "the fragment shader file"},
     },
 }
-_FORM_SCHEMA = {**_MULTIPART_SCHEMA, "properties": {
+_FORM_SCHEMA: dict[str, Any] = {**_MULTIPART_SCHEMA, "properties": {
     **_MULTIPART_SCHEMA["properties"],
     "vertex_shader": {"type": "string", "description": "GLSL source of the vertex shader"},
     "fragment_shader": {"type": "string", "description": "GLSL source of the fragment shader"},
@@ -255,7 +292,7 @@ _ERRORS = {
 }
 
 
-def _pick(*codes: int) -> dict:
+def _pick(*codes: int) -> dict[int | str, dict[str, Any]]:
     return {code: _ERRORS[code] for code in codes}
 
 
@@ -274,12 +311,14 @@ def create_submission(principal: Annotated[Principal, Depends(_rate_limited, sco
     limit = services.settings.max_pending_per_student
     with _pending_lock, services.db.write() as session:
         if not principal.is_instructor:
-            pending = session.scalar(select(func.count()).select_from(Submission).where(
-                Submission.student_id == principal.student_id, Submission.status.in_(PENDING_STATUSES)))
+            student_id = principal.student_id
+            if student_id is None:
+                raise RuntimeError("a student principal without a student id")
+            pending = _count(session, Submission.student_id == student_id, Submission.status.in_(PENDING_STATUSES))
             if pending >= limit:
                 raise APIError(429, f"you have {pending} submissions waiting to be graded (at most {limit}): "
                                     f"wait until one is done")
-            _check_daily_budget(session, principal.student_id, body.assignment)
+            _check_daily_budget(session, student_id, body.assignment)
         session.add(Submission(id=sid, student_id=principal.student_id, assignment=body.assignment,
                                profile=body.profile, vertex_source=body.vertex_source,
                                fragment_source=body.fragment_source, vertex_name=body.vertex_name,
@@ -290,18 +329,23 @@ def create_submission(principal: Annotated[Principal, Depends(_rate_limited, sco
     return SubmissionAccepted(id=sid, status="queued", poll=poll)
 
 
+def _count(session: Session, *where: ColumnElement[bool]) -> int:
+    """How many submissions match (COUNT gives one row)."""
+    return session.execute(select(func.count()).select_from(Submission).where(*where)).scalar_one()
+
+
 def _check_daily_budget(session: Session, student_id: int, assignment_name: str,
                         now: datetime | None = None) -> None:
     """A 429 naming the budget and when it resets once the student has made the assignment's
     `daily_submissions` today (UTC days; every stored submission counts, whatever its status)."""
-    budget = catalog.assignment(assignment_name).daily_submissions
+    assignment = catalog.assignment(assignment_name)  # checked by _names; None: its file is gone since
+    budget = assignment.daily_submissions if assignment is not None else None
     if budget is None:
         return
     now = now or datetime.now(UTC)
     day = now.astimezone(UTC).replace(hour=0, minute=0, second=0, microsecond=0)
-    made = session.scalar(select(func.count()).select_from(Submission).where(
-        Submission.student_id == student_id, Submission.assignment == assignment_name,
-        Submission.created_at >= day))
+    made = _count(session, Submission.student_id == student_id, Submission.assignment == assignment_name,
+                  Submission.created_at >= day)
     if made >= budget:
         resets = day + timedelta(days=1)
         raise APIError(429, f"you have made {made} submissions to '{assignment_name}' today, its daily budget of "
@@ -323,8 +367,8 @@ def _image_url(submission_id: str, scene: str, kind: str) -> str:
     return f"/api/submissions/{submission_id}/scenes/{quote(scene, safe='')}/{kind}.png"
 
 
-def present_result(data: dict, submission_id: str, *, instructor: bool, assignment,
-                   now: datetime | None = None) -> dict:
+def present_result(data: dict[str, Any], submission_id: str, *, instructor: bool, assignment: Assignment | None,
+                   now: datetime | None = None) -> dict[str, Any]:
     """The stored grade record as a client may see it: image paths become URLs. The instructor gets the whole
     record plus `hidden` (what students are shown of the hidden scenes now); a student gets the student view
     of grader.grading.visibility (hidden scenes only as the choice of `assignment` -- the current file, None when it
@@ -346,7 +390,7 @@ def present_result(data: dict, submission_id: str, *, instructor: bool, assignme
     return {**data, "scenes": scenes}
 
 
-def _summary(sub: Submission, principal: Principal | None = None) -> dict:
+def _summary(sub: Submission, principal: Principal | None = None) -> dict[str, Any]:
     score = sub.score
     if principal is not None and not principal.is_instructor and score is not None and sub.result is not None:
         score = visibility.student_score(sub.result.data, catalog.assignment(sub.assignment))
@@ -356,7 +400,7 @@ def _summary(sub: Submission, principal: Principal | None = None) -> dict:
 
 
 @router.get("/{submission_id}", response_model=SubmissionDetail, responses=_pick(401, 404))
-def get_submission(submission_id: str, principal: PrincipalDep, services: ServicesDep) -> dict:
+def get_submission(submission_id: str, principal: PrincipalDep, services: ServicesDep) -> dict[str, Any]:
     """Report a submission's status and, once it is done, its result object."""
     with services.db.session() as session:  # closed before the answer is sent (see deps.py)
         sub = _visible_submission(session, principal, submission_id)
@@ -407,14 +451,15 @@ def get_image(submission_id: str, scene: str, image: ImageKind, principal: Princ
     return FileResponse(path, media_type="image/png", headers=headers)
 
 
-def _image_path(session: Session, services, submission_id: str, scene: str, kind: str) -> Path | None:
+def _image_path(session: Session, services: Services, submission_id: str, scene: str, kind: str) -> Path | None:
     row = session.scalar(select(ImageFile).where(ImageFile.submission_id == submission_id, ImageFile.scene == scene,
                                                  ImageFile.kind == kind))
     path = services.store.path(row.path) if row is not None else None
     return path if path is not None and path.is_file() else None
 
 
-def _make_flip(services, submission_id: str, scene: str, reference: Path | None, student: Path | None) -> Path | None:
+def _make_flip(services: Services, submission_id: str, scene: str, reference: Path | None,
+               student: Path | None) -> Path | None:
     """Make, store and record a scene's FLIP map from its stored reference and student PNGs (None: not both
     there). Two requests at once may both make it: each file write is whole and the unique row is kept once."""
     if reference is None or student is None:
@@ -442,7 +487,7 @@ def list_submissions(
     status: Status | None = None,
     limit: Annotated[int, Query(ge=1, le=500)] = 50,
     offset: Annotated[int, Query(ge=0, le=10**9)] = 0,
-) -> dict:
+) -> dict[str, Any]:
     """List submissions, newest first: all of them for the instructor, a student's own for a student."""
     where = []
     if not principal.is_instructor:

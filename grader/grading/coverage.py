@@ -6,7 +6,7 @@ graded as a student's image on that scene with the assignment's model and tolera
 of its scenes under the assignment's lighting model; an applicable mistake that no scene catches is a *hole*.
 Hidden scenes count. `grader assignments` prints this; tests/test_coverage.py requires no holes.
 
-Renders go through the grading engine's per-process cache (grader.grading.pipeline), so grading afterwards reuses them.
+Renders go through the per-process reference cache (grader.grading.references), so grading afterwards reuses them.
 """
 
 from __future__ import annotations

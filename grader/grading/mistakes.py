@@ -40,7 +40,7 @@ class Mistake:
     interpolation (Gouraud): what the student's code does there beyond the hook (an unclamped vertex colour).
     `possible_shading` / `possible_specular` are the models a shader making this mistake can have used (a
     renormalisation of the interpolated normal exists only per fragment): the model report
-    (grader.grading.pipeline) never names a model a diagnosed mistake rules out.
+    (grader.grading.matching) never names a model a diagnosed mistake rules out.
     """
 
     id: str

@@ -69,6 +69,13 @@ class GradeOptions:
     flip: bool = False
 
 
+def _model_fields(model: tuple[str, str] | None) -> dict[str, str | None]:
+    """The result's three model fields for (shading, specular), or for no match."""
+    shading, specular = model or (None, None)
+    return {"matched_model": f"{shading}/{specular}" if model else None, "matched_shading": shading,
+            "matched_specular": specular}
+
+
 @dataclass
 class GradeResult:
     """The result object; `to_dict()` is what `grader grade --json` prints and the API returns."""
@@ -83,7 +90,6 @@ class GradeResult:
     warnings: list[dict] = field(default_factory=list)
     binds_with: list[str] = field(default_factory=list)  # built-in profiles an interface mismatch binds with
     scenes: list[dict] = field(default_factory=list)
-    matched_model: str | None = None  # "SHADING/SPECULAR", either part may be UNDETERMINED
     matched_shading: str | None = None  # a Shading value or UNDETERMINED; None: not matched
     matched_specular: str | None = None  # a SpecularModel value or UNDETERMINED
     duration_s: float = 0.0
@@ -95,13 +101,17 @@ class GradeResult:
     visible_model: tuple[str, str] | None = None  # (shading, specular) as matched_shading / matched_specular
     visible_duration_s: float | None = None
 
-    def _visible_model(self) -> dict:
-        if self.visible_score is None:
-            shading, specular = self.matched_shading, self.matched_specular
-            return {"matched_model": self.matched_model, "matched_shading": shading, "matched_specular": specular}
-        shading, specular = self.visible_model or (None, None)
-        return {"matched_model": f"{shading}/{specular}" if self.visible_model else None,
-                "matched_shading": shading, "matched_specular": specular}
+    @property
+    def model(self) -> tuple[str, str] | None:
+        """(matched_shading, matched_specular), or None when nothing was matched."""
+        if self.matched_shading is None or self.matched_specular is None:
+            return None
+        return self.matched_shading, self.matched_specular
+
+    @property
+    def matched_model(self) -> str | None:
+        """"SHADING/SPECULAR" of the matched model (either part may be UNDETERMINED), or None."""
+        return _model_fields(self.model)["matched_model"]
 
     def to_model(self, image_paths: dict[str, dict[str, str]] | None = None) -> GradeRecord:
         """The typed record (grader.grading.result); `image_paths` (scene -> kind -> path) fill the scenes'
@@ -112,12 +122,11 @@ class GradeResult:
             "score": self.score, "message": self.message,
             "compile": {"ok": self.compile_ok, "errors": self.errors, "warnings": self.warnings,
                         "binds_with": self.binds_with},
-            "scenes": scenes, "matched_model": self.matched_model, "matched_shading": self.matched_shading,
-            "matched_specular": self.matched_specular,
+            "scenes": scenes, **_model_fields(self.model),
             "grader_version": __version__, "duration_s": round(self.duration_s, 3),
             "visible": {
                 "score": self.score if self.visible_score is None else self.visible_score,
-                **self._visible_model(),
+                **_model_fields(self.model if self.visible_score is None else self.visible_model),
                 "duration_s": round(self.duration_s if self.visible_duration_s is None else self.visible_duration_s,
                                     3),
             },
@@ -186,15 +195,6 @@ def grade(submission: Submission, assignment: Assignment, profile: Profile, *, p
                        duration_s=outcome.duration_s)
 
 
-def _matched_pair(result: GradeResult) -> tuple[str, str] | None:
-    """(shading, specular) of the result's matched model, or None if it has none."""
-    if not result.matched_model:
-        return None
-    if result.matched_shading is None or result.matched_specular is None:
-        raise ValueError(f"matched model {result.matched_model} without its shading and specular")
-    return result.matched_shading, result.matched_specular
-
-
 def _hidden_unfinished(partial: GradeResult, assignment: Assignment, status: str, message: str,
                        duration_s: float) -> GradeResult:
     """The grade of a submission whose visible scenes were graded (`partial`, the job's checkpoint) but which
@@ -211,10 +211,10 @@ def _hidden_unfinished(partial: GradeResult, assignment: Assignment, status: str
             "notes": [f"Not graded ({status}): {message}. The submission's status stays `graded`, so that "
                       f"students cannot tell what a hidden scene does to their program."]})
     result = GradeResult("graded", partial.assignment, partial.profile, compile_ok=True, errors=partial.errors,
-                         warnings=partial.warnings, scenes=scenes, matched_model=partial.matched_model,
+                         warnings=partial.warnings, scenes=scenes,
                          matched_shading=partial.matched_shading, matched_specular=partial.matched_specular,
                          duration_s=duration_s, images=partial.images, visible_score=partial.score,
-                         visible_model=_matched_pair(partial), visible_duration_s=partial.duration_s)
+                         visible_model=partial.model, visible_duration_s=partial.duration_s)
     result.score = round(sum(s["score"] * s["weight"] for s in scenes) / total_weight, 2)
     return result
 
@@ -350,8 +350,7 @@ def grade_job(job: GradeJob) -> GradeResult:
             shading, specular = visible_model or (None, None)
             _checkpoint(GradeResult(
                 "graded", a.name, job.profile.name, score=round(visible_score, 2), compile_ok=True,
-                warnings=result.warnings, scenes=[graded[k] for k in sorted(graded)],
-                matched_model=f"{shading}/{specular}" if visible_model else None, matched_shading=shading,
+                warnings=result.warnings, scenes=[graded[k] for k in sorted(graded)], matched_shading=shading,
                 matched_specular=specular, duration_s=visible_done - started, images=dict(result.images)))
 
         if any_hidden and not visible_count:
@@ -396,9 +395,8 @@ def grade_job(job: GradeJob) -> GradeResult:
         result.score = round(result.score, 2)
         if job.options.match_model:
             with stage("match_model"):
-                shading, specular = report_model(matcher, cache, [s for _, s in entries], diagnosed, tol)
-                result.matched_shading, result.matched_specular = shading, specular
-                result.matched_model = f"{shading}/{specular}"
+                result.matched_shading, result.matched_specular = report_model(
+                    matcher, cache, [s for _, s in entries], diagnosed, tol)
         if any_hidden:
             result.visible_score = round(visible_score, 2)
             result.visible_model = visible_model

@@ -32,7 +32,7 @@ class WorkerCache:
         self.frames: dict[tuple, Frame] = {}
         self.variants: dict[tuple, Frame] = {}  # grader.grading.diagnosis's cache, keyed by mistakes.variant_key
         self.reference_pngs: weakref.WeakKeyDictionary[Frame, bytes] = weakref.WeakKeyDictionary()
-        self.distinct: dict[tuple, bool] = {}  # _tells_apart's answers
+        self.distinct: dict[tuple, bool] = {}  # grader.grading.matching's tells-apart answers
 
     def reference_key(self, scene: Scene, model: LightingModel, extra: tuple = ()) -> tuple:
         return (scene_digest(scene), str(model), extra, self.renderer.settings, reference_version())

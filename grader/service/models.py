@@ -1,4 +1,4 @@
-"""Tables: students (tokens stored hashed), submissions (the queue), results (one per submission), image files
+"""Tables: students (tokens stored hashed; a roster's id and e-mail; active or deactivated), submissions (the queue), results (one per submission), image files
 (PNG files on disk in the data folder, one row each)."""
 
 from __future__ import annotations
@@ -6,7 +6,7 @@ from __future__ import annotations
 from datetime import datetime, timezone
 from typing import Any
 
-from sqlalchemy import JSON, DateTime, Float, ForeignKey, Index, Integer, String, Text, UniqueConstraint
+from sqlalchemy import JSON, Boolean, DateTime, Float, ForeignKey, Index, Integer, String, Text, UniqueConstraint, true
 from sqlalchemy.engine import Dialect
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 from sqlalchemy.types import TypeDecorator
@@ -45,12 +45,19 @@ class Base(DeclarativeBase):
 
 
 class Student(Base):
+    """A student of the class. `token_hash` None: the token was revoked (a new one can be issued); `active`
+    false: deactivated (cannot submit; their submissions and results stay)."""
+
     __tablename__ = "students"
+    __table_args__ = (UniqueConstraint("external_id", name="uq_students_external_id"),)
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
     name: Mapped[str] = mapped_column(String(100), unique=True)
-    token_hash: Mapped[str] = mapped_column(String(64), unique=True)  # sha256 hex of the bearer token
+    token_hash: Mapped[str | None] = mapped_column(String(64), unique=True)  # sha256 hex of the bearer token
     created_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
+    external_id: Mapped[str | None] = mapped_column(String(100))  # the course's own id (a roster's `id` column)
+    email: Mapped[str | None] = mapped_column(String(200))
+    active: Mapped[bool] = mapped_column(Boolean, default=True, server_default=true())
 
 
 class Submission(Base):

@@ -67,17 +67,19 @@ def _release_0_1_database(url: str, data_dir: Path) -> str:
     """What release 0.1.0 leaves behind: tables from create_all, a student, a graded submission with its result
     and a stored image. The submission's id."""
     db = Database(url)
-    db.create_all()  # exactly what 0.1.0's start-up did
+    with migration_transaction(db) as connection:  # what 0.1.0's create_all made (test_legacy_columns_...)
+        command.upgrade(alembic_config(connection), BASELINE)
+        connection.execute(text(f"DROP TABLE {VERSION_TABLE}"))
     png = io.BytesIO()
     Image.new("RGB", (4, 4), (200, 30, 30)).save(png, "PNG")
     sid = uuid.uuid4().hex
     stored = ImageStore(data_dir).write(sid, 1, {"front": {"student": png.getvalue()}})
     finished = datetime(2026, 11, 2, 10, 30, tzinfo=UTC)
     with db.write() as s:
-        student = Student(name="Ada Old-Release", token_hash=hash_token(TOKEN))
-        s.add(student)
-        s.flush()
-        s.add(Submission(id=sid, student_id=student.id, assignment="ambient", profile="pv227",
+        s.execute(text("INSERT INTO students (name, token_hash, created_at) VALUES (:n, :t, :c)"),
+                  {"n": "Ada Old-Release", "t": hash_token(TOKEN), "c": finished.replace(tzinfo=None)})
+        student_id = s.scalar(text("SELECT id FROM students"))
+        s.add(Submission(id=sid, student_id=student_id, assignment="ambient", profile="pv227",
                          vertex_source="#version 330 core\nvoid main() {}\n", fragment_source="// frag\n",
                          vertex_name="vertex.glsl", fragment_name="fragment.glsl", status="graded", score=87.5,
                          attempts=1, claimed_by="old-host:1", claimed_at=finished, finished_at=finished))
@@ -101,7 +103,7 @@ def test_serve_takes_over_a_release_0_1_database_without_losing_a_submission(url
     sid = _release_0_1_database(url, data)
     database_url = None if url.startswith("sqlite") else url  # SQLite: the default file in the data folder
     with Server(data, database_url=database_url, GRADER_WORKERS="1") as server:
-        assert f"recognised as schema revision {BASELINE}" in server.output(tail=None)
+        assert f"upgraded from release 0.1.0's schema to revision {head_revision()}" in server.output(tail=None)
         student = server.client(TOKEN)
         assert student.get("/api/me").json()["name"] == "Ada Old-Release"
         detail = student.get(f"/api/submissions/{sid}").json()
@@ -111,6 +113,15 @@ def test_serve_takes_over_a_release_0_1_database_without_losing_a_submission(url
         image = student.get(f"/api/submissions/{sid}/scenes/front/student.png")
         assert image.status_code == 200 and image.content.startswith(b"\x89PNG")
     assert _revisions(url) == (head_revision(),)
+
+
+def _same_sql(sql: str | None) -> tuple[str, ...] | None:
+    """A CREATE statement up to what a batch migration's table copy changes and nothing else means: SQLite's
+    rename quotes the table's name, and the constraints come back in another order."""
+    if sql is None:
+        return None
+    head, *body = sql.splitlines()
+    return (head.replace('"', ""), *sorted(line.strip().rstrip(",") for line in body))
 
 
 def _schema(url: str) -> dict:
@@ -130,7 +141,7 @@ def _schema(url: str) -> dict:
                     "unique": sorted(str(uq) for uq in inspector.get_unique_constraints(table)),
                 }
             if db.dialect == "sqlite":  # the CREATE statements themselves
-                schema["sql"] = sorted(connection.exec_driver_sql(
+                schema["sql"] = sorted((name, _same_sql(sql)) for name, sql in connection.exec_driver_sql(
                     "SELECT name, sql FROM sqlite_master WHERE name != 'alembic_version' "
                     "AND name NOT LIKE 'sqlite_%'").all())
             return schema
@@ -220,13 +231,14 @@ def test_a_database_that_is_not_graders_is_refused(url, tmp_path):
     db.dispose()
 
 
-#: A second revision, as a maintainer would add one: a new nullable column, in a batch block (SQLite copies the
-#: table, PostgreSQL alters it).
+#: A next revision, as a maintainer would add one: a new nullable column, in a batch block (SQLite copies the
+#: table, PostgreSQL alters it). Its id is far from the real ones (so it never collides with the next release's).
+NEXT = "0900"
 SECOND_REVISION = f'''
 import sqlalchemy as sa
 from alembic import op
 
-revision = "0002"
+revision = "{NEXT}"
 down_revision = "{head_revision()}"
 branch_labels = None
 depends_on = None
@@ -246,18 +258,18 @@ def downgrade() -> None:
 def test_an_added_revision_upgrades_an_old_database_and_students_commands_wait_for_serve(url, tmp_path):
     migrations = tmp_path / "migrations"
     shutil.copytree(MIGRATIONS, migrations, ignore=shutil.ignore_patterns("__pycache__"))
-    (migrations / "versions" / "0002_note.py").write_text(SECOND_REVISION)
+    (migrations / "versions" / f"{NEXT}_note.py").write_text(SECOND_REVISION)
     sid = _release_0_1_database(url, tmp_path / "data")
     db = Database(url)
     try:
         with pytest.raises(DatabaseSchemaError, match="made by release 0.1.0, older than this release's revision "
-                                                      "0002: start `grader serve`"):
+                                                      f"{NEXT}: start `grader serve`"):
             prepare_database(db, upgrade_existing=False, migrations=migrations)
         assert _revisions(url) == ()  # refused: nothing written
         state = prepare_database(db, migrations=migrations)
-        assert (state.before, state.after, state.action) == (BASELINE, "0002", "stamped")
-        assert "upgraded from release 0.1.0's schema to revision 0002" in state.describe()
-        assert _revisions(url) == ("0002",)
+        assert (state.before, state.after, state.action) == (BASELINE, NEXT, "stamped")
+        assert f"upgraded from release 0.1.0's schema to revision {NEXT}" in state.describe()
+        assert _revisions(url) == (NEXT,)
         with db.session() as s:
             row = s.execute(text("SELECT status, score, note FROM submissions WHERE id = :id"), {"id": sid}).one()
             assert tuple(row) == ("graded", 87.5, None)
@@ -265,8 +277,8 @@ def test_an_added_revision_upgrades_an_old_database_and_students_commands_wait_f
             assert s.scalar(select(Student.name)) == "Ada Old-Release"
             assert s.scalar(select(ImageFile.path).where(ImageFile.submission_id == sid)).endswith("student.png")
         assert prepare_database(db, migrations=migrations).action == "current"
-        # this release (head 0001) now meets a database of the "next" one
-        with pytest.raises(DatabaseSchemaError, match="schema revision 0002, which this release"):
+        # this release now meets a database of the "next" one
+        with pytest.raises(DatabaseSchemaError, match=f"schema revision {NEXT}, which this release"):
             prepare_database(db)
         with migration_transaction(db) as connection:  # back to 0001: the students' way refuses, the server's works
             command.downgrade(alembic_config(connection, migrations), BASELINE)
@@ -274,5 +286,38 @@ def test_an_added_revision_upgrades_an_old_database_and_students_commands_wait_f
             prepare_database(db, upgrade_existing=False, migrations=migrations)
         state = prepare_database(db, migrations=migrations)
         assert (state.before, state.action) == (BASELINE, "upgraded")
+    finally:
+        db.dispose()
+
+
+def test_revision_0002_keeps_every_student_active_with_their_token_and_goes_back(url, tmp_path):
+    """0001 -> 0002 on a database with data: the student keeps their token and is active; the roster id is
+    unique, a revoked token is NULL (any number of them); going back to 0001 keeps the rows."""
+    from sqlalchemy.exc import IntegrityError
+
+    sid = _release_0_1_database(url, tmp_path / "data")
+    db = Database(url)
+    try:
+        state = prepare_database(db)
+        assert (state.before, state.action) == (BASELINE, "stamped") and state.after >= "0002"
+        with db.session() as s:
+            ada = s.scalar(select(Student))
+            assert (ada.name, ada.token_hash, ada.active, ada.external_id, ada.email) == (
+                "Ada Old-Release", hash_token(TOKEN), True, None, None)
+            assert s.scalar(select(Submission.score).where(Submission.id == sid)) == 87.5
+        with db.write() as s:
+            s.add_all([Student(name="Bo", token_hash=None, external_id="x1", email="bo@example.org"),
+                       Student(name="Cy", token_hash=None, external_id=None)])
+        with pytest.raises(IntegrityError), db.write() as s:
+            s.add(Student(name="Di", token_hash=hash_token("d"), external_id="x1"))
+        with migration_transaction(db) as connection:
+            command.downgrade(alembic_config(connection), BASELINE)
+        with db.engine.connect() as connection:
+            rows = connection.execute(text("SELECT name, token_hash FROM students ORDER BY name")).all()
+            columns = {c["name"] for c in inspect(connection).get_columns("students")}
+        assert columns == LEGACY_COLUMNS["students"]
+        assert [r[0] for r in rows] == ["Ada Old-Release", "Bo", "Cy"]
+        assert rows[0][1] == hash_token(TOKEN) and all(r[1].startswith("revoked-") for r in rows[1:])
+        assert prepare_database(db).action == "upgraded"
     finally:
         db.dispose()

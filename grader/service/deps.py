@@ -66,10 +66,11 @@ def get_principal(services: ServicesDep,
     # Its own short session, so the connection goes back to the pool at once: a request never holds one
     # connection while waiting for a second (a deadlock once the pool is exhausted by concurrent requests).
     with services.db.session() as session:
-        row = session.execute(select(Student.id, Student.name).where(Student.token_hash == hash_token(token))).first()
-    if row is None:
+        row = session.execute(select(Student.id, Student.name, Student.active)
+                              .where(Student.token_hash == hash_token(token))).first()
+    if row is None:  # never issued, replaced or revoked: the same answer
         raise APIError(401, "unknown token", headers=_BEARER_CHALLENGE)
-    return Principal("student", row.id, row.name)
+    return Principal("student", row.id, row.name, bool(row.active))
 
 
 def get_optional_principal(services: ServicesDep,

@@ -1,4 +1,5 @@
-"""Tables: students (tokens stored hashed; a roster's id and e-mail; active or deactivated), submissions (the queue), results (one per submission), image files
+"""Tables: students (tokens stored hashed; a roster's id and e-mail; active or deactivated), submissions (the
+queue), results (one per submission), image files
 (PNG files on disk in the data folder, one row each)."""
 
 from __future__ import annotations

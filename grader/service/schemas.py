@@ -108,20 +108,92 @@ class ProfileInfo(BaseModel):
 
 # --- students -------------------------------------------------------------------------------------------
 
+#: A roster's id for a student (the course's own, e.g. a university's student number): one line, at most 100.
+ExternalId = Annotated[str, StringConstraints(strip_whitespace=True, min_length=1, max_length=100,
+                                              pattern=r"^[^\x00-\x1f\x7f]+$")]
+Email = Annotated[str, StringConstraints(strip_whitespace=True, max_length=200,
+                                         pattern=r"^[^@\s,;<>\"]+@[^@\s,;<>\"]+\.[^@\s,;<>\"]+$")]
+
+
 class StudentCreate(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     name: Name
+    external_id: ExternalId | None = Field(None, description="the course's own id (a roster's `id` column); "
+                                                             "unique")
+    email: Email | None = None
+
+
+class StudentUpdate(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    active: bool = Field(description="false: deactivated (cannot submit; their submissions and results stay)")
 
 
 class StudentInfo(BaseModel):
     id: int
     name: str
+    external_id: str | None
+    email: str | None
+    active: bool = Field(description="false: deactivated by the instructor (cannot submit)")
+    has_token: bool = Field(description="false: the token was revoked (issue a new one: POST .../token)")
     created_at: datetime
 
 
 class StudentWithToken(StudentInfo):
     token: str = Field(description="the student's bearer token: shown once, stored only as a hash")
+
+
+class RosterAdded(StudentWithToken):
+    line: int = Field(description="the roster line the student came from")
+
+
+class RosterSkipped(BaseModel):
+    line: int
+    name: str
+    external_id: str | None
+    reason: str = Field(description="whose name or id it is already")
+
+
+class RosterInvalid(BaseModel):
+    line: int
+    field: str | None = Field(description="the column to blame, as the header names it; null: the whole row")
+    detail: str
+
+
+class RosterImport(BaseModel):
+    added: list[RosterAdded]
+    skipped: list[RosterSkipped] = Field(description="rows whose name or id is a student's already (importing "
+                                                     "the same roster again skips every row)")
+    invalid: list[RosterInvalid] = Field(description="rows not added: fix them and import the file again")
+    ignored_columns: list[str] = Field(description="header columns that are not name, id or email")
+    tokens_csv: str = Field(description="the added students' tokens as CSV (student_id, external_id, name, email, "
+                                        "token): shown only in this answer")
+
+
+# --- gradebook ------------------------------------------------------------------------------------------
+
+class GradebookCell(BaseModel):
+    score: float = Field(description="0-100, the whole score (hidden scenes included); 0 for anything but graded")
+    submission_id: str
+    status: Status
+    submitted_at: datetime
+    submissions: int = Field(description="the student's finished submissions to this assignment")
+
+
+class GradebookRow(BaseModel):
+    student_id: int
+    external_id: str | None
+    name: str
+    email: str | None
+    active: bool
+    scores: dict[str, GradebookCell] = Field(description="by assignment; missing: no finished submission")
+
+
+class GradebookPage(BaseModel):
+    choice: Literal["best", "latest"]
+    assignments: list[str] = Field(description="the columns, in order")
+    rows: list[GradebookRow]
 
 
 class Me(BaseModel):

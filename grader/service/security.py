@@ -15,7 +15,12 @@ from typing import Literal
 
 
 def new_token() -> str:
-    return secrets.token_urlsafe(32)
+    """256 random bits, URL-safe; never starting with '-' (a spreadsheet reads a cell starting with it as a
+    formula, and the tokens CSV of a roster import must show the token as it is). Costs 1/64 of a bit."""
+    while True:
+        token = secrets.token_urlsafe(32)
+        if not token.startswith("-"):
+            return token
 
 
 def hash_token(token: str) -> str:
@@ -33,6 +38,7 @@ class Principal:
     role: Literal["instructor", "student"]
     student_id: int | None = None
     name: str | None = None
+    active: bool = True  # a deactivated student may read their submissions, not submit
 
     @property
     def is_instructor(self) -> bool:

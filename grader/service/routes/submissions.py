@@ -247,12 +247,19 @@ def _rate_limited(principal: PrincipalDep, services: ServicesDep) -> Iterator[Pr
     if principal.is_instructor:
         yield principal
         return
+    if not principal.active:
+        raise _deactivated()
     stamp = services.limiter.hit(principal.student_id)
     try:
         yield principal
     except BaseException:
         services.limiter.forget(principal.student_id, stamp)
         raise
+
+
+def _deactivated() -> APIError:
+    return APIError(403, "the instructor has deactivated your account: you cannot submit any more (your earlier "
+                         "submissions and results stay readable)")
 
 
 async def read_submission(request: Request, settings: SettingsDep) -> SubmissionInput:
@@ -283,6 +290,7 @@ _FORM_SCHEMA: dict[str, Any] = {**_MULTIPART_SCHEMA, "properties": {
 _ERRORS = {
     400: {"description": "malformed body"},
     401: {"description": "missing or unknown token"},
+    403: {"description": "the student is deactivated"},
     404: {"description": "no such submission (or not yours)"},
     413: {"description": "a source or the body is too large"},
     415: {"description": "neither JSON nor a form"},
@@ -297,7 +305,7 @@ def _pick(*codes: int) -> dict[int | str, dict[str, Any]]:
 
 
 @router.post("", status_code=202, response_model=SubmissionAccepted,
-             responses=_pick(400, 401, 413, 415, 422, 429),
+             responses=_pick(400, 401, 403, 413, 415, 422, 429),
              openapi_extra={"requestBody": {"required": True, "content": {
                  "application/json": {"schema": SubmissionCreate.model_json_schema()},
                  "multipart/form-data": {"schema": _MULTIPART_SCHEMA},
@@ -314,6 +322,8 @@ def create_submission(principal: Annotated[Principal, Depends(_rate_limited, sco
             student_id = principal.student_id
             if student_id is None:
                 raise RuntimeError("a student principal without a student id")
+            if not session.scalar(select(Student.active).where(Student.id == student_id)):
+                raise _deactivated()  # deactivated since the token was checked
             pending = _count(session, Submission.student_id == student_id, Submission.status.in_(PENDING_STATUSES))
             if pending >= limit:
                 raise APIError(429, f"you have {pending} submissions waiting to be graded (at most {limit}): "

@@ -241,11 +241,16 @@ def compare_images(
 def serve(
     host: Annotated[Optional[str], typer.Option(help="interface to listen on (default: GRADER_HOST, 127.0.0.1)")] = None,
     port: Annotated[Optional[int], typer.Option(help="TCP port (default: GRADER_PORT, 8000)")] = None,
+    data: Annotated[Optional[Path], typer.Option("--data", metavar="DIR", help="data folder: database, images, "
+                                                 "instructor token (default: GRADER_DATA_DIR, else ./data)")] = None,
+    course: Annotated[Optional[Path], typer.Option("--course", metavar="DIR", help="course folder: its "
+                                                   "assignments/*.toml and profiles/*.toml are offered besides the "
+                                                   "built-in ones (default: GRADER_COURSE_DIR)")] = None,
 ) -> None:
     """Run the HTTP grading service (settings: GRADER_* environment variables, docs/service.md)."""
     from grader.cli.service import serve as run_service
 
-    run_service(host=host, port=port)
+    run_service(host=host, port=port, data=data, course=course)
 
 
 @app.command()

@@ -3,24 +3,66 @@
 from __future__ import annotations
 
 import copy
-from typing import Annotated
+from pathlib import Path
+from typing import Annotated, Any
 
 import typer
 
-from grader.cli.errors import reports_errors
+from grader.cli.errors import err_console, reports_errors
 
-students_app = typer.Typer(no_args_is_help=True, help="Manage the service's students and their tokens "
-                                                       "(in the database GRADER_DATABASE_URL names).")
+students_app = typer.Typer(no_args_is_help=True, help="Manage the service's students and their tokens, in the "
+                                                       "database `grader serve` uses: the one in the data folder "
+                                                       "(--data, GRADER_DATA_DIR, default ./data) or "
+                                                       "GRADER_DATABASE_URL. Each command says which it used.")
+
+DataOption = Annotated[Path | None, typer.Option(
+    "--data", metavar="DIR", help="the service's data folder, as `grader serve` uses it (default: GRADER_DATA_DIR, "
+                                  "else ./data of the working folder)")]
+CreateOption = Annotated[bool, typer.Option(
+    "--create", help="make a new, empty database if there is none (else a missing one is an error saying where "
+                     "it was looked for)")]
 
 
-def _database():
-    """The service's database, at this release's schema revision. An empty one gets the tables; an older one is
-    refused (DatabaseSchemaError, exit code 2) rather than upgraded: `grader serve` upgrades, at start, so the
-    schema never changes under a running server of the previous release."""
-    from grader.service.app import open_database
+def settings_with(data: Path | None = None, **more: Any):
+    """The service's settings from the environment, with --data (and others) given on the command line."""
     from grader.service.config import load_settings
 
-    return open_database(load_settings(), upgrade_existing=False, pool_size=1, max_overflow=0)
+    overrides = {k: v for k, v in {"data_dir": data, **more}.items() if v is not None}
+    return load_settings(**overrides)
+
+
+def _database(data: Path | None = None, *, create: bool = False):
+    """The service's database, at this release's schema revision, after saying on stderr which one it is. A
+    missing or empty one is refused unless `create` (a student added to a database no server uses gets a token
+    that server does not know); an older one is refused (DatabaseSchemaError, exit code 2) rather than
+    upgraded: `grader serve` upgrades, at start, so the schema never changes under a running server of the
+    previous release."""
+    import os
+
+    from sqlalchemy.engine import make_url
+
+    from grader.core.errors import InputError
+    from grader.service.app import open_database
+    from grader.service.migrate import EmptyDatabaseError
+
+    settings = settings_with(data)
+    url = make_url(settings.resolved_database_url)
+    shown = url.render_as_string(hide_password=True)
+    where = (f"the data folder {settings.resolved_data_dir} ("
+             + ("--data" if data is not None else "GRADER_DATA_DIR" if os.environ.get("GRADER_DATA_DIR")
+                else f"the default: ./data of the working folder {Path.cwd()}") + ")")
+    hint = ("run the command where `grader serve` runs, give it the server's data folder (--data DIR or "
+            "GRADER_DATA_DIR) or database (GRADER_DATABASE_URL), or pass --create to start a new database")
+    if settings.database_url is None and not create:
+        file = settings.resolved_data_dir / "grader.db"
+        if not file.is_file():
+            raise InputError(f"no grader database in {where}: looked for {file}; {hint}", field="--data")
+    err_console.print(f"database: {shown}", highlight=False)
+    try:
+        return open_database(settings, upgrade_existing=False, create_empty=create, pool_size=1, max_overflow=0)
+    except EmptyDatabaseError as err:
+        raise InputError(f"{err}; {hint}", field="--data" if settings.database_url is None
+                         else "GRADER_DATABASE_URL") from None
 
 
 def _valid_name(name: str) -> str:
@@ -37,11 +79,12 @@ def _valid_name(name: str) -> str:
 
 @students_app.command("add")
 @reports_errors
-def add_student(name: Annotated[str, typer.Argument(help="the student's name (unique)")]) -> None:
+def add_student(name: Annotated[str, typer.Argument(help="the student's name (unique)")],
+                data: DataOption = None, create: CreateOption = False) -> None:
     """Create a student and print their token (shown only this once)."""
     from grader.service import crud
 
-    db = _database()
+    db = _database(data, create=create)
     try:
         with db.write() as session:
             student, token = crud.create_student(session, _valid_name(name))
@@ -53,12 +96,12 @@ def add_student(name: Annotated[str, typer.Argument(help="the student's name (un
 
 @students_app.command("token")
 @reports_errors
-def replace_token(name: Annotated[str, typer.Argument(help="the student's name")]) -> None:
+def replace_token(name: Annotated[str, typer.Argument(help="the student's name")], data: DataOption = None) -> None:
     """Give a student a new token (the old one stops working) and print it."""
     from grader.core.errors import InputError
     from grader.service import crud
 
-    db = _database()
+    db = _database(data)
     try:
         with db.write() as session:
             student = crud.student_by_name(session, name)
@@ -73,17 +116,20 @@ def replace_token(name: Annotated[str, typer.Argument(help="the student's name")
 
 @students_app.command("list")
 @reports_errors
-def list_students() -> None:
-    """List the students (names, ids, when created)."""
+def list_students(data: DataOption = None) -> None:
+    """List the students (ids, names, when created, and whether deactivated or their token revoked)."""
     from sqlalchemy import select
 
     from grader.service.models import Student
 
-    db = _database()
+    db = _database(data)
     try:
         with db.session() as session:
             for s in session.scalars(select(Student).order_by(Student.name)):
-                typer.echo(f"{s.id}\t{s.name}\t{s.created_at:%Y-%m-%d %H:%M}")
+                state = [word for word, on in (("deactivated", not s.active), ("token revoked", s.token_hash is None))
+                         if on]
+                typer.echo(f"{s.id}\t{s.name}\t{s.created_at:%Y-%m-%d %H:%M}" + (f"\t{', '.join(state)}" if state
+                                                                                  else ""))
     finally:
         db.dispose()
 
@@ -97,8 +143,10 @@ def log_config() -> dict:
     return config
 
 
-def serve(host: str | None = None, port: int | None = None) -> None:
-    """Run the service with uvicorn until SIGINT/SIGTERM (settings: GRADER_* environment variables)."""
+def serve(host: str | None = None, port: int | None = None, data: Path | None = None,
+          course: Path | None = None) -> None:
+    """Run the service with uvicorn until SIGINT/SIGTERM (settings: GRADER_* environment variables; `data`,
+    `course`: the data and course folders, over GRADER_DATA_DIR and GRADER_COURSE_DIR)."""
     import logging.config
     import os
     import sys
@@ -106,13 +154,12 @@ def serve(host: str | None = None, port: int | None = None) -> None:
     import uvicorn
 
     from grader.service.app import check_startup, create_app
-    from grader.service.config import load_settings
 
     os.umask(0o077)  # what the server writes (database, images, token) is the instructor's only
     # The event loop, the request threads and the grading threads share the GIL: hand it over every 1 ms
     # (not 5) so that the loop (and /healthz) are not kept waiting by busy request threads.
     sys.setswitchinterval(0.001)
-    settings = load_settings()
+    settings = settings_with(data, course_dir=course)
     logging.config.dictConfig(log_config())  # start-up's messages (a schema upgrade) as the server's will be
     check_startup(settings)
     app = create_app(settings)

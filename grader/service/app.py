@@ -54,18 +54,18 @@ def prepare_data_dir(settings: Settings) -> Path:
     return data_dir
 
 
-def open_database(settings: Settings, *, upgrade_existing: bool = True, pool_size: int = POOL_SIZE,
-                  max_overflow: int = POOL_OVERFLOW) -> Database:
-    """The database at this release's schema revision (grader.service.migrate: an empty one gets the tables, an
-    older one is upgraded unless `upgrade_existing` is false); an InputError naming GRADER_DATABASE_URL (with
-    the password hidden) if the URL is malformed, its driver unknown or the database unreachable, a
-    DatabaseSchemaError if its schema is not one this release can use."""
+def open_database(settings: Settings, *, upgrade_existing: bool = True, create_empty: bool = True,
+                  pool_size: int = POOL_SIZE, max_overflow: int = POOL_OVERFLOW) -> Database:
+    """The database at this release's schema revision (grader.service.migrate: an empty one gets the tables unless
+    `create_empty` is false, an older one is upgraded unless `upgrade_existing` is false); an InputError naming
+    GRADER_DATABASE_URL (with the password hidden) if the URL is malformed, its driver unknown or the database
+    unreachable, a DatabaseSchemaError if its schema is not one this release can use."""
     try:
         db = Database(settings.resolved_database_url, pool_size=pool_size, max_overflow=max_overflow)
     except (ArgumentError, NoSuchModuleError, ImportError, ValueError, OSError) as err:
         raise InputError(f"not a usable database URL: {err}", field="GRADER_DATABASE_URL") from None
     try:
-        state = prepare_database(db, upgrade_existing=upgrade_existing)
+        state = prepare_database(db, upgrade_existing=upgrade_existing, create_empty=create_empty)
     except (SQLAlchemyError, OSError) as err:
         db.dispose()
         reason = str(getattr(err, "orig", None) or err).strip().splitlines()[0]
@@ -84,11 +84,21 @@ def open_database(settings: Settings, *, upgrade_existing: bool = True, pool_siz
     return db
 
 
+def prepare_catalog(settings: Settings) -> None:
+    """Load and check every assignment and profile the service offers (built-in, GRADER_ASSIGNMENTS_DIR,
+    GRADER_COURSE_DIR) once: a bad file is an InputError naming the file and the field."""
+    if settings.assignments_dir is not None and not settings.assignments_dir.is_dir():
+        raise InputError("not a folder of assignment files", file=str(settings.assignments_dir),
+                         field="GRADER_ASSIGNMENTS_DIR")
+    catalog.use(settings.assignments_dir.resolve() if settings.assignments_dir else None, settings.course_dir)
+
+
 def check_startup(settings: Settings) -> None:
     """What `grader serve` checks before it starts the server, upgrading the database's schema on the way: a
     bad data folder or database is a clear message (an InputError or DatabaseSchemaError: exit code 2), not a
     traceback from the server's start-up."""
     prepare_data_dir(settings)
+    prepare_catalog(settings)
     open_database(settings, pool_size=1, max_overflow=0).dispose()
 
 
@@ -101,12 +111,7 @@ def start_services(settings: Settings) -> Services:
         log.warning("instructor token generated and stored in %s (read it from there)", token.source)
     else:
         log.info("instructor token: from %s", token.source)
-    if settings.assignments_dir is not None and not settings.assignments_dir.is_dir():
-        raise InputError("not a folder of assignment files", file=str(settings.assignments_dir),
-                         field="GRADER_ASSIGNMENTS_DIR")
-    catalog.use_assignments_dir(settings.assignments_dir.resolve() if settings.assignments_dir else None)
-    for name in catalog.assignment_names():  # load every assignment and its scenes once, at start
-        catalog.assignment(name)
+    prepare_catalog(settings)
     db = open_database(settings)
     store = ImageStore(data_dir)
     # The grading threads (and /healthz, see routes/health.py) have their own engine: requests cannot take

@@ -1,30 +1,88 @@
-"""What a submission may name: the service's assignments (the built-in ones, or the files of
-GRADER_ASSIGNMENTS_DIR) and the built-in interface profiles (never a path a client gives)."""
+"""What a submission may name: the service's assignments and interface profiles, never a path a client gives.
+
+Assignments: the built-in ones (or, instead, the files of GRADER_ASSIGNMENTS_DIR), plus the course folder's
+`assignments/*.toml`. Profiles: the built-in ones plus the course folder's `profiles/*.toml`. A course file
+named like a built-in one replaces it (the log says so). Names are the files' stems. Every file is loaded and
+checked once, at start (`use`): a bad one stops the server with an error naming the file and the field, so an
+instructor learns at start, not from a student's failed submission.
+"""
 
 from __future__ import annotations
 
+import logging
+from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
+from typing import Literal
 
-from grader.interface.profiles import DEFAULT_PROFILE, Profile, builtin_profile_paths, load_profile
+from grader.core.errors import InputError
+from grader.interface.profiles import DEFAULT_PROFILE, Profile, builtin_profile_paths, load_profile_file
 from grader.spec.assignments import Assignment, builtin_assignments, load_assignment
 
-__all__ = ["DEFAULT_PROFILE", "assignment", "assignment_names", "profile", "profile_names", "use_assignments_dir"]
+__all__ = ["DEFAULT_PROFILE", "assignment", "assignment_names", "profile", "profile_names", "source", "use"]
 
-_assignments_dir: Path | None = None
+log = logging.getLogger("grader.service")
+
+Source = Literal["built-in", "course"]
 
 
-def use_assignments_dir(folder: Path | None) -> None:
-    """Offer the assignment files of `folder` (None: the built-in ones); loaded again when next asked for."""
-    global _assignments_dir
-    _assignments_dir = folder
-    _assignment.cache_clear()
+@dataclass(frozen=True)
+class _Config:
+    assignments_dir: Path | None = None
+    course_dir: Path | None = None
+
+
+_config = _Config()
+_checked: _Config | None = None  # the configuration whose files `use` has loaded and checked
+
+
+def _course_files(sub: str) -> dict[str, Path]:
+    if _config.course_dir is None:
+        return {}
+    return {p.stem: p for p in sorted((_config.course_dir / sub).glob("*.toml")) if p.is_file()}
 
 
 def _assignment_files() -> dict[str, Path]:
-    if _assignments_dir is None:
-        return builtin_assignments()
-    return {p.stem: p for p in sorted(_assignments_dir.glob("*.toml"))}
+    base = builtin_assignments() if _config.assignments_dir is None else {
+        p.stem: p for p in sorted(_config.assignments_dir.glob("*.toml"))}
+    return {**base, **_course_files("assignments")}
+
+
+def _profile_files() -> dict[str, Path]:
+    return {**builtin_profile_paths(), **_course_files("profiles")}
+
+
+def use(assignments_dir: Path | None = None, course_dir: Path | None = None) -> None:
+    """Offer these folders' files (None, None: the built-in ones), each loaded and checked now: an InputError
+    (AssignmentError, ProfileError, SceneError) naming the file and the field when one is bad."""
+    global _config, _checked
+    if course_dir is not None:
+        course_dir = course_dir.expanduser().resolve()
+        if not course_dir.is_dir():
+            raise InputError("not a folder (the course folder holds assignments/*.toml and profiles/*.toml)",
+                             file=str(course_dir), field="GRADER_COURSE_DIR")
+        if not any((course_dir / sub).is_dir() for sub in ("assignments", "profiles")):
+            raise InputError("not a course folder: it has neither an assignments/ nor a profiles/ folder of "
+                             "*.toml files", file=str(course_dir), field="GRADER_COURSE_DIR")
+    if _checked == _Config(assignments_dir, course_dir):
+        return  # (the server's start-up after `grader serve`'s own check)
+    _config = _Config(assignments_dir, course_dir)
+    _assignment.cache_clear()
+    _profile.cache_clear()
+    builtin_names = set(builtin_assignments()) | set(builtin_profile_paths())
+    for kind, files, load in (("profile", _course_files("profiles"), _profile),
+                              ("assignment", _course_files("assignments"), _assignment)):
+        for name, path in files.items():
+            load(name)  # a bad file: its error names it and the field
+            log.info("course %s '%s' from %s%s", kind, name, path,
+                     " (replaces the built-in one)" if name in builtin_names else "")
+    for name in assignment_names():
+        _assignment(name)
+    _checked = _config
+
+
+def source(kind: Literal["assignment", "profile"], name: str) -> Source:
+    return "course" if name in _course_files("assignments" if kind == "assignment" else "profiles") else "built-in"
 
 
 def assignment_names() -> list[str]:
@@ -32,7 +90,7 @@ def assignment_names() -> list[str]:
 
 
 def profile_names() -> list[str]:
-    return list(builtin_profile_paths())
+    return list(_profile_files())
 
 
 @lru_cache(maxsize=None)
@@ -44,7 +102,7 @@ def _assignment(name: str) -> Assignment:
 
 @lru_cache(maxsize=None)
 def _profile(name: str) -> Profile:
-    return load_profile(name)
+    return load_profile_file(_profile_files()[name])
 
 
 def assignment(name: str) -> Assignment | None:
@@ -53,5 +111,5 @@ def assignment(name: str) -> Assignment | None:
 
 
 def profile(name: str) -> Profile | None:
-    """The built-in profile of that name (loaded once), or None."""
-    return _profile(name) if name in builtin_profile_paths() else None
+    """The service's profile of that name (loaded once), or None."""
+    return _profile(name) if name in _profile_files() else None

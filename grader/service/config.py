@@ -42,6 +42,9 @@ class Settings(BaseSettings):
                                                    "crashed (each server stop mid-grading costs one)")
     assignments_dir: Path | None = Field(None, description="folder of assignment files (*.toml) the service "
                                                            "offers instead of the built-in ones")
+    course_dir: Path | None = Field(None, description="the instructor's course folder: assignments/*.toml and "
+                                                      "profiles/*.toml offered besides the built-in ones "
+                                                      "(`grader serve --course` overrides)")
     diagnose: bool = Field(True, description="name the known mistake that explains an imperfect scene")
     match_model: bool = Field(True, description="report which reference lighting model the images match best")
     instructor_token: SecretStr | None = Field(None, description="the instructor's bearer token; if unset, one "

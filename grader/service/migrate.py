@@ -87,23 +87,29 @@ class SchemaState:
         return f"database schema upgraded from {start} to revision {self.after}"
 
 
-def prepare_database(db: Database, *, upgrade_existing: bool = True, migrations: Path = MIGRATIONS) -> SchemaState:
+class EmptyDatabaseError(DatabaseSchemaError):
+    """The database holds no tables and the caller may not create them (`create_empty=False`)."""
+
+
+def prepare_database(db: Database, *, upgrade_existing: bool = True, create_empty: bool = True,
+                     migrations: Path = MIGRATIONS) -> SchemaState:
     """Bring `db` to the head revision, or raise DatabaseSchemaError (nothing changed) when it cannot or may not.
 
     An empty database is created at the head. A database of release 0.1.0 (its tables, no alembic_version) is
     stamped BASELINE, then upgraded. With `upgrade_existing=False` an existing database below the head is
-    refused instead of upgraded. `migrations`: another migrations folder (tests add a revision to a copy).
+    refused instead of upgraded; with `create_empty=False` an empty one is refused (EmptyDatabaseError) instead
+    of created. `migrations`: another migrations folder (tests add a revision to a copy).
     A database that cannot be reached or opened is a DatabaseSchemaError too.
     """
     try:
-        return _prepare(db, upgrade_existing, migrations)
+        return _prepare(db, upgrade_existing, create_empty, migrations)
     except OperationalError as err:
         reason = str(err.orig or err).strip().splitlines()[0]
         raise DatabaseSchemaError(f"cannot open the database {db.url.render_as_string(hide_password=True)}: "
                                   f"{reason}") from err
 
 
-def _prepare(db: Database, upgrade_existing: bool, migrations: Path) -> SchemaState:
+def _prepare(db: Database, upgrade_existing: bool, create_empty: bool, migrations: Path) -> SchemaState:
     config = alembic_config(migrations=migrations)
     script = ScriptDirectory.from_config(config)
     head = head_revision(script)
@@ -135,6 +141,8 @@ def _prepare(db: Database, upgrade_existing: bool, migrations: Path) -> SchemaSt
                     f"the database {where} is not a grader database: it holds other tables "
                     f"({', '.join(others[:8])}{', ...' if len(others) > 8 else ''}) and none of grader's. Point "
                     "GRADER_DATABASE_URL at an empty database or at grader's own")
+            if not create_empty:
+                raise EmptyDatabaseError(f"the database {where} is empty: it has no grader tables yet")
             command.upgrade(config, "head")
             return SchemaState(None, head, "created")
         _check_legacy(connection, tables, where)

@@ -27,7 +27,8 @@ class SubmissionCreate(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    assignment: str = Field(description="a built-in assignment (GET /api/assignments)", examples=["ambient"])
+    assignment: str = Field(description="one of the service's assignments (GET /api/assignments)",
+                            examples=["ambient"])
     profile: str = Field("pv227", description="interface profile (GET /api/profiles)", examples=["pv227"])
     vertex_shader: str = Field(description="GLSL source of the vertex shader")
     fragment_shader: str = Field(description="GLSL source of the fragment shader")
@@ -74,6 +75,7 @@ class SubmissionDetail(SubmissionSummary):
 
 class AssignmentSummary(BaseModel):
     name: str
+    source: Literal["built-in", "course"] = Field(description="built-in, or from the course folder")
     title: str
     description: str
     model: str = Field(description="the lighting model asked for, SHADING/SPECULAR")
@@ -102,6 +104,7 @@ class AssignmentDetail(AssignmentSummary):
 
 class ProfileInfo(BaseModel):
     name: str
+    source: Literal["built-in", "course"] = Field(description="built-in, or from the course folder")
     description: str
     glsl_version: int | str | None
 

@@ -19,21 +19,22 @@ router = APIRouter(prefix="/api/assignments", tags=["assignments"])
 def _known(name: str) -> Assignment:
     a = catalog.assignment(name)
     if a is None:
-        raise APIError(404, f"unknown assignment '{shown(name)}': built-in ones are "
+        raise APIError(404, f"unknown assignment '{shown(name)}': the service's are "
                             f"{', '.join(catalog.assignment_names())}", field="name")
     return a
 
 
 def _summary(name: str, a: Assignment) -> dict[str, Any]:
     visible = sum(1 for entry in a.scenes if entry.visibility == "visible")
-    return {"name": name, "title": a.title, "description": a.description, "model": a.model,
+    return {"name": name, "source": catalog.source("assignment", name), "title": a.title,
+            "description": a.description, "model": a.model,
             "visible_scenes": visible, "hidden_scenes": len(a.scenes) - visible, "hidden_view": a.hidden_view,
             "hidden_release": a.hidden_release, "daily_submissions": a.daily_submissions}
 
 
 @router.get("", response_model=list[AssignmentSummary])
 def list_assignments() -> list[dict[str, Any]]:
-    """List the built-in assignments."""
+    """List the service's assignments (built-in and the course folder's)."""
     return [_summary(name, _known(name)) for name in catalog.assignment_names()]
 
 

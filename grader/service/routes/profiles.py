@@ -12,11 +12,12 @@ router = APIRouter(prefix="/api/profiles", tags=["profiles"])
 
 @router.get("", response_model=list[ProfileInfo])
 def list_profiles() -> list[ProfileInfo]:
-    """List the built-in interface profiles."""
+    """List the service's interface profiles (built-in and the course folder's)."""
     out: list[ProfileInfo] = []
     for name in catalog.profile_names():
         p = catalog.profile(name)
-        if p is None:  # cannot happen: the name is one of the built-in ones
-            raise RuntimeError(f"built-in profile '{name}' is missing")
-        out.append(ProfileInfo(name=name, description=p.description, glsl_version=p.glsl_version))
+        if p is None:  # cannot happen: the name is one of the service's
+            raise RuntimeError(f"profile '{name}' is missing")
+        out.append(ProfileInfo(name=name, source=catalog.source("profile", name), description=p.description,
+                               glsl_version=p.glsl_version))
     return out

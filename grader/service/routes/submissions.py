@@ -99,10 +99,10 @@ def _filename(name: str | None, fallback: str) -> str:
 
 def _names(assignment: Any, profile: Any) -> tuple[str, str]:
     if not isinstance(assignment, str) or catalog.assignment(assignment) is None:
-        raise APIError(422, f"unknown assignment '{shown(assignment)}': built-in ones are "
+        raise APIError(422, f"unknown assignment '{shown(assignment)}': the service's are "
                             f"{', '.join(catalog.assignment_names())}", field="assignment")
     if not isinstance(profile, str) or catalog.profile(profile) is None:
-        raise APIError(422, f"unknown profile '{shown(profile)}': built-in ones are "
+        raise APIError(422, f"unknown profile '{shown(profile)}': the service's are "
                             f"{', '.join(catalog.profile_names())}", field="profile")
     return assignment, profile
 
@@ -276,7 +276,7 @@ _MULTIPART_SCHEMA: dict[str, Any] = {
     "type": "object",
     "required": ["assignment", "vertex_shader", "fragment_shader"],
     "properties": {
-        "assignment": {"type": "string", "description": "a built-in assignment", "examples": ["ambient"]},
+        "assignment": {"type": "string", "description": "one of the service's assignments", "examples": ["ambient"]},
         "profile": {"type": "string", "description": "interface profile", "default": "pv227"},
         "vertex_shader": {"type": "string", "format": "binary", "description": "the vertex shader file"},
         "fragment_shader": {"type": "string", "format": "binary", "description": "the fragment shader file"},

@@ -54,7 +54,7 @@ def test_a_file_that_is_not_a_roster_is_one_error_naming_the_line(data, line, wo
 
 
 def test_semicolons_from_a_spreadsheet_work_and_the_row_limit_holds():
-    roster = parse_roster("name;id\nAda;7\n".encode())
+    roster = parse_roster(b"name;id\nAda;7\n")
     assert [(r.name, r.external_id) for r in roster.rows] == [("Ada", "7")]
     too_many = "name\n" + "".join(f"s{i}\n" for i in range(MAX_ROWS + 1))
     with pytest.raises(RosterError, match=f"more than {MAX_ROWS}"):

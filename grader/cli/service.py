@@ -57,7 +57,7 @@ def _database(data: Path | None = None, *, create: bool = False):
         file = settings.resolved_data_dir / "grader.db"
         if not file.is_file():
             raise InputError(f"no grader database in {where}: looked for {file}; {hint}", field="--data")
-    err_console.print(f"database: {shown}", highlight=False)
+    err_console.print(f"database: {shown}", highlight=False, soft_wrap=True, markup=False)
     try:
         return open_database(settings, upgrade_existing=False, create_empty=create, pool_size=1, max_overflow=0)
     except EmptyDatabaseError as err:

@@ -66,3 +66,33 @@ def test_serve_refuses_an_unusable_database_or_data_folder_with_exit_2(tmp_path)
         assert done.returncode == 2, (env, done.stdout, done.stderr)
         assert variable in done.stderr and words in done.stderr, (env, done.stderr)
         assert "Traceback" not in done.stderr + done.stdout and "hunter2" not in done.stderr
+
+
+def test_students_from_another_folder_find_the_servers_database_or_refuse_to_make_a_new_one(server, unique, tmp_path):
+    """Issue 14: run from elsewhere, `students add` used to make an empty ./data there and print a token the
+    server did not know. Now it says where it looked and refuses, unless told the data folder or --create."""
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    base = {k: v for k, v in os.environ.items() if not k.startswith("GRADER_")}
+
+    def grader(*args: str) -> subprocess.CompletedProcess:
+        return subprocess.run([str(GRADER), "students", *args], env=base, capture_output=True, text=True,
+                              timeout=120, cwd=elsewhere)
+
+    name = unique("cli-data")
+    refused = grader("add", name)
+    assert refused.returncode == 2, refused.stdout
+    assert f"looked for {elsewhere / 'data' / 'grader.db'}" in refused.stderr and "--create" in refused.stderr
+    assert "./data of the working folder" in refused.stderr
+    assert not (elsewhere / "data").exists()  # nothing made
+    assert grader("list").returncode == 2
+
+    added = grader("add", name, "--data", str(server.data_dir))
+    assert added.returncode == 0, added.stderr
+    assert f"database: sqlite:///{server.data_dir / 'grader.db'}" in added.stderr
+    token = added.stdout.strip().splitlines()[-1]
+    assert server.client(token).get("/api/me").json()["name"] == name
+
+    made = grader("add", "first-of-a-new-class", "--create")
+    assert made.returncode == 0 and (elsewhere / "data" / "grader.db").is_file(), made.stderr
+    assert f"database: sqlite:///{elsewhere / 'data' / 'grader.db'}" in made.stderr

@@ -26,7 +26,8 @@ def test_a_roster_is_imported_row_by_row_and_tokens_are_shown_once(any_server, u
     assert r.status_code == 200, r.text
     answer = r.json()
     assert [(a["line"], a["name"], a["external_id"], a["email"]) for a in answer["added"]] == [
-        (2, f"{prefix} Jana Nováková", f"{prefix}-1", "jana@example.org"), (3, f"{prefix} Novák, Petr", f"{prefix}-2", None)]
+        (2, f"{prefix} Jana Nováková", f"{prefix}-1", "jana@example.org"),
+        (3, f"{prefix} Novák, Petr", f"{prefix}-2", None)]
     assert [(p["line"], p["field"]) for p in answer["invalid"]] == [(4, "name"), (5, "email"), (6, "id")]
     assert answer["invalid"][2]["detail"] == "the same id as line 2"
     assert answer["skipped"] == [] and answer["ignored_columns"] == ["seminar"]

@@ -25,10 +25,12 @@
     listItems: [],
     detailId: null,
     detail: null,
+    voice: null, // whom the open submission's views speak about (voiceOf)
     blobs: new Map(), // image URL -> blob: URL (of the open submission)
     headers: new Map(), // image URL -> its response headers
     pollTimer: null,
     polling: false,
+    submitted: null, // the id of the submission this page last sent (its status line follows it: followSubmitted)
   };
 
   const $ = (id) => document.getElementById(id);
@@ -125,9 +127,11 @@
     $("submit-section").hidden = false;
     $("list-section").hidden = false;
     $("filters").hidden = me.role !== "instructor";
+    $("welcome").hidden = true;
     $("list-heading").textContent = me.role === "instructor" ? "All submissions" : "Your submissions";
     showBanner("");
     await Promise.all([loadCatalog(), me.role === "instructor" ? loadStudents() : null]);
+    if (window.graderClass) window.graderClass.signedIn(me);
     state.offset = 0;
     await refreshList();
     route();
@@ -144,6 +148,15 @@
     $("submit-section").hidden = true;
     $("list-section").hidden = true;
     $("sign-out").hidden = true;
+    $("welcome").hidden = false;
+    $("submit-status").textContent = "";
+    for (const stage of ["vertex", "fragment"]) { // the next person at this browser does not see these sources
+      $(`${stage}-source`).value = "";
+      $(`${stage}-file`).value = "";
+      loadedNames[stage] = null;
+    }
+    state.submitted = null;
+    if (window.graderClass) window.graderClass.signedOut();
     $("token").required = true;
     $("token").placeholder = "paste the token you were given";
     $("whoami").textContent = message || "Not signed in.";
@@ -180,7 +193,8 @@
   };
 
   function hiddenPolicy(view, releaseAt) {
-    const what = HIDDEN_VIEWS[view] || HIDDEN_VIEWS.nothing;
+    let what = HIDDEN_VIEWS[view] || HIDDEN_VIEWS.nothing;
+    if (state.me && state.me.role === "instructor") what = what.replace("you see", "students see");
     return releaseAt ? `${what}, from ${formatTime(releaseAt)}` : what;
   }
 
@@ -243,6 +257,7 @@
     event.preventDefault();
     const status = $("submit-status");
     status.className = "";
+    state.submitted = null;
     const vertex = $("vertex-source").value;
     const fragment = $("fragment-source").value;
     if (!vertex.trim() || !fragment.trim()) {
@@ -265,6 +280,7 @@
     status.textContent = "Sending…";
     try {
       const accepted = await api("/api/submissions", { method: "POST", body: form });
+      state.submitted = accepted.id;
       status.textContent = "Submitted: it is in the grading queue.";
       state.offset = 0;
       await refreshList();
@@ -274,6 +290,22 @@
       status.textContent = `Not submitted: ${err.message}`;
     } finally {
       button.disabled = false;
+    }
+  }
+
+  /** The status line under the submit button follows the submission it announced until it is done. */
+  function followSubmitted(sub) {
+    if (!sub || sub.id !== state.submitted) return;
+    const status = $("submit-status");
+    if (sub.status === "queued") {
+      status.textContent = "Submitted: it is in the grading queue.";
+    } else if (sub.status === "running") {
+      status.textContent = "Submitted: being graded now…";
+    } else {
+      state.submitted = null;
+      status.className = sub.status === "graded" ? "" : "error";
+      status.textContent = sub.status === "graded" ? `Graded: ${formatScore(sub.score)} / 100 (the result is below).`
+        : `Done: ${STATUS_LABELS[sub.status] || sub.status} (see the result below).`;
     }
   }
 
@@ -299,6 +331,7 @@
       return;
     }
     state.listItems = page.items;
+    followSubmitted(page.items.find((s) => s.id === state.submitted));
     const instructor = state.me.role === "instructor";
     const rows = page.items.map((s) => h("tr", { class: s.id === state.detailId ? "current" : null, dataset: { id: s.id, status: s.status } },
       h("td", {}, h("time", { datetime: s.created_at }, formatTime(s.created_at))),
@@ -405,17 +438,32 @@
     if (id !== state.detailId) return; // another one was opened meanwhile
     const before = state.detail;
     state.detail = sub;
+    followSubmitted(sub);
     // Re-render while it waits (queue position changes) and once when it finishes; not again after that.
     if (!before || PENDING.has(before.status) || before.status !== sub.status) renderDetail(sub);
     if (before && PENDING.has(before.status) && !PENDING.has(sub.status)) {
-      $("announce").textContent = `Your ${sub.assignment} submission is done: ${STATUS_LABELS[sub.status] || sub.status}, ` +
+      $("announce").textContent = `${voiceOf(sub).title} ${sub.assignment} submission is done: ${STATUS_LABELS[sub.status] || sub.status}, ` +
         `score ${formatScore(sub.score)} out of 100.`;
     }
     schedulePoll();
   }
 
+  /** Whom the views speak about: "you" to the student, and to the instructor the student, by name ("their"). */
+  function voiceOf(sub) {
+    if (state.me.role !== "instructor" || !sub || sub.student === null || sub.student === undefined) {
+      return { own: true, possessive: "your", Possessive: "Your", mine: "yours", Mine: "Yours", title: "Your" };
+    }
+    return { own: false, possessive: "their", Possessive: "Their", mine: "theirs", Mine: "Theirs", title: `${sub.student}'s` };
+  }
+
+  /** The voice of the submission being shown (renderDetail sets it). */
+  function voice() {
+    return state.voice || voiceOf(null);
+  }
+
   function renderDetail(sub) {
     const instructor = state.me.role === "instructor";
+    state.voice = voiceOf(sub);
     const result = sub.result;
     $("detail-heading").textContent = `${sub.assignment} · ${formatTime(sub.created_at)}`;
     const facts = h("dl", { class: "facts" },
@@ -426,7 +474,7 @@
       h("dt", {}, "Score"), h("dd", { class: "score", id: "detail-score" }, PENDING.has(sub.status) ? "not yet" : `${formatScore(sub.score)} / 100`),
       h("dt", {}, "Submitted"), h("dd", {}, formatTime(sub.created_at)),
       sub.finished_at ? [h("dt", {}, "Finished"), h("dd", {}, formatTime(sub.finished_at))] : null,
-      result && result.matched_model ? [h("dt", {}, "Your images match"), h("dd", { id: "detail-model" }, matchedModel(result))] : null,
+      result && result.matched_model ? [h("dt", {}, `${state.voice.Possessive} images match`), h("dd", { id: "detail-model" }, matchedModel(result))] : null,
     );
     const parts = [facts];
     if (result && result.message && result.status !== "compile_error") {
@@ -460,7 +508,7 @@
   function pendingNote(sub) {
     if (sub.status === "queued") {
       const ahead = sub.queue_position;
-      return h("span", { class: "hint" }, ahead ? ` ${ahead} submission${ahead === 1 ? "" : "s"} ahead of yours` : " next in line");
+      return h("span", { class: "hint" }, ahead ? ` ${ahead} submission${ahead === 1 ? "" : "s"} ahead of ${voiceOf(sub).mine}` : " next in line");
     }
     if (sub.status === "running") return h("span", { class: "hint" }, " being graded now…");
     return null;
@@ -588,7 +636,7 @@
     const images = scene.images || {};
     if (images.reference || images.student) {
       card.append(imageRow(scene, images),
-        h("p", { class: "hint legend" }, "Difference: black where your image matches the reference; the brighter, the larger the error."),
+        h("p", { class: "hint legend" }, `Difference: black where ${voice().possessive} image matches the reference; the brighter, the larger the error.`),
         compareView(scene, images));
     }
     if (scene.metrics) card.append(metricsView(scene.metrics));
@@ -624,10 +672,11 @@
   }
 
   function imageRow(scene, images) {
-    const diff = imageFigure("Difference (error heatmap)", images.diff, `Difference between the reference and your render of ${scene.name}`, "diff");
+    const v = voice();
+    const diff = imageFigure("Difference (error heatmap)", images.diff, `Difference between the reference and ${v.possessive} render of ${scene.name}`, "diff");
     const row = h("div", { class: "shots" },
       imageFigure("Reference", images.reference, `Reference render of ${scene.name}`, "reference"),
-      imageFigure("Yours", images.student, `Your render of ${scene.name}`, "student"),
+      imageFigure(v.Mine, images.student, `${v.Possessive} render of ${scene.name}`, "student"),
       diff);
     if (images.flip) {
       const diffImg = diff.querySelector("img");
@@ -654,13 +703,15 @@
   }
 
   function compareView(scene, images) {
-    const under = h("img", { alt: `Your render of ${scene.name}`, width: 320, height: 240, dataset: { kind: "student" } });
+    const v = voice();
+    const under = h("img", { alt: `${v.Possessive} render of ${scene.name}`, width: 320, height: 240, dataset: { kind: "student" } });
     const over = h("img", { alt: `Reference render of ${scene.name}`, width: 320, height: 240, class: "over", dataset: { kind: "reference" } });
     loadImage(under, images.student);
     loadImage(over, images.reference);
     const divider = h("div", { class: "divider", "aria-hidden": "true" });
     const stack = h("div", { class: "stack" }, under, over, divider);
     const id = `wipe-${scene.name.replace(/[^A-Za-z0-9_-]/g, "_")}`;
+    const mine = v.mine;
     const readout = h("output", { for: id, class: "hint" });
     const slider = h("input", { type: "range", id, min: 0, max: 100, value: 50, step: 1 });
     const apply = () => {
@@ -668,20 +719,20 @@
       over.style.clipPath = `inset(0 ${100 - v}% 0 0)`;
       divider.style.left = `${v}%`;
       divider.hidden = v === 0 || v === 100;
-      readout.textContent = v === 100 ? "reference only" : v === 0 ? "yours only" : `reference on the left ${v}%, yours on the right`;
+      readout.textContent = v === 100 ? "reference only" : v === 0 ? `${mine} only` : `reference on the left ${v}%, ${mine} on the right`;
       slider.setAttribute("aria-valuetext", readout.textContent);
     };
     slider.addEventListener("input", apply);
     const flip = h("button", {
       type: "button", class: "secondary small",
       onclick: () => { slider.value = Number(slider.value) >= 50 ? 0 : 100; apply(); },
-    }, "Flip reference / yours");
+    }, `Flip reference / ${v.mine}`);
     apply();
     return h("details", { class: "compare" },
-      h("summary", {}, "Compare: slide or flip between the reference and yours"),
+      h("summary", {}, `Compare: slide or flip between the reference and ${v.mine}`),
       h("div", { class: "compare-body" }, stack,
         h("div", { class: "compare-controls" },
-          h("label", { for: id }, "Reference ⟷ yours"), slider, readout, flip)));
+          h("label", { for: id }, `Reference ⟷ ${v.mine}`), slider, readout, flip)));
   }
 
   function metricsView(m) {
@@ -698,6 +749,12 @@
     return h("details", { class: "metrics" }, h("summary", {}, "Measurements"),
       h("table", {}, h("tbody", {}, rows.map(([k, v]) => h("tr", {}, h("th", { scope: "row" }, k), h("td", { class: "num" }, v))))));
   }
+
+  // What the instructor's class sections (class.js) use of this page.
+  window.graderPage = {
+    api, h, formatScore, formatTime, statusBadge, showBanner, reloadStudentFilter: () => loadStudents(),
+    openSubmission: (id) => openSubmission(id),
+  };
 
   // --- wiring --------------------------------------------------------------------------------------------
 

@@ -94,6 +94,68 @@ def add_student(name: Annotated[str, typer.Argument(help="the student's name (un
         db.dispose()
 
 
+@students_app.command("import")
+@reports_errors
+def import_roster(roster: Annotated[Path, typer.Argument(help="CSV file: a header (name, and optionally id, email), "
+                                                            "then one student a line")],
+                  tokens: Annotated[Path | None, typer.Option(
+                      "--tokens", metavar="FILE", help="write the new students' tokens to this CSV file (mode 0600) "
+                                                       "instead of printing them")] = None,
+                  data: DataOption = None, create: CreateOption = False) -> None:
+    """Add a roster's students (rows on the list already are skipped, invalid rows reported by line); their
+    tokens are shown only now."""
+    import os
+
+    from grader.core.errors import InputError
+    from grader.service import crud
+    from grader.service.roster import TOKEN_COLUMNS, parse_roster, to_csv
+
+    try:
+        parsed = parse_roster(roster.read_bytes())
+    except OSError as err:
+        raise InputError(f"cannot read the roster: {err.strerror or err}", file=str(roster)) from None
+    except InputError as err:
+        raise InputError(err.detail, file=str(roster), line=err.line) from None
+    db = _database(data, create=create)
+    out = None
+    try:
+        if tokens is not None:  # made before the students are: a file of earlier tokens is never overwritten
+            try:
+                out = os.fdopen(os.open(tokens, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600), "w", newline="")
+            except OSError as err:
+                raise InputError(f"cannot write the tokens there: {err.strerror or err} (choose a new file)",
+                                 file=str(tokens), field="--tokens") from None
+        with db.write() as session:
+            added, skipped = crud.import_roster(session, parsed)
+            text = to_csv(TOKEN_COLUMNS, ([a.student.id, a.student.external_id, a.student.name, a.student.email,
+                                           a.token] for a in added))
+        if out is not None:
+            out.write(text)
+    except BaseException:
+        if out is not None:
+            out.close()
+            os.unlink(tokens)  # type: ignore[arg-type]  # (out is set only with tokens)
+        raise
+    finally:
+        db.dispose()
+    if out is not None:
+        out.close()
+    for problem in parsed.invalid:
+        err_console.print(f"{roster}:{problem.line}: {problem.field + ': ' if problem.field else ''}{problem.detail}",
+                          highlight=False, soft_wrap=True, markup=False)
+    for s in skipped:
+        err_console.print(f"{roster}:{s.row.line}: skipped: {s.reason}", highlight=False, soft_wrap=True,
+                          markup=False)
+    err_console.print(f"{len(added)} added, {len(skipped)} skipped (on the list already), {len(parsed.invalid)} "
+                      "invalid" + (": fix those rows and import the file again" if parsed.invalid else ""),
+                      highlight=False, markup=False, soft_wrap=True)
+    if tokens is None:
+        typer.echo(text, nl=False)
+    else:
+        err_console.print(f"the {len(added)} new tokens are in {tokens} (shown only now)", highlight=False,
+                          markup=False, soft_wrap=True)
+
+
 @students_app.command("token")
 @reports_errors
 def replace_token(name: Annotated[str, typer.Argument(help="the student's name")], data: DataOption = None) -> None:

@@ -27,6 +27,8 @@ _ALIASES = {"name": "name", "full name": "name", "student": "name",
             "email": "email", "e-mail": "email", "mail": "email"}
 _CONTROL = re.compile(r"[\x00-\x1f\x7f]")
 _EMAIL = re.compile(r"^[^@\s,;<>\"]+@[^@\s,;<>\"]+\.[^@\s,;<>\"]+$")
+#: The columns of the tokens CSV a roster import gives (once).
+TOKEN_COLUMNS = ("student_id", "external_id", "name", "email", "token")
 #: A spreadsheet runs a cell that starts with one of these as a formula (CSV injection).
 _FORMULA_START = ("=", "+", "-", "@", "\t", "\r")
 

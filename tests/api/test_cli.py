@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import csv
+import io
 import os
 import subprocess
 
@@ -96,3 +98,23 @@ def test_students_from_another_folder_find_the_servers_database_or_refuse_to_mak
     made = grader("add", "first-of-a-new-class", "--create")
     assert made.returncode == 0 and (elsewhere / "data" / "grader.db").is_file(), made.stderr
     assert f"database: sqlite:///{elsewhere / 'data' / 'grader.db'}" in made.stderr
+
+
+def test_students_import_adds_a_roster_to_the_servers_database_and_writes_the_tokens_once(server, unique, tmp_path):
+    prefix = unique("cli-roster")
+    roster = tmp_path / "class.csv"
+    roster.write_text(f"name,id\n{prefix} Ada,{prefix}-1\n,{prefix}-2\n{prefix} Bo,{prefix}-3\n")
+    tokens = tmp_path / "tokens.csv"
+    done = _grader("students", "import", str(roster), "--tokens", str(tokens), "--data", str(server.data_dir), env={})
+    assert done.returncode == 0, done.stderr
+    assert f"{roster}:3: name: the name is empty" in done.stderr and "2 added, 0 skipped" in done.stderr
+    assert oct(tokens.stat().st_mode & 0o777) == "0o600"
+    rows = list(csv.DictReader(io.StringIO(tokens.read_text())))
+    assert [r["name"] for r in rows] == [f"{prefix} Ada", f"{prefix} Bo"]
+    assert server.client(rows[0]["token"]).get("/api/me").json()["name"] == f"{prefix} Ada"
+    again = _grader("students", "import", str(roster), "--tokens", str(tokens), "--data", str(server.data_dir), env={})
+    assert again.returncode == 2 and "choose a new file" in again.stderr  # the earlier tokens are kept
+    assert tokens.read_text().count("\n") == 3
+    printed = _grader("students", "import", str(roster), "--data", str(server.data_dir), env={})
+    assert printed.returncode == 0 and "0 added, 2 skipped" in printed.stderr
+    assert printed.stdout.strip() == "student_id,external_id,name,email,token"

@@ -16,7 +16,7 @@ from grader.service import crud
 from grader.service.deps import InstructorDep, ServicesDep
 from grader.service.errors import APIError
 from grader.service.models import Student
-from grader.service.roster import RosterError, parse_roster, to_csv
+from grader.service.roster import TOKEN_COLUMNS, RosterError, parse_roster, to_csv
 from grader.service.schemas import RosterImport, StudentCreate, StudentInfo, StudentUpdate, StudentWithToken
 from grader.service.text import shown
 
@@ -25,8 +25,6 @@ router = APIRouter(prefix="/api/students", tags=["students"])
 _ERRORS: dict[int | str, dict[str, Any]] = {401: {"description": "missing or unknown token"},
                                             403: {"description": "not the instructor"}}
 _NO_SUCH: dict[int | str, dict[str, Any]] = {404: {"description": "no such student"}}
-#: The tokens CSV of a roster import.
-TOKEN_COLUMNS = ("student_id", "external_id", "name", "email", "token")
 
 
 def info(student: Student) -> dict[str, Any]:

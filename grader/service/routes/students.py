@@ -11,6 +11,7 @@ from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 from starlette.concurrency import run_in_threadpool
 from starlette.datastructures import UploadFile
+from starlette.formparsers import MultiPartException
 
 from grader.service import crud
 from grader.service.deps import InstructorDep, ServicesDep
@@ -60,7 +61,7 @@ async def _roster_bytes(request: Request) -> bytes:
     if media_type == "multipart/form-data":
         try:
             form = await request.form(max_files=1, max_fields=4)
-        except Exception as exc:  # starlette's MultiPartException and friends: a malformed form
+        except MultiPartException as exc:  # (the body limit's 413 and 408 pass through: HTTPExceptions)
             raise APIError(400, f"malformed form: {shown(exc, 200)}") from None
         part = form.get("roster")
         if isinstance(part, UploadFile):

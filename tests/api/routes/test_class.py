@@ -50,7 +50,7 @@ def test_a_roster_is_imported_row_by_row_and_tokens_are_shown_once(any_server, u
     assert again.json()["tokens_csv"].strip() == "student_id,external_id,name,email,token"
 
 
-def test_a_file_that_is_not_a_roster_is_422_naming_the_line(any_server):
+def test_a_file_that_is_not_a_roster_is_422_naming_the_line(any_server, unique):
     post = any_server.instructor.post
     for body, words in ((b"id,email\nx,y@z.cz\n", "line 1: the header (id, email) has no 'name' column"),
                         (b"name\nAda\nB\xe9la\n", "line 3: the roster is not UTF-8 text"),
@@ -61,7 +61,11 @@ def test_a_file_that_is_not_a_roster_is_422_naming_the_line(any_server):
     assert r.status_code == 415
     r = post("/api/students/import", files={"other": ("a.csv", b"name\nA\n", "text/csv")})
     assert r.status_code == 422 and r.json()["field"] == "roster"
-    student = any_server.client(new_student(any_server, "roster-outsider-" + str(id(body))))
+    r = post("/api/students/import", content=b"name\n" + b"x" * 2**20, headers={"content-type": "text/csv"})
+    assert r.status_code == 413, r.text
+    r = post("/api/students/import", content=b"--nope\r\nbroken", headers={"content-type": "multipart/form-data"})
+    assert r.status_code == 400, r.text
+    student = any_server.client(new_student(any_server, unique("roster-outsider")))
     assert student.post("/api/students/import", content=b"name\nA\n",
                         headers={"content-type": "text/csv"}).status_code == 403
 

@@ -73,7 +73,12 @@ def use(assignments_dir: Path | None = None, course_dir: Path | None = None) -> 
     for kind, files, load in (("profile", _course_files("profiles"), _profile),
                               ("assignment", _course_files("assignments"), _assignment)):
         for name, path in files.items():
-            load(name)  # a bad file: its error names it and the field
+            try:
+                load(name)  # a bad file: its error names it and the field
+            except InputError as err:
+                if err.file != name:
+                    raise
+                raise type(err)(err.detail, file=str(path), field=err.field) from None  # its path, not its name
             log.info("course %s '%s' from %s%s", kind, name, path,
                      " (replaces the built-in one)" if name in builtin_names else "")
     for name in assignment_names():

@@ -69,5 +69,11 @@ def test_a_bad_course_file_stops_the_server_naming_the_file_and_the_field(tmp_pa
     done = _serve(env | {"GRADER_COURSE_DIR": str(course)})
     assert done.returncode == 2 and f"{profile}: attributes.position.type:" in done.stderr, done.stderr
 
+    course = _course(tmp_path / "course3")
+    (course / "scenes" / "our-pawns.toml").unlink()
+    done = _serve(env, "--course", str(course))
+    where = f"{course / 'assignments' / 'lambert-week-3.toml'}: scenes[1].scene: unknown scene '../scenes/our-pawns"
+    assert done.returncode == 2 and where in done.stderr, done.stderr
+
     done = _serve(env, "--course", str(tmp_path))  # no assignments/ nor profiles/ in it
     assert done.returncode == 2 and "not a course folder" in done.stderr and "GRADER_COURSE_DIR" in done.stderr

@@ -203,6 +203,7 @@ class Me(BaseModel):
     role: Literal["instructor", "student"]
     name: str | None
     student_id: int | None
+    active: bool = Field(True, description="false: a student the instructor deactivated (may read, not submit)")
 
 
 # --- health -------------------------------------------------------------------------------------------

@@ -70,4 +70,5 @@ def test_only_the_instructor_manages_students(server, unique):
     assert student.get("/api/students").status_code == 403
     assert server.client().get("/api/students").status_code == 401
     assert student.get("/api/me").json()["role"] == "student"
-    assert server.instructor.get("/api/me").json() == {"role": "instructor", "name": None, "student_id": None}
+    assert server.instructor.get("/api/me").json() == {"role": "instructor", "name": None, "student_id": None,
+                                                       "active": True}

@@ -3,7 +3,8 @@ tests/api/test_browser.py): the first page says where tokens come from; the inst
 (one row invalid, reported by line and column), downloads the new tokens as CSV, adds one more student; a
 student signs in with a token from that file and submits; the submit line follows the grade to its end; the
 instructor's gradebook shows the score (best and latest), downloads as CSV, and opens the submission, which
-speaks about the student ("Theirs"), not "you"; a student is deactivated and a token revoked. Screenshots go
+speaks about the student ("Theirs"), not "you"; a student is deactivated (signed in, they are told they
+cannot submit) and a token revoked. Screenshots go
 to /tmp/shader-grader-browser (SCREENSHOTS) for a human to look at."""
 
 from __future__ import annotations
@@ -116,4 +117,11 @@ def test_an_instructor_imports_a_roster_a_student_submits_and_the_gradebook_show
     expect(page.locator(f'#gradebook tbody tr[data-student="{second}"] .tag')).to_have_text("deactivated")
     assert server.client(tokens[first]).get("/api/me").status_code == 401
     shot(page, "class-4-students")
+
+    # the deactivated student may sign in and read, and is told why there is nothing to submit with
+    page.get_by_role("button", name="Sign out").click()
+    sign_in(page, tokens[second], f"Signed in as {second}")
+    expect(page.locator("#whoami")).to_contain_text("Deactivated by the instructor: you can read your results")
+    expect(page.locator("#submit-section")).to_be_hidden()
+    expect(page.get_by_role("heading", name="Your submissions")).to_be_visible()
     assert page.problems == [], page.problems

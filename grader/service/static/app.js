@@ -120,11 +120,12 @@
     localStorage.setItem(TOKEN_KEY, token);
     document.body.classList.toggle("is-instructor", me.role === "instructor");
     $("whoami").textContent = me.role === "instructor" ? "Signed in as the instructor." : `Signed in as ${me.name}.`;
+    if (me.active === false) $("whoami").textContent += " Deactivated by the instructor: you can read your results but not submit.";
     $("token").value = "";
     $("token").placeholder = "paste a token to switch";
     $("token").required = false;
     $("sign-out").hidden = false;
-    $("submit-section").hidden = false;
+    $("submit-section").hidden = me.active === false;
     $("list-section").hidden = false;
     $("filters").hidden = me.role !== "instructor";
     $("welcome").hidden = true;

@@ -33,7 +33,7 @@ def test_a_roster_is_imported_row_by_row_and_tokens_are_shown_once(any_server, u
     assert answer["skipped"] == [] and answer["ignored_columns"] == ["seminar"]
     for added in answer["added"]:  # each token works, and signs in as that student
         me = any_server.client(added["token"]).get("/api/me").json()
-        assert me == {"role": "student", "name": added["name"], "student_id": added["id"]}
+        assert me == {"role": "student", "name": added["name"], "student_id": added["id"], "active": True}
     tokens = list(csv.DictReader(io.StringIO(answer["tokens_csv"])))
     assert [(t["student_id"], t["name"], t["token"]) for t in tokens] == [
         (str(a["id"]), a["name"], a["token"]) for a in answer["added"]]
@@ -105,6 +105,7 @@ def test_gradebook_best_or_latest_and_a_deactivated_student_keeps_results_but_ca
     ada_id = ada.get("/api/me").json()["student_id"]
     r = any_server.instructor.patch(f"/api/students/{ada_id}", json={"active": False})
     assert r.status_code == 200 and r.json()["active"] is False
+    assert ada.get("/api/me").json()["active"] is False
     refused = ada.post("/api/submissions", json={"assignment": "ambient", "vertex_shader": "x", "fragment_shader": "y"})
     assert refused.status_code == 403 and "deactivated" in refused.json()["detail"], refused.text
     assert ada.get("/api/submissions").json()["total"] == 2

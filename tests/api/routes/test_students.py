@@ -16,7 +16,7 @@ def test_create_list_and_replace_token(server, unique):
     assert created["name"] == name and len(created["token"]) >= 40
 
     assert server.client(created["token"]).get("/api/me").json() == {"role": "student", "name": name,
-                                                                      "student_id": created["id"]}
+                                                                      "student_id": created["id"], "active": True}
     listed = server.instructor.get("/api/students").json()
     assert {"id": created["id"], "name": name} in [{"id": s["id"], "name": s["name"]} for s in listed]
     assert all("token" not in s for s in listed)

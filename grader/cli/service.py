@@ -102,8 +102,7 @@ def import_roster(roster: Annotated[Path, typer.Argument(help="CSV file: a heade
                       "--tokens", metavar="FILE", help="write the new students' tokens to this CSV file (mode 0600) "
                                                        "instead of printing them")] = None,
                   data: DataOption = None, create: CreateOption = False) -> None:
-    """Add a roster's students (rows on the list already are skipped, invalid rows reported by line); their
-    tokens are shown only now."""
+    """Add a roster's students (on the list already: skipped; invalid rows named by line); tokens shown once."""
     import os
 
     from grader.core.errors import InputError

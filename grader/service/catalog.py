@@ -60,10 +60,10 @@ def use(assignments_dir: Path | None = None, course_dir: Path | None = None) -> 
         course_dir = course_dir.expanduser().resolve()
         if not course_dir.is_dir():
             raise InputError("not a folder (the course folder holds assignments/*.toml and profiles/*.toml)",
-                             file=str(course_dir), field="GRADER_COURSE_DIR")
+                             file=str(course_dir), field="GRADER_COURSE_DIR (--course)")
         if not any((course_dir / sub).is_dir() for sub in ("assignments", "profiles")):
             raise InputError("not a course folder: it has neither an assignments/ nor a profiles/ folder of "
-                             "*.toml files", file=str(course_dir), field="GRADER_COURSE_DIR")
+                             "*.toml files", file=str(course_dir), field="GRADER_COURSE_DIR (--course)")
     if _checked == _Config(assignments_dir, course_dir):
         return  # (the server's start-up after `grader serve`'s own check)
     _config = _Config(assignments_dir, course_dir)

@@ -99,10 +99,10 @@ def _filename(name: str | None, fallback: str) -> str:
 
 def _names(assignment: Any, profile: Any) -> tuple[str, str]:
     if not isinstance(assignment, str) or catalog.assignment(assignment) is None:
-        raise APIError(422, f"unknown assignment '{shown(assignment)}': built-in ones are "
+        raise APIError(422, f"unknown assignment '{shown(assignment)}': the service's are "
                             f"{', '.join(catalog.assignment_names())}", field="assignment")
     if not isinstance(profile, str) or catalog.profile(profile) is None:
-        raise APIError(422, f"unknown profile '{shown(profile)}': built-in ones are "
+        raise APIError(422, f"unknown profile '{shown(profile)}': the service's are "
                             f"{', '.join(catalog.profile_names())}", field="profile")
     return assignment, profile
 
@@ -247,12 +247,19 @@ def _rate_limited(principal: PrincipalDep, services: ServicesDep) -> Iterator[Pr
     if principal.is_instructor:
         yield principal
         return
+    if not principal.active:
+        raise _deactivated()
     stamp = services.limiter.hit(principal.student_id)
     try:
         yield principal
     except BaseException:
         services.limiter.forget(principal.student_id, stamp)
         raise
+
+
+def _deactivated() -> APIError:
+    return APIError(403, "the instructor has deactivated your account: you cannot submit any more (your earlier "
+                         "submissions and results stay readable)")
 
 
 async def read_submission(request: Request, settings: SettingsDep) -> SubmissionInput:
@@ -269,7 +276,7 @@ _MULTIPART_SCHEMA: dict[str, Any] = {
     "type": "object",
     "required": ["assignment", "vertex_shader", "fragment_shader"],
     "properties": {
-        "assignment": {"type": "string", "description": "a built-in assignment", "examples": ["ambient"]},
+        "assignment": {"type": "string", "description": "one of the service's assignments", "examples": ["ambient"]},
         "profile": {"type": "string", "description": "interface profile", "default": "pv227"},
         "vertex_shader": {"type": "string", "format": "binary", "description": "the vertex shader file"},
         "fragment_shader": {"type": "string", "format": "binary", "description": "the fragment shader file"},
@@ -283,6 +290,7 @@ _FORM_SCHEMA: dict[str, Any] = {**_MULTIPART_SCHEMA, "properties": {
 _ERRORS = {
     400: {"description": "malformed body"},
     401: {"description": "missing or unknown token"},
+    403: {"description": "the student is deactivated"},
     404: {"description": "no such submission (or not yours)"},
     413: {"description": "a source or the body is too large"},
     415: {"description": "neither JSON nor a form"},
@@ -297,7 +305,7 @@ def _pick(*codes: int) -> dict[int | str, dict[str, Any]]:
 
 
 @router.post("", status_code=202, response_model=SubmissionAccepted,
-             responses=_pick(400, 401, 413, 415, 422, 429),
+             responses=_pick(400, 401, 403, 413, 415, 422, 429),
              openapi_extra={"requestBody": {"required": True, "content": {
                  "application/json": {"schema": SubmissionCreate.model_json_schema()},
                  "multipart/form-data": {"schema": _MULTIPART_SCHEMA},
@@ -314,6 +322,8 @@ def create_submission(principal: Annotated[Principal, Depends(_rate_limited, sco
             student_id = principal.student_id
             if student_id is None:
                 raise RuntimeError("a student principal without a student id")
+            if not session.scalar(select(Student.active).where(Student.id == student_id)):
+                raise _deactivated()  # deactivated since the token was checked
             pending = _count(session, Submission.student_id == student_id, Submission.status.in_(PENDING_STATUSES))
             if pending >= limit:
                 raise APIError(429, f"you have {pending} submissions waiting to be graded (at most {limit}): "

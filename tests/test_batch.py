@@ -29,9 +29,10 @@ from typer.testing import CliRunner
 from grader.classroom import batch, exports, intake, manifest
 from grader.classroom.insights import normalise_glsl, source_fingerprint
 from grader.cli.main import app
+from grader.core.errors import InputError
 from grader.engine.shaders import REFERENCE_DIR
 from grader.interface.profiles import load_profile
-from grader.spec.assignments import builtin_assignments, resolve_assignment
+from grader.spec.assignments import builtin_assignments, load_assignment, resolve_assignment
 
 STUDENTS = Path(__file__).resolve().parent / "students"
 CORRECT = STUDENTS / "diffuse" / "correct-pv227"
@@ -50,7 +51,8 @@ SYNTAX_ERROR_LINE = 61  # the line after the missing semicolon, where Mesa repor
 #: The fields Gradescope documents (https://gradescope-autograders.readthedocs.io/en/latest/specs/).
 GRADESCOPE_TOP = {"score", "execution_time", "output", "visibility", "stdout_visibility", "extra_data", "tests",
                   "leaderboard"}
-GRADESCOPE_TEST = {"score", "max_score", "name", "number", "output", "tags", "visibility", "extra_data"}
+GRADESCOPE_TEST = {"score", "max_score", "status", "name", "name_format", "number", "output", "output_format", "tags",
+                   "visibility", "extra_data"}
 
 runner = CliRunner()
 
@@ -233,8 +235,10 @@ def test_gradescope_results_carry_exactly_the_documented_fields(graded):
         assert [t["name"] for t in gs["tests"]] == [s.name if s.visibility == "visible" else next(hidden_names)
                                                     for s in specs] + [exports.HIDDEN_TEST_NAME]
         for test, spec in zip(gs["tests"], specs):
-            assert set(test) == {"name", "score", "max_score", "output", "visibility"}
+            assert set(test) == {"name", "score", "max_score", "status", "output", "visibility"}
             assert set(test) <= GRADESCOPE_TEST
+            scene = next((s for s in r["scenes"] if s["name"] == spec.name), None)
+            assert test["status"] == ("passed" if scene is not None and scene["score"] >= 100 else "failed")
             assert test["visibility"] == {"visible": "visible", "hidden": "after_published"}[spec.visibility]
             assert 0 <= test["score"] <= test["max_score"] and isinstance(test["output"], str)
             if spec.visibility == "hidden":
@@ -643,7 +647,7 @@ def test_gradescope_visibility_follows_the_hidden_scene_choice(tmp_path, extra, 
     if bit is None:
         assert len(gs["tests"]) == 2
     else:
-        assert gs["tests"][2] == {"name": exports.HIDDEN_TEST_NAME, "score": 0.0, "max_score": 0.0,
+        assert gs["tests"][2] == {"name": exports.HIDDEN_TEST_NAME, "score": 0.0, "max_score": 0.0, "status": "failed",
                                   "output": "Not passed: each hidden scene must score at least 100.",
                                   "visibility": bit}
 
@@ -655,6 +659,23 @@ def test_gradescope_gives_ungraded_results_zero():
     assert [t["visibility"] for t in gs["tests"]] == ["visible", "after_published", "visible"]
     assert [t["max_score"] for t in gs["tests"]] == [25.0, 75.0, 0.0]
     assert all(t["score"] == 0 for t in gs["tests"]) and "did not finish" in gs["output"]
+
+
+def test_exports_scale_points_to_the_assignments_max_points(tmp_path):
+    specs = [exports.SceneSpec("a", 1.0, "visible"), exports.SceneSpec("b", 3.0, "visible")]
+    result = _fake_result(["a", "b"], 50.0)
+    assert exports.gradescope_results(result, specs)["score"] == 50.0  # no max_points: out of 100
+    text = (Path(__file__).resolve().parent.parent / "grader" / "data" / "assignments" / "diffuse.toml").read_text()
+    (tmp_path / "a.toml").write_text("max_points = 8\n" + text)
+    assignment = load_assignment(tmp_path / "a.toml")
+    gs = exports.gradescope_results(result, specs, assignment)
+    assert gs["score"] == 4.0 and [t["max_score"] for t in gs["tests"][:2]] == [2.0, 6.0]
+    assert [t["score"] for t in gs["tests"][:2]] == [1.0, 3.0]
+    pl = exports.prairielearn_results(result, specs, max_points=8)
+    assert pl["score"] == 0.5 and [(t["points"], t["max_points"]) for t in pl["tests"]] == [(1.0, 2.0), (3.0, 6.0)]
+    (tmp_path / "b.toml").write_text("max_points = 0\n" + text)
+    with pytest.raises(InputError, match="max_points"):
+        load_assignment(tmp_path / "b.toml")
 
 
 def test_normalised_sources_ignore_comments_and_whitespace_only():

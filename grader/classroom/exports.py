@@ -3,7 +3,9 @@ autograder `results.json`, JUnit XML, and the class CSV. Pure functions; `docs/b
 mappings.
 
 Points: every export shares one scale. A scene is worth ``100 * weight / total weight`` points (the scenes add
-up to 100, the assignment score), and earns ``score * weight / total weight``.
+up to 100, the assignment score), and earns ``score * weight / total weight``. With the assignment's
+``max_points`` (or a ``max_points`` argument) the points are scaled to that total: a scene is then worth
+``max_points * weight / total weight`` and the Gradescope ``score`` is ``score / 100 * max_points``.
 
 Hidden scenes follow the assignment's choice (`hidden_view`, `hidden_release`; grader.grading.visibility):
 
@@ -35,6 +37,7 @@ from __future__ import annotations
 
 import base64
 import csv
+import html
 import io
 import json
 import xml.etree.ElementTree as ET
@@ -50,6 +53,8 @@ from grader.grading.visibility import hidden_passed, student_result
 HIDDEN_TEST_NAME = "hidden scenes (all together)"
 #: PrairieLearn limits results.json to "1 MB"; 10^6 bytes is within either reading of that.
 PRAIRIELEARN_MAX_BYTES = 1_000_000
+#: Gradescope documents no size limit; its page slows down with megabytes of output, so the same budget.
+GRADESCOPE_MAX_BYTES = 1_000_000
 #: Images are not downscaled below this width (pixels); below it they are left out.
 MIN_IMAGE_WIDTH_PX = 24
 #: Statuses whose submission could not be graded at all (Status: grader.grading.result).
@@ -73,9 +78,11 @@ def scene_specs(assignment) -> list[SceneSpec]:
     return [SceneSpec(scene.name, entry.weight, entry.visibility) for entry, scene in assignment.loaded_scenes]
 
 
-def _points(specs: Sequence[SceneSpec], result: dict) -> list[tuple[SceneSpec, dict | None, float, float]]:
-    """(spec, scene result or None, points, max points) per scene."""
-    total = sum(s.weight for s in specs) or 1.0
+def _points(specs: Sequence[SceneSpec], result: dict,
+            max_points: float | None = None) -> list[tuple[SceneSpec, dict | None, float, float]]:
+    """(spec, scene result or None, points, max points) per scene; the scenes add up to `max_points` (None: 100)."""
+    scale = 1.0 if max_points is None else max_points / 100.0
+    total = (sum(s.weight for s in specs) or 1.0) / scale
     by_name = {s["name"]: s for s in result.get("scenes", [])}
     out = []
     for spec in specs:
@@ -177,14 +184,28 @@ def _hidden_choice(assignment) -> tuple[str, bool, float]:
     return assignment.hidden_view, assignment.hidden_release is not None, assignment.hidden_pass_score
 
 
-def gradescope_results(result: dict, specs: Sequence[SceneSpec], assignment=None) -> dict:
+def assignment_max_points(assignment) -> float | None:
+    """The assignment's `max_points` (None: none given, or no assignment)."""
+    return getattr(assignment, "max_points", None) if assignment is not None else None
+
+
+def gradescope_results(result: dict, specs: Sequence[SceneSpec], assignment=None, *,
+                       images: Mapping[str, Mapping[str, bytes]] | None = None,
+                       max_points: float | None = None, max_bytes: int = GRADESCOPE_MAX_BYTES) -> dict:
     """Gradescope's autograder results.json for one grade record (the instructor's, every scene), hidden
-    scenes as `assignment` (a grader.spec.assignments.Assignment; None: the defaults) chooses."""
+    scenes as `assignment` (a grader.spec.assignments.Assignment; None: the defaults) chooses.
+
+    Points are scaled to `max_points` (None: the assignment's, else 100). With `images` (scene -> kind -> PNG) the
+    visible scenes' tests show them: their `output_format` is `html` with inline `data:` PNGs (Gradescope renders
+    HTML output and keeps data URLs), fitted within `max_bytes` as for PrairieLearn."""
     view, has_release, pass_score = _hidden_choice(assignment)
+    if max_points is None:
+        max_points = assignment_max_points(assignment)
     shown_later = "after_due_date" if has_release else "visible"
     tests, n = [], 0
-    for spec, scene, points, max_points in _points(specs, result):
-        test = {"name": spec.name, "score": points, "max_score": max_points,
+    for spec, scene, points, scene_max in _points(specs, result, max_points):
+        test = {"name": spec.name, "score": points, "max_score": scene_max,
+                "status": "passed" if scene is not None and scene["score"] >= 100 else "failed",
                 "output": scene_feedback(scene, result["status"]), "visibility": "visible"}
         if spec.visibility == "hidden":
             n += 1
@@ -192,22 +213,48 @@ def gradescope_results(result: dict, specs: Sequence[SceneSpec], assignment=None
                         visibility=shown_later if view == "scores" else "after_published")
         tests.append(test)
     if view == "pass_fail" and n:
-        verdict = "Passed" if hidden_passed(result, pass_score) else "Not passed"
+        passed = hidden_passed(result, pass_score)
         tests.append({"name": HIDDEN_TEST_NAME, "score": 0.0, "max_score": 0.0,
-                      "output": f"{verdict}: each hidden scene must score at least {pass_score:g}.",
+                      "status": "passed" if passed else "failed",
+                      "output": f"{'Passed' if passed else 'Not passed'}: each hidden scene must score at least "
+                                f"{pass_score:g}.",
                       "visibility": shown_later})
     visible_only = student_result(result, None)  # the summary shown at once: the visible scenes alone
-    return {"score": float(result["score"]),
+    score = float(result["score"]) if max_points is None else round(float(result["score"]) * max_points / 100.0, 4)
+    data = {"score": score,
             "execution_time": round(float(visible_only.get("duration_s") or 0.0), 2),
             "output": result_summary(visible_only), "tests": tests}
+    if images:
+        _gradescope_images(data, specs, result, images, max_bytes)
+    return data
+
+
+def _gradescope_images(data: dict, specs: Sequence[SceneSpec], result: dict,
+                       images: Mapping[str, Mapping[str, bytes]], max_bytes: int) -> None:
+    """The visible scenes' images in their tests' output, as HTML (the text escaped, the images inline)."""
+    tests = data["tests"]
+    for test in tests:
+        test["images"] = []
+    _fit_images(data, specs, result, images, max_bytes)
+    for test in tests:
+        shown = test.pop("images")
+        if not shown:
+            continue
+        text = html.escape(test["output"])
+        figures = "".join(f'<figure style="display:inline-block;margin:4px"><img src="{i["url"]}" '
+                          f'alt="{html.escape(i["label"])}"><figcaption>{html.escape(i["label"])}</figcaption>'
+                          f"</figure>" for i in shown)
+        test["output"] = f'<p style="white-space:pre-wrap">{text}</p><div>{figures}</div>'
+        test["output_format"] = "html"
 
 
 # --- PrairieLearn ----------------------------------------------------------------------------------------
 
 def prairielearn_results(result: dict, specs: Sequence[SceneSpec],
                          images: Mapping[str, Mapping[str, bytes]] | None = None, *,
-                         max_bytes: int = PRAIRIELEARN_MAX_BYTES) -> dict:
-    """PrairieLearn's external-grader results.json for one result object, images fitted within `max_bytes`.
+                         max_bytes: int = PRAIRIELEARN_MAX_BYTES, max_points: float | None = None) -> dict:
+    """PrairieLearn's external-grader results.json for one result object, images fitted within `max_bytes`, the
+    tests' points scaled to `max_points` (None: 100; `score` is a fraction either way).
 
     For a student, `result` is the student view (grader.grading.visibility.student_result), `specs` its scenes
     (student_specs) and `images` those of its visible scenes."""
@@ -219,9 +266,9 @@ def prairielearn_results(result: dict, specs: Sequence[SceneSpec],
     if not gradable:
         data["format_errors"] = format_errors(result) or [result["message"]]
     tests = []
-    for spec, scene, points, max_points in _points(specs, result):
+    for spec, scene, points, scene_max in _points(specs, result, max_points):
         name = spec.name if spec.visibility == "visible" else f"{spec.name} (hidden scene)"
-        tests.append({"name": name, "points": points, "max_points": max_points,
+        tests.append({"name": name, "points": points, "max_points": scene_max,
                       "message": scene_feedback(scene, status), "images": []})
     if hidden and hidden.get("view") == "pass_fail":
         tests.append({"name": HIDDEN_TEST_NAME, "points": 0.0, "max_points": 0.0,

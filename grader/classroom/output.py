@@ -94,7 +94,8 @@ def write_student(out: Path, student: Student, result: GradeResult, assignment: 
     (own / "result.json").write_text(json.dumps(view, indent=2))
     (own / "prairielearn").mkdir()
     (own / "prairielearn" / "results.json").write_text(
-        json.dumps(exports.prairielearn_results(view, own_specs, images)))
+        json.dumps(exports.prairielearn_results(view, own_specs, images,
+                                                max_points=exports.assignment_max_points(assignment))))
     (own / "report.html").write_text(report.student_page_html(
         student=student.id, result=view, specs=own_specs, images=images, sources=sources))
 

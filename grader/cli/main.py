@@ -7,6 +7,7 @@ from typing import Annotated, Optional
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.table import Column, Table
 
 from grader.cli.errors import err_console, reports_errors
@@ -126,10 +127,20 @@ def grade(
     as_json: Annotated[bool, typer.Option("--json", help="print the result object as JSON")] = False,
     timeout: Annotated[float, typer.Option(help="seconds one submission may take")] = 60.0,
     flip: Annotated[bool, typer.Option("--flip", help=FLIP_HELP)] = False,
+    gradescope: Annotated[Optional[Path], typer.Option(
+        "--gradescope", metavar="FILE", help="also write Gradescope's results.json (docs/batch.md)")] = None,
+    prairielearn: Annotated[Optional[Path], typer.Option(
+        "--prairielearn", metavar="FILE", help="also write PrairieLearn's results.json (docs/batch.md)")] = None,
 ) -> None:
-    """Grade one submission against an assignment (sandboxed), print a table or the JSON result."""
+    """Grade one submission against an assignment (sandboxed), print a table or the JSON result.
+
+    With --gradescope / --prairielearn, a submission without its shader files is written there as `invalid`
+    (exit code 1) instead of being an argument error; points are scaled to the assignment's max_points.
+    """
     import json
 
+    from grader.cli.exports import invalid_result, write_exports
+    from grader.core.errors import InputError
     from grader.grading.pipeline import GradeOptions
     from grader.grading.pipeline import grade as grade_submission
     from grader.grading.submissions import load_submission
@@ -139,10 +150,20 @@ def grade(
 
     a = resolve_assignment(assignment)
     prof = load_profile(profile)
-    submission = load_submission(path)
+    exporting = gradescope is not None or prairielearn is not None
+    try:
+        submission = load_submission(path)
+    except InputError as err:
+        if not exporting:
+            raise
+        write_exports(invalid_result(err, a, prof.name), a, gradescope=gradescope, prairielearn=prairielearn)
+        err_console.print(f"[bold red]invalid:[/] {escape(str(err))}", highlight=False, soft_wrap=True)
+        raise typer.Exit(1) from None
     with WorkerPool(1, timeout_s=timeout) as pool:
         result = grade_submission(submission, a, prof, pool=pool,
-                                  options=GradeOptions(images=out is not None, flip=flip))
+                                  options=GradeOptions(images=out is not None or exporting, flip=flip))
+    if exporting:
+        write_exports(result, a, gradescope=gradescope, prairielearn=prairielearn)
     paths = {}
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
@@ -276,6 +297,9 @@ def bench(
 from grader.cli.service import students_app  # noqa: E402 - light: imports what it needs when a command runs
 
 app.add_typer(students_app, name="students")
+from grader.cli.kit import kit_app  # noqa: E402
+
+app.add_typer(kit_app, name="kit")
 
 
 def main() -> None:  # pragma: no cover - console entry point

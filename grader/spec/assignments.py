@@ -61,6 +61,8 @@ class Assignment(BaseModel):
                                                               "nothing of the hidden scenes")
     hidden_pass_score: float = Field(100.0, ge=0.0, le=100.0,
                                      description="pass_fail: passed when every hidden scene scores at least this")
+    max_points: float | None = Field(None, gt=0.0, description="the points the assignment is worth on a platform "
+                                                             "(Gradescope, PrairieLearn exports); None: 100")
     daily_submissions: int | None = Field(None, ge=1, description="submissions a student may make to this "
                                                                   "assignment per UTC day (the service)")
     base_dir: Path = Field(ASSIGNMENTS_DIR, exclude=True)

@@ -557,6 +557,25 @@ def test_an_oversized_shader_in_a_zip_is_left_out_and_reported_for_its_student(t
         assert not any(p.stat().st_size > intake.MAX_SHADER_FILE_BYTES for p in by_id["bob"].folder.iterdir())
 
 
+@pytest.mark.parametrize("wrapper", ["", "class/"])
+def test_a_zipped_student_whose_folder_holds_no_shader_is_invalid_as_in_a_folder(tmp_path, wrapper):
+    vs, fs = (CORRECT / "vertex.glsl").read_text(), (CORRECT / "fragment.glsl").read_text()
+    archive = _zip(tmp_path / "class.zip", {f"{wrapper}anna/vertex.glsl": vs, f"{wrapper}anna/fragment.glsl": fs,
+                                            f"{wrapper}carol/README.txt": "forgot", f"{wrapper}dave/": ""})
+    with intake.open_class(archive) as zipped:
+        from_zip = {s.id: str(s.problem) if s.problem else None for s in zipped}
+    for folder in ("anna", "carol", "dave"):
+        (tmp_path / "folder" / folder).mkdir(parents=True)
+    (tmp_path / "folder" / "anna" / "vertex.glsl").write_text(vs)
+    (tmp_path / "folder" / "anna" / "fragment.glsl").write_text(fs)
+    (tmp_path / "folder" / "carol" / "README.txt").write_text("forgot")
+    with intake.open_class(tmp_path / "folder") as listed:
+        from_folder = {s.id: str(s.problem) if s.problem else None for s in listed}
+    assert list(from_zip) == ["anna", "carol", "dave"] and from_zip["anna"] is None
+    assert "no vertex shader" in from_zip["carol"] and "no vertex shader" in from_zip["dave"]
+    assert from_zip == from_folder
+
+
 def test_a_zip_too_large_in_total_is_refused(tmp_path):
     archive = _zip(tmp_path / "class.zip", {f"s{i}/vertex.glsl": " " * 1000 for i in range(5)})
     with pytest.raises(intake.BatchError, match="add up to 5000 bytes"):

@@ -201,6 +201,22 @@ def _has_shaders(folder: Path) -> bool:
     return any(p.is_file() and p.suffix.lower() in SHADER_SUFFIXES for p in folder.iterdir())
 
 
+def _member_folders(archive: Path) -> set[PurePosixPath]:
+    """Every folder of an archive (directory entries, and the folders of its files), as safe_extract checked
+    them; ignored ones (hidden, __MACOSX) left out."""
+    folders: set[PurePosixPath] = set()
+    with zipfile.ZipFile(archive) as zf:
+        for name in zf.namelist():
+            name = name.replace("\\", "/")
+            parts = [p for p in name.split("/") if p not in ("", ".")]
+            if not name.endswith("/"):
+                parts = parts[:-1]
+            if parts and ".." not in parts and not any(_ignored(p) for p in parts) and \
+                    not re.match(r"[A-Za-z]:", parts[0]):
+                folders.add(PurePosixPath(*parts))
+    return folders
+
+
 @contextmanager
 def open_class(source: Path, *, exclude: Path | None = None) -> Iterator[list[Student]]:
     """The students of a folder or a zip (extracted to a temporary folder that lives as long as the block).
@@ -215,8 +231,14 @@ def open_class(source: Path, *, exclude: Path | None = None) -> Iterator[list[St
         raise BatchError("not a folder of student folders nor a zip archive of them", file=str(source))
     with tempfile.TemporaryDirectory(prefix="grader-batch-") as tmp:
         left_out = safe_extract(source, Path(tmp), nested_zips=True)
+        folders = _member_folders(source)
         root, prefix = Path(tmp), PurePosixPath()
         while True:
+            # the archive's folders at this level, empty ones too: a student whose folder holds no shader (only
+            # a README, or nothing) is a student with a problem, as in a class folder, not silently nobody
+            for folder in folders:
+                if folder.parent == prefix and folder != prefix:
+                    (root / folder.name).mkdir(exist_ok=True)
             entries = [p for p in root.iterdir() if not _ignored(p.name)]
             if len(entries) != 1 or not entries[0].is_dir() or _has_shaders(entries[0]):
                 break

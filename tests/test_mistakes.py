@@ -280,7 +280,7 @@ def test_diagnosis_names_the_mistake_of_its_variant(gl, renderer, mistake_id):
     ref, variant = frames(renderer, TARGETS[mistake_id], mistake_id)
     d = diagnose(renderer, scene, None, variant, threshold=THRESHOLD, reference_frame=ref, cache=_FRAMES)
     assert isinstance(d, Diagnosis) and d.mistake_id == mistake_id
-    assert d.hint == get_mistake(mistake_id).hint and d.title == get_mistake(mistake_id).title
+    assert d.hint == get_mistake(mistake_id).hint_for(scene) and d.title == get_mistake(mistake_id).title
     assert d.error_vs_variant <= 0.5 * d.error_vs_reference
     assert d.fraction_over_threshold_vs_variant <= min(0.05, 0.5 * d.fraction_over_threshold_vs_reference)
 

@@ -153,6 +153,18 @@ def format_errors(result: dict) -> list[str]:
     return out
 
 
+def short_message(result: dict) -> str:
+    """One line about a result that was not graded: the message's first line, and for compile and interface
+    errors the first error itself (the first line alone can be just "vertex.glsl failed to compile:")."""
+    first = (result.get("message") or "").splitlines()[0] if result.get("message") else ""
+    errors = [e for e in result.get("compile", {}).get("errors", []) if e.get("severity", "error") == "error"]
+    if not errors or not first.endswith(":"):
+        return first
+    detail = format_errors({"compile": {"errors": errors[:1]}})[0].splitlines()[0]
+    text = f"{first[:-1]}: {detail}"
+    return text + (f" (and {len(errors) - 1} more)" if len(errors) > 1 else "")
+
+
 def result_summary(result: dict) -> str:
     """A paragraph about the whole submission."""
     if result["status"] == "graded":
@@ -264,7 +276,9 @@ def prairielearn_results(result: dict, specs: Sequence[SceneSpec],
                   "message": result_summary(result)}
     hidden = result.get("hidden")
     if not gradable:
+        # PrairieLearn shows the message and then the format errors: the details once, in the format errors
         data["format_errors"] = format_errors(result) or [result["message"]]
+        data["message"] = f"Not graded ({status}): " + ((result["message"] or "").splitlines() or [""])[0]
     tests = []
     for spec, scene, points, scene_max in _points(specs, result, max_points):
         name = spec.name if spec.visibility == "visible" else f"{spec.name} (hidden scene)"

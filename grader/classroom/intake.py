@@ -21,13 +21,13 @@ from grader.core.errors import InputError
 from grader.grading.pipeline import Submission
 from grader.grading.submissions import find_shaders, load_submission
 
-#: Zip limits. Only shader-like members (``*.vert``, ``*.frag``, ``*.glsl``) are extracted: nothing else is
-#: needed, and a class archive often holds screenshots and whole projects.
+#: Zip limits. Only shader-like members (``*.vert``, ``*.frag``, ``*.vs``, ``*.fs``, ``*.glsl``) are extracted:
+#: nothing else is needed, and a class archive often holds screenshots and whole projects.
 MAX_ARCHIVE_MEMBERS = 50_000
 MAX_SHADER_FILE_BYTES = 2**20          # one shader file (the compiler's own limit, 64 KiB, is checked later)
 MAX_ARCHIVE_BYTES = 256 * 2**20        # every extracted file together
 MAX_STUDENT_ZIP_BYTES = 64 * 2**20     # one student's own zip inside a class zip
-SHADER_SUFFIXES = (".vert", ".frag", ".glsl")
+SHADER_SUFFIXES = (".vert", ".frag", ".vs", ".fs", ".glsl")
 
 
 class BatchError(InputError):

@@ -17,7 +17,7 @@ from urllib.parse import quote
 from jinja2 import Environment, PackageLoader, StrictUndefined
 from markupsafe import Markup
 
-from grader.classroom.exports import SceneSpec, format_errors, hidden_sentence, scene_feedback
+from grader.classroom.exports import SceneSpec, format_errors, hidden_sentence, scene_feedback, short_message
 from grader.grading.result import ResultObject
 
 _ENV = Environment(loader=PackageLoader("grader.classroom", "templates"), autoescape=True,
@@ -80,7 +80,7 @@ def class_report_html(*, assignment: Any, profile: str, specs: Sequence[SceneSpe
         r = ResultObject.model_validate(data)
         by_name = {s.name: s for s in r.scenes}
         mistakes = sorted({s.diagnosis.mistake_id for s in r.scenes if s.diagnosis})
-        note = ", ".join(mistakes) if r.status == "graded" else (r.message.splitlines() or [""])[0]
+        note = ", ".join(mistakes) if r.status == "graded" else short_message(data)
         rows.append({"student": student, "status": r.status, "score": r.score or 0.0, "note": note,
                      "cells": [by_name.get(spec.name) for spec in specs]})
         scores.append(r.score or 0.0)
@@ -120,6 +120,8 @@ def student_page_html(*, student: str, result: dict, specs: Sequence[SceneSpec],
                      else "")
             hidden_summary = f"The {block['scenes']} hidden scene(s) are not shown{later}."
     errors = format_errors(result) if any(x.source_line for x in r.compile.errors) else []
+    # the message's first line, when the errors below say the rest (its summary repeats them in another form)
+    message = (r.message.splitlines() or [""])[0] if errors else r.message
     warnings = [f"{w.stage}:{w.line}: {w.message}" for w in r.compile.warnings]
     by_name = {s.name: s for s in r.scenes}
     scenes = []
@@ -143,5 +145,5 @@ def student_page_html(*, student: str, result: dict, specs: Sequence[SceneSpec],
     return _ENV.get_template("student_page.html").render(
         title=f"{student} - {r.assignment}" + (" (instructor)" if instructor else ""), student=student, r=r,
         instructor=instructor, visible_only=visible_only, hidden_choice=hidden_choice,
-        hidden_summary=hidden_summary, errors=errors, warnings=warnings, scenes=scenes, sources=sources,
-        sortable=False)
+        hidden_summary=hidden_summary, message=message, errors=errors, warnings=warnings, scenes=scenes,
+        sources=sources, sortable=False)

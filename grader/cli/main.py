@@ -169,10 +169,14 @@ def grade(
         out.mkdir(parents=True, exist_ok=True)
         paths = result.write_images(out)
         (out / "result.json").write_text(json.dumps(result.to_dict(paths), indent=2))
+        from grader.cli.result_view import write_out_guide
+        write_out_guide(out, a, flip)
     if as_json:
         typer.echo(json.dumps(result.to_dict(paths), indent=2))
     else:
-        _print_result(result)
+        from grader.cli.result_view import print_result
+        print_result(result, console, assignment=a,
+                     names={"vertex": submission.vertex_name, "fragment": submission.fragment_name})
     raise typer.Exit(0 if result.status == "graded" else 1)
 
 
@@ -195,34 +199,6 @@ def batch(
     summary = run_batch(source, assignment, out, profile_ref=profile, workers=workers, timeout_s=timeout,
                         force=force, flip=flip, progress=RichProgress(err_console))
     print_summary(summary, console)
-
-
-def _print_result(result) -> None:
-    console.print(f"[bold]{result.assignment}[/] ({result.profile}): {result.status}, "
-                  f"score [bold]{result.score:.2f}[/] / 100", highlight=False)
-    # it compiled but does not match the interface: the message lists every problem and a profile it binds with
-    interface = bool(result.errors) and all(e.get("stage") == "interface" for e in result.errors)
-    if result.message:
-        console.print(result.message, highlight=False)
-    for e in [] if interface else result.errors:
-        where = ":".join(str(x) for x in (e.get("stage"), e.get("line"), e.get("column")) if x is not None)
-        console.print(f"  {where}: {e['message']}", highlight=False)
-        if e.get("source_line"):
-            console.print(f"      {e['source_line'].strip()}", highlight=False)
-    for w in result.warnings:
-        if w.get("stage") == "interface":
-            console.print(f"  note: {w['message']}", highlight=False)
-    if result.scenes:
-        table = Table("scene", "visibility", "weight", "score", "diagnosis")
-        for s in result.scenes:
-            d = s["diagnosis"]
-            table.add_row(s["name"], s["visibility"], f"{s['weight']:g}", f"{s['score']:.2f}",
-                          d["hint"] if d else "")
-        console.print(table)
-    if result.matched_model:
-        from grader.grading.matching import describe_model
-        console.print(f"best matching reference model: {result.matched_model}: "
-                      f"{describe_model(result.matched_shading, result.matched_specular)}", highlight=False)
 
 
 @app.command("compare")

@@ -237,9 +237,37 @@ def parse_log(log: str, *, stage: str, source: str, line_offset: int = 0) -> lis
         column = int(groups["col"]) if groups.get("col") else None
         if column is not None and source_line is not None:
             column = _mesa_column(source_line, column)
+        message = groups["msg"].strip()
+        if line is not None and column is not None and "syntax error" in message:
+            message += _missing_semicolon_hint(lines, line, column)
         out.append(dict(stage=stage, line=line, column=column, severity=groups["sev"].lower(),
-                        message=groups["msg"].strip(), source_line=source_line))
+                        message=message, source_line=source_line))
     return [Diagnostic(**d) for d in out]
+
+
+def _code_part(line: str) -> str:
+    """A line without its // comment and trailing blanks (block comments are not followed: a hint, not a parse)."""
+    return line.split("//", 1)[0].rstrip()
+
+
+def _missing_semicolon_hint(lines: list[str], line: int, column: int) -> str:
+    """A note for a syntax error at the first token of a line whose previous statement line ends without ';', '{',
+    '}' or ',': the compiler only notices a missing ';' at the next token, a line or more later."""
+    if not 0 < line <= len(lines):
+        return ""
+    text = lines[line - 1]
+    if column != len(text) - len(text.lstrip()) + 1:
+        return ""
+    before = line - 1
+    while before >= 1 and (not _code_part(lines[before - 1]) or _code_part(lines[before - 1]).lstrip()
+                           .startswith(("/*", "*"))):
+        before -= 1
+    if before < 1:
+        return ""
+    code = _code_part(lines[before - 1])
+    if code.endswith((";", "{", "}", ",", "(")) or code.lstrip().startswith("#"):
+        return ""
+    return f" (the error is at the start of line {line}: the statement before it, line {before}, may be missing a ';')"
 
 
 _MODERNGL_TITLES = {"vertex_shader": "vertex", "fragment_shader": "fragment", "Program": "link"}

@@ -55,6 +55,14 @@ class Mistake:
     condition: Condition = field(default=lambda scene, model: True, compare=False, repr=False)
     possible_shading: frozenset[Shading] = frozenset(Shading)
     possible_specular: frozenset[SpecularModel] = frozenset(SpecularModel)
+    directional_hint: str | None = None  # the hint where every light that counts is directional (no position)
+
+    def hint_for(self, scene: Scene) -> str:
+        """The hint in the words of `scene`'s lights: a point-light formula is no help with a directional light."""
+        lights = scene.lights[:active_light_count(scene)]
+        if self.directional_hint and lights and all(light.type == "directional" for light in lights):
+            return self.directional_hint
+        return self.hint
 
     def variant_model(self, model: LightingModel) -> LightingModel:
         """The lighting model the variant is rendered with."""
@@ -295,7 +303,10 @@ MISTAKES: tuple[Mistake, ...] = (
     Mistake("light-direction-reversed", "Light direction reversed",
             "Your surfaces are lit from the opposite side: L must point from the surface towards the light, "
             "normalize(light.position.xyz - P), not P - light position.",
-            defines=("MISTAKE_LIGHT_REVERSED",), condition=_lit),
+            defines=("MISTAKE_LIGHT_REVERSED",), condition=_lit,
+            directional_hint="Your surfaces are lit from the opposite side: for a directional light L is the "
+                             "direction towards the light, normalize(light.position.xyz) as given, not its "
+                             "negation."),
     Mistake("reflect-wrong-sign", "Reflection of L instead of -L",
             "Your highlights are mirrored: reflect() expects the incident direction, so use R = reflect(-L, N).",
             defines=("MISTAKE_REFLECT_SIGN",), when_specular=SpecularModel.PHONG,

@@ -18,6 +18,7 @@ from grader.core.errors import InputError, ShaderError
 from grader.core.timing import stage
 from grader.engine.compiler import Diagnostic, check_source, compile_program
 from grader.engine.render import Frame, Renderer
+from grader.grading.feedback import scoring_note
 from grader.grading.matching import ModelMatch, ModelTee, add_model_errors, report_model
 from grader.grading.mistakes import MISTAKES_BY_ID
 from grader.grading.references import (
@@ -31,7 +32,7 @@ from grader.imaging.compare import (
     flip_screen_map,
     score_scene,
 )
-from grader.imaging.images import error_heatmap_png, flip_heatmap_png, load_png, png_bytes, to_uint8
+from grader.imaging.images import diff_max_error, error_heatmap_png, flip_heatmap_png, load_png, png_bytes, to_uint8
 from grader.interface.profiles import Profile
 from grader.spec.assignments import Assignment
 from grader.spec.scene import Scene
@@ -264,7 +265,7 @@ def _scene_images(ref: Frame, stu: Frame, cmp: Comparison, threshold: float,
                   reference_png: bytes | None = None) -> dict[str, bytes]:
     with stage("png"):
         images = {"reference": reference_png or png_bytes(to_uint8(ref.rgb)), "student": png_bytes(to_uint8(stu.rgb)),
-                  "diff": error_heatmap_png(cmp.tolerant_error_map, max_error=max(0.25, 4 * threshold))}
+                  "diff": error_heatmap_png(cmp.tolerant_error_map, max_error=diff_max_error(threshold))}
         if cmp.flip_map is not None:
             images["flip"] = _flip_png(cmp.flip_map)[0]
         return images
@@ -379,7 +380,8 @@ def grade_job(job: GradeJob) -> GradeResult:
                     add_model_errors(models if visible else matcher, cache, scene, stu, ref, cmp, tol, mistake)
             graded[i] = {
                 "name": scene.name, "score": score, "weight": entry.weight, "visibility": entry.visibility,
-                "metrics": cmp.metrics.to_dict(), "diagnosis": diagnosis, "notes": _notes(cmp.metrics),
+                "metrics": cmp.metrics.to_dict(), "diagnosis": diagnosis,
+                "notes": _notes(cmp.metrics) + scoring_note(score, cmp.metrics.fraction_over_threshold, tol),
             }
             if job.options.images:
                 result.images[scene.name] = _scene_images(ref, stu, cmp, tol.threshold, reference_png(cache, ref))

@@ -1,7 +1,8 @@
 """Find a submission's vertex and fragment shader in a folder.
 
-Accepted names: `*.vert` / `*.frag`, `vertex.glsl` / `fragment.glsl`, `*_vertex.glsl` / `*_fragment.glsl`
-(also `*.vs`/`*.fs` is NOT accepted: ambiguous conventions are refused rather than guessed).
+Accepted names: `*.vert` / `*.frag`, `*.vs` / `*.fs`, `vertex.glsl` / `fragment.glsl`, `*_vertex.glsl` /
+`*_fragment.glsl` (the page's file pickers take `.vs`/`.fs` too). A name that says no stage (`shader.glsl`) is
+not guessed.
 """
 
 from __future__ import annotations
@@ -12,16 +13,19 @@ from grader.core.errors import InputError
 from grader.grading.pipeline import Submission
 
 _PATTERNS = {
-    "vertex": ("*.vert", "vertex.glsl", "*_vertex.glsl"),
-    "fragment": ("*.frag", "fragment.glsl", "*_fragment.glsl"),
+    "vertex": ("*.vert", "*.vs", "vertex.glsl", "*_vertex.glsl"),
+    "fragment": ("*.frag", "*.fs", "fragment.glsl", "*_fragment.glsl"),
 }
 
 
 def find_shaders(folder: str | Path) -> tuple[Path, Path]:
     """The (vertex, fragment) shader files of a submission folder; anything missing or ambiguous is an error."""
     folder = Path(folder)
+    if not folder.exists():
+        raise InputError("no such file or folder", file=str(folder))
     if not folder.is_dir():
-        raise InputError("not a folder with a vertex and a fragment shader", file=str(folder))
+        raise InputError("is a file, not a folder: give the folder that holds the vertex and the fragment shader",
+                         file=str(folder))
     found: dict[str, Path] = {}
     for stage, patterns in _PATTERNS.items():
         matches = sorted({p for pattern in patterns for p in folder.glob(pattern) if p.is_file()})

@@ -82,6 +82,35 @@ def error_heatmap_png(error_map: np.ndarray, max_error: float = 0.25) -> bytes:
     return png_bytes(_levels(_normalised(error_map, max_error)), palette=_hot())
 
 
+def diff_max_error(threshold: float) -> float:
+    """The error (display units) a difference image shows as white: 0.25, or 4 tolerances when that is more."""
+    return max(0.25, 4 * threshold)
+
+
+def error_legend_png(threshold: float, width: int = 360) -> bytes:
+    """The colour scale of the difference images (error_heatmap_png with diff_max_error(threshold)), labelled:
+    black = no difference, the tolerance marked (pixels past it are what cost points), white = the maximum."""
+    from PIL import ImageDraw, ImageFont
+
+    max_error = diff_max_error(threshold)
+    bar_h, pad = 18, 6
+    image = Image.new("RGB", (width + 2 * pad, bar_h + 44), (255, 255, 255))
+    ramp = error_heatmap(np.tile(np.linspace(0.0, max_error, width, dtype=np.float32), (bar_h, 1)), max_error)
+    image.paste(Image.fromarray(ramp, "RGB"), (pad, pad))
+    draw, font = ImageDraw.Draw(image), ImageFont.load_default()
+    x = pad + round(threshold / max_error * (width - 1))
+    draw.line([(x, pad - 3), (x, pad + bar_h + 2)], fill=(0, 90, 255), width=2)
+    y = pad + bar_h + 5
+    draw.text((pad, y), "0: same as the reference", fill=(0, 0, 0), font=font)
+    right = f">= {max_error:g}"
+    draw.text((pad + width - draw.textlength(right, font=font), y), right, fill=(0, 0, 0), font=font)
+    draw.text((pad, y + 14), f"blue mark: the tolerance ({threshold * 255:.3g}/255); brighter pixels cost points",
+              fill=(0, 0, 0), font=font)
+    buffer = io.BytesIO()
+    image.save(buffer, format="PNG")
+    return buffer.getvalue()
+
+
 def flip_heatmap_png(flip_map: np.ndarray, text: dict[str, str] | None = None) -> bytes:
     """flip_heatmap() as a palette PNG, with `text` chunks."""
     return png_bytes(_levels(_normalised(flip_map, 1.0)), palette=_magma(), text=text)

@@ -180,8 +180,9 @@ class AttributeSpec:
     types: tuple[str, ...]
 
     def decl(self) -> str:
+        """The declaration to write, in the profile's first type (its preferred one, as docs/profiles.md shows)."""
         loc = "" if self.location is None else f"layout(location = {self.location}) "
-        return f"{loc}in {self.types[-1]} {self.name};"
+        return f"{loc}in {self.types[0]} {self.name};"
 
 
 @dataclass(frozen=True)

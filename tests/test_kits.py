@@ -329,3 +329,21 @@ def test_prairielearn_broken_submission_is_not_gradable_with_the_line(kits, tmp_
     assert prairielearn_problems(data) == []
     assert data["gradable"] is False
     assert any("fragment shader" in e and "line" in e for e in data["format_errors"])
+
+
+def test_an_assignment_file_travels_with_its_scene_files_and_an_outside_one_is_refused(tmp_path):
+    from grader.classroom.kits import KitError, kit_files
+
+    scene = (ROOT / "grader" / "data" / "scenes" / "diffuse-spheres.toml").read_text()
+    (tmp_path / "course" / "scenes").mkdir(parents=True)
+    (tmp_path / "course" / "scenes" / "mine.toml").write_text(scene)
+    (tmp_path / "course" / "lab.toml").write_text(
+        'title = "t"\nmodel = "gouraud"\n[[scenes]]\nscene = "scenes/mine.toml"\n[[scenes]]\nscene = "diffuse-pawns"\n')
+    kit = kit_files(tmp_path / "course" / "lab.toml", "uniforms", timeout_s=20)
+    assert set(kit.files) == {"assignment/lab.toml", "assignment/scenes/mine.toml"}
+    assert "ASSIGNMENT=assignment/lab.toml" in kit.env and "PROFILE=uniforms" in kit.env
+    (tmp_path / "outside.toml").write_text(scene)
+    (tmp_path / "course" / "bad.toml").write_text('title = "t"\nmodel = "gouraud"\n[[scenes]]\n'
+                                                  'scene = "../outside.toml"\n')
+    with pytest.raises(KitError, match="outside the assignment's folder"):
+        kit_files(tmp_path / "course" / "bad.toml", timeout_s=20)

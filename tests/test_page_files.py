@@ -10,8 +10,6 @@ import grader.service.routes.pages as pages
 from grader.grading.submissions import _PATTERNS
 
 INDEX = Path(pages.__file__).resolve().parent.parent / "static" / "index.html"
-#: The CLI accepts these from issue 14's kits work (merged separately); with it, the union below is the CLI's own.
-PAGE_AHEAD = {"vertex": {".vs"}, "fragment": {".fs"}}
 
 
 def test_the_pages_file_pickers_accept_what_the_cli_finds():
@@ -20,4 +18,4 @@ def test_the_pages_file_pickers_accept_what_the_cli_finds():
         match = re.search(rf'<input id="{stage}-file"[^>]*\baccept="([^"]+)"', html)
         assert match, f"no file picker for the {stage} shader"
         offered = set(match.group(1).split(","))
-        assert offered == {PurePath(p).suffix for p in patterns} | PAGE_AHEAD[stage], (stage, offered)
+        assert offered == {PurePath(p).suffix for p in patterns}, (stage, offered)

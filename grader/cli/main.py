@@ -274,8 +274,10 @@ def bench(
 
 
 from grader.cli.service import students_app  # noqa: E402 - light: imports what it needs when a command runs
+from grader.cli.worker import worker  # noqa: E402 - light, as above
 
 app.add_typer(students_app, name="students")
+app.command(help=worker.__doc__)(worker)
 
 
 def main() -> None:  # pragma: no cover - console entry point

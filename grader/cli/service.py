@@ -88,12 +88,16 @@ def list_students() -> None:
         db.dispose()
 
 
-def log_config() -> dict:
-    """uvicorn's logging setup, with the service's own loggers (`grader.*`) on its default handler."""
+def log_config(log_format: str = "text") -> dict:
+    """uvicorn's logging setup, with the service's own loggers (`grader.*`) on its default handler; `json`: every
+    line a JSON object (grader.service.logs)."""
     from uvicorn.config import LOGGING_CONFIG
 
     config = copy.deepcopy(LOGGING_CONFIG)
     config["loggers"]["grader"] = {"handlers": ["default"], "level": "INFO", "propagate": False}
+    if log_format == "json":
+        for name in ("default", "access"):
+            config["formatters"][name] = {"()": "grader.service.logs.JsonFormatter"}
     return config
 
 
@@ -113,8 +117,10 @@ def serve(host: str | None = None, port: int | None = None) -> None:
     # (not 5) so that the loop (and /healthz) are not kept waiting by busy request threads.
     sys.setswitchinterval(0.001)
     settings = load_settings()
-    logging.config.dictConfig(log_config())  # start-up's messages (a schema upgrade) as the server's will be
+    # start-up's messages (a schema upgrade) as the server's will be
+    logging.config.dictConfig(log_config(settings.log_format))
     check_startup(settings)
     app = create_app(settings)
-    uvicorn.run(app, host=host or settings.host, port=port or settings.port, log_config=log_config(),
+    uvicorn.run(app, host=host or settings.host, port=port or settings.port,
+                log_config=log_config(settings.log_format),
                 timeout_graceful_shutdown=10)

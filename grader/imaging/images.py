@@ -12,6 +12,7 @@ import struct
 import zlib
 from functools import cache
 from pathlib import Path
+from typing import IO
 
 import numpy as np
 from PIL import Image, UnidentifiedImageError
@@ -131,8 +132,9 @@ def _png_chunk(tag: bytes, data: bytes) -> bytes:
     return struct.pack(">I", len(data)) + tag + data + struct.pack(">I", zlib.crc32(tag + data) & 0xFFFFFFFF)
 
 
-def png_text(path: str | os.PathLike[str]) -> dict[str, str]:
-    """The tEXt chunks of a PNG file (those before its image data); {} when it has none or is unreadable."""
+def png_text(path: str | os.PathLike[str] | IO[bytes]) -> dict[str, str]:
+    """The tEXt chunks of a PNG file or file object (those before its image data); {} when it has none or is
+    unreadable."""
     try:
         with Image.open(path) as image:
             return {k: v for k, v in getattr(image, "text", {}).items() if isinstance(v, str)}

@@ -23,6 +23,7 @@ from grader.service.db import POOL_OVERFLOW, POOL_SIZE, REQUEST_THREADS, Databas
 from grader.service.deps import Services
 from grader.service.errors import install_handlers
 from grader.service.limits import BodySizeLimit, RateLimiter, ReadConcurrencyLimit
+from grader.service.metrics import ServiceMetrics
 from grader.service.migrate import prepare_database
 from grader.service.queue import GradingQueue
 from grader.service.routes import assignments, health, me, pages, profiles, students, submissions
@@ -108,15 +109,27 @@ def start_services(settings: Settings) -> Services:
     for name in catalog.assignment_names():  # load every assignment and its scenes once, at start
         catalog.assignment(name)
     db = open_database(settings)
-    store = ImageStore(data_dir)
+    store = ImageStore(data_dir, settings.image_store)
     # The grading threads (and /healthz, see routes/health.py) have their own engine: requests cannot take
     # the connections grading needs.
     grading_db = open_database(settings, pool_size=settings.workers + 2, max_overflow=2)
-    queue = GradingQueue(settings, grading_db, store)
+    queue: GradingQueue
+    if settings.scale_out:
+        from grader.service.scaleout import ScaleOutQueue  # Celery is imported only in this mode
+
+        queue = ScaleOutQueue(settings, grading_db, store)
+    else:
+        queue = GradingQueue(settings, grading_db, store)
     queue.start()
-    log.info("grading with %d sandboxed worker(s); database %s; data in %s", settings.workers,
-             db.url.render_as_string(hide_password=True), data_dir)
-    return Services(settings, db, store, queue, RateLimiter(settings.submissions_per_minute), token.value)
+    if settings.scale_out:
+        log.info("scale-out mode: submissions go to the broker, `grader worker` processes grade; database %s; "
+                 "images in %s", db.url.render_as_string(hide_password=True),
+                 "the database" if settings.image_store == "database" else data_dir / "images")
+    else:
+        log.info("grading with %d sandboxed worker(s); database %s; data in %s", settings.workers,
+                 db.url.render_as_string(hide_password=True), data_dir)
+    return Services(settings, db, store, queue, RateLimiter(settings.submissions_per_minute), token.value,
+                    ServiceMetrics(queue))
 
 
 def stop_services(services: Services) -> None:

@@ -6,7 +6,7 @@ import os
 import secrets
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from pydantic import Field, SecretStr, ValidationError
 from pydantic_settings import BaseSettings, SettingsConfigDict
@@ -44,6 +44,22 @@ class Settings(BaseSettings):
                                                            "offers instead of the built-in ones")
     diagnose: bool = Field(True, description="name the known mistake that explains an imperfect scene")
     match_model: bool = Field(True, description="report which reference lighting model the images match best")
+    broker_url: str | None = Field(None, description="scale-out mode: the Celery broker (redis://host:6379/0); "
+                                                     "the API only queues, `grader worker` processes grade "
+                                                     "(docs/scaling.md). Unset: the server grades itself")
+    image_store: Literal["local", "database"] = Field("local", description="where per-scene PNGs go: `local` "
+                                                                            "(the data folder) or `database` "
+                                                                            "(a table: no shared disk needed)")
+    lease_s: float = Field(30.0, ge=1, le=3600, description="seconds a claim holds without renewal (renewed every "
+                                                            "third of it while grading); an expired one is "
+                                                            "queued again")
+    sweep_s: float = Field(5.0, gt=0, le=600, description="scale-out: seconds between the sweeper's rounds "
+                                                          "(expired leases, unpublished submissions)")
+    publish_grace_s: float = Field(10.0, gt=0, le=3600, description="scale-out: seconds after its commit a "
+                                                                    "submission never published is published "
+                                                                    "by the sweeper")
+    log_format: Literal["text", "json"] = Field("text", description="`json`: one JSON object per log line, with "
+                                                                    "`submission_id` where there is one")
     instructor_token: SecretStr | None = Field(None, description="the instructor's bearer token; if unset, one "
                                                                  "is generated at first start and stored in "
                                                                  "the data folder")
@@ -57,6 +73,10 @@ class Settings(BaseSettings):
         if self.database_url:
             return self.database_url
         return f"sqlite:///{self.resolved_data_dir / 'grader.db'}"
+
+    @property
+    def scale_out(self) -> bool:
+        return bool(self.broker_url)
 
     @property
     def images_dir(self) -> Path:

@@ -18,6 +18,7 @@ from grader.service.config import Settings
 from grader.service.db import Database
 from grader.service.errors import APIError
 from grader.service.limits import RateLimiter
+from grader.service.metrics import ServiceMetrics
 from grader.service.models import Student
 from grader.service.queue import GradingQueue
 from grader.service.security import Principal, hash_token, same_token
@@ -34,6 +35,7 @@ class Services:
     queue: GradingQueue
     limiter: RateLimiter
     instructor_token: str
+    metrics: ServiceMetrics | None = None
 
 
 def get_services(request: Request) -> Services:

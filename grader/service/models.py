@@ -1,12 +1,23 @@
 """Tables: students (tokens stored hashed), submissions (the queue), results (one per submission), image files
-(PNG files on disk in the data folder, one row each)."""
+(one row per PNG: a file in the data folder, or with GRADER_IMAGE_STORE=database its bytes in image_blobs)."""
 
 from __future__ import annotations
 
 from datetime import datetime, timezone
 from typing import Any
 
-from sqlalchemy import JSON, DateTime, Float, ForeignKey, Index, Integer, String, Text, UniqueConstraint
+from sqlalchemy import (
+    JSON,
+    DateTime,
+    Float,
+    ForeignKey,
+    Index,
+    Integer,
+    LargeBinary,
+    String,
+    Text,
+    UniqueConstraint,
+)
 from sqlalchemy.engine import Dialect
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 from sqlalchemy.types import TypeDecorator
@@ -60,6 +71,7 @@ class Submission(Base):
     __table_args__ = (
         Index("ix_submissions_queue", "status", "created_at"),
         Index("ix_submissions_student", "student_id", "status"),
+        Index("ix_submissions_finished", "finished_at"),
     )
 
     id: Mapped[str] = mapped_column(String(32), primary_key=True)  # uuid4 hex
@@ -77,6 +89,12 @@ class Submission(Base):
     created_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
     claimed_at: Mapped[datetime | None] = mapped_column(UTCDateTime)
     finished_at: Mapped[datetime | None] = mapped_column(UTCDateTime)
+    #: Until when the current claim holds: set by the claim, renewed by the grading process while it grades;
+    #: a `running` submission whose lease has run out is queued again (grader.service.scaleout's sweeper).
+    lease_until: Mapped[datetime | None] = mapped_column(UTCDateTime)
+    #: When the submission was last handed to the broker (scale-out mode; None: not yet, or not since it was
+    #: queued again): a queued one still None a while after it was committed is published by the sweeper.
+    published_at: Mapped[datetime | None] = mapped_column(UTCDateTime)
 
     student: Mapped[Student | None] = relationship(lazy="joined")
     result: Mapped[Result | None] = relationship(back_populates="submission", uselist=False, lazy="select")
@@ -98,7 +116,7 @@ class Result(Base):
 
 
 class ImageFile(Base):
-    """One PNG of a graded scene, stored as a file under the data folder."""
+    """One PNG of a graded scene: a file under the data folder, or a row of image_blobs with the same path."""
 
     __tablename__ = "image_files"
     __table_args__ = (UniqueConstraint("submission_id", "scene", "kind", name="uq_image_files_scene_kind"),)
@@ -109,3 +127,13 @@ class ImageFile(Base):
     kind: Mapped[str] = mapped_column(String(20))  # reference | student | diff | flip
     path: Mapped[str] = mapped_column(String(400))  # relative to the data folder
     size_bytes: Mapped[int] = mapped_column(Integer)
+
+
+class ImageBlob(Base):
+    """The bytes of one PNG when images are kept in the database (GRADER_IMAGE_STORE=database): written in the
+    transaction that adds its image_files row, so no machine needs a shared disk."""
+
+    __tablename__ = "image_blobs"
+
+    path: Mapped[str] = mapped_column(String(400), primary_key=True)  # image_files.path
+    data: Mapped[bytes] = mapped_column(LargeBinary)

@@ -18,8 +18,13 @@ compare-and-set tries first, so it changes none of the guarantees above or below
 Recovery: at start, every `running` submission (its server died, was SIGKILLed or stopped mid-grading) goes
 back to `queued` and is graded again; a stale claim that comes back after that cannot store its result (its
 attempt number is no longer current). A submission started `max_attempts` times without finishing is given
-up as `crashed`. One server process per database: a second one would requeue the first one's running work
-at its start (no result would be stored twice, but work would be repeated).
+up as `crashed`. One server process per database in this (embedded) mode: a second one would requeue the first
+one's running work at its start (no result would be stored twice, but work would be repeated).
+
+Leases: a claim also sets `lease_until` (now + GRADER_LEASE_S), and the process renews it every third of that
+while it grades (`_heartbeat`). The embedded server does not need them (it requeues everything at start); the
+scale-out mode (grader.service.scaleout: Celery workers on other machines, several API processes) requeues
+exactly the running submissions whose lease ran out, so nobody requeues work that is still going on.
 """
 
 from __future__ import annotations
@@ -30,9 +35,10 @@ import os
 import socket
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from datetime import UTC, datetime
-from typing import Any, overload
+from datetime import UTC, datetime, timedelta
+from typing import Any, Literal, overload
 
 from sqlalchemy import CursorResult, func, select, update
 from sqlalchemy import Result as SQLResult
@@ -99,6 +105,9 @@ def _rowcount(result: SQLResult[Any]) -> int:
 class GradingQueue:
     """`settings.workers` grading threads over a WorkerPool of as many sandboxed worker processes."""
 
+    #: The mode /healthz reports.
+    mode: Literal["embedded", "scale-out"] = "embedded"
+
     def __init__(self, settings: Settings, db: Database, store: ImageStore) -> None:
         self.settings = settings
         self.db = db
@@ -110,6 +119,10 @@ class GradingQueue:
         self._stopping = threading.Event()
         self._threads: list[threading.Thread] = []
         self._claiming = threading.Lock()  # this process's grading threads choose one at a time
+        self._active: dict[str, int] = {}  # submission id -> attempt, claims this process is grading
+        self._active_lock = threading.Lock()
+        #: Called with a submission's id when it goes back to the queue (scale-out: publish it again).
+        self.on_requeue: Callable[[str], object] = lambda _sid: self._wake.set()
 
     # --- lifecycle --------------------------------------------------------------------------------------
 
@@ -119,7 +132,8 @@ class GradingQueue:
         with self.db.write() as s:
             ids = list(s.scalars(select(Submission.id).where(Submission.status == "running")))
             s.execute(update(Submission).where(Submission.id.in_(ids))
-                      .values(status="queued", claimed_by=None).execution_options(synchronize_session=False))
+                      .values(status="queued", claimed_by=None, lease_until=None)
+                      .execution_options(synchronize_session=False))
         for sid in ids:
             self.store.remove(sid)
         return len(ids)
@@ -129,19 +143,39 @@ class GradingQueue:
         requeued = self.recover()
         if requeued:
             log.warning("requeued %d submission(s) that were being graded when the server last stopped", requeued)
-        workers = self.settings.workers
-        self.pool = WorkerPool(workers, timeout_s=self.settings.timeout_s,
-                               memory_limit_bytes=self.settings.worker_memory_mb * 2**20,
-                               lp_num_threads=max(1, (os.cpu_count() or 1) // workers))
-        for i in range(workers):
+        self.start_pool()
+        for i in range(self.settings.workers):
             thread = threading.Thread(target=self._run, name=f"grader-queue-{i}", daemon=True)
             thread.start()
             self._threads.append(thread)
         return requeued
 
-    def notify(self) -> None:
+    def start_pool(self) -> None:
+        """Start the sandboxed worker processes and the lease heartbeat (what grading needs, without threads
+        that take from the queue on their own: a Celery worker's tasks call `grade_next`)."""
+        workers = self.settings.workers
+        self.pool = WorkerPool(workers, timeout_s=self.settings.timeout_s,
+                               memory_limit_bytes=self.settings.worker_memory_mb * 2**20,
+                               lp_num_threads=max(1, (os.cpu_count() or 1) // workers))
+        thread = threading.Thread(target=self._heartbeat, name="grader-lease-heartbeat", daemon=True)
+        thread.start()
+        self._threads.append(thread)
+
+    def notify(self, submission_id: str | None = None) -> None:
         """A submission was committed: wake an idle grading thread."""
         self._wake.set()
+
+    def status(self) -> dict[str, Any]:
+        """What /healthz reports beside the queue counts."""
+        return {"workers": self.settings.workers}
+
+    def grade_next(self) -> Claim | None:
+        """Claim the next submission in fair order and grade it to the end (stored, or given back to the queue);
+        None when nothing is queued."""
+        claim = self._claim()
+        if claim is not None:
+            self._process(claim)
+        return claim
 
     def stop(self, timeout_s: float = 15.0) -> None:
         """Stop the threads and the workers; submissions being graded go back to `queued`."""
@@ -183,12 +217,17 @@ class GradingQueue:
                     taken = _rowcount(s.execute(
                         update(Submission).where(Submission.id == sid, Submission.status == "queued")
                         .values(status="running", attempts=Submission.attempts + 1, claimed_at=utcnow(),
-                                claimed_by=f"{self.instance}/{threading.current_thread().name}")
+                                claimed_by=f"{self.instance}/{threading.current_thread().name}",
+                                lease_until=self._lease_end())
                         .execution_options(synchronize_session=False)))
                     if taken == 1:
                         sub = s.get(Submission, sid)
                         if sub is None:  # cannot happen: this transaction has just updated the row
                             raise RuntimeError(f"claimed submission {sid} is not in the database")
+                        with self._active_lock:
+                            self._active[sub.id] = sub.attempts
+                        log.info("claimed submission %s (attempt %d)", sub.id, sub.attempts,
+                                 extra={"submission_id": sub.id, "attempt": sub.attempts})
                         return Claim(sub.id, sub.attempts, sub.assignment, sub.profile, sub.vertex_source,
                                      sub.fragment_source, sub.vertex_name, sub.fragment_name)
         return None
@@ -211,7 +250,33 @@ class GradingQueue:
         ranked = sorted(queued, key=lambda row: (last.get(row.student_id) or _NEVER, row.created_at, row.id))
         return [row.id for row in ranked[:_CLAIM_BATCH]]
 
+    def _lease_end(self) -> datetime:
+        return utcnow() + timedelta(seconds=self.settings.lease_s)
+
+    def _heartbeat(self) -> None:
+        """Renew the leases of the claims this process is grading, every third of GRADER_LEASE_S."""
+        while not self._stopping.wait(self.settings.lease_s / 3):
+            with self._active_lock:
+                active = list(self._active.items())
+            for sid, attempt in active:
+                try:
+                    with self.db.write() as s:
+                        s.execute(update(Submission).where(Submission.id == sid, Submission.status == "running",
+                                                           Submission.attempts == attempt)
+                                  .values(lease_until=self._lease_end())
+                                  .execution_options(synchronize_session=False))
+                except Exception:  # noqa: BLE001 - the next round tries again; the lease is 3 rounds long
+                    log.exception("could not renew the lease of submission %s", sid, extra={"submission_id": sid})
+
     def _process(self, claim: Claim) -> None:
+        try:
+            self._process_claim(claim)
+        finally:
+            with self._active_lock:
+                if self._active.get(claim.id) == claim.attempt:
+                    del self._active[claim.id]
+
+    def _process_claim(self, claim: Claim) -> None:
         try:
             if claim.attempt > self.settings.max_attempts:
                 result = GradeResult("crashed", claim.assignment, claim.profile, compile_ok=True,
@@ -237,10 +302,12 @@ class GradingQueue:
         for attempt in range(3):
             try:
                 self._store(claim, result)
+                log.info("graded submission %s: %s in %.2f s", claim.id, result.status, result.duration_s or 0.0,
+                         extra={"submission_id": claim.id, "attempt": claim.attempt, "status": result.status})
                 return
             except _Superseded:
                 log.warning("%s was claimed again while attempt %d graded it; dropped that result",
-                            claim.id, claim.attempt)
+                            claim.id, claim.attempt, extra={"submission_id": claim.id, "attempt": claim.attempt})
                 return
             except Exception:  # noqa: BLE001
                 log.exception("could not store the result of %s (try %d of 3)", claim.id, attempt + 1)
@@ -269,11 +336,12 @@ class GradingQueue:
                 s.add(Result(submission_id=claim.id, attempt=claim.attempt, data=data))
                 s.add_all(ImageFile(submission_id=claim.id, scene=i.scene, kind=i.kind, path=i.path,
                                     size_bytes=i.size_bytes) for i in stored)
+                s.add_all(self.store.blobs(stored))
                 s.flush()  # the result and its images first ...
                 flipped = _rowcount(s.execute(  # ... then the status, in the same transaction, if the claim is current
                     update(Submission).where(Submission.id == claim.id, Submission.status == "running",
                                              Submission.attempts == claim.attempt)
-                    .values(status=result.status, score=data["score"], finished_at=utcnow())
+                    .values(status=result.status, score=data["score"], finished_at=utcnow(), lease_until=None)
                     .execution_options(synchronize_session=False)))
                 if flipped != 1:
                     raise _Superseded
@@ -286,7 +354,10 @@ class GradingQueue:
             with self.db.write() as s:
                 s.execute(update(Submission).where(Submission.id == claim.id, Submission.status == "running",
                                                    Submission.attempts == claim.attempt)
-                          .values(status="queued", claimed_by=None, attempts=Submission.attempts - 1)
+                          .values(status="queued", claimed_by=None, attempts=Submission.attempts - 1,
+                                  lease_until=None, published_at=None)
                           .execution_options(synchronize_session=False))
-        except Exception:  # noqa: BLE001 - it stays `running`; the next start requeues it
-            log.exception("could not requeue %s", claim.id)
+        except Exception:  # noqa: BLE001 - it stays `running`; the next start (or its lease) requeues it
+            log.exception("could not requeue %s", claim.id, extra={"submission_id": claim.id})
+            return
+        self.on_requeue(claim.id)

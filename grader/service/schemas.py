@@ -133,8 +133,13 @@ class Me(BaseModel):
 # --- health -------------------------------------------------------------------------------------------
 
 class Health(BaseModel):
-    status: Literal["ok"]
+    status: Literal["ok", "degraded"] = Field(description="`degraded`: scale-out mode without a broker or "
+                                                          "without workers (submissions are still accepted)")
     database: str
-    workers: int
+    workers: int = Field(description="sandboxed grading workers (scale-out: over all `grader worker` processes)")
     queued: int
     running: int
+    mode: Literal["embedded", "scale-out"] = "embedded"
+    broker: Literal["ok", "unreachable", "unknown"] | None = Field(None, description="scale-out: the broker")
+    worker_nodes: int | None = Field(None, description="scale-out: `grader worker` processes answering")
+    broker_queue: int | None = Field(None, description="scale-out: tasks waiting in the broker")

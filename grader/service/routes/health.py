@@ -1,9 +1,10 @@
-"""Liveness and queue depth."""
+"""Liveness and queue depth; in scale-out mode the broker and the workers too."""
 
 from __future__ import annotations
 
 import anyio
-from fastapi import APIRouter
+from fastapi import APIRouter, Response
+from prometheus_client import CONTENT_TYPE_LATEST
 
 from grader.service.deps import ServicesDep
 from grader.service.schemas import Health
@@ -19,4 +20,17 @@ _health_threads = anyio.CapacityLimiter(2)
 async def healthz(services: ServicesDep) -> Health:
     """Report that the service and its database answer, with the queue's depth."""
     counts = await anyio.to_thread.run_sync(services.queue.counts, limiter=_health_threads)  # the database answers
-    return Health(status="ok", database=services.db.dialect, workers=services.settings.workers, **counts)
+    state = services.queue.status()  # scale-out: the broker's and workers' state, refreshed in the background
+    degraded = services.queue.mode == "scale-out" and (state.get("broker") != "ok" or not state.get("workers"))
+    return Health.model_validate({"status": "degraded" if degraded else "ok", "database": services.db.dialect,
+                                  "mode": services.queue.mode, **state, **counts})
+
+
+@router.get("/metrics", response_class=Response,
+            responses={200: {"content": {CONTENT_TYPE_LATEST.split(";")[0]: {}}, "description": "the metrics"}})
+async def metrics(services: ServicesDep) -> Response:
+    """Prometheus metrics: queue depth, results by status, workers, grading latency (grader.service.metrics)."""
+    if services.metrics is None:
+        raise RuntimeError("the service's metrics were not set up")
+    body = await anyio.to_thread.run_sync(services.metrics.render, limiter=_health_threads)
+    return Response(body, media_type=CONTENT_TYPE_LATEST)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import json
 import re
 import threading
@@ -323,7 +324,7 @@ def create_submission(principal: Annotated[Principal, Depends(_rate_limited, sco
                                profile=body.profile, vertex_source=body.vertex_source,
                                fragment_source=body.fragment_source, vertex_name=body.vertex_name,
                                fragment_name=body.fragment_name, status="queued"))
-    services.queue.notify()  # committed above: the answer promises it is in the queue
+    services.queue.notify(sid)  # committed above: the answer promises it is in the queue
     poll = f"/api/submissions/{sid}"
     response.headers["Location"] = poll
     return SubmissionAccepted(id=sid, status="queued", poll=poll)
@@ -423,7 +424,7 @@ def get_submission(submission_id: str, principal: PrincipalDep, services: Servic
 @router.get("/{submission_id}/scenes/{scene}/{image}.png", response_class=FileResponse,
             responses={200: {"content": {"image/png": {}}, "description": "the PNG"}, **_pick(401, 404)})
 def get_image(submission_id: str, scene: str, image: ImageKind, principal: PrincipalDep,
-              services: ServicesDep) -> FileResponse:
+              services: ServicesDep) -> Response:
     """Fetch one scene image of a graded submission: reference, student, diff or flip.
 
     The flip image (the FLIP perceptual error map) is made from the reference and student images the first
@@ -437,45 +438,58 @@ def get_image(submission_id: str, scene: str, image: ImageKind, principal: Princ
         shown_as = {s.get("name"): s.get("visibility") for s in sub.result.data.get("scenes", [])}
         if scene not in shown_as or (shown_as[scene] == "hidden" and not principal.is_instructor):
             raise missing
-        path = _image_path(session, services, sid, scene, image)
-        if path is None and image == "flip":
-            sources = (_image_path(session, services, sid, scene, "reference"),
-                       _image_path(session, services, sid, scene, "student"))
-    if path is None and image == "flip":
-        path = _make_flip(services, sid, scene, *sources)
-    if path is None:
+        found = _stored_image(session, services, sid, scene, image)
+        if found is None and image == "flip":
+            sources = (_stored_image(session, services, sid, scene, "reference"),
+                       _stored_image(session, services, sid, scene, "student"))
+    if found is None and image == "flip":
+        found = _make_flip(services, sid, scene, *sources)
+    if found is None:
         raise missing
+    _path, content = found
     headers = {"Cache-Control": "private, max-age=86400"}
-    if image == "flip" and (mean := png_text(path).get(FLIP_MEAN_KEY)) is not None:
+    if image == "flip" and (mean := png_text(content if isinstance(content, Path) else io.BytesIO(content))
+                            .get(FLIP_MEAN_KEY)) is not None:
         headers["X-FLIP-Mean"] = mean
-    return FileResponse(path, media_type="image/png", headers=headers)
+    if isinstance(content, Path):
+        return FileResponse(content, media_type="image/png", headers=headers)
+    return Response(content, media_type="image/png", headers=headers)
 
 
-def _image_path(session: Session, services: Services, submission_id: str, scene: str, kind: str) -> Path | None:
+def _stored_image(session: Session, services: Services, submission_id: str, scene: str,
+                  kind: str) -> tuple[str, Path | bytes] | None:
+    """A stored image's image_files path and its file (local store) or bytes (database store)."""
     row = session.scalar(select(ImageFile).where(ImageFile.submission_id == submission_id, ImageFile.scene == scene,
                                                  ImageFile.kind == kind))
-    path = services.store.path(row.path) if row is not None else None
-    return path if path is not None and path.is_file() else None
+    content = services.store.read(session, row.path) if row is not None else None
+    return None if row is None or content is None else (row.path, content)
 
 
-def _make_flip(services: Services, submission_id: str, scene: str, reference: Path | None,
-               student: Path | None) -> Path | None:
+def _make_flip(services: Services, submission_id: str, scene: str, reference: tuple[str, Path | bytes] | None,
+               student: tuple[str, Path | bytes] | None) -> tuple[str, Path | bytes] | None:
     """Make, store and record a scene's FLIP map from its stored reference and student PNGs (None: not both
     there). Two requests at once may both make it: each file write is whole and the unique row is kept once."""
     if reference is None or student is None:
         return None
+
+    def data(content: Path | bytes) -> bytes:
+        return content.read_bytes() if isinstance(content, Path) else content
+
     try:
-        png, _mean = flip_image(reference.read_bytes(), student.read_bytes())
+        png, _mean = flip_image(data(reference[1]), data(student[1]))
     except InputError as err:
         raise APIError(404, f"no flip image of scene '{shown(scene)}': {err}", field="scene") from err
-    relative = services.store.write_beside(student, "flip", png)
+    stored = services.store.write_beside(student[0], "flip", png)
     try:
         with services.db.write() as s:
-            s.add(ImageFile(submission_id=submission_id, scene=scene, kind="flip", path=relative,
+            s.add(ImageFile(submission_id=submission_id, scene=scene, kind="flip", path=stored.path,
                             size_bytes=len(png)))
+            s.add_all(services.store.blobs([stored]))
     except IntegrityError:
         pass  # made by a request at the same time; the file is the same image
-    return services.store.path(relative)
+    if stored.data is not None:
+        return stored.path, stored.data
+    return stored.path, services.store.path(stored.path)
 
 
 @router.get("", response_model=SubmissionPage, responses=_pick(401))

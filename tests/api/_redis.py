@@ -63,6 +63,27 @@ class RedisServer:
             self.log.close()
         self.process = None
 
+    def kill_and_wipe(self) -> None:
+        """SIGKILL it and delete its data: the next start() is an empty broker on the same port."""
+        if self.process is not None and self.process.poll() is None:
+            self.process.kill()
+            self.process.wait(10)
+            self.log.close()
+        self.process = None
+        for path in self.base.iterdir():
+            if path.name != "redis.log":
+                shutil.rmtree(path) if path.is_dir() else path.unlink()
+
+    def queue_length(self, queue: str = "grader") -> int:
+        """Messages waiting in a Celery queue (a Redis list of that name)."""
+        import redis
+
+        client = redis.Redis(host="127.0.0.1", port=self.port)
+        try:
+            return int(client.llen(queue))
+        finally:
+            client.close()
+
     def close(self) -> None:
         self.stop()
         shutil.rmtree(self.base, ignore_errors=True)

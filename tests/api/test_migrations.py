@@ -67,7 +67,9 @@ def _release_0_1_database(url: str, data_dir: Path) -> str:
     """What release 0.1.0 leaves behind: tables from create_all, a student, a graded submission with its result
     and a stored image. The submission's id."""
     db = Database(url)
-    db.create_all()  # exactly what 0.1.0's start-up did
+    with migration_transaction(db) as connection:  # exactly what 0.1.0's start-up (create_all) made: the baseline
+        command.upgrade(alembic_config(connection), BASELINE)
+        connection.execute(text(f"DROP TABLE {VERSION_TABLE}"))
     png = io.BytesIO()
     Image.new("RGB", (4, 4), (200, 30, 30)).save(png, "PNG")
     sid = uuid.uuid4().hex
@@ -77,11 +79,11 @@ def _release_0_1_database(url: str, data_dir: Path) -> str:
         student = Student(name="Ada Old-Release", token_hash=hash_token(TOKEN))
         s.add(student)
         s.flush()
-        s.add(Submission(id=sid, student_id=student.id, assignment="ambient", profile="pv227",
-                         vertex_source="#version 330 core\nvoid main() {}\n", fragment_source="// frag\n",
-                         vertex_name="vertex.glsl", fragment_name="fragment.glsl", status="graded", score=87.5,
-                         attempts=1, claimed_by="old-host:1", claimed_at=finished, finished_at=finished))
-        s.flush()  # (the image and result rows refer to it)
+        s.execute(Submission.__table__.insert().values(  # the columns of 0.1.0 only (the model has more now)
+            id=sid, student_id=student.id, assignment="ambient", profile="pv227",
+            vertex_source="#version 330 core\nvoid main() {}\n", fragment_source="// frag\n",
+            vertex_name="vertex.glsl", fragment_name="fragment.glsl", status="graded", score=87.5,
+            attempts=1, claimed_by="old-host:1", created_at=finished, claimed_at=finished, finished_at=finished))
         s.add(Result(submission_id=sid, attempt=1, data={
             "status": "graded", "assignment": "ambient", "profile": "pv227", "score": 87.5, "message": "graded",
             "compile": {"ok": True, "errors": [], "warnings": []}, "matched_model": "ambient",
@@ -101,7 +103,9 @@ def test_serve_takes_over_a_release_0_1_database_without_losing_a_submission(url
     sid = _release_0_1_database(url, data)
     database_url = None if url.startswith("sqlite") else url  # SQLite: the default file in the data folder
     with Server(data, database_url=database_url, GRADER_WORKERS="1") as server:
-        assert f"recognised as schema revision {BASELINE}" in server.output(tail=None)
+        head = head_revision()
+        assert (f"recognised as schema revision {BASELINE}" if head == BASELINE
+                else f"upgraded from release 0.1.0's schema to revision {head}") in server.output(tail=None)
         student = server.client(TOKEN)
         assert student.get("/api/me").json()["name"] == "Ada Old-Release"
         detail = student.get(f"/api/submissions/{sid}").json()
@@ -129,8 +133,8 @@ def _schema(url: str) -> dict:
                     "indexes": sorted(str(ix) for ix in inspector.get_indexes(table)),
                     "unique": sorted(str(uq) for uq in inspector.get_unique_constraints(table)),
                 }
-            if db.dialect == "sqlite":  # the CREATE statements themselves
-                schema["sql"] = sorted(connection.exec_driver_sql(
+            if db.dialect == "sqlite":  # the CREATE statements themselves (ALTER TABLE ADD COLUMN's line breaks aside)
+                schema["sql"] = sorted((name, sql and " ".join(sql.split())) for name, sql in connection.exec_driver_sql(
                     "SELECT name, sql FROM sqlite_master WHERE name != 'alembic_version' "
                     "AND name NOT LIKE 'sqlite_%'").all())
             return schema

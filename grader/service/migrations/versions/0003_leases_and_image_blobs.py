@@ -26,6 +26,7 @@ depends_on: str | Sequence[str] | None = None
 
 
 def upgrade() -> None:
+    # Nullable columns: SQLite adds them with ALTER TABLE ADD COLUMN (no copy of the table), PostgreSQL too.
     op.create_table(
         "image_blobs",
         sa.Column("path", sa.String(length=400), nullable=False),

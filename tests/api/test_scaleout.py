@@ -153,6 +153,11 @@ def test_two_workers_one_sigkilled_mid_grade_every_submission_graded_once_and_se
             victim.kill()
             done = _wait_all(api.instructor, ids, timeout_s=150)
             db.dispose()
+            deadline = time.monotonic() + 20
+            while "grader_worker_nodes 1.0" not in (metrics := api.client().get("/metrics").text):  # every 5 s
+                assert time.monotonic() < deadline, metrics
+                time.sleep(0.5)
+            assert 'grader_results_total{status="graded"} 50.0' in metrics
         finally:
             for worker in workers:
                 worker.stop()
@@ -164,11 +169,6 @@ def test_two_workers_one_sigkilled_mid_grade_every_submission_graded_once_and_se
             r = api.instructor.get(url)
             assert r.status_code == 200 and r.content.startswith(b"\x89PNG"), (sid, r.status_code)
         assert not list((tmp_path / "worker2").rglob("*.png"))  # no shared disk: nothing on the workers' own
-        deadline = time.monotonic() + 20
-        while "grader_worker_nodes 1.0" not in (metrics := api.client().get("/metrics").text):  # refreshed every 5 s
-            assert time.monotonic() < deadline, metrics
-            time.sleep(0.5)
-        assert 'grader_results_total{status="graded"} 50.0' in metrics
     _results_once(pg_url, ids)
 
 
@@ -230,7 +230,7 @@ def test_broker_restart_without_its_data_loses_nothing(redis, pg_url, tmp_path, 
 def test_scale_out_keeps_fair_order_across_students(redis, pg_url, tmp_path, unique):
     """One worker, one grade at a time: a student's three looping submissions (each a timeout), then another
     student's quick one, which is graded right after the first loop (tasks claim in the fair order)."""
-    env = _env(redis, pg_url, GRADER_TIMEOUT_S="2")
+    env = _env(redis, pg_url, GRADER_TIMEOUT_S="5")
     with Server(tmp_path / "api", **env) as api:
         looper = api.client(new_student(api, unique()))
         other = api.client(new_student(api, unique()))

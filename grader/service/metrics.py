@@ -43,7 +43,7 @@ class ServiceMetrics(Collector):
                                         registry=self.registry)
         self.registry.register(self)
         self._lock = threading.Lock()
-        self._since: datetime = utcnow()
+        self._started = self._since = utcnow()
         self._seen: dict[str, datetime] = {}
 
     def describe(self) -> list[Metric]:
@@ -59,11 +59,11 @@ class ServiceMetrics(Collector):
         with self.queue.db.session() as s:
             rows = s.execute(select(Submission.id, Submission.created_at, Submission.claimed_at,
                                     Submission.finished_at)
-                             .where(Submission.finished_at >= self._since - _OVERLAP,
+                             .where(Submission.finished_at >= max(self._started, self._since - _OVERLAP),
                                     Submission.status.in_(FINAL_STATUSES))).all()
         newest = self._since
         for row in rows:
-            if row.id in self._seen or row.finished_at is None or row.finished_at < self._since - _OVERLAP:
+            if row.id in self._seen or row.finished_at is None or row.finished_at < self._started:
                 continue
             self._seen[row.id] = row.finished_at
             newest = max(newest, row.finished_at)

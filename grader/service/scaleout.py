@@ -54,7 +54,8 @@ log = logging.getLogger("grader.service.scaleout")
 
 TASK = "grader.grade"
 QUEUE = "grader"
-#: Seconds between refreshes of what /healthz and /metrics report of the broker and the workers.
+#: Seconds between refreshes of what /healthz and /metrics report of the broker and the workers (at most; twice
+#: GRADER_SWEEP_S when that is shorter).
 MONITOR_S = 5.0
 #: Seconds the broker may take to answer (a publish, a ping); the sweeper takes over after that.
 BROKER_TIMEOUT_S = 2.0
@@ -230,12 +231,13 @@ class Sweeper:
 
 
 class BrokerMonitor:
-    """What /healthz and /metrics say of the broker and the workers, refreshed every MONITOR_S in a thread of
+    """What /healthz and /metrics say of the broker and the workers, refreshed every `period_s` in a thread of
     its own (a request never waits for the broker)."""
 
-    def __init__(self, app: Celery, publisher: Publisher) -> None:
+    def __init__(self, app: Celery, publisher: Publisher, period_s: float = MONITOR_S) -> None:
         self.app = app
         self.publisher = publisher
+        self.period_s = period_s
         self.state: dict[str, Any] = {"broker": "unknown", "worker_nodes": 0, "workers": 0, "broker_queue": None}
         self._stopping = threading.Event()
         self._thread: threading.Thread | None = None
@@ -255,7 +257,7 @@ class BrokerMonitor:
                 self.state = self.refresh()
             except Exception:  # noqa: BLE001
                 log.exception("could not ask the broker about the workers")
-            if self._stopping.wait(MONITOR_S):
+            if self._stopping.wait(self.period_s):
                 return
 
     def refresh(self) -> dict[str, Any]:
@@ -277,7 +279,7 @@ class ScaleOutQueue(GradingQueue):
         self.app = celery_app(settings)
         self.publisher = Publisher(self.app, db)
         self.sweeper = Sweeper(settings, db, self.publisher)
-        self.monitor = BrokerMonitor(self.app, self.publisher)
+        self.monitor = BrokerMonitor(self.app, self.publisher, min(MONITOR_S, max(1.0, 2 * settings.sweep_s)))
 
     def start(self) -> int:
         """No start-up recovery: other API processes and workers may be busy; expired leases are the sweeper's."""

@@ -134,9 +134,9 @@ def _schema(url: str) -> dict:
                     "unique": sorted(str(uq) for uq in inspector.get_unique_constraints(table)),
                 }
             if db.dialect == "sqlite":  # the CREATE statements themselves (ALTER TABLE ADD COLUMN's line breaks aside)
-                schema["sql"] = sorted((name, sql and " ".join(sql.split())) for name, sql in connection.exec_driver_sql(
-                    "SELECT name, sql FROM sqlite_master WHERE name != 'alembic_version' "
-                    "AND name NOT LIKE 'sqlite_%'").all())
+                rows = connection.exec_driver_sql("SELECT name, sql FROM sqlite_master WHERE name != "
+                                                  "'alembic_version' AND name NOT LIKE 'sqlite_%'").all()
+                schema["sql"] = sorted((name, sql and " ".join(sql.split())) for name, sql in rows)
             return schema
     finally:
         db.dispose()

@@ -154,7 +154,7 @@ def test_two_workers_one_sigkilled_mid_grade_every_submission_graded_once_and_se
             done = _wait_all(api.instructor, ids, timeout_s=150)
             db.dispose()
             deadline = time.monotonic() + 20
-            while "grader_worker_nodes 1.0" not in (metrics := api.client().get("/metrics").text):  # every 5 s
+            while "grader_worker_nodes 1.0" not in (metrics := api.client().get("/metrics").text):  # every 1 s here
                 assert time.monotonic() < deadline, metrics
                 time.sleep(0.5)
             assert 'grader_results_total{status="graded"} 50.0' in metrics
@@ -183,7 +183,7 @@ def test_api_killed_between_commit_and_publish_loses_nothing(redis, pg_url, tmp_
         ids = [submit(first.client(token), "ambient", "correct-pv227") for _ in range(3)]
         assert "could not publish submission" in first.output()
         deadline = time.monotonic() + 20
-        while (health := first.client().get("/healthz").json())["broker"] != "unreachable":  # refreshed every 5 s
+        while (health := first.client().get("/healthz").json())["broker"] != "unreachable":  # refreshed every 1 s here
             assert time.monotonic() < deadline, health
             time.sleep(0.5)
         assert health["status"] == "degraded" and health["queued"] == 3

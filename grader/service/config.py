@@ -8,7 +8,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import Field, SecretStr, ValidationError
+from pydantic import Field, SecretStr, ValidationError, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from grader.core.errors import InputError
@@ -63,6 +63,13 @@ class Settings(BaseSettings):
     instructor_token: SecretStr | None = Field(None, description="the instructor's bearer token; if unset, one "
                                                                  "is generated at first start and stored in "
                                                                  "the data folder")
+
+    @field_validator("broker_url")
+    @classmethod
+    def _redis_broker(cls, value: str | None) -> str | None:
+        if value and not value.startswith(("redis://", "rediss://", "redis+socket://")):
+            raise ValueError("the broker must be Redis: redis://[:password@]host:6379/0 (or rediss:// for TLS)")
+        return value or None
 
     @property
     def resolved_data_dir(self) -> Path:

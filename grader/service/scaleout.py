@@ -3,9 +3,9 @@ reaches the broker (Redis), the database (PostgreSQL) and the image store grade 
 
 The database stays the record; the broker only carries tokens that say "a submission is waiting":
 
-- The API commits a submission (`queued`, `published_at` NULL), then publishes a `grader.grade` task naming it,
-  then sets `published_at`. A submission committed but never published (the API died in between, or the broker
-  was down) is published by the sweeper once it is GRADER_PUBLISH_GRACE_S old.
+- The API commits a submission (`queued`, `published_at` NULL) and answers; a thread of its own then publishes a
+  `grader.grade` task naming it and sets `published_at`. A submission committed but never published (the API
+  died in between, or the broker was down) is published by the sweeper once it is GRADER_PUBLISH_GRACE_S old.
 - A task does not grade the submission it names: it claims the next one in the embedded queue's fair order
   (grader.service.queue: the student whose grading started least recently first) with the same compare-and-set,
   so fair scheduling holds across all workers. Each queued submission was published once, each task takes at
@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import logging
 import os
+import queue
 import socket
 import threading
 import time
@@ -270,7 +271,8 @@ class BrokerMonitor:
 
 
 class ScaleOutQueue(GradingQueue):
-    """The API's side in scale-out mode: publishes instead of grading; sweeps; watches the broker."""
+    """The API's side in scale-out mode: publishes instead of grading (from a thread of its own, so a post's
+    answer waits for its commit only, never for the broker); sweeps; watches the broker."""
 
     mode: Literal["embedded", "scale-out"] = "scale-out"
 
@@ -280,21 +282,36 @@ class ScaleOutQueue(GradingQueue):
         self.publisher = Publisher(self.app, db)
         self.sweeper = Sweeper(settings, db, self.publisher)
         self.monitor = BrokerMonitor(self.app, self.publisher, min(MONITOR_S, max(1.0, 2 * settings.sweep_s)))
+        self._to_publish: queue.SimpleQueue[str | None] = queue.SimpleQueue()
 
     def start(self) -> int:
         """No start-up recovery: other API processes and workers may be busy; expired leases are the sweeper's."""
         self.sweeper.start()
         self.monitor.start()
+        thread = threading.Thread(target=self._publish_committed, name="grader-publisher", daemon=True)
+        thread.start()
+        self._threads.append(thread)
         return 0
 
     def notify(self, submission_id: str | None = None) -> None:
+        """A submission was committed: publish it soon (if this process dies first, the sweeper does)."""
         if submission_id is not None:
-            self.publisher.publish(submission_id)
+            self._to_publish.put(submission_id)
+
+    def _publish_committed(self) -> None:
+        while True:
+            sid = self._to_publish.get()
+            if sid is None:
+                return
+            self.publisher.publish(sid)
 
     def status(self) -> dict[str, Any]:
         return dict(self.monitor.state)
 
     def stop(self, timeout_s: float = 15.0) -> None:
+        self._to_publish.put(None)  # after the ones committed before the stop
+        for thread in self._threads:
+            thread.join(timeout_s)
         self.sweeper.stop()
         self.monitor.stop()
         self.app.close()
@@ -305,16 +322,16 @@ class ScaleOutQueue(GradingQueue):
 def run_worker(settings: Settings, db: Database, store: ImageStore, *, hostname: str | None = None) -> int:
     """Run a Celery worker of GRADER_WORKERS threads over a sandbox pool of as many processes until SIGTERM or
     SIGINT (warm shutdown: the grades in progress finish); its exit code."""
-    queue = GradingQueue(settings, db, store)
+    grading = GradingQueue(settings, db, store)
     app = celery_app(settings)
     publisher = Publisher(app, db)
-    queue.on_requeue = publisher.publish
+    grading.on_requeue = publisher.publish
     sweeper = Sweeper(settings, db, publisher)
 
     @app.task(name=TASK, bind=True, acks_late=True, reject_on_worker_lost=True)  # type: ignore[untyped-decorator]
     def grade_task(task: Any, submission_id: str) -> str | None:
         started = time.monotonic()
-        claim = queue.grade_next()
+        claim = grading.grade_next()
         if claim is None:
             log.info("task for submission %s: nothing queued (graded by an earlier task)", submission_id,
                      extra={"submission_id": submission_id})
@@ -323,7 +340,7 @@ def run_worker(settings: Settings, db: Database, store: ImageStore, *, hostname:
                  time.monotonic() - started, extra={"submission_id": claim.id})
         return claim.id
 
-    queue.start_pool()
+    grading.start_pool()
     sweeper.start()
     node = hostname or f"grader-{os.getpid()}@{socket.gethostname()}"
     worker = app.Worker(hostname=node, pool="threads", concurrency=settings.workers, loglevel="INFO",
@@ -335,7 +352,7 @@ def run_worker(settings: Settings, db: Database, store: ImageStore, *, hostname:
         worker.start()
     finally:
         sweeper.stop()
-        queue.stop()
+        grading.stop()
         app.close()
     return int(worker.exitcode or 0)
 

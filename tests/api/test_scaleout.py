@@ -181,12 +181,12 @@ def test_api_killed_between_commit_and_publish_loses_nothing(redis, pg_url, tmp_
         token = new_student(first, unique())
         redis.stop()
         ids = [submit(first.client(token), "ambient", "correct-pv227") for _ in range(3)]
-        assert "could not publish submission" in first.output()
         deadline = time.monotonic() + 20
         while (health := first.client().get("/healthz").json())["broker"] != "unreachable":  # refreshed every 1 s here
             assert time.monotonic() < deadline, health
             time.sleep(0.5)
         assert health["status"] == "degraded" and health["queued"] == 3
+        assert "could not publish submission" in first.output()
         first.kill()
     finally:
         first.stop()

@@ -29,8 +29,10 @@ from grader.service.scaleout import Publisher, Sweeper, celery_app
 from ._redis import RedisServer
 from ._server import FINAL, GRADER, REPO, Server, new_student, submit, wait_done
 
-#: Small leases and sweeps so that recovery takes seconds.
+#: Small leases and sweeps so that recovery takes seconds; no diagnosis or model report (cheaper grades: these
+#: tests are about the queue, not the verdicts).
 FAST = {"GRADER_LEASE_S": "3", "GRADER_SWEEP_S": "0.5", "GRADER_PUBLISH_GRACE_S": "1", "GRADER_TIMEOUT_S": "20",
+        "GRADER_DIAGNOSE": "false", "GRADER_MATCH_MODEL": "false",
         "GRADER_IMAGE_STORE": "database", "GRADER_MAX_PENDING_PER_STUDENT": "100",
         "GRADER_SUBMISSIONS_PER_MINUTE": "1000"}
 
@@ -228,20 +230,21 @@ def test_broker_restart_without_its_data_loses_nothing(redis, pg_url, tmp_path, 
 
 
 def test_scale_out_keeps_fair_order_across_students(redis, pg_url, tmp_path, unique):
-    """One worker, one grade at a time: a student's three looping submissions (each a timeout), then another
-    student's quick one, which is graded right after the first loop (tasks claim in the fair order)."""
+    """One worker, one grade at a time: a student's two looping submissions (each a timeout), then another
+    student's quick one, which is graded right after the first loop, not after both (tasks claim in the fair
+    order, not the broker's)."""
     env = _env(redis, pg_url, GRADER_TIMEOUT_S="5")
     with Server(tmp_path / "api", **env) as api:
         looper = api.client(new_student(api, unique()))
         other = api.client(new_student(api, unique()))
-        loops = [submit(looper, "ambient", "infinite-loop", source_assignment="phong-shading") for _ in range(3)]
+        loops = [submit(looper, "ambient", "infinite-loop", source_assignment="phong-shading") for _ in range(2)]
         quick = submit(other, "ambient", "correct-pv227")
         worker = Worker(tmp_path / "worker", env).start()
         try:
             done = {sid: wait_done(api.instructor, sid, timeout_s=90) for sid in [quick, *loops]}
         finally:
             worker.stop()
-    assert [done[sid]["status"] for sid in loops] == ["timeout"] * 3 and done[quick]["status"] == "graded"
+    assert [done[sid]["status"] for sid in loops] == ["timeout"] * 2 and done[quick]["status"] == "graded"
     finished = sorted(done, key=lambda sid: done[sid]["finished_at"])
     assert finished.index(quick) == 1, finished
 

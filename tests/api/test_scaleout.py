@@ -165,7 +165,8 @@ def test_two_workers_one_sigkilled_mid_grade_every_submission_graded_once_and_se
                 worker.stop()
         assert all(d["status"] == "graded" and d["score"] == 100.0 for d in done.values())
         assert done[running]["attempts"] == 2  # the interrupted attempt, then the other worker's
-        assert "grading lease ran out" in api.output(tail=None)
+        # requeued by a sweeper: the API's or the surviving worker's, whichever came first
+        assert "grading lease ran out" in api.output(tail=None) + workers[1].output()
         for sid, detail in done.items():  # every submission's images, from the database through the API
             url = detail["result"]["scenes"][0]["images"]["student"]
             r = api.instructor.get(url)

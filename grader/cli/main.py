@@ -276,11 +276,13 @@ def bench(
 
 
 from grader.cli.service import students_app  # noqa: E402 - light: imports what it needs when a command runs
+from grader.cli.worker import worker  # noqa: E402 - light, as above
 
 app.add_typer(students_app, name="students")
 from grader.cli.kit import kit_app  # noqa: E402
 
 app.add_typer(kit_app, name="kit")
+app.command(help=worker.__doc__)(worker)
 
 
 def main() -> None:  # pragma: no cover - console entry point

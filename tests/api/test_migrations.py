@@ -79,11 +79,11 @@ def _release_0_1_database(url: str, data_dir: Path) -> str:
         s.execute(text("INSERT INTO students (name, token_hash, created_at) VALUES (:n, :t, :c)"),
                   {"n": "Ada Old-Release", "t": hash_token(TOKEN), "c": finished.replace(tzinfo=None)})
         student_id = s.scalar(text("SELECT id FROM students"))
-        s.add(Submission(id=sid, student_id=student_id, assignment="ambient", profile="pv227",
-                         vertex_source="#version 330 core\nvoid main() {}\n", fragment_source="// frag\n",
-                         vertex_name="vertex.glsl", fragment_name="fragment.glsl", status="graded", score=87.5,
-                         attempts=1, claimed_by="old-host:1", claimed_at=finished, finished_at=finished))
-        s.flush()  # (the image and result rows refer to it)
+        s.execute(Submission.__table__.insert().values(  # the columns of 0.1.0 only (the model has more now)
+            id=sid, student_id=student_id, assignment="ambient", profile="pv227",
+            vertex_source="#version 330 core\nvoid main() {}\n", fragment_source="// frag\n",
+            vertex_name="vertex.glsl", fragment_name="fragment.glsl", status="graded", score=87.5,
+            attempts=1, claimed_by="old-host:1", created_at=finished, claimed_at=finished, finished_at=finished))
         s.add(Result(submission_id=sid, attempt=1, data={
             "status": "graded", "assignment": "ambient", "profile": "pv227", "score": 87.5, "message": "graded",
             "compile": {"ok": True, "errors": [], "warnings": []}, "matched_model": "ambient",
@@ -120,8 +120,9 @@ def _same_sql(sql: str | None) -> tuple[str, ...] | None:
     rename quotes the table's name, and the constraints come back in another order."""
     if sql is None:
         return None
-    head, *body = sql.splitlines()
-    return (head.replace('"', ""), *sorted(line.strip().rstrip(",") for line in body))
+    flat = " ".join(sql.replace('"', "").split())  # ALTER TABLE ADD COLUMN appends to the last line
+    head, _, body = flat.partition("(")
+    return (head.strip(), *sorted(part.strip() for part in body.strip().removesuffix(")").split(",")))
 
 
 def _schema(url: str) -> dict:

@@ -223,7 +223,8 @@ def test_broker_restart_without_its_data_loses_nothing(redis, pg_url, tmp_path, 
             redis.start()
             worker = Worker(tmp_path / "worker", env).start()
             done = _wait_all(api.client(token), ids, timeout_s=90)
-            assert "whose tasks the broker lost" in api.output(tail=None)
+            # the sweeper of the API or of the worker (each process runs one) published them again
+            assert "whose tasks the broker lost" in api.output(tail=None) + worker.output()
         finally:
             worker.stop()
     assert all(d["status"] == "graded" for d in done.values())

@@ -81,3 +81,52 @@ def test_bad_hidden_scene_settings_name_the_field(tmp_path, extra, words):
     with pytest.raises(AssignmentError) as err:
         _with(tmp_path, extra)
     assert err.value.field == extra.split(" ")[0] and words in str(err.value), str(err.value)
+
+
+# --- lighting conventions (grader/spec/conventions.py) ------------------------------------------------------------
+
+def test_conventions_default_to_the_lectures_formulas(tmp_path):
+    from grader.spec.conventions import LECTURE
+
+    a = _with(tmp_path, "")
+    assert a.conventions == LECTURE and a.conventions.is_lecture and a.conventions.defines() == {}
+    assert a.lighting_model.conventions == LECTURE and str(a.lighting_model) == "flat/blinn-phong"
+    for name in EXPECTED:
+        assert resolve_assignment(name).conventions == LECTURE, name
+
+
+def test_conventions_travel_with_the_lighting_model(tmp_path):
+    a = _with(tmp_path, '[conventions]\nspecular_gating = "none"\nrenormalize = "fragment"\ntwo_sided = true')
+    model = a.lighting_model
+    assert (model.conventions.specular_gating, model.conventions.renormalize, model.conventions.two_sided) == \
+        ("none", "fragment", True)
+    assert model.conventions.spot_edge == "hard"
+    assert str(model) == "flat/blinn-phong (specular_gating=none, renormalize=fragment, two_sided=true)"
+    assert model.name == "flat/blinn-phong"
+    assert set(model.conventions.defines()) == {"SPECULAR_UNGATED", "RENORMALIZE_FRAGMENT_ONLY", "TWO_SIDED"}
+
+
+@pytest.mark.parametrize("table, field, words", [
+    ('specular_gating = "never"', "conventions.specular_gating", "'n_dot_l' or 'none'"),
+    ('spot_edge = "soft"', "conventions.spot_edge", "'hard' or 'smooth'"),
+    ('renormalize = "vertex"', "conventions.renormalize", "'vertex_and_fragment' or 'fragment'"),
+    ('two_sided = "yes"', "conventions.two_sided", "valid boolean"),
+    ("gating = 1", "conventions.gating", "Extra inputs"),
+])
+def test_bad_conventions_name_the_field_and_the_choices(tmp_path, table, field, words):
+    with pytest.raises(AssignmentError) as err:
+        _with(tmp_path, f"[conventions]\n{table}")
+    assert err.value.field == field and words in str(err.value), str(err.value)
+
+
+def test_a_smooth_spot_edge_needs_an_inner_cone_in_every_spot_light(tmp_path):
+    path = tmp_path / "smooth.toml"
+    path.write_text('title = "t"\nmodel = "phong"\n[conventions]\nspot_edge = "smooth"\n'
+                    '[[scenes]]\nscene = "spot-smooth-pawns"\n[[scenes]]\nscene = "spot-light-pawns"\n')
+    with pytest.raises(AssignmentError) as err:
+        load_assignment(path)
+    assert err.value.field == "scenes[1].scene", str(err.value)
+    assert "'spot-light-pawns'" in str(err.value) and "lights[0]" in str(err.value)
+    assert "spot_inner_deg" in str(err.value)
+    path.write_text(path.read_text().replace('spot-light-pawns', 'spot-smooth-floor'))
+    assert load_assignment(path).lighting_model.conventions.spot_edge == "smooth"

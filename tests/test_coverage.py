@@ -11,11 +11,16 @@ Student-written versions of the mistakes are graded in tests/test_grading.py (MI
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
 from grader.grading.coverage import CATCH_LOSS, assignment_coverage
 from grader.grading.mistakes import MISTAKES
-from grader.spec.assignments import Assignment, builtin_assignments, resolve_assignment
+from grader.spec.assignments import Assignment, builtin_assignments, load_assignment, resolve_assignment
+
+#: Test-only assignments, one per lighting convention (grader/spec/conventions.py): the matrix holds under each.
+CONVENTION_ASSIGNMENTS = Path(__file__).resolve().parent / "assignments"
 
 
 def _table(coverage) -> str:
@@ -29,6 +34,35 @@ def test_every_applicable_mistake_is_caught_by_a_scene(name: str):
     assert coverage.applicable, f"{name}: no known mistake applies to its scenes"
     assert not coverage.holes, (f"{name} ({coverage.model}): no scene makes {coverage.holes} lose "
                                 f">= {CATCH_LOSS:g} points\n{_table(coverage)}")
+
+
+@pytest.mark.parametrize("path", sorted(CONVENTION_ASSIGNMENTS.glob("*.toml")), ids=lambda p: p.stem)
+def test_every_applicable_mistake_is_caught_under_each_convention(path: Path):
+    assignment = load_assignment(path)
+    assert not assignment.conventions.is_lecture, path.name
+    coverage = assignment_coverage(assignment, first_catch=True)
+    assert coverage.applicable and not coverage.holes, (
+        f"{path.stem} ({coverage.model}): no scene makes {coverage.holes} lose >= {CATCH_LOSS:g} points\n"
+        f"{_table(coverage)}")
+
+
+def test_each_convention_has_its_assignment_and_its_mistakes_apply_there():
+    """Every convention is used by one of the test assignments, the mistakes that are a convention do not apply
+    under it, and the mistakes that exist only under one apply to its assignment."""
+    assignments = [load_assignment(p) for p in sorted(CONVENTION_ASSIGNMENTS.glob("*.toml"))]
+    changed = {k for a in assignments for k in a.conventions.changes()}
+    assert changed == {"specular_gating", "spot_edge", "renormalize", "two_sided"}
+    applicable = {}
+    for a in assignments:
+        ids = {m.id for _, scene in a.loaded_scenes for m in MISTAKES if m.applies(scene, a.lighting_model)}
+        applicable[next(iter(a.conventions.changes()))] = ids
+    assert "specular-not-gated" not in applicable["specular_gating"] and "specular-gated" in applicable[
+        "specular_gating"]
+    assert "no-vertex-renormalize" not in applicable["renormalize"]
+    assert "no-fragment-renormalize" in applicable["renormalize"]
+    assert {"spot-angle-vs-cosine", "spot-inverted"}.isdisjoint(applicable["spot_edge"])
+    assert "spot-hard-edge" in applicable["spot_edge"]
+    assert "one-sided-lighting" in applicable["two_sided"]
 
 
 def test_a_hole_is_reported():
@@ -50,6 +84,10 @@ def test_the_matrix_follows_the_registry():
     seen = set()
     for name in builtin_assignments():
         a = resolve_assignment(name)
+        for _, scene in a.loaded_scenes:
+            seen |= {m.id for m in MISTAKES if m.applies(scene, a.lighting_model)}
+    for path in CONVENTION_ASSIGNMENTS.glob("*.toml"):  # the convention-only mistakes live there
+        a = load_assignment(path)
         for _, scene in a.loaded_scenes:
             seen |= {m.id for m in MISTAKES if m.applies(scene, a.lighting_model)}
     assert seen == {m.id for m in MISTAKES}

@@ -19,10 +19,12 @@ from grader.grading.mistakes import (
     variant_key,
 )
 from grader.imaging.compare import DEFAULT_THRESHOLD, compare, score_scene
+from grader.spec.conventions import LECTURE, Conventions
 from grader.spec.scene import LightingModel, Shading, SpecularModel, parse_scene, resolve_scene
 
-#: The built-in scene on which each mistake is measured and diagnosed (under the scene's own model).
-TARGETS = {
+#: The built-in scene on which each mistake is measured and diagnosed (under the scene's own model; a
+#: mistake that exists under a lighting convention only: the scene and the conventions).
+TARGETS: dict[str, str | tuple[str, Conventions]] = {
     "no-fragment-renormalize": "coarse-sphere",
     "no-vertex-renormalize": "scaled-spheres-gouraud",
     "model-matrix-normals": "normal-matrix",
@@ -49,7 +51,19 @@ TARGETS = {
     "specular-diffuse-colour": "per-pixel-pawns",
     "global-ambient-missing": "ambient-spheres",
     "first-light-only": "multiple-lights",
+    "specular-gated": ("backlit-spheres", Conventions(specular_gating="none")),
+    "spot-hard-edge": ("spot-smooth-pawns", Conventions(spot_edge="smooth")),
+    "one-sided-lighting": ("two-sided-planes", Conventions(two_sided=True)),
 }
+
+
+def target(mistake_id: str) -> tuple[str, Conventions]:
+    """(scene name, conventions) of a mistake's target."""
+    t = TARGETS[mistake_id]
+    return (t, LECTURE) if isinstance(t, str) else t
+
+
+TARGET_SCENES = sorted({target(m) for m in TARGETS}, key=lambda t: (t[0], t[1].describe()))
 
 #: Scenes on which "applies is False" is checked to mean "renders the reference" (every effect occurs).
 SWEEP_SCENES = ["ambient-spheres", "diffuse-spheres", "ambient-diffuse-spheres", "flat-spheres", "specular-spheres",
@@ -67,14 +81,20 @@ def scene_named(name: str):
     return _SCENES[name]
 
 
-def frames(renderer, scene_name: str, mistake_id: str | None) -> tuple[Frame, Frame]:
-    """(reference, variant) of a scene under its own model, at its own size."""
+def model_of(scene, conventions: Conventions = LECTURE) -> LightingModel:
+    return scene.default_model.model_copy(update={"conventions": conventions})
+
+
+def frames(renderer, scene_name: str, mistake_id: str | None, conventions: Conventions = LECTURE
+           ) -> tuple[Frame, Frame]:
+    """(reference, variant) of a scene under its own model (with `conventions`), at its own size."""
     scene = scene_named(scene_name)
     size = (scene.image.width, scene.image.height)
-    ref = variant_frame(renderer, scene, scene.default_model, None, size, _FRAMES)
+    model = model_of(scene, conventions)
+    ref = variant_frame(renderer, scene, model, None, size, _FRAMES)
     if mistake_id is None:
         return ref, ref
-    return ref, variant_frame(renderer, scene, scene.default_model, get_mistake(mistake_id), size, _FRAMES)
+    return ref, variant_frame(renderer, scene, model, get_mistake(mistake_id), size, _FRAMES)
 
 
 def score_loss(ref: Frame, other: Frame) -> float:
@@ -86,9 +106,10 @@ def score_loss(ref: Frame, other: Frame) -> float:
 
 def test_every_mistake_has_a_target_scene_where_it_applies():
     assert set(TARGETS) == set(MISTAKES_BY_ID)
-    for mistake_id, scene_name in TARGETS.items():
+    for mistake_id in TARGETS:
+        scene_name, conventions = target(mistake_id)
         scene = scene_named(scene_name)
-        assert get_mistake(mistake_id).applies(scene, scene.default_model), (mistake_id, scene_name)
+        assert get_mistake(mistake_id).applies(scene, model_of(scene, conventions)), (mistake_id, scene_name)
 
 
 def test_registry_entries_are_complete():
@@ -98,8 +119,11 @@ def test_registry_entries_are_complete():
         assert m.title and m.title[0].isupper()
         # one sentence addressed to the student: starts with a capital, ends with the only full stop that
         # ends a sentence (dots inside code such as light.position.xyz are not followed by a space)
-        assert m.hint[0].isupper() and m.hint.endswith(".") and "\n" not in m.hint, m.id
-        assert not re.search(r"[.!?]\s", m.hint), m.id
+        for hint in (m.hint, *(h for _, _, h in m.convention_hints)):
+            assert hint[0].isupper() and hint.endswith(".") and "\n" not in hint, m.id
+            assert not re.search(r"[.!?]\s", hint), m.id
+        for name, value, _ in m.convention_hints:
+            Conventions(**{name: value})  # names a real convention and one of its values
         assert bool(m.defines) != bool(m.shading or m.specular), f"{m.id}: a define or a model swap"
         assert all(d.startswith("MISTAKE_") for d in m.defines)
     with pytest.raises(KeyError, match="unknown mistake"):
@@ -239,11 +263,81 @@ def test_a_mistake_that_does_not_apply_renders_the_reference(gl, renderer, scene
         assert np.abs(variant.colour - ref.colour).max() < 1e-4, m.id
 
 
+#: Each convention with scenes where it shows, for the sweep below (every effect it touches occurs).
+CONVENTION_SWEEP = [
+    (Conventions(specular_gating="none"), ["backlit-spheres", "specular-spheres", "per-pixel-pawns"]),
+    (Conventions(spot_edge="smooth"), ["spot-smooth-pawns", "spot-smooth-side", "spot-light-pawns"]),
+    (Conventions(renormalize="fragment"), ["normal-matrix", "scaled-spheres-gouraud", "coarse-sphere"]),
+    (Conventions(two_sided=True), ["two-sided-planes", "per-pixel-pawns"]),
+]
+
+
+@pytest.mark.parametrize("conventions, scene_name", [(c, n) for c, names in CONVENTION_SWEEP for n in names],
+                         ids=[f"{c.describe()}-{n}" for c, names in CONVENTION_SWEEP for n in names])
+def test_under_a_convention_a_mistake_that_does_not_apply_renders_its_reference(gl, renderer, conventions,
+                                                                                 scene_name):
+    """The convention's own mistakes and those it makes impossible: applies() is False only where the hook
+    changes nothing under that convention (specular-not-gated where nothing is gated, ...), under every
+    shading the scene allows."""
+    scene = scene_named(scene_name)
+    size = (48, 32)
+    for shading in Shading:
+        model = scene.default_model.model_copy(update={"shading": shading, "conventions": conventions})
+        ref = renderer.render_reference(scene, model, size=size)
+        for m in MISTAKES:
+            if m.applies(scene, model) or not m.defines:
+                continue
+            if m.when_shading and m.when_shading != model.shading or \
+                    m.when_specular and m.when_specular != model.specular:
+                continue
+            variant = render_mistake(renderer, scene, model, m, size=size)
+            assert np.array_equal(variant.coverage, ref.coverage), m.id
+            assert np.abs(variant.colour - ref.colour).max() < 1e-4, (m.id, str(model))
+
+
+def test_mistakes_that_are_a_convention_do_not_exist_under_it():
+    backlit, fine = scene_named("backlit-spheres"), scene_named("normal-matrix")
+    ungated = model_of(backlit, Conventions(specular_gating="none"))
+    assert get_mistake("specular-not-gated").applies(backlit) and not get_mistake("specular-not-gated").applies(
+        backlit, ungated)
+    assert get_mistake("specular-gated").applies(backlit, ungated) and not get_mistake("specular-gated").applies(
+        backlit)
+    fragment = model_of(fine, Conventions(renormalize="fragment"))
+    assert get_mistake("no-vertex-renormalize").applies(fine)
+    assert not get_mistake("no-vertex-renormalize").applies(fine, fragment)
+    gouraud = fragment.model_copy(update={"shading": Shading.GOURAUD})
+    assert get_mistake("no-vertex-renormalize").applies(fine, gouraud)  # per vertex it is lit unnormalised
+    smooth_pawns = scene_named("spot-smooth-pawns")
+    smooth = model_of(smooth_pawns, Conventions(spot_edge="smooth"))
+    for cutoff_mistake in ("spot-angle-vs-cosine", "spot-inverted"):
+        assert get_mistake(cutoff_mistake).applies(smooth_pawns) and not get_mistake(cutoff_mistake).applies(
+            smooth_pawns, smooth)
+    assert get_mistake("spot-hard-edge").applies(smooth_pawns, smooth)
+    assert not get_mistake("spot-hard-edge").applies(smooth_pawns)
+    # a spot light without an inner cone keeps its hard edge under the smooth convention
+    assert not get_mistake("spot-hard-edge").applies(scene_named("spot-light-pawns"), smooth)
+    planes, pawns = scene_named("two-sided-planes"), scene_named("per-pixel-pawns")
+    two_sided = Conventions(two_sided=True)
+    assert get_mistake("one-sided-lighting").applies(planes, model_of(planes, two_sided))
+    assert not get_mistake("one-sided-lighting").applies(planes)
+    assert not get_mistake("one-sided-lighting").applies(pawns, model_of(pawns, two_sided))  # closed meshes
+
+
+def test_hints_speak_in_the_assignments_convention():
+    m = get_mistake("no-fragment-renormalize")
+    scene = scene_named("coarse-sphere")
+    assert "again" in m.hint_for(scene.default_model)
+    fragment_only = m.hint_for(model_of(scene, Conventions(renormalize="fragment")))
+    assert "again" not in fragment_only and "there only" in fragment_only
+    assert get_mistake("spot-hard-edge").hint_for(None) == get_mistake("spot-hard-edge").hint
+
+
 # --- the variants --------------------------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("mistake_id", list(TARGETS))
 def test_variant_loses_at_least_10_points_on_its_target_scene(gl, renderer, mistake_id):
-    ref, variant = frames(renderer, TARGETS[mistake_id], mistake_id)
+    scene_name, conventions = target(mistake_id)
+    ref, variant = frames(renderer, scene_name, mistake_id, conventions)
     assert np.isfinite(variant.colour).all()
     assert np.array_equal(variant.coverage, ref.coverage)  # lighting mistakes never move silhouettes
     assert score_loss(ref, variant) >= 10.0
@@ -276,11 +370,14 @@ def test_light_in_eye_space_binds_the_view_matrix(gl, renderer):
 
 @pytest.mark.parametrize("mistake_id", list(TARGETS))
 def test_diagnosis_names_the_mistake_of_its_variant(gl, renderer, mistake_id):
-    scene = scene_named(TARGETS[mistake_id])
-    ref, variant = frames(renderer, TARGETS[mistake_id], mistake_id)
-    d = diagnose(renderer, scene, None, variant, threshold=THRESHOLD, reference_frame=ref, cache=_FRAMES)
+    scene_name, conventions = target(mistake_id)
+    scene = scene_named(scene_name)
+    ref, variant = frames(renderer, scene_name, mistake_id, conventions)
+    d = diagnose(renderer, scene, model_of(scene, conventions), variant, threshold=THRESHOLD, reference_frame=ref,
+                 cache=_FRAMES)
     assert isinstance(d, Diagnosis) and d.mistake_id == mistake_id
-    assert d.hint == get_mistake(mistake_id).hint and d.title == get_mistake(mistake_id).title
+    assert d.hint == get_mistake(mistake_id).hint_for(model_of(scene, conventions))
+    assert d.title == get_mistake(mistake_id).title
     assert d.error_vs_variant <= 0.5 * d.error_vs_reference
     assert d.fraction_over_threshold_vs_variant <= min(0.05, 0.5 * d.fraction_over_threshold_vs_reference)
 
@@ -288,13 +385,15 @@ def test_diagnosis_names_the_mistake_of_its_variant(gl, renderer, mistake_id):
 @pytest.mark.parametrize("mistake_id", list(TARGETS))
 def test_diagnosis_survives_small_differences(gl, renderer, mistake_id):
     """A student's version of the mistake is not bit-identical to the variant: +-1.5/255 of noise."""
-    scene = scene_named(TARGETS[mistake_id])
-    ref, variant = frames(renderer, TARGETS[mistake_id], mistake_id)
+    scene_name, conventions = target(mistake_id)
+    scene = scene_named(scene_name)
+    ref, variant = frames(renderer, scene_name, mistake_id, conventions)
     rng = np.random.default_rng(sum(map(ord, mistake_id)))
     noise = rng.uniform(-1.5 / 255, 1.5 / 255, variant.colour.shape).astype(np.float32)
     noise[..., 3] = 0
     student = Frame(variant.colour + noise * variant.coverage[..., None], variant.coverage)
-    d = diagnose(renderer, scene, None, student, threshold=THRESHOLD, reference_frame=ref, cache=_FRAMES)
+    d = diagnose(renderer, scene, model_of(scene, conventions), student, threshold=THRESHOLD, reference_frame=ref,
+                 cache=_FRAMES)
     assert d is not None and d.mistake_id == mistake_id
 
 
@@ -363,13 +462,15 @@ def test_identical_variants_are_reported_as_alternatives(gl, renderer):
     assert d.to_dict()["alternatives"] == list(d.alternatives)
 
 
-@pytest.mark.parametrize("scene_name", sorted(set(TARGETS.values())))
-def test_no_diagnosis_for_the_reference(gl, renderer, scene_name):
+@pytest.mark.parametrize("scene_name, conventions", TARGET_SCENES,
+                         ids=[f"{n} {c.describe()}".strip() for n, c in TARGET_SCENES])
+def test_no_diagnosis_for_the_reference(gl, renderer, scene_name, conventions):
     scene = scene_named(scene_name)
-    ref, _ = frames(renderer, scene_name, None)
-    assert diagnose(renderer, scene, None, ref, threshold=THRESHOLD, cache=_FRAMES) is None
+    model = model_of(scene, conventions)
+    ref, _ = frames(renderer, scene_name, None, conventions)
+    assert diagnose(renderer, scene, model, ref, threshold=THRESHOLD, cache=_FRAMES) is None
     noisy = Frame(ref.colour + np.float32(1.0 / 255) * ref.coverage[..., None], ref.coverage)
-    assert diagnose(renderer, scene, None, noisy, threshold=THRESHOLD, reference_frame=ref, cache=_FRAMES) is None
+    assert diagnose(renderer, scene, model, noisy, threshold=THRESHOLD, reference_frame=ref, cache=_FRAMES) is None
 
 
 def test_no_diagnosis_for_an_image_no_mistake_explains(gl, renderer):

@@ -9,6 +9,9 @@ there when the tests are collected) and every lighting model that applies to it:
 - silhouettes: the coverages agree except within one pixel of an edge of both.
 
 Spheres are also checked against the analytic ray cast (no tessellation), with a looser tolerance.
+
+The lighting conventions (grader/spec/conventions.py) are checked the same way on the scenes where each shows
+(CONVENTION_CASES), under every lighting model.
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ import pytest
 from grader.core.errors import SceneError
 from grader.engine import oracle
 from grader.engine.render import Frame, Renderer
+from grader.spec.conventions import Conventions
 from grader.spec.scene import SCENES_DIR, LightingModel, Scene, Shading, all_models, builtin_scene_paths, load_scene
 
 TOLERANCE = 1.0 / 255.0
@@ -96,8 +100,10 @@ def test_every_builtin_scene_is_tested():
 @pytest.mark.parametrize("name, model_text", CASES)
 def test_reference_matches_oracle(gl, renderer, name, model_text):
     scene, model, ref, orc = render_both(renderer, name, model_text)
-    label = f"scene {name}, model {model}"
+    check_against_oracle(f"scene {name}, model {model}", ref, orc)
 
+
+def check_against_oracle(label: str, ref: Frame, orc: oracle.OracleFrame) -> None:
     colour = ref.colour
     bad = ~np.isfinite(colour).all(axis=-1)
     assert not bad.any(), (f"{label}: {int(bad.sum())} pixels hold NaN/Inf, first at (row, column) "
@@ -115,6 +121,42 @@ def test_reference_matches_oracle(gl, renderer, name, model_text):
     assert check.any(), f"{label}: no interior pixel to compare"
     err = np.abs(ref.rgb.astype(np.float64) - orc.colour).max(axis=-1)
     assert err[check].max() <= TOLERANCE, f"{label}: {where(err, ref.rgb, orc.colour, check)}"
+
+
+#: Each convention on the scenes where it changes the image (and one where it should change nothing visible).
+CONVENTION_SCENES = [
+    (Conventions(specular_gating="none"), ["backlit-spheres", "specular-torus", "hard/light-behind"]),
+    (Conventions(spot_edge="smooth"), ["spot-smooth-pawns", "spot-smooth-floor", "spot-smooth-side",
+                                       "hard/spot-cutoff-90"]),
+    (Conventions(renormalize="fragment"), ["normal-matrix", "normal-matrix-pawns", "diffuse-ellipsoids",
+                                           "hard/nonuniform-scale"]),
+    (Conventions(two_sided=True), ["two-sided-planes", "per-pixel-pawns", "hard/degenerate-mesh"]),
+    (Conventions(specular_gating="none", spot_edge="smooth", renormalize="fragment", two_sided=True),
+     ["spot-smooth-side", "two-sided-planes"]),
+]
+CONVENTION_CASES = [pytest.param(name, m, id=f"{name}-{m}") for conventions, names in CONVENTION_SCENES
+                    for name in names for m in all_models(scene_named(name).effects, conventions)]
+
+
+@pytest.mark.parametrize("name, model", CONVENTION_CASES)
+def test_reference_matches_oracle_under_the_conventions(gl, renderer, name, model):
+    scene = scene_named(name)
+    ref = renderer.render_reference(scene, model, samples=0)
+    orc = oracle.render(renderer, scene, model)
+    check_against_oracle(f"scene {name}, model {model}", ref, orc)
+    differ = ref.coverage ^ orc.coverage
+    assert not (differ & ~(edge_band(ref.coverage) & edge_band(orc.coverage))).any(), f"{name} {model}: coverage"
+
+
+def test_the_conventions_change_the_images_they_are_about(gl, renderer):
+    """The convention cases have teeth: each convention changes its first scene's reference."""
+    for conventions, names in CONVENTION_SCENES:
+        scene = scene_named(names[0])
+        lecture = renderer.render_reference(scene, scene.default_model, samples=0)
+        other = renderer.render_reference(
+            scene, scene.default_model.model_copy(update={"conventions": conventions}), samples=0)
+        changed = (np.abs(lecture.rgb - other.rgb).max(axis=-1) > 4 / 255) & lecture.coverage
+        assert changed.sum() > 100, (names[0], conventions.describe(), int(changed.sum()))
 
 
 @pytest.mark.parametrize("name, model_text", CASES)

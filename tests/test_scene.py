@@ -48,6 +48,15 @@ def test_every_builtin_scene_loads():
     ({"objects": [{"mesh": {"kind": "sphere"}, "transform": {"scale": [1, 0, 1]}}]}, "objects[0].transform.scale",
      "non-zero"),
     ({"objects": [SPHERE], "lights": [{**SUN, "spot_cutoff_deg": 120}]}, "lights[0].spot_cutoff_deg", "90"),
+    # the inner cone of a smooth spot edge lies inside the outer one, and only spots have one
+    ({"objects": [SPHERE], "lights": [{"type": "spot", "position": [0, 0, 1], "spot_direction": [0, 0, -1],
+                                       "spot_cutoff_deg": 20, "spot_inner_deg": 20}]}, "lights[0]",
+     "spot_inner_deg (20) must be less than spot_cutoff_deg (20)"),
+    ({"objects": [SPHERE], "lights": [{"type": "spot", "position": [0, 0, 1], "spot_direction": [0, 0, -1],
+                                       "spot_cutoff_deg": 20, "spot_inner_deg": -1}]}, "lights[0].spot_inner_deg",
+     "greater than or equal to 0"),
+    ({"objects": [SPHERE], "lights": [{"type": "point", "position": [0, 0, 1], "spot_inner_deg": 10}]}, "lights[0]",
+     "no spot parameters"),
     ({"objects": [SPHERE], "colour": 1}, "colour", "Extra inputs"),
     ({"objects": []}, "objects", "at least 1"),
     # what the shaders get as float32 must be a finite float32: TOML writes inf and nan, 1e39 overflows to inf

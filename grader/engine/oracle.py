@@ -15,6 +15,14 @@ numpy float64 by :func:`shade`, written from the specification (issue 2, "Refere
 - colour = Ma (global_ambient + sum light ambient) + Md sum diffuse + Ms sum specular, clamped to [0, 1];
   only the terms in `scene.effects` are computed, over the first `active_light_count(scene)` lights.
 
+Under the model's lighting conventions (grader/spec/conventions.py; the above are the lecture's):
+
+- specular_gating "none": the specular term also where N.L <= 0;
+- spot_edge "smooth": clamp((c - cos(outer)) / (cos(inner) - cos(outer)), 0, 1) c^exponent (no inner cone:
+  the hard edge at the cutoff);
+- renormalize "fragment": per-fragment shading interpolates normalize-free model_it @ n (normalised per pixel);
+- two_sided: back faces (as the rasteriser decides them, gl_FrontFacing) are lit with -N.
+
 Where the maths is undefined the oracle defines it as the reference does: normalize(0) = 0 (a zero normal
 gets ambient only), x^0 = 1 where lit (also for x = 0), x^s = 0 for x <= 0 and s > 0, and the attenuation
 denominator is floored at 1e-30. Vectors are normalised in a stable form (divided by their largest
@@ -135,6 +143,8 @@ def _lighting(scene: Scene, model: LightingModel, P: np.ndarray, N: np.ndarray, 
     specular = np.zeros((n, 3))
     close: list[tuple[str, int, np.ndarray]] = []
     shininess = float(material.shininess)
+    gated = model.conventions.specular_gating == "n_dot_l"
+    smooth_spot = model.conventions.spot_edge == "smooth"
 
     for i, light in enumerate(scene.lights[: active_light_count(scene)]):
         position = np.asarray(light.position_w, dtype=np.float64)
@@ -155,7 +165,14 @@ def _lighting(scene: Scene, model: LightingModel, P: np.ndarray, N: np.ndarray, 
             factor = 1.0 / np.maximum(k0 + k1 * d + k2 * d * d, _ATTENUATION_FLOOR)
         ambient += factor[:, None] * np.asarray(light.ambient, np.float64)
 
-        if Effect.SPOT in effects and light.type == "spot":
+        if Effect.SPOT in effects and light.type == "spot" and smooth_spot and \
+                light.spot_cos_inner > light.spot_cos_cutoff:
+            axis = normalize(np.asarray(light.spot_direction, np.float64))
+            c = _dot(-L, axis)
+            # continuous in c: no comparison float32 could decide otherwise
+            edge = np.clip((c - light.spot_cos_cutoff) / (light.spot_cos_inner - light.spot_cos_cutoff), 0.0, 1.0)
+            factor = factor * edge * power(c, light.spot_exponent)
+        elif Effect.SPOT in effects and light.type == "spot":
             axis = normalize(np.asarray(light.spot_direction, np.float64))
             c = _dot(-L, axis)
             cos_cutoff = light.spot_cos_cutoff
@@ -170,13 +187,16 @@ def _lighting(scene: Scene, model: LightingModel, P: np.ndarray, N: np.ndarray, 
         n_dot_l = _dot(N, L)
         diffuse += (factor * np.maximum(n_dot_l, 0.0))[:, None] * np.asarray(light.diffuse, np.float64)
 
-        if Effect.SPECULAR in effects:
+        if Effect.SPECULAR in effects and not gated:
+            lit = np.ones(n, bool)
+        elif Effect.SPECULAR in effects:
             lit = n_dot_l > 0.0
             # rounding of N.L is relative to the size of its terms: N.L = 0 with every term exactly 0
             # (a normal perpendicular to an axis-aligned light) is decided in float32 too
             close.append(("lit", i, np.abs(n_dot_l) < near * _dot(np.abs(N), l_scale)))
             if flip == ("lit", i):
                 lit = ~lit
+        if Effect.SPECULAR in effects:
             if model.specular is SpecularModel.PHONG:
                 R = -L + 2.0 * n_dot_l[:, None] * N
                 cos_beta = _dot(R, V)
@@ -222,12 +242,14 @@ def shade_with_margin(scene: Scene, model: LightingModel | None, P_world: np.nda
 
 # --- rendering through the rasteriser ----------------------------------------------------------------------
 
-def _world_vertices(geometry: ObjectGeometry) -> tuple[np.ndarray, np.ndarray]:
-    """World positions (model @ p) and unit world normals (normalize(model_it @ n)), float64."""
+def _world_vertices(geometry: ObjectGeometry, unit: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """World positions (model @ p) and world normals (normalize(model_it @ n); not normalised when `unit` is
+    False: renormalize = "fragment"), float64."""
     p = geometry.mesh.positions.astype(np.float64)
     n = geometry.mesh.normals.astype(np.float64)
     P = p @ geometry.model[:3, :3].T + geometry.model[:3, 3]
-    return P, normalize(n @ geometry.model_it.T)
+    N = n @ geometry.model_it.T
+    return P, normalize(N) if unit else N
 
 
 def _per_object(scene: Scene, arrays: list[list[np.ndarray]], names: list[tuple[str, str]]):
@@ -286,7 +308,10 @@ def render(renderer: Renderer, scene: Scene, model: LightingModel | None = None,
     w, h = size
     view_projection = scene_matrices(scene, size)["view_projection"]
     geometries = [object_geometry(obj) for obj in scene.objects]
-    vertices = [_world_vertices(g) for g in geometries]
+    two_sided = model.conventions.two_sided
+    vertices = [_world_vertices(g, unit=not (model.shading is Shading.PHONG
+                                             and model.conventions.renormalize == "fragment"))
+                for g in geometries]
 
     if model.shading is Shading.PHONG:
         program = renderer.programs.get(INTERNAL_DIR / "oracle_gbuffer.vert", INTERNAL_DIR / "oracle_gbuffer.frag")
@@ -306,6 +331,8 @@ def render(renderer: Renderer, scene: Scene, model: LightingModel | None = None,
                 continue
             P = gpos[sel][:, :3].astype(np.float64)
             N = normalize(gnormal[sel][:, :3].astype(np.float64))
+            if two_sided:  # the G-buffer's normal.w is gl_FrontFacing
+                N = np.where(gnormal[sel][:, 3:4] > 0.5, N, -N)
             c, amount = shade_with_margin(scene, model, P, N, obj.material)
             colour[sel] = c
             undecided[sel] = amount > CHANGE
@@ -315,10 +342,17 @@ def render(renderer: Renderer, scene: Scene, model: LightingModel | None = None,
     for obj, (P, N) in zip(scene.objects, vertices, strict=True):
         c, amount = shade_with_margin(scene, model, P, N, obj.material)
         data.append([P, np.concatenate([c, amount[:, None]], axis=1)])
+        if two_sided:  # the back face's colour, lit with -N; the fragment stage picks by gl_FrontFacing
+            c, amount = shade_with_margin(scene, model, P, -N, obj.material)
+            data[-1].append(np.concatenate([c, amount[:, None]], axis=1))
     defines = {"ORACLE_FLAT": ""} if model.shading is Shading.FLAT else {}
+    names = [("3f", "world_position"), ("4f", "vertex_data")]
+    if two_sided:
+        defines["ORACLE_TWO_SIDED"] = ""
+        names.append(("4f", "vertex_back"))
     program = renderer.programs.get(INTERNAL_DIR / "oracle_colour.vert", INTERNAL_DIR / "oracle_colour.frag",
                                     defines)
-    extra = _per_object(scene, data, [("3f", "world_position"), ("4f", "vertex_data")])
+    extra = _per_object(scene, data, names)
     set_uniform(program, "u_view_projection", view_projection)
     with renderer.target(size, outputs=1) as read:
         renderer.draw_objects(scene, program, lambda *_: None, extra_buffers=lambda g: extra(renderer, g))
@@ -409,6 +443,9 @@ def raycast_spheres(scene: Scene, model: LightingModel | None = None, *,
         p_object = o[sel] + t * d[sel]
         P = origin[sel] + t * direction[sel]
         N = normalize(normalize(p_object) @ g.model_it.T)
+        if model.conventions.two_sided:  # a back face as GL decides it: seen from inside, mirrored by det < 0
+            back = (_dot(N, direction[sel]) > 0) != (np.linalg.det(g.model[:3, :3]) < 0)
+            N = np.where(back[:, None], -N, N)
         c, amount = shade_with_margin(scene, model, P, N, obj.material, near=near)
         colour[sel] = c
         undecided[sel] = amount > CHANGE

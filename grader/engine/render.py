@@ -321,6 +321,7 @@ def bind_scene_uniforms(program: moderngl.Program, scene: Scene, size: tuple[int
         set_uniform(program, p + "spot_direction", light.spot_direction or (0.0, 0.0, -1.0))
         set_uniform(program, p + "spot_exponent", light.spot_exponent)
         set_uniform(program, p + "spot_cos_cutoff", light.spot_cos_cutoff)
+        set_uniform(program, p + "spot_cos_inner", light.spot_cos_inner)  # a smooth spot edge only
         set_uniform(program, p + "attenuation", light.attenuation)
 
 

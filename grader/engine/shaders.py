@@ -89,7 +89,16 @@ def reference_defines(scene: Scene, model: LightingModel) -> Defines:
             d[name] = ""
     if Effect.SPECULAR in effects:
         d["SPECULAR_" + model.specular.name] = ""
+    d.update(_convention_defines(scene, model))
     return _freeze(d)
+
+
+def _convention_defines(scene: Scene, model: LightingModel) -> dict[str, str]:
+    """The conventions' defines (grader.spec.conventions) that can change this scene's program: each only
+    with the code it switches (a gating convention without a specular term would compile a twin program)."""
+    needs = {"SPECULAR_UNGATED": Effect.SPECULAR in scene.effects, "SPOT_SMOOTH": Effect.SPOT in scene.effects,
+             "RENORMALIZE_FRAGMENT_ONLY": model.shading is Shading.PHONG, "TWO_SIDED": True}
+    return {k: v for k, v in model.conventions.defines().items() if needs[k]}
 
 
 def all_effects_defines(model: LightingModel, light_count: int = 8) -> Defines:

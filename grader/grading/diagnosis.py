@@ -221,7 +221,7 @@ def diagnose(renderer: Renderer, scene: Scene, model: LightingModel | None, stud
         best, best_fit = min(explaining, key=lambda item: item[1].error)  # min keeps the first of equal errors
         alternatives = tuple(m.id for m, f in explaining
                              if m is not best and f.error <= ALTERNATIVE_SLACK * best_fit.error + 1e-9)
-        return Diagnosis(best.id, best.title, best.hint,
+        return Diagnosis(best.id, best.title, best.hint_for(model),
                          error_vs_reference=ref_fit.tolerant_mean_error, error_vs_variant=best_fit.error,
                          fraction_over_threshold_vs_reference=ref_fit.fraction_over_threshold,
                          fraction_over_threshold_vs_variant=best_fit.fraction,

@@ -17,6 +17,7 @@ from grader.imaging.compare import (
     tolerant_map,
     tolerant_mean_bounds,
 )
+from grader.spec.conventions import LECTURE, Conventions
 from grader.spec.scene import Effect, LightingModel, Scene, Shading, SpecularModel, all_models
 
 UNDETERMINED = "undetermined"
@@ -100,9 +101,11 @@ EXACT_WINDOW_SHARE = 0.25
 
 
 def add_model_errors(matcher: ModelMatch | ModelTee, cache: WorkerCache, scene: Scene, stu: Frame, ref: Frame,
-                      cmp: Comparison, tol, mistake: Mistake | None = None) -> None:
+                      cmp: Comparison, tol, mistake: Mistake | None = None, *,
+                      conventions: Conventions = LECTURE) -> None:
     """The student's edge-tolerant mean error against the reference of every lighting model that makes a
-    difference for the scene (compared as compare() does by default: NaN and Inf fail).
+    difference for the scene, under the assignment's `conventions` (compared as compare() does by default: NaN
+    and Inf fail).
 
     When the scene's diagnosis names `mistake`, the image is compared with that mistake's variant of each
     model it applies to (its render as grader.grading.diagnosis caches it): a student who forgot to renormalise the
@@ -126,7 +129,7 @@ def add_model_errors(matcher: ModelMatch | ModelTee, cache: WorkerCache, scene: 
         return fit(p, student, threshold=tol.threshold, tolerant=tolerant).tolerant_mean_error
 
     height, width = graded.shape
-    for m in all_models(scene.effects):
+    for m in all_models(scene.effects, conventions):
         if mistake is not None and mistake.defines and mistake.applies(scene, m):
             from grader.grading.diagnosis import variant_frame
             variant = variant_frame(cache.renderer, scene, m, mistake, (scene.image.width, scene.image.height),
@@ -182,7 +185,7 @@ def _tells_apart(cache: WorkerCache, scene: Scene, a: LightingModel, b: Lighting
 
 
 def report_model(matcher: ModelMatch, cache: WorkerCache, scenes: list[Scene], diagnosed: list[str],
-                  tol) -> tuple[str, str]:
+                  tol, *, conventions: Conventions = LECTURE) -> tuple[str, str]:
     """(shading, specular) the student's images match, each a model's value or UNDETERMINED.
 
     Candidates are the models every diagnosed mistake allows (Mistake.possible_shading / possible_specular;
@@ -198,11 +201,12 @@ def report_model(matcher: ModelMatch, cache: WorkerCache, scenes: list[Scene], d
         speculars &= mistake.possible_specular
     shading_conflict, specular_conflict = not shadings, not speculars
     shadings, speculars = shadings or set(Shading), speculars or set(SpecularModel)
-    candidates = {str(LightingModel(shading=sh, specular=sp)) for sh in shadings for sp in speculars}
-    found = matcher.best(candidates)
+    candidates = {str(m): m for m in (LightingModel(shading=sh, specular=sp, conventions=conventions)
+                                      for sh in shadings for sp in speculars)}
+    found = matcher.best(set(candidates))
     if found is None:
         return UNDETERMINED, UNDETERMINED
-    best = LightingModel.parse(found)
+    best = candidates[found]
 
     def told_apart(values: set, part: str) -> bool:
         others = [best.model_copy(update={part: v}) for v in values if v != getattr(best, part)]

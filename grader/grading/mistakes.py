@@ -10,6 +10,12 @@ deterministic and cacheable per (scene, model, mistake, size, render settings) -
 lighting model (a spot mistake needs a spot light, a renormalisation mistake needs per-fragment shading, ...).
 It is a necessary condition, decided from the scene data alone; whether the change is large enough to be
 seen is measured by the diagnosis (grader/diagnosis.py).
+
+The model carries the assignment's lighting conventions (grader/spec/conventions.py): a mistake that is the
+convention itself does not exist under it (`specular-not-gated` where the specular is not gated,
+`no-vertex-renormalize` where normals are normalised per fragment only; its hook then changes nothing), and
+some exist only under one (`specular-gated`, `spot-hard-edge`, `one-sided-lighting`). `hint_for(model)` says
+it in the convention's words.
 """
 
 from __future__ import annotations
@@ -55,6 +61,15 @@ class Mistake:
     condition: Condition = field(default=lambda scene, model: True, compare=False, repr=False)
     possible_shading: frozenset[Shading] = frozenset(Shading)
     possible_specular: frozenset[SpecularModel] = frozenset(SpecularModel)
+    convention_hints: tuple[tuple[str, object, str], ...] = ()  # (convention field, value, hint said instead)
+
+    def hint_for(self, model: LightingModel | None) -> str:
+        """The hint in the words of `model`'s conventions (the first matching `convention_hints` entry)."""
+        if model is not None:
+            for name, value, hint in self.convention_hints:
+                if getattr(model.conventions, name) == value:
+                    return hint
+        return self.hint
 
     def variant_model(self, model: LightingModel) -> LightingModel:
         """The lighting model the variant is rendered with."""
@@ -231,6 +246,75 @@ def _several_lights(scene: Scene, model: LightingModel) -> bool:
     return active_light_count(scene) > 1
 
 
+# --- conditions under the lighting conventions (grader.spec.conventions) -------------------------------------
+
+def _gated(scene: Scene, model: LightingModel) -> bool:
+    return model.conventions.specular_gating == "n_dot_l"
+
+
+def _ungated(scene: Scene, model: LightingModel) -> bool:
+    return model.conventions.specular_gating == "none" and Effect.SPECULAR in scene.effects
+
+
+def _smooth_edge(light, model: LightingModel) -> bool:
+    """The light's spot edge is smooth: the convention asks for it and the light has an inner cone."""
+    return model.conventions.spot_edge == "smooth" and light.spot_cos_inner > light.spot_cos_cutoff
+
+
+def _hard_spot_light(scene: Scene, model: LightingModel) -> bool:
+    """A spot light with a hard edge (the lecture's cutoff test), where the cutoff mistakes live."""
+    return _spot_light(scene, model) and any(l.type == "spot" and not _smooth_edge(l, model)
+                                             for l in _active_lights(scene))
+
+
+def _smooth_spot_light(scene: Scene, model: LightingModel) -> bool:
+    return _spot_light(scene, model) and any(l.type == "spot" and _smooth_edge(l, model)
+                                             for l in _active_lights(scene))
+
+
+def _vertex_renormalisation_asked(scene: Scene, model: LightingModel) -> bool:
+    """Normalising after the normal matrix is asked for: always per vertex (the normal is lit there), per
+    fragment only under renormalize = "vertex_and_fragment"."""
+    return model.shading != Shading.PHONG or model.conventions.renormalize == "vertex_and_fragment"
+
+
+def _normals_not_unit(scene: Scene, model: LightingModel) -> bool:
+    """Some world normal model_it @ n is not of unit length (renormalize = "fragment" hands these on)."""
+    for obj in scene.objects:
+        lengths = _world_normal_lengths(object_geometry(obj))
+        if np.any(np.abs(lengths[lengths > 0] - 1.0) > 1e-6):
+            return True
+    return False
+
+
+def _interpolated_normals_short(scene: Scene, model: LightingModel) -> bool:
+    """What the fragment stage receives is not a unit normal: interpolation shortens normals that vary over a
+    triangle, and under renormalize = "fragment" the normal matrix's lengths arrive as they are."""
+    return _normals_vary_in_a_triangle(scene, model) or (
+        model.conventions.renormalize == "fragment" and _normals_not_unit(scene, model))
+
+
+def _back_faces_seen(scene: Scene, model: LightingModel) -> bool:
+    """Two-sided lighting is asked and an open surface (plane, inline mesh) turns a lit back face to the eye:
+    a triangle whose winding faces away from the eye (in world space, mirrored when det(model) < 0). Closed
+    meshes hide their back faces behind their front ones."""
+    if not (model.conventions.two_sided and _lit(scene, model)):
+        return False
+    eye = np.asarray(scene.camera.eye, np.float64)
+    for obj in scene.objects:
+        if obj.mesh.kind not in ("plane", "inline"):
+            continue
+        g = object_geometry(obj)
+        p = g.mesh.positions.astype(np.float64) @ g.model[:3, :3].T + g.model[:3, 3]
+        a, b, c = (p[g.mesh.indices.reshape(-1, 3)[:, k]] for k in range(3))
+        face = np.cross(b - a, c - a)
+        if np.linalg.det(g.model[:3, :3]) < 0:
+            face = -face
+        if np.any(np.einsum("ij,ij->i", face, a - eye) > 0):
+            return True
+    return False
+
+
 def _only(value):
     return frozenset((value,))
 
@@ -243,11 +327,15 @@ MISTAKES: tuple[Mistake, ...] = (
             "shader before you light with it.",
             defines=("MISTAKE_NO_FRAGMENT_RENORMALIZE",), when_shading=Shading.PHONG,
             possible_shading=_only(Shading.PHONG),
-            condition=_all(_lit, _normals_vary_in_a_triangle)),
+            condition=_all(_lit, _interpolated_normals_short),
+            convention_hints=(("renormalize", "fragment",
+                               "Your normals look unnormalised: normalize the interpolated normal in the fragment "
+                               "shader before you light with it (this assignment normalises normals there only)."),)),
     Mistake("no-vertex-renormalize", "Normal not renormalised after the normal matrix",
             "Your lighting changes with the objects' scale: normalize the normal right after multiplying it "
             "by the normal matrix in the vertex shader.",
-            defines=("MISTAKE_NO_VERTEX_RENORMALIZE",), condition=_vertex_lengths_matter),
+            defines=("MISTAKE_NO_VERTEX_RENORMALIZE",),
+            condition=_all(_vertex_renormalisation_asked, _vertex_lengths_matter)),
     Mistake("model-matrix-normals", "Model matrix used for normals",
             "Your normals are transformed like positions: transform them with the normal matrix (the inverse "
             "transpose of the model matrix, model_it), not with the model matrix.",
@@ -275,7 +363,7 @@ MISTAKES: tuple[Mistake, ...] = (
     Mistake("specular-not-gated", "Specular not gated by N.L",
             "Your highlights also appear on surfaces facing away from the light: add the specular term only "
             "where dot(N, L) > 0.",
-            defines=("MISTAKE_SPECULAR_NOT_GATED",), condition=_has(Effect.SPECULAR)),
+            defines=("MISTAKE_SPECULAR_NOT_GATED",), condition=_all(_has(Effect.SPECULAR), _gated)),
     Mistake("no-clamp-diffuse", "Diffuse cosine not clamped",
             "The side facing away from the light is darker than the ambient term alone: clamp the diffuse "
             "cosine with max(dot(N, L), 0.0).",
@@ -315,11 +403,11 @@ MISTAKES: tuple[Mistake, ...] = (
     Mistake("spot-angle-vs-cosine", "Spot cone tested with an angle against a cosine",
             "Your spot cone has the wrong size: compare the cosine dot(-L, spot_direction) with "
             "spot_cos_cutoff directly, not its angle acos(...).",
-            defines=("MISTAKE_SPOT_ANGLE",), condition=_spot_light),
+            defines=("MISTAKE_SPOT_ANGLE",), condition=_hard_spot_light),
     Mistake("spot-inverted", "Spot cone test inverted",
             "Your spot light lights the outside of its cone: a point is inside when "
             "dot(-L, spot_direction) > spot_cos_cutoff.",
-            defines=("MISTAKE_SPOT_INVERTED",), condition=_spot_light),
+            defines=("MISTAKE_SPOT_INVERTED",), condition=_hard_spot_light),
     Mistake("spot-on-ambient", "Spot cone applied to the ambient term",
             "Your spot cone also cuts off the light's ambient term: apply the spot factor to the diffuse and "
             "specular terms only.",
@@ -353,6 +441,19 @@ MISTAKES: tuple[Mistake, ...] = (
             "Only one light seems to reach your surfaces: loop over all lights_count lights and add up their "
             "contributions.",
             defines=("MISTAKE_FIRST_LIGHT_ONLY",), condition=_several_lights),
+    # --- mistakes that exist under a lighting convention only (grader.spec.conventions) ---
+    Mistake("specular-gated", "Specular gated by N.L where it is not",
+            "Your highlights stop where dot(N, L) <= 0, but this assignment does not gate the specular term: add "
+            "it wherever its cosine is positive, without the dot(N, L) > 0 test.",
+            defines=("MISTAKE_SPECULAR_GATED",), condition=_ungated),
+    Mistake("spot-hard-edge", "Hard spot edge where a smooth one is asked",
+            "Your spot light ends in a hard edge: fade it from the inner to the outer cone, intensity = "
+            "clamp((theta - cos_outer) / (cos_inner - cos_outer), 0.0, 1.0) with theta = dot(-L, spot_direction).",
+            defines=("MISTAKE_SPOT_HARD_EDGE",), condition=_smooth_spot_light),
+    Mistake("one-sided-lighting", "Back faces lit with the front face's normal",
+            "The back faces of your surfaces are dark: this assignment lights both sides, so flip the normal "
+            "where gl_FrontFacing is false before you light with it.",
+            defines=("MISTAKE_ONE_SIDED",), condition=_back_faces_seen),
 )
 
 MISTAKES_BY_ID: dict[str, Mistake] = {m.id: m for m in MISTAKES}

@@ -343,7 +343,8 @@ def grade_job(job: GradeJob) -> GradeResult:
             if not (job.options.match_model and visible_count):
                 return None
             with stage("match_model"):
-                return report_model(visible_matcher, cache, visible_scenes, visible_diagnosed, tol)
+                return report_model(visible_matcher, cache, visible_scenes, visible_diagnosed, tol,
+                                    conventions=model.conventions)
 
         def send_visible() -> None:
             """The visible scenes' grade, to the sandbox parent: what stands if a hidden scene never ends."""
@@ -376,7 +377,8 @@ def grade_job(job: GradeJob) -> GradeResult:
             if job.options.match_model:
                 with stage("match_model"):
                     mistake = MISTAKES_BY_ID[diagnosis["mistake_id"]] if diagnosis else None
-                    add_model_errors(models if visible else matcher, cache, scene, stu, ref, cmp, tol, mistake)
+                    add_model_errors(models if visible else matcher, cache, scene, stu, ref, cmp, tol, mistake,
+                                     conventions=model.conventions)
             graded[i] = {
                 "name": scene.name, "score": score, "weight": entry.weight, "visibility": entry.visibility,
                 "metrics": cmp.metrics.to_dict(), "diagnosis": diagnosis, "notes": _notes(cmp.metrics),
@@ -396,7 +398,7 @@ def grade_job(job: GradeJob) -> GradeResult:
         if job.options.match_model:
             with stage("match_model"):
                 result.matched_shading, result.matched_specular = report_model(
-                    matcher, cache, [s for _, s in entries], diagnosed, tol)
+                    matcher, cache, [s for _, s in entries], diagnosed, tol, conventions=model.conventions)
         if any_hidden:
             result.visible_score = round(visible_score, 2)
             result.visible_model = visible_model

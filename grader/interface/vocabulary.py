@@ -62,7 +62,7 @@ class Quantity:
 
 _DARK_LIGHT = dict(position=(0.0, 0.0, 1.0, 0.0), ambient=(0.0, 0.0, 0.0), diffuse=(0.0, 0.0, 0.0),
                    specular=(0.0, 0.0, 0.0), spot_direction=(0.0, 0.0, -1.0), spot_cos_cutoff=-1.0,
-                   spot_cutoff_deg=180.0, spot_exponent=0.0, attenuation=(1.0, 0.0, 0.0))
+                   spot_cos_inner=-1.0, spot_cutoff_deg=180.0, spot_exponent=0.0, attenuation=(1.0, 0.0, 0.0))
 
 
 def _obj(o: ObjectContext | None) -> ObjectContext:
@@ -81,7 +81,7 @@ def _light(f: FrameContext, index: int | None) -> dict[str, Any]:
     light = f.scene.lights[i]
     return dict(position=light.position_w, ambient=light.ambient, diffuse=light.diffuse,
                 specular=light.specular, spot_direction=light.spot_direction or (0.0, 0.0, -1.0),
-                spot_cos_cutoff=light.spot_cos_cutoff,
+                spot_cos_cutoff=light.spot_cos_cutoff, spot_cos_inner=light.spot_cos_inner,
                 spot_cutoff_deg=light.spot_cutoff_deg if light.type == "spot" else 180.0,
                 spot_exponent=light.spot_exponent, attenuation=light.attenuation)
 
@@ -167,6 +167,9 @@ def _build_vocabulary() -> dict[str, Quantity]:
          lambda f, i: f.view[:3, :3] @ _a(_light(f, i)["spot_direction"])),
         ("spot_cos_cutoff", "float", "-", "cosine of the cone's half-angle; -1 for lights that are not spots",
          lambda f, i: _light(f, i)["spot_cos_cutoff"]),
+        ("spot_cos_inner", "float", "-", "cosine of the inner cone's half-angle (a smooth spot edge fades from it "
+         "to `spot_cos_cutoff`); `spot_cos_cutoff` for a light without an inner cone, -1 for lights that are "
+         "not spots", lambda f, i: _light(f, i)["spot_cos_inner"]),
         ("spot_cutoff_deg", "float", "-", "the cone's half-angle in degrees; 180 for lights that are not spots",
          lambda f, i: _light(f, i)["spot_cutoff_deg"]),
         ("spot_exponent", "float", "-", "spot fall-off exponent", lambda f, i: _light(f, i)["spot_exponent"]),

@@ -14,6 +14,7 @@ from grader.core.resources import builtin_or_file, data_dir
 from grader.core.tomlfile import read_toml
 from grader.core.validation import field_messages
 from grader.imaging.compare import DEFAULT_THRESHOLD
+from grader.spec.conventions import LECTURE, Conventions
 from grader.spec.scene import LightingModel, ModelName, Scene, builtin_scene_paths, load_scene
 
 ASSIGNMENTS_DIR = data_dir("assignments")
@@ -55,6 +56,8 @@ class Assignment(BaseModel):
     description: str = ""
     model: ModelName = Field(description="lighting model asked for, SHADING/SPECULAR")
     tolerances: Tolerances = Tolerances()
+    conventions: Conventions = Field(LECTURE, description="lighting conventions (grader/spec/conventions.py); "
+                                                          "default: the lecture's formulas")
     scenes: list[AssignmentScene] = Field(min_length=1)
     hidden_view: HiddenView = Field("pass_fail", description="what students see of the hidden scenes")
     hidden_release: datetime | None = Field(None, description="before this time (with a time zone) students see "
@@ -91,7 +94,8 @@ class Assignment(BaseModel):
 
     @property
     def lighting_model(self) -> LightingModel:
-        return LightingModel.parse(self.model)
+        """The model asked for, under the assignment's conventions."""
+        return LightingModel.parse(self.model).model_copy(update={"conventions": self.conventions})
 
     @cached_property
     def loaded_scenes(self) -> list[tuple[AssignmentScene, Scene]]:
@@ -107,6 +111,14 @@ class Assignment(BaseModel):
         names = [s.name for _, s in out]
         if len(set(names)) != len(names):
             raise AssignmentError("scene names must be unique", file=self.name, field="scenes")
+        if self.conventions.spot_edge == "smooth":
+            for i, (_, scene) in enumerate(out):
+                for k, light in enumerate(scene.lights):
+                    if light.type == "spot" and light.spot_inner_deg is None:
+                        raise AssignmentError(
+                            f"conventions.spot_edge is \"smooth\" but spot light lights[{k}] of scene "
+                            f"'{scene.name}' has no spot_inner_deg (the inner cone, less than its spot_cutoff_deg "
+                            f"{light.spot_cutoff_deg:g})", file=self.name, field=f"scenes[{i}].scene")
         return out
 
 

@@ -5,7 +5,8 @@ Conventions (units and spaces are in the field names):
 - angles are in degrees (`fov_y_deg`, `rotate_deg`, `spot_cutoff_deg`), colours are linear RGB in [0, 1];
 - a directional light is given by `to_light`, the direction from the surface towards the light (the lab
   framework's `position.xyz` with w = 0); point and spot lights by `position`;
-- `spot_direction` is where the spot points; `spot_cutoff_deg` is the cone's half-angle.
+- `spot_direction` is where the spot points; `spot_cutoff_deg` is the cone's half-angle (the outer cone of a
+  smooth spot edge, `spot_inner_deg` its inner cone: grader/spec/conventions.py).
 - directions (`to_light`, `spot_direction`) may be written as any non-zero vector; parsing normalises them, so
   the reference, the oracle and every profile hand the same unit vectors on (as a course framework does).
 """
@@ -25,6 +26,7 @@ from grader.core.errors import SceneError
 from grader.core.resources import builtin_or_file, data_dir
 from grader.core.tomlfile import read_toml
 from grader.core.validation import field_messages
+from grader.spec.conventions import LECTURE, Conventions
 
 SCENES_DIR = data_dir("scenes")
 
@@ -74,10 +76,14 @@ class SpecularModel(str, Enum):
 
 
 class LightingModel(_Strict):
-    """A shading frequency and a specular model, written `SHADING[/SPECULAR]`, e.g. `gouraud/phong`."""
+    """A shading frequency and a specular model, written `SHADING[/SPECULAR]`, e.g. `gouraud/phong`, and the
+    lighting conventions the formulas follow (grader/spec/conventions.py; the lecture's unless an assignment
+    says otherwise). `str()` names the conventions that differ from the lecture's, so every cache keyed by it
+    tells them apart: `phong/blinn-phong (specular_gating=none)`."""
 
     shading: Shading = Shading.PHONG
     specular: SpecularModel = SpecularModel.BLINN_PHONG
+    conventions: Conventions = LECTURE
 
     @classmethod
     def parse(cls, text: str) -> "LightingModel":
@@ -91,14 +97,20 @@ class LightingModel(_Strict):
                 field="model",
             ) from None
 
-    def __str__(self) -> str:
+    @property
+    def name(self) -> str:
+        """`SHADING/SPECULAR` alone (what the model report names)."""
         return f"{self.shading.value}/{self.specular.value}"
 
+    def __str__(self) -> str:
+        changed = self.conventions.describe()
+        return f"{self.name} ({changed})" if changed else self.name
 
-def all_models(effects: frozenset[Effect]) -> list[LightingModel]:
-    """Every lighting model that makes a difference for a scene with these effects."""
+
+def all_models(effects: frozenset[Effect], conventions: Conventions = LECTURE) -> list[LightingModel]:
+    """Every lighting model that makes a difference for a scene with these effects (under `conventions`)."""
     speculars = list(SpecularModel) if Effect.SPECULAR in effects else [SpecularModel.BLINN_PHONG]
-    return [LightingModel(shading=sh, specular=sp) for sh in Shading for sp in speculars]
+    return [LightingModel(shading=sh, specular=sp, conventions=conventions) for sh in Shading for sp in speculars]
 
 
 def _check_model_name(text: str) -> str:
@@ -284,6 +296,8 @@ class Light(_Strict):
     spot_direction: Vec3 | None = Field(None, description="spot only: world-space direction the cone points "
                                         "(any non-zero length; stored normalised)")
     spot_cutoff_deg: float | None = Field(None, gt=0.0, le=90.0, description="spot only: cone half-angle")
+    spot_inner_deg: float | None = Field(None, ge=0.0, lt=90.0, description="spot only: half-angle of the inner "
+                                         "cone, less than spot_cutoff_deg; used where the spot edge is smooth")
     spot_exponent: GLFloat = Field(0.0, ge=0.0, le=1e4)
     attenuation: tuple[
         Annotated[GLFloat, Field(ge=0.0)], Annotated[GLFloat, Field(ge=0.0)], Annotated[GLFloat, Field(ge=0.0)]
@@ -313,7 +327,10 @@ class Light(_Strict):
         if self.type == "spot":
             if self.spot_direction is None or self.spot_cutoff_deg is None:
                 raise ValueError("a spot light needs 'spot_direction' and 'spot_cutoff_deg'")
-        elif self.spot_direction is not None or self.spot_cutoff_deg is not None:
+            if self.spot_inner_deg is not None and not self.spot_inner_deg < self.spot_cutoff_deg:
+                raise ValueError(f"spot_inner_deg ({self.spot_inner_deg:g}) must be less than spot_cutoff_deg "
+                                 f"({self.spot_cutoff_deg:g}): the inner cone lies inside the outer one")
+        elif self.spot_direction is not None or self.spot_cutoff_deg is not None or self.spot_inner_deg is not None:
             raise ValueError(f"a {self.type} light has no spot parameters (use type = \"spot\")")
         return self
 
@@ -336,6 +353,14 @@ class Light(_Strict):
         if self.spot_cutoff_deg is None:  # _check requires it
             raise ValueError("a spot light needs 'spot_cutoff_deg'")
         return math.cos(math.radians(self.spot_cutoff_deg))
+
+    @property
+    def spot_cos_inner(self) -> float:
+        """cos(inner cone half-angle) of a smooth spot edge; without an inner cone it is the outer cone's
+        (a hard edge at the cutoff); -1 for lights that are not spots."""
+        if self.type != "spot" or self.spot_inner_deg is None:
+            return self.spot_cos_cutoff
+        return math.cos(math.radians(self.spot_inner_deg))
 
 
 class Scene(_Strict):

@@ -6,16 +6,28 @@
 
 in vec3 world_position;
 in vec4 vertex_data;  // rgb: colour, a: undecided amount
+#ifdef ORACLE_TWO_SIDED
+in vec4 vertex_back;  // the same for the back face (two-sided lighting)
+#endif
 
 uniform mat4 u_view_projection;  // world -> clip
 
 #ifdef ORACLE_FLAT
 flat out vec4 v_data;
+#ifdef ORACLE_TWO_SIDED
+flat out vec4 v_back;
+#endif
 #else
 out vec4 v_data;
+#ifdef ORACLE_TWO_SIDED
+out vec4 v_back;
+#endif
 #endif
 
 void main() {
     v_data = vertex_data;
+#ifdef ORACLE_TWO_SIDED
+    v_back = vertex_back;
+#endif
     gl_Position = u_view_projection * vec4(world_position, 1.0);
 }

@@ -1,6 +1,6 @@
 #version 430 core
 // Oracle G-buffer pass, fragment stage: interpolated world position (+ object index) and world normal,
-// written unchanged to float32 attachments. No lighting happens on the GPU.
+// written unchanged to float32 attachments, and whether the face is a front face. No lighting happens on the GPU.
 
 in vec3 v_position;
 in vec3 v_normal;
@@ -12,5 +12,5 @@ layout(location = 1) out vec4 out_normal;
 
 void main() {
     out_position = vec4(v_position, u_object);
-    out_normal = vec4(v_normal, 0.0);
+    out_normal = vec4(v_normal, gl_FrontFacing ? 1.0 : 0.0);  // w: front face (two-sided lighting)
 }

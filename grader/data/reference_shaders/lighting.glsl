@@ -3,6 +3,11 @@
 //   HAS_AMBIENT HAS_DIFFUSE HAS_SPECULAR SPECULAR_BLINN_PHONG|SPECULAR_PHONG
 //   HAS_POSITIONAL HAS_SPOT HAS_ATTENUATION LIGHT_COUNT=n
 //   CLAMP_AFTER_INTERPOLATION (Gouraud only): the equally valid variant that clamps after interpolating
+// Lighting conventions of the assignment (grader/spec/conventions.py; none defined = the lecture's):
+//   SPECULAR_UNGATED           specular_gating = "none": the specular term also where N.L <= 0
+//   SPOT_SMOOTH                spot_edge = "smooth": fades from the inner cone (spot_cos_inner) to the outer
+//   RENORMALIZE_FRAGMENT_ONLY  renormalize = "fragment" (reference.vert, per-fragment shading only)
+//   TWO_SIDED                  two_sided = true: back faces lit with -N (reference.vert / reference.frag)
 // Nothing here relies on what GLSL leaves undefined: pow(0, 0), pow(x < 0, y), normalize(0),
 // normalize of an overflowing vector, inversesqrt(0).
 //
@@ -31,6 +36,9 @@
 //   lighting.glsl   MISTAKE_NO_CLAMP_SPECULAR          pow(cos_beta, s) without max(0, .)
 //   lighting.glsl   MISTAKE_SHININESS_IGNORED          specular exponent 1
 //   lighting.glsl   MISTAKE_SPECULAR_DIFFUSE_COLOUR    highlight coloured by the diffuse material
+//   lighting.glsl   MISTAKE_SPECULAR_GATED             (SPECULAR_UNGATED) specular gated by N.L > 0 all the same
+//   lighting.glsl   MISTAKE_SPOT_HARD_EDGE             (SPOT_SMOOTH) the lecture's hard cutoff at the outer cone
+//   reference.*     MISTAKE_ONE_SIDED                  (TWO_SIDED) back faces lit with N as it is
 // (Phong <-> Blinn-Phong and Gouraud/flat for a finer shading are lighting-model swaps, not defines.)
 
 // Only the members an effect needs are declared, so a program compiles (and binds) nothing it does not use.
@@ -47,6 +55,9 @@ struct Light {
     vec3 spot_direction;  // where the cone points
     float spot_exponent;
     float spot_cos_cutoff; // cos(half-angle); -1 for lights that are not spots
+#endif
+#if defined(HAS_SPOT) && defined(SPOT_SMOOTH)
+    float spot_cos_inner;  // cos(inner cone half-angle); spot_cos_cutoff when the light has no inner cone
 #endif
 #ifdef HAS_ATTENUATION
     vec3 attenuation;     // (constant, linear, quadratic)
@@ -154,7 +165,13 @@ vec3 shade(vec3 P, vec3 N) {
 #ifdef HAS_SPOT
         if (u_lights[i].spot_cos_cutoff > -1.0) {  // spot: scales diffuse and specular, not ambient
             float c = dot(-L, safe_normalize(u_lights[i].spot_direction));
-#if defined(MISTAKE_SPOT_ANGLE)
+#if defined(SPOT_SMOOTH) && !defined(MISTAKE_SPOT_HARD_EDGE)
+            // smooth edge: clamp((c - cos outer) / (cos inner - cos outer), 0, 1); no inner cone: hard at the cutoff
+            float width = u_lights[i].spot_cos_inner - u_lights[i].spot_cos_cutoff;
+            float edge = width > 0.0 ? clamp((c - u_lights[i].spot_cos_cutoff) / width, 0.0, 1.0)
+                                     : (c > u_lights[i].spot_cos_cutoff ? 1.0 : 0.0);
+            factor *= edge * safe_pow(c, u_lights[i].spot_exponent);
+#elif defined(MISTAKE_SPOT_ANGLE)
             factor *= acos(clamp(c, -1.0, 1.0)) < u_lights[i].spot_cos_cutoff ? safe_pow(c, u_lights[i].spot_exponent) : 0.0;
 #elif defined(MISTAKE_SPOT_INVERTED)
             factor *= c < u_lights[i].spot_cos_cutoff ? safe_pow(c, u_lights[i].spot_exponent) : 0.0;
@@ -175,7 +192,7 @@ vec3 shade(vec3 P, vec3 N) {
 #endif
 #endif
 #ifdef HAS_SPECULAR
-#ifdef MISTAKE_SPECULAR_NOT_GATED
+#if defined(MISTAKE_SPECULAR_NOT_GATED) || (defined(SPECULAR_UNGATED) && !defined(MISTAKE_SPECULAR_GATED))
         {
 #else
         if (NdotL > 0.0) {

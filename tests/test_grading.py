@@ -29,9 +29,19 @@ from grader.grading.pipeline import GradeOptions, GradeResult, flip_image, grade
 from grader.grading.submissions import load_submission
 from grader.imaging.images import png_bytes
 from grader.interface.profiles import load_profile
-from grader.spec.assignments import Assignment, builtin_assignments, resolve_assignment
+from grader.spec.assignments import Assignment, builtin_assignments, load_assignment
+from grader.spec.assignments import resolve_assignment as resolve_builtin
 
 STUDENTS = Path(__file__).resolve().parent / "students"
+#: Test-only assignments, one per lighting convention (grader/spec/conventions.py), and their corpus
+#: (tests/students/<name>/): correct programs in that convention, and its mistakes.
+CONVENTION_ASSIGNMENTS = Path(__file__).resolve().parent / "assignments"
+
+
+def resolve_assignment(name: str) -> Assignment:
+    """A built-in assignment, or one of CONVENTION_ASSIGNMENTS by name."""
+    path = CONVENTION_ASSIGNMENTS / f"{name}.toml"
+    return load_assignment(path) if path.is_file() else resolve_builtin(name)
 
 ASSIGNMENTS = ("ambient", "diffuse", "flat", "ambient-diffuse", "specular-phong", "specular-blinn-phong",
                "phong-shading", "point-light", "spot-light", "normal-matrix", "multiple-lights")
@@ -75,7 +85,17 @@ MISTAKE_CASES = [
     ("specular-blinn-phong", "specular-diffuse-colour",      "pv227",    "specular-torus"),   # 0.00  ok
     ("multiple-lights",      "global-ambient-missing",       "pv227",    "multiple-lights"),  # 0.00  ok
     ("multiple-lights",      "first-light-only",             "uniforms", "multiple-lights"),  # 0.00  ok
+    # mistakes that exist under a lighting convention only (tests/assignments/)
+    ("phong-shading-ungated", "specular-gated",              "pv227",    "backlit-spheres"),  # 38.74 ok
+    ("spot-light-smooth",    "spot-hard-edge",               "uniforms", "spot-smooth-floor"),  # 0.00 ok
+    ("two-sided",            "one-sided-lighting",           "pv227",    "two-sided-planes"),  # 0.00  ok
 ]
+
+#: Correct programs written in each convention's style (the test assignments' corpus): (assignment, profile).
+#: The smooth spot needs the inner cone, which the pv227 blocks do not carry; `uniforms` binds it.
+CONVENTION_CORRECT = [("phong-shading-ungated", "pv227"), ("phong-shading-ungated", "uniforms"),
+                      ("normal-matrix-fragment", "pv227"), ("normal-matrix-fragment", "uniforms"),
+                      ("spot-light-smooth", "uniforms"), ("two-sided", "pv227"), ("two-sided", "uniforms")]
 
 #: The same mistakes written again for the assignments whose scenes did not catch them before issue 10 (each
 #: is that assignment's correct shader with the one mistake): the scene added for it is the target. Measured
@@ -94,6 +114,8 @@ HOLE_CASES = [
     ("diffuse",              "no-clamp-diffuse",         "pv227",    "diffuse-coarse"),        # 39.18 [83.03] ok
     ("point-light",          "no-clamp-diffuse",         "uniforms", "point-light-side"),      # 0.00  [69.86] ok
     ("spot-light",           "no-clamp-diffuse",         "pv227",    "spot-light-side"),       # 0.00  [65.63] ok
+    # under renormalize = "fragment" a forgotten fragment normalize leaves the normal unnormalised everywhere
+    ("normal-matrix-fragment", "no-fragment-renormalize", "pv227",   "normal-matrix"),         # 0.00  [28.57] ok
 ]
 
 #: The broken programs: where the compile error is (fragment.glsl, this line) and what it names.
@@ -199,6 +221,31 @@ def test_correct_implementation_scores_at_least_99(assignment: str, profile: str
     assert result.profile == profile and result.assignment == assignment
     assert result.score >= 99.0, _summary(result)
     assert len(result.scenes) == len(resolve_assignment(assignment).scenes)
+
+
+def test_every_convention_assignment_has_its_correct_corpus():
+    names = {p.stem for p in CONVENTION_ASSIGNMENTS.glob("*.toml")}
+    assert names == {a for a, _ in CONVENTION_CORRECT} and not names & set(builtin_assignments())
+    for assignment, profile in CONVENTION_CORRECT:
+        assert (STUDENTS / assignment / f"correct-{profile}" / "fragment.glsl").is_file()
+
+
+@pytest.mark.parametrize("assignment, profile", CONVENTION_CORRECT, ids=[f"{a}-{p}" for a, p in CONVENTION_CORRECT])
+def test_correct_implementation_in_a_convention_scores_at_least_99(assignment: str, profile: str):
+    result = _grade(assignment, f"correct-{profile}", profile)
+    assert result.status == "graded", _summary(result)
+    assert result.score >= 99.0, _summary(result)
+
+
+@pytest.mark.parametrize("assignment, written_for", [("phong-shading-ungated", "phong-shading"),
+                                                     ("normal-matrix-fragment", "normal-matrix"),
+                                                     ("two-sided", "point-light")])
+def test_a_convention_changes_the_grade_of_the_lectures_correct_program(assignment: str, written_for: str):
+    """The lecture's correct program is not correct under every convention (nor the other way round): the
+    convention is an option that grades differently, never a silent change."""
+    lecture = grade(load_submission(STUDENTS / written_for / "correct-pv227"), resolve_assignment(assignment),
+                    load_profile("pv227"), pool=None, options=FAST)
+    assert lecture.status == "graded" and lecture.score < 99.0, _summary(lecture)
 
 
 # --- known mistakes ----------------------------------------------------------------------------------------

@@ -101,7 +101,7 @@ def test_conventions_travel_with_the_lighting_model(tmp_path):
     assert (model.conventions.specular_gating, model.conventions.renormalize, model.conventions.two_sided) == \
         ("none", "fragment", True)
     assert model.conventions.spot_edge == "hard"
-    assert str(model) == "flat/blinn-phong (specular_gating=none, renormalize=fragment, two_sided=true)"
+    assert str(model) == "flat/blinn-phong, specular_gating=none, renormalize=fragment, two_sided=true"
     assert model.name == "flat/blinn-phong"
     assert set(model.conventions.defines()) == {"SPECULAR_UNGATED", "RENORMALIZE_FRAGMENT_ONLY", "TWO_SIDED"}
 

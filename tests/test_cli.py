@@ -37,6 +37,24 @@ def test_render_accepts_a_path(tmp_path):
         assert png.size == (32, 24)
 
 
+def test_render_takes_lighting_conventions(tmp_path):
+    """--convention renders a convention's reference: two-sided lighting lights the sheet that shows its back."""
+    images = {}
+    for name, extra in (("one", []), ("two", ["--convention", "two_sided=true"])):
+        out = tmp_path / f"{name}.png"
+        result = runner.invoke(app, ["render", "two-sided-planes", "--out", str(out), *extra])
+        assert result.exit_code == 0, result.output
+        with Image.open(out) as png:
+            images[name] = np.asarray(png).astype(int)
+    assert "two_sided=true" in result.output
+    right = images["one"][:, 200:]  # the back sheet is on the right
+    assert images["two"][:, 200:].sum() > 2 * right.sum()
+    assert np.array_equal(images["two"][:, :100], images["one"][:, :100])  # the front sheet is as it was
+    bad = runner.invoke(app, ["render", "two-sided-planes", "--out", str(tmp_path / "x.png"),
+                              "--convention", "spot_edge=soft"])
+    assert bad.exit_code == 2 and "spot_edge" in bad.output and "'hard' or 'smooth'" in bad.output
+
+
 def test_bad_input_is_a_message_not_a_traceback(tmp_path):
     scene = tmp_path / "bad.toml"
     scene.write_text('[[objects]]\nmesh = { kind = "sphere", stacks = 1 }\n')

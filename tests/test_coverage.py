@@ -59,7 +59,8 @@ def test_each_convention_has_its_assignment_and_its_mistakes_apply_there():
     assert "specular-not-gated" not in applicable["specular_gating"] and "specular-gated" in applicable[
         "specular_gating"]
     assert "no-vertex-renormalize" not in applicable["renormalize"]
-    assert "no-fragment-renormalize" in applicable["renormalize"]
+    assert "no-fragment-renormalize" in applicable["renormalize"] and "vertex-renormalized" in applicable[
+        "renormalize"]
     assert {"spot-angle-vs-cosine", "spot-inverted"}.isdisjoint(applicable["spot_edge"])
     assert "spot-hard-edge" in applicable["spot_edge"]
     assert "one-sided-lighting" in applicable["two_sided"]

@@ -88,6 +88,7 @@ MISTAKE_CASES = [
     # mistakes that exist under a lighting convention only (tests/assignments/)
     ("phong-shading-ungated", "specular-gated",              "pv227",    "backlit-spheres"),  # 38.74 ok
     ("spot-light-smooth",    "spot-hard-edge",               "uniforms", "spot-smooth-floor"),  # 0.00 ok
+    ("normal-matrix-fragment", "vertex-renormalized",        "pv227",    "normal-matrix-coarse"),  # 37.07 ok
     ("two-sided",            "one-sided-lighting",           "pv227",    "two-sided-planes"),  # 0.00  ok
 ]
 
@@ -115,7 +116,7 @@ HOLE_CASES = [
     ("point-light",          "no-clamp-diffuse",         "uniforms", "point-light-side"),      # 0.00  [69.86] ok
     ("spot-light",           "no-clamp-diffuse",         "pv227",    "spot-light-side"),       # 0.00  [65.63] ok
     # under renormalize = "fragment" a forgotten fragment normalize leaves the normal unnormalised everywhere
-    ("normal-matrix-fragment", "no-fragment-renormalize", "pv227",   "normal-matrix"),         # 0.00  [28.57] ok
+    ("normal-matrix-fragment", "no-fragment-renormalize", "pv227",   "normal-matrix"),         # 0.00  [22.22] ok
 ]
 
 #: The broken programs: where the compile error is (fragment.glsl, this line) and what it names.

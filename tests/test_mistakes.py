@@ -53,6 +53,7 @@ TARGETS: dict[str, str | tuple[str, Conventions]] = {
     "first-light-only": "multiple-lights",
     "specular-gated": ("backlit-spheres", Conventions(specular_gating="none")),
     "spot-hard-edge": ("spot-smooth-pawns", Conventions(spot_edge="smooth")),
+    "vertex-renormalized": ("normal-matrix-coarse", Conventions(renormalize="fragment")),
     "one-sided-lighting": ("two-sided-planes", Conventions(two_sided=True)),
 }
 
@@ -307,6 +308,9 @@ def test_mistakes_that_are_a_convention_do_not_exist_under_it():
     assert not get_mistake("no-vertex-renormalize").applies(fine, fragment)
     gouraud = fragment.model_copy(update={"shading": Shading.GOURAUD})
     assert get_mistake("no-vertex-renormalize").applies(fine, gouraud)  # per vertex it is lit unnormalised
+    assert get_mistake("vertex-renormalized").applies(fine, fragment)
+    assert not get_mistake("vertex-renormalized").applies(fine) and not get_mistake("vertex-renormalized").applies(
+        fine, gouraud)
     smooth_pawns = scene_named("spot-smooth-pawns")
     smooth = model_of(smooth_pawns, Conventions(spot_edge="smooth"))
     for cutoff_mistake in ("spot-angle-vs-cosine", "spot-inverted"):

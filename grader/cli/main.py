@@ -79,14 +79,19 @@ def render(
     out: Annotated[Path, typer.Option("--out", "-o", help="PNG file to write")],
     model: Annotated[Optional[str], typer.Option(help="SHADING or SHADING/SPECULAR, e.g. gouraud/phong")] = None,
     samples: Annotated[int, typer.Option(help="MSAA samples (0 = off)")] = 0,
+    convention: Annotated[Optional[list[str]], typer.Option(
+        help="a lighting convention NAME=VALUE, repeatable: specular_gating=none, spot_edge=smooth, "
+             "renormalize=fragment, two_sided=true (docs/assignments.md)")] = None,
 ) -> None:
     """Render a scene with a reference lighting model to a PNG."""
     from grader.engine.render import Renderer
     from grader.imaging.images import save_png, to_uint8
+    from grader.spec.conventions import parse_conventions
     from grader.spec.scene import LightingModel, resolve_scene
 
     s = resolve_scene(scene)
-    lighting = LightingModel.parse(model) if model else s.default_model
+    lighting = (LightingModel.parse(model) if model else s.default_model).model_copy(
+        update={"conventions": parse_conventions(convention or [])})
     with Renderer(samples=samples) as renderer:
         frame = renderer.render_reference(s, lighting)
     save_png(out, to_uint8(frame.rgb))

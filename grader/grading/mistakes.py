@@ -14,8 +14,8 @@ seen is measured by the diagnosis (grader/diagnosis.py).
 The model carries the assignment's lighting conventions (grader/spec/conventions.py): a mistake that is the
 convention itself does not exist under it (`specular-not-gated` where the specular is not gated,
 `no-vertex-renormalize` where normals are normalised per fragment only; its hook then changes nothing), and
-some exist only under one (`specular-gated`, `spot-hard-edge`, `one-sided-lighting`). `hint_for(model)` says
-it in the convention's words.
+some exist only under one (`specular-gated`, `spot-hard-edge`, `vertex-renormalized`, `one-sided-lighting`).
+`hint_for(model)` says it in the convention's words.
 """
 
 from __future__ import annotations
@@ -278,6 +278,10 @@ def _vertex_renormalisation_asked(scene: Scene, model: LightingModel) -> bool:
     return model.shading != Shading.PHONG or model.conventions.renormalize == "vertex_and_fragment"
 
 
+def _fragment_only(scene: Scene, model: LightingModel) -> bool:
+    return model.conventions.renormalize == "fragment"
+
+
 def _normals_not_unit(scene: Scene, model: LightingModel) -> bool:
     """Some world normal model_it @ n is not of unit length (renormalize = "fragment" hands these on)."""
     for obj in scene.objects:
@@ -450,6 +454,12 @@ MISTAKES: tuple[Mistake, ...] = (
             "Your spot light ends in a hard edge: fade it from the inner to the outer cone, intensity = "
             "clamp((theta - cos_outer) / (cos_inner - cos_outer), 0.0, 1.0) with theta = dot(-L, spot_direction).",
             defines=("MISTAKE_SPOT_HARD_EDGE",), condition=_smooth_spot_light),
+    Mistake("vertex-renormalized", "Normal normalised before interpolation where it is not",
+            "Your normals are normalised in the vertex shader, but this assignment hands the normal matrix's "
+            "output on as it is and normalises the interpolated normal in the fragment shader only.",
+            defines=("MISTAKE_VERTEX_RENORMALIZED",), when_shading=Shading.PHONG,
+            possible_shading=_only(Shading.PHONG),
+            condition=_all(_fragment_only, _vertex_lengths_matter)),
     Mistake("one-sided-lighting", "Back faces lit with the front face's normal",
             "The back faces of your surfaces are dark: this assignment lights both sides, so flip the normal "
             "where gl_FrontFacing is false before you light with it.",

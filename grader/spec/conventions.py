@@ -26,7 +26,10 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from grader.core.errors import InputError
+from grader.core.validation import field_messages
 
 SpecularGating = Literal["n_dot_l", "none"]
 SpotEdge = Literal["hard", "smooth"]
@@ -77,4 +80,23 @@ class Conventions(BaseModel):
 LECTURE = Conventions()
 """The PV227 lecture's conventions: gated specular, hard spot edge, renormalised in both stages, one-sided."""
 
-__all__ = ["Conventions", "LECTURE", "SpecularGating", "SpotEdge", "Renormalize"]
+
+def parse_conventions(items: list[str], *, source: str = "--convention") -> Conventions:
+    """Conventions from `NAME=VALUE` strings (the command line): `two_sided=true`, `spot_edge=smooth`.
+    Raises InputError naming the item and the choices."""
+    data: dict[str, object] = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        name, value = name.strip(), value.strip()
+        if not sep or not name:
+            raise InputError(f"'{item}' is not NAME=VALUE; conventions are {', '.join(Conventions.model_fields)}",
+                             field=source)
+        data[name] = {"true": True, "false": False}.get(value.lower(), value) if name == "two_sided" else value
+    try:
+        return Conventions.model_validate(data)
+    except ValidationError as err:
+        field, msg = field_messages(err)[0]
+        raise InputError(msg, field=f"{source} {field}") from None
+
+
+__all__ = ["Conventions", "LECTURE", "SpecularGating", "SpotEdge", "Renormalize", "parse_conventions"]

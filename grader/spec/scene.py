@@ -79,7 +79,7 @@ class LightingModel(_Strict):
     """A shading frequency and a specular model, written `SHADING[/SPECULAR]`, e.g. `gouraud/phong`, and the
     lighting conventions the formulas follow (grader/spec/conventions.py; the lecture's unless an assignment
     says otherwise). `str()` names the conventions that differ from the lecture's, so every cache keyed by it
-    tells them apart: `phong/blinn-phong (specular_gating=none)`."""
+    tells them apart: `phong/blinn-phong, specular_gating=none` (no brackets: rich would read them as markup)."""
 
     shading: Shading = Shading.PHONG
     specular: SpecularModel = SpecularModel.BLINN_PHONG
@@ -104,7 +104,7 @@ class LightingModel(_Strict):
 
     def __str__(self) -> str:
         changed = self.conventions.describe()
-        return f"{self.name} ({changed})" if changed else self.name
+        return f"{self.name}, {changed}" if changed else self.name
 
 
 def all_models(effects: frozenset[Effect], conventions: Conventions = LECTURE) -> list[LightingModel]:

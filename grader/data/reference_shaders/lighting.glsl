@@ -39,6 +39,7 @@
 //   lighting.glsl   MISTAKE_SPECULAR_GATED             (SPECULAR_UNGATED) specular gated by N.L > 0 all the same
 //   lighting.glsl   MISTAKE_SPOT_HARD_EDGE             (SPOT_SMOOTH) the lecture's hard cutoff at the outer cone
 //   reference.*     MISTAKE_ONE_SIDED                  (TWO_SIDED) back faces lit with N as it is
+//   reference.vert  MISTAKE_VERTEX_RENORMALIZED        (RENORMALIZE_FRAGMENT_ONLY) normalised before interpolation
 // (Phong <-> Blinn-Phong and Gouraud/flat for a finer shading are lighting-model swaps, not defines.)
 
 // Only the members an effect needs are declared, so a program compiles (and binds) nothing it does not use.

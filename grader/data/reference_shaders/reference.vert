@@ -1,6 +1,7 @@
 #version 430 core
 // Reference vertex stage. SHADING_FLAT / SHADING_GOURAUD light here; SHADING_PHONG passes P and N on.
-// Mistake hooks (see lighting.glsl): MISTAKE_MODEL_MATRIX_NORMALS, MISTAKE_NO_VERTEX_RENORMALIZE, MISTAKE_ONE_SIDED.
+// Mistake hooks (see lighting.glsl): MISTAKE_MODEL_MATRIX_NORMALS, MISTAKE_NO_VERTEX_RENORMALIZE, MISTAKE_ONE_SIDED,
+// MISTAKE_VERTEX_RENORMALIZED.
 // Conventions: RENORMALIZE_FRAGMENT_ONLY, TWO_SIDED (see lighting.glsl).
 #include "lighting.glsl"
 
@@ -32,6 +33,8 @@ void main() {
     // renormalize = "fragment": the normal matrix's output is interpolated as it is, normalised when lit
 #if defined(MISTAKE_MODEL_MATRIX_NORMALS)
     vec3 N = mat3(u_model) * normal;
+#elif defined(MISTAKE_VERTEX_RENORMALIZED)
+    vec3 N = safe_normalize(u_model_it * normal);
 #else
     vec3 N = u_model_it * normal;
 #endif

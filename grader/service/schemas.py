@@ -85,6 +85,9 @@ class AssignmentSummary(BaseModel):
     hidden_release: datetime | None = Field(description="before this time students see nothing of them")
     daily_submissions: int | None = Field(description="submissions a student may make per UTC day; null: no "
                                                       "daily budget")
+    conventions: dict[str, str | bool] = Field(
+        default_factory=dict, description="the lighting conventions that differ from the lecture's (e.g. "
+                                          "specular_gating: none); empty: the lecture's formulas")
 
 
 class AssignmentScene(BaseModel):

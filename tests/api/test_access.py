@@ -57,6 +57,7 @@ def test_hidden_scene_parameters_are_not_in_the_assignment(server, unique):
         data = r.json()
         assert [s["name"] for s in data["scenes"]] == ["ambient-spheres"]
         assert data["visible_scenes"] == 1 and data["hidden_scenes"] == 1
+        assert data["conventions"] == {}  # the lecture's formulas
         assert "ambient-pawns" not in r.text and "pawn" not in r.text
     everything = server.instructor.get("/api/assignments/ambient").json()
     assert {s["name"]: s["visibility"] for s in everything["scenes"]} == {"ambient-spheres": "visible",

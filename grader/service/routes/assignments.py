@@ -28,7 +28,8 @@ def _summary(name: str, a: Assignment) -> dict[str, Any]:
     visible = sum(1 for entry in a.scenes if entry.visibility == "visible")
     return {"name": name, "title": a.title, "description": a.description, "model": a.model,
             "visible_scenes": visible, "hidden_scenes": len(a.scenes) - visible, "hidden_view": a.hidden_view,
-            "hidden_release": a.hidden_release, "daily_submissions": a.daily_submissions}
+            "hidden_release": a.hidden_release, "daily_submissions": a.daily_submissions,
+            "conventions": a.conventions.changes()}
 
 
 @router.get("", response_model=list[AssignmentSummary])

@@ -262,9 +262,10 @@ def _smooth_edge(light, model: LightingModel) -> bool:
 
 
 def _hard_spot_light(scene: Scene, model: LightingModel) -> bool:
-    """A spot light with a hard edge (the lecture's cutoff test), where the cutoff mistakes live."""
-    return _spot_light(scene, model) and any(l.type == "spot" and not _smooth_edge(l, model)
-                                             for l in _active_lights(scene))
+    """A spot light under the hard edge convention (the lecture's cutoff test), where the cutoff mistakes live.
+    (Under the smooth convention a spot without an inner cone keeps a hard edge, but an assignment refuses
+    such a scene, and the reference compiles the cutoff hooks for the hard convention only.)"""
+    return _spot_light(scene, model) and model.conventions.spot_edge == "hard"
 
 
 def _smooth_spot_light(scene: Scene, model: LightingModel) -> bool:

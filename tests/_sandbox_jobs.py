@@ -191,6 +191,17 @@ def checkpoints_then(job: tuple[list, float | None]):
     return "done"
 
 
+def phased(steps: list[tuple[str, float]]) -> dict:
+    """Sleep through `steps` of (phase, seconds), each in its phase ("trusted" or "untrusted"); return what the
+    worker measured per phase and the limits it was given."""
+    state = worker_state()
+    for phase, seconds in steps:
+        with (state.trusted() if phase == "trusted" else state.untrusted()):
+            time.sleep(seconds)
+    return {"used": {p: state.used_s(p) for p in ("untrusted", "trusted")},
+            "limits": {p: state.limit_s(p) for p in ("untrusted", "trusted")}, "phase": state.phase}
+
+
 class TaggedState(WorkerState):
     """A state with no GL, for pools made with `state=`."""
 

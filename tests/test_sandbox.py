@@ -17,6 +17,7 @@ import pytest
 from grader.sandbox.pool import Outcome, WorkerPool, WorkerStartError, worker_state
 
 TIMEOUT_S = 3.0   # for the jobs that are meant to time out
+SANDBOX_KILL_S = 2.0  # for noticing a deadline and killing the worker on a loaded machine
 SLACK_S = 60.0    # for every other job: generous, so a loaded CI machine cannot turn a render into a timeout
 
 
@@ -305,6 +306,31 @@ def test_bad_pool_settings_are_rejected(kwargs):
 def test_worker_state_exists_only_in_workers():
     with pytest.raises(RuntimeError, match="only available inside a job"):
         worker_state()
+
+
+def test_only_the_untrusted_phase_is_charged_to_timeout_s(pool):
+    # 1.6 s of trusted work around 0.4 s of untrusted work, under a 1 s limit: the job ends ok
+    steps = [("trusted", 0.8), ("untrusted", 0.2), ("trusted", 0.8), ("untrusted", 0.2)]
+    done = pool.run(jobs.phased, steps, timeout_s=1.0, trusted_timeout_s=30.0)
+    assert done.status == "ok", done
+    assert done.value["limits"] == {"untrusted": 1.0, "trusted": 30.0} and done.value["phase"] == "untrusted"
+    assert 0.4 <= done.untrusted_s < 0.9 and 1.6 <= done.trusted_s < 2.6, done
+    assert abs(done.value["used"]["trusted"] - done.trusted_s) < 0.2  # the worker's and the parent's measures
+    # untrusted time adds up over the phases: 3 x 0.4 s > 1 s, killed in the third, near its limit
+    started = time.monotonic()
+    cut = pool.run(jobs.phased, [("untrusted", 0.4), ("trusted", 0.5), ("untrusted", 0.4), ("untrusted", 5.0)],
+                   timeout_s=1.0, trusted_timeout_s=30.0)
+    assert cut.status == "timeout" and cut.phase == "untrusted", cut
+    assert "did not finish within 1.0 s" in cut.message
+    assert 0.95 <= cut.untrusted_s < 1.5 and time.monotonic() - started < 1.5 + 0.5 + SANDBOX_KILL_S
+
+
+def test_the_trusted_phase_has_its_own_bound(pool):
+    cut = pool.run(jobs.phased, [("untrusted", 0.1), ("trusted", 30.0)], timeout_s=5.0, trusted_timeout_s=0.5)
+    assert cut.status == "timeout" and cut.phase == "trusted", cut
+    assert "trusted work did not finish within its bound of 0.5 s" in cut.message
+    assert 0.5 <= cut.trusted_s < 1.5 and cut.untrusted_s < 1.0
+    _assert_next_job_grades(pool)
 
 
 def test_a_checkpoint_survives_a_timeout_or_a_crash_and_is_dropped_when_the_job_ends(pool):

@@ -15,8 +15,8 @@ values: an exception that escapes `fn` comes back only as text (`error_type`, `m
 Outcome statuses:
 - ``ok``: `value` is what `fn` returned.
 - ``error``: `fn` raised; the worker survives and is reused.
-- ``timeout``: no result within the wall-clock limit (enforced by the parent): the worker's whole process group
-  is SIGKILLed and replaced.
+- ``timeout``: a phase of the job ran out of its limit (enforced by the parent; see "Phases"): the worker's whole
+  process group is SIGKILLed and replaced. `Outcome.phase` says which limit.
 - ``crashed``: the worker died (any signal, ``os._exit``, a segfault in the driver) or ran out of memory (a
   ``MemoryError`` under the limit, or a death whose stderr says so); it is replaced.
 
@@ -30,6 +30,17 @@ renderer (``.ctx``, ``.renderer``; see that module). It is per process and only 
 the last one in `Outcome.checkpoint` (grading sends the visible scenes' result before it starts the hidden
 ones). Both defaults are names, resolved only in the workers: this package imports nothing of the GL engine
 (a test checks).
+
+Phases: a job's time is charged to one of two budgets. Everything is ``untrusted`` by default: `timeout_s`
+bounds its total. Work a job marks with ``with worker_state().trusted(): ...`` (its own, trusted code: grading's
+references, diagnosis and images) is charged to `trusted_timeout_s` instead (default 120 s, a guard against a
+hang), and ``untrusted()`` marks a stretch inside it as untrusted again (the student's compile and draws). The
+worker reports each change through its pipe with its own clock (CLOCK_MONOTONIC, the same in both processes),
+so the parent's deadline is always that of the phase the job is in: the untrusted time used so far plus what is
+left of its limit. An infinite loop in an untrusted draw is killed when the untrusted time reaches `timeout_s`,
+however long the trusted work took. `Outcome.untrusted_s` / `trusted_s` are the seconds spent in each;
+``WorkerState.used_s(phase)`` and ``limit_s(phase)`` give a job its own accounting (e.g. to stop optional
+trusted work before its bound).
 
 Worker processes:
 - started with multiprocessing's "spawn" method (a fresh interpreter; never a fork of a process holding a GL
@@ -72,6 +83,7 @@ flight comes back ``crashed``, jobs of that call not yet started raise RuntimeEr
 from __future__ import annotations
 
 import concurrent.futures
+import contextlib
 import ctypes
 import fcntl
 import importlib
@@ -88,20 +100,24 @@ import time
 import traceback as traceback_module
 import weakref
 from collections import deque
-from collections.abc import Callable, Iterable
-from dataclasses import dataclass
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass, field
 from multiprocessing import reduction
 from typing import Any, Literal
 
 from grader.core.errors import GraderError
 
-__all__ = ["DEFAULT_PRELOAD", "DEFAULT_STATE", "Outcome", "WorkerPool", "WorkerStartError", "WorkerState",
-           "worker_state"]
+__all__ = ["DEFAULT_PRELOAD", "DEFAULT_STATE", "DEFAULT_TRUSTED_TIMEOUT_S", "PHASES", "Outcome", "Phase",
+           "WorkerPool", "WorkerStartError", "WorkerState", "worker_state"]
 
 Status = Literal["ok", "timeout", "crashed", "error"]
+Phase = Literal["untrusted", "trusted"]
+PHASES: tuple[Phase, ...] = ("untrusted", "trusted")
 
 #: How long a new worker may take to import and report ready (not part of any job's timeout).
 START_TIMEOUT_S = 60.0
+#: The default bound on a job's trusted phase (WorkerState.trusted): generous, it guards against a hang only.
+DEFAULT_TRUSTED_TIMEOUT_S = 120.0
 #: How much of a job's worker output `Outcome.stderr` keeps (its end).
 STDERR_TAIL_BYTES = 8192
 _OOM_MARKERS = ("out of memory", "cannot allocate memory", "std::bad_alloc", "memoryerror")
@@ -128,6 +144,9 @@ class Outcome:
     stderr: str = ""                 # what the worker wrote to stdout/stderr during the job (its last 8 KB)
     pid: int | None = None           # the worker process that ran the job
     checkpoint: Any = None           # timeout / crashed: the last value the job gave WorkerState.checkpoint
+    phase: Phase = "untrusted"       # the phase the job was in at its end (a timeout: which limit it hit)
+    untrusted_s: float = 0.0         # seconds the job spent in its untrusted phase (what timeout_s limits)
+    trusted_s: float = 0.0           # seconds in its trusted phase (what trusted_timeout_s limits)
 
     @property
     def ok(self) -> bool:
@@ -147,6 +166,65 @@ class WorkerState:
         self.cache: dict[Any, Any] = {}
         self.jobs_run = 0            # jobs this worker has started, including the current one
         self._conn = None
+        self._limits: dict[str, float] = {}
+        self._phase: Phase = "untrusted"
+        self._phase_since = 0.0
+        self._used: dict[str, float] = {}
+
+    def _begin_job(self, limits: dict[str, float]) -> None:
+        self._limits = limits
+        self._phase, self._phase_since = "untrusted", time.monotonic()
+        self._used = dict.fromkeys(PHASES, 0.0)
+
+    @property
+    def phase(self) -> Phase:
+        """The phase the current job is in: ``untrusted`` (the default; charged to the pool's `timeout_s`) or
+        ``trusted`` (charged to `trusted_timeout_s`)."""
+        return self._phase
+
+    def _switch(self, phase: Phase) -> Phase:
+        previous = self._phase
+        if phase == previous:
+            return previous
+        if self._conn is None:
+            raise RuntimeError("phases exist only inside a job run by a grader.sandbox.WorkerPool")
+        now = time.monotonic()
+        self._used[previous] += now - self._phase_since
+        self._phase, self._phase_since = phase, now
+        # the worker's own clock (CLOCK_MONOTONIC, system-wide): a parent that reads the message late still
+        # charges each phase exactly
+        self._conn.send_bytes(pickle.dumps(("phase", phase, now), protocol=pickle.HIGHEST_PROTOCOL))
+        return previous
+
+    @contextlib.contextmanager
+    def trusted(self) -> Iterator[None]:
+        """Mark the enclosed work as the job's own, trusted code: the parent charges it to the pool's
+        `trusted_timeout_s`, not to `timeout_s` (grading: references, diagnosis, images). Nests; the phase
+        before is restored on exit."""
+        previous = self._switch("trusted")
+        try:
+            yield
+        finally:
+            self._switch(previous)
+
+    @contextlib.contextmanager
+    def untrusted(self) -> Iterator[None]:
+        """Mark the enclosed work as untrusted (charged to `timeout_s`: grading, the student's compile and
+        draws), e.g. inside a `trusted` block; the phase before is restored on exit."""
+        previous = self._switch("untrusted")
+        try:
+            yield
+        finally:
+            self._switch(previous)
+
+    def used_s(self, phase: Phase) -> float:
+        """Seconds the current job has spent in `phase` so far (the worker's own measure)."""
+        now = time.monotonic()
+        return self._used.get(phase, 0.0) + (now - self._phase_since if phase == self._phase else 0.0)
+
+    def limit_s(self, phase: Phase) -> float:
+        """The current job's limit for `phase`, seconds (the pool's timeout_s / trusted_timeout_s)."""
+        return self._limits.get(phase, float("inf"))
 
     def checkpoint(self, value: Any) -> None:
         """Send the parent a picklable partial result of the current job: if the job then times out or
@@ -279,9 +357,10 @@ def _run_job(data: bytes, fallback: bytes) -> bytes:
     """Run one pickled (fn, arg) and return the pickled reply; never raises."""
     try:
         try:
-            fn, arg = pickle.loads(data)
+            fn, arg, limits = pickle.loads(data)
             assert _state is not None, "jobs run only in a worker (set by _worker_main)"
             _state.jobs_run += 1
+            _state._begin_job(limits)
             value = fn(arg)
         except BaseException as exc:  # noqa: BLE001 - report everything, SystemExit included
             return pickle.dumps(("error", _exception_name(exc), str(exc), traceback_module.format_exc(),
@@ -478,9 +557,32 @@ class _Job:
     index: int
     data: bytes
     timeout_s: float
+    trusted_timeout_s: float
     started: float = 0.0
-    deadline: float = 0.0
     checkpoint: Any = None
+    phase: Phase = "untrusted"
+    phase_since: float = 0.0
+    used: dict[str, float] = field(default_factory=lambda: dict.fromkeys(PHASES, 0.0))
+
+    def limit(self, phase: Phase) -> float:
+        return self.trusted_timeout_s if phase == "trusted" else self.timeout_s
+
+    @property
+    def deadline(self) -> float:
+        """When the current phase runs out of its limit (each phase has its own budget)."""
+        return self.phase_since + self.limit(self.phase) - self.used[self.phase]
+
+    def switch(self, phase: Phase, at: float, now: float) -> None:
+        """The worker reported entering `phase` at `at` (its clock, CLOCK_MONOTONIC like ours)."""
+        at = min(max(at, self.phase_since), now)
+        self.used[self.phase] += at - self.phase_since
+        self.phase, self.phase_since = phase, at
+
+    def spent(self, now: float) -> dict[str, float]:
+        """Seconds per phase until `now`."""
+        used = dict(self.used)
+        used[self.phase] += max(0.0, now - self.phase_since)
+        return used
 
 
 def _kill_all(workers: list[_Worker], spawner: concurrent.futures.ThreadPoolExecutor) -> None:
@@ -504,10 +606,12 @@ class WorkerPool:
     def __init__(self, workers: int = 1, *, timeout_s: float = 20.0,
                  memory_limit_bytes: int | None = 4 * 2**30, lp_num_threads: int | None = None,
                  preload: tuple[str, ...] = DEFAULT_PRELOAD,
-                 state: str | Callable[[], WorkerState] = DEFAULT_STATE) -> None:
+                 state: str | Callable[[], WorkerState] = DEFAULT_STATE,
+                 trusted_timeout_s: float = DEFAULT_TRUSTED_TIMEOUT_S) -> None:
         if not isinstance(workers, int) or workers < 1:
             raise ValueError(f"workers must be an integer >= 1, not {workers!r}")
         self.timeout_s = self._check_timeout(timeout_s)
+        self.trusted_timeout_s = self._check_timeout(trusted_timeout_s)
         if memory_limit_bytes is not None and memory_limit_bytes <= 0:
             raise ValueError(f"memory_limit_bytes must be positive or None, not {memory_limit_bytes!r}")
         if lp_num_threads is not None and (not isinstance(lp_num_threads, int) or lp_num_threads < 0):
@@ -542,14 +646,18 @@ class WorkerPool:
         """Process ids of the current worker processes (for monitoring and tests)."""
         return [w.pid for w in self._workers if w.process is not None and w.pid is not None]
 
-    def run(self, fn: Callable[[Any], Any], arg: Any = None, *, timeout_s: float | None = None) -> Outcome:
+    def run(self, fn: Callable[[Any], Any], arg: Any = None, *, timeout_s: float | None = None,
+            trusted_timeout_s: float | None = None) -> Outcome:
         """Run `fn(arg)` in a worker and wait for its `Outcome`."""
-        return self.map(fn, [arg], timeout_s=timeout_s)[0]
+        return self.map(fn, [arg], timeout_s=timeout_s, trusted_timeout_s=trusted_timeout_s)[0]
 
-    def map(self, fn: Callable[[Any], Any], args: Iterable[Any], *, timeout_s: float | None = None) -> list[Outcome]:
+    def map(self, fn: Callable[[Any], Any], args: Iterable[Any], *, timeout_s: float | None = None,
+            trusted_timeout_s: float | None = None) -> list[Outcome]:
         """Run `fn(arg)` for each arg, up to `workers` at a time; the outcomes in the order of `args`."""
         timeout = self.timeout_s if timeout_s is None else self._check_timeout(timeout_s)
-        jobs = deque(_Job(i, self._pack(fn, arg), timeout) for i, arg in enumerate(args))
+        trusted = self.trusted_timeout_s if trusted_timeout_s is None else self._check_timeout(trusted_timeout_s)
+        limits = {"untrusted": timeout, "trusted": trusted}
+        jobs = deque(_Job(i, self._pack(fn, arg, limits), timeout, trusted) for i, arg in enumerate(args))
         results: list[Outcome | None] = [None] * len(jobs)
         if not jobs:
             return []
@@ -590,11 +698,11 @@ class WorkerPool:
         return float(timeout_s)
 
     @staticmethod
-    def _pack(fn, arg) -> bytes:
+    def _pack(fn, arg, limits: dict[str, float]) -> bytes:
         if not callable(fn):
             raise TypeError(f"fn must be a module-level function, not {fn!r}")
         try:
-            return pickle.dumps((fn, arg), protocol=pickle.HIGHEST_PROTOCOL)
+            return pickle.dumps((fn, arg, limits), protocol=pickle.HIGHEST_PROTOCOL)
         except (pickle.PicklingError, AttributeError, TypeError) as exc:
             raise TypeError(f"cannot send {getattr(fn, '__qualname__', fn)!r} and its argument to a worker: jobs "
                             f"must be module-level functions importable by qualified name with a picklable "
@@ -669,8 +777,7 @@ class WorkerPool:
 
     def _send(self, w: _Worker, job: _Job) -> bool:
         w.clear_output()
-        job.started = time.monotonic()
-        job.deadline = job.started + job.timeout_s
+        job.started = job.phase_since = time.monotonic()
         assert w.conn is not None, "a started worker"
         try:
             w.conn.send_bytes(job.data)
@@ -681,47 +788,65 @@ class WorkerPool:
 
     def _poll_job(self, w: _Worker, job: _Job, now: float) -> Outcome | None:
         pid = w.pid
-        if w.readable():
+        while w.readable():  # every message first: a phase change may move the deadline
             data = w.receive()
-            duration = time.monotonic() - job.started
-            if data is not None:
-                w.state = _Worker.IDLE
-                try:
-                    message = pickle.loads(data)
-                except Exception as exc:  # noqa: BLE001 - e.g. the value's class is not importable here
-                    return Outcome("error", message=f"the job's return value cannot be loaded by the caller: "
-                                   f"{type(exc).__name__}: {exc}", duration_s=duration,
-                                   error_type=_exception_name(exc), traceback=traceback_module.format_exc(),
-                                   stderr=w.read_output(), pid=pid)
-                if message[0] == "checkpoint":  # a partial result; the job goes on
-                    w.state = _Worker.BUSY
-                    job.checkpoint = message[1]
-                    return None
-                if message[0] == "ok":
-                    return Outcome("ok", message[1], duration_s=duration, stderr=w.read_output(), pid=pid)
-                _, error_type, text, tb, out_of_memory = message
-                if out_of_memory:
-                    stderr = w.read_output()
-                    self._restart(w)  # the heap is exhausted or fragmented, the driver may be half-way through
-                    return Outcome("crashed", message=self._oom_message(), duration_s=duration,
-                                   error_type=error_type, traceback=tb, stderr=stderr, pid=pid,
-                                   checkpoint=job.checkpoint)
-                return Outcome("error", message=f"{error_type}: {text}" if text else error_type,
-                               duration_s=duration, error_type=error_type, traceback=tb,
-                               stderr=w.read_output(), pid=pid)
-            return self._crashed(w, job, pid)
+            end = time.monotonic()
+            duration = end - job.started
+            if data is None:
+                return self._crashed(w, job, pid)
+            w.state = _Worker.IDLE
+            try:
+                message = pickle.loads(data)
+            except Exception as exc:  # noqa: BLE001 - e.g. the value's class is not importable here
+                return Outcome("error", message=f"the job's return value cannot be loaded by the caller: "
+                               f"{type(exc).__name__}: {exc}", duration_s=duration,
+                               error_type=_exception_name(exc), traceback=traceback_module.format_exc(),
+                               stderr=w.read_output(), pid=pid, **self._spent(job, end))
+            if message[0] == "checkpoint":  # a partial result; the job goes on
+                w.state = _Worker.BUSY
+                job.checkpoint = message[1]
+                continue
+            if message[0] == "phase":
+                w.state = _Worker.BUSY
+                job.switch(message[1], message[2], end)
+                continue
+            if message[0] == "ok":
+                return Outcome("ok", message[1], duration_s=duration, stderr=w.read_output(), pid=pid,
+                               **self._spent(job, end))
+            _, error_type, text, tb, out_of_memory = message
+            if out_of_memory:
+                stderr = w.read_output()
+                self._restart(w)  # the heap is exhausted or fragmented, the driver may be half-way through
+                return Outcome("crashed", message=self._oom_message(), duration_s=duration,
+                               error_type=error_type, traceback=tb, stderr=stderr, pid=pid,
+                               checkpoint=job.checkpoint, **self._spent(job, end))
+            return Outcome("error", message=f"{error_type}: {text}" if text else error_type,
+                           duration_s=duration, error_type=error_type, traceback=tb,
+                           stderr=w.read_output(), pid=pid, **self._spent(job, end))
         if not w.alive():
             return self._crashed(w, job, pid)
+        now = time.monotonic()
         if now >= job.deadline:
             w.kill()
+            spent = self._spent(job, now)
             stderr = w.read_output()
             w.stop()  # reaped before returning, so the duration is all the caller waited
             duration = time.monotonic() - job.started
             self._restart(w)
-            return Outcome("timeout", message=f"the render did not finish within {job.timeout_s:.1f} s (an "
-                           f"infinite loop in the shader?)", duration_s=duration, stderr=stderr, pid=pid,
-                           checkpoint=job.checkpoint)
+            if job.phase == "trusted":
+                message = (f"the job's trusted work did not finish within its bound of {job.trusted_timeout_s:.1f} s "
+                           f"(the program's own time was {spent['untrusted_s']:.1f} s of {job.timeout_s:.1f} s)")
+            else:
+                message = f"the render did not finish within {job.timeout_s:.1f} s (an infinite loop in the shader?)"
+            return Outcome("timeout", message=message, duration_s=duration, stderr=stderr, pid=pid,
+                           checkpoint=job.checkpoint, **spent)
         return None
+
+    @staticmethod
+    def _spent(job: _Job, now: float) -> dict[str, Any]:
+        """The Outcome fields of a job's phases: the one it is in, and seconds spent in each."""
+        used = job.spent(now)
+        return {"phase": job.phase, "untrusted_s": used["untrusted"], "trusted_s": used["trusted"]}
 
     def _crashed(self, w: _Worker, job: _Job, pid: int | None) -> Outcome:
         how = w.exit_description()
@@ -735,7 +860,7 @@ class WorkerPool:
         else:
             message = f"the worker process {how} while rendering"
         return Outcome("crashed", message=message, duration_s=duration, stderr=stderr, pid=pid,
-                       checkpoint=job.checkpoint)
+                       checkpoint=job.checkpoint, **self._spent(job, time.monotonic()))
 
     def _oom_message(self) -> str:
         if self.memory_limit_bytes is None:

@@ -76,7 +76,7 @@ def _close(a, b, path: str) -> None:
             _close(a[k], b[k], f"{path}.{k}")
     elif isinstance(a, list):
         assert isinstance(b, list) and len(a) == len(b), f"{path}: {a} != {b}"
-        for i, (x, y) in enumerate(zip(a, b)):
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
             _close(x, y, f"{path}[{i}]")
     elif isinstance(a, float) and isinstance(b, (int, float)) and not path.endswith(".score"):
         assert math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-12), f"{path}: recorded {a}, now {b}"

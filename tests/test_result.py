@@ -47,7 +47,7 @@ def test_dump_gives_back_the_same_json():
                           "warnings": [{"stage": "interface", "line": None, "column": None, "severity": "warning",
                                         "message": "renamed", "source_line": None}], "binds_with": []},
               "scenes": [], "matched_model": None, "matched_shading": None, "matched_specular": None,
-              "grader_version": "0.1.0", "duration_s": 0.0,
+              "grader_version": "0.1.0", "duration_s": 0.0, "timing": None,
               "visible": {"score": 0.0, "matched_model": None, "matched_shading": None, "matched_specular": None,
                           "duration_s": 0.0}}
     assert json.dumps(GradeRecord.model_validate(record).model_dump(mode="json")) == json.dumps(record)

@@ -5,8 +5,9 @@ grader.grading.submissions; a zip of such folders works too (extracted safely, s
 :func:`grader.classroom.intake.safe_extract`). A student
 whose files are missing or ambiguous gets an `invalid` result with the reason; nobody else is affected.
 
-Submissions grade in the sandboxed `WorkerPool` (N workers, each submission under its own wall-clock timeout),
-so a looping or crashing submission costs only its own timeout. Each finished student's files are written
+Submissions grade in the sandboxed `WorkerPool` (N workers, each submission's own program -- compile, link,
+draws -- under the time limit; the grader's own work under its bound), so a looping or crashing submission costs
+only its own timeout. Each finished student's files are written
 at once and recorded in ``OUT/manifest.json``; a later run skips every student whose key is unchanged. The key
 hashes the submission's bytes and file names, the assignment (its file and its scenes), the interface profile
 (its file), the grader version, the reference shaders and the output format; ``--force`` regrades anyway. A
@@ -86,7 +87,7 @@ def _invalid(student: Student, assignment: Assignment, profile: Profile) -> Grad
 
 def run_batch(source: str | Path, assignment_ref: str | Path, out: str | Path, *, profile_ref: str | Path = "pv227",
               workers: int | None = None, timeout_s: float = 60.0, force: bool = False, flip: bool = False,
-              progress: Progress | None = None) -> BatchReport:
+              progress: Progress | None = None, grader_timeout_s: float = 120.0) -> BatchReport:
     """Grade every student of `source` (folder or zip) into `out`; see the module docstring."""
     from grader.sandbox.pool import WorkerPool
 
@@ -137,7 +138,8 @@ def run_batch(source: str | Path, assignment_ref: str | Path, out: str | Path, *
             if gradable:
                 n = min(workers, len(gradable))
                 threads = max(1, (os.cpu_count() or 1) // n)
-                with WorkerPool(n, timeout_s=timeout_s, lp_num_threads=threads) as pool, \
+                with WorkerPool(n, timeout_s=timeout_s, lp_num_threads=threads,
+                                trusted_timeout_s=grader_timeout_s) as pool, \
                         concurrent.futures.ThreadPoolExecutor(n, thread_name_prefix="grader-batch") as executor:
                     futures = {executor.submit(grade, sub, assignment, profile, pool=pool,
                                                options=GradeOptions(flip=flip), timeout_s=timeout_s): (st, key)

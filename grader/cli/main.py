@@ -14,6 +14,10 @@ from grader.cli.errors import err_console, reports_errors
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="Grade GPU-lighting shader coursework against reference lighting models.")
 console = Console(soft_wrap=True)
+TIMEOUT_HELP = ("seconds the student's program may take: its compile, link and draws on every scene (the grader's "
+                "own work is not counted)")
+GRADER_TIMEOUT_HELP = ("seconds the grader's own work may take per submission (references, diagnosis); at half of "
+                       "it diagnosis stops, the scores are still given")
 FLIP_HELP = "also compute each scene's FLIP perceptual error map (flip.png, metrics flip_mean): ~25 ms a scene"
 
 
@@ -124,7 +128,8 @@ def grade(
     profile: Annotated[str, typer.Option("--profile", "-p", help="built-in name or .toml file")] = "pv227",
     out: Annotated[Optional[Path], typer.Option("--out", "-o", help="folder for per-scene PNGs")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="print the result object as JSON")] = False,
-    timeout: Annotated[float, typer.Option(help="seconds one submission may take")] = 60.0,
+    timeout: Annotated[float, typer.Option(min=0.1, help=TIMEOUT_HELP)] = 60.0,
+    grader_timeout: Annotated[float, typer.Option(min=1.0, help=GRADER_TIMEOUT_HELP)] = 120.0,
     flip: Annotated[bool, typer.Option("--flip", help=FLIP_HELP)] = False,
 ) -> None:
     """Grade one submission against an assignment (sandboxed), print a table or the JSON result."""
@@ -140,7 +145,7 @@ def grade(
     a = resolve_assignment(assignment)
     prof = load_profile(profile)
     submission = load_submission(path)
-    with WorkerPool(1, timeout_s=timeout) as pool:
+    with WorkerPool(1, timeout_s=timeout, trusted_timeout_s=grader_timeout) as pool:
         result = grade_submission(submission, a, prof, pool=pool,
                                   options=GradeOptions(images=out is not None, flip=flip))
     paths = {}
@@ -164,7 +169,8 @@ def batch(
     profile: Annotated[str, typer.Option("--profile", "-p", help="built-in name or .toml file")] = "pv227",
     workers: Annotated[Optional[int], typer.Option(min=1, help="sandboxed workers (default: CPUs)")] = None,
     force: Annotated[bool, typer.Option(help="regrade submissions unchanged since the last run")] = False,
-    timeout: Annotated[float, typer.Option(min=0.1, help="seconds one submission may take")] = 60.0,
+    timeout: Annotated[float, typer.Option(min=0.1, help=TIMEOUT_HELP)] = 60.0,
+    grader_timeout: Annotated[float, typer.Option(min=1.0, help=GRADER_TIMEOUT_HELP)] = 120.0,
     flip: Annotated[bool, typer.Option("--flip", help=FLIP_HELP)] = False,
 ) -> None:
     """Grade a class (resumable), write per-student results, exports and an HTML report (docs/batch.md)."""
@@ -172,7 +178,7 @@ def batch(
     from grader.cli.batch_ui import RichProgress, print_summary
 
     summary = run_batch(source, assignment, out, profile_ref=profile, workers=workers, timeout_s=timeout,
-                        force=force, flip=flip, progress=RichProgress(err_console))
+                        grader_timeout_s=grader_timeout, force=force, flip=flip, progress=RichProgress(err_console))
     print_summary(summary, console)
 
 

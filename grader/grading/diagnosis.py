@@ -39,7 +39,7 @@ compared at all.
 
 from __future__ import annotations
 
-from collections.abc import Iterable, MutableMapping, Sequence
+from collections.abc import Callable, Iterable, MutableMapping, Sequence
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -149,13 +149,19 @@ def variant_frame(renderer: Renderer, scene: Scene, model: LightingModel, mistak
     return _cached(cache, key, lambda: render_mistake(renderer, scene, model, mistake, size=size))
 
 
+class DiagnosisStopped(Exception):
+    """`diagnose`'s `stop` said to stop before the diagnosis was complete (there is no partial answer: the best
+    explanation is the best over every applicable mistake)."""
+
+
 def diagnose(renderer: Renderer, scene: Scene, model: LightingModel | None, student_frame: Frame, *,
              threshold: float, reference_frame: Frame | None = None, cache: FrameCache | None = None,
-             mistakes: Iterable[Mistake] = MISTAKES) -> Diagnosis | None:
+             mistakes: Iterable[Mistake] = MISTAKES, stop: Callable[[], bool] | None = None) -> Diagnosis | None:
     """The known mistake that explains `student_frame` clearly better than the reference, or None.
 
     Renders every mistake of `mistakes` that applies to (scene, model) at the student image's size and
-    applies the rule of this module's docstring. `reference_frame` (same size) saves a render.
+    applies the rule of this module's docstring. `reference_frame` (same size) saves a render. `stop` is asked
+    before each variant; when it answers True, DiagnosisStopped is raised (a time bound: grader.grading.pipeline).
     """
     model = model or scene.default_model
     size = _size(student_frame)
@@ -175,6 +181,8 @@ def diagnose(renderer: Renderer, scene: Scene, model: LightingModel | None, stud
         allowed_error = ERROR_RATIO * ref_fit.tolerant_mean_error
         explaining: list[tuple[Mistake, _Fit]] = []
         for mistake in _applicable(scene, model, mistakes):
+            if stop is not None and stop():
+                raise DiagnosisStopped(f"stopped before the variant of {mistake.id}")
             variant = variant_frame(renderer, scene, model, mistake, size, cache).prepared()
             box = difference_box(variant, ref)
             if box is None:  # the variant looks exactly like the reference
@@ -251,5 +259,5 @@ def match_model(renderer: Renderer, scene: Scene, student_frame: Frame,
     return best, errors
 
 
-__all__ = ["Diagnosis", "diagnose", "match_model", "variant_frame", "PASS_FRACTION", "ERROR_RATIO",
+__all__ = ["Diagnosis", "DiagnosisStopped", "diagnose", "match_model", "variant_frame", "PASS_FRACTION", "ERROR_RATIO",
            "MAX_VARIANT_FRACTION", "ALTERNATIVE_SLACK"]

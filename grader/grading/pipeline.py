@@ -10,8 +10,11 @@ from __future__ import annotations
 
 import hashlib
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from grader import __version__
 from grader.core.errors import InputError, ShaderError
@@ -33,8 +36,11 @@ from grader.imaging.compare import (
 )
 from grader.imaging.images import error_heatmap_png, flip_heatmap_png, load_png, png_bytes, to_uint8
 from grader.interface.profiles import Profile
-from grader.spec.assignments import Assignment
+from grader.spec.assignments import Assignment, AssignmentScene
 from grader.spec.scene import Scene
+
+if TYPE_CHECKING:
+    from grader.sandbox.pool import WorkerState
 
 IMAGE_KINDS = ("reference", "student", "diff", "flip")
 INTERFACE = "interface"
@@ -100,6 +106,11 @@ class GradeResult:
     visible_score: float | None = None
     visible_model: tuple[str, str] | None = None  # (shading, specular) as matched_shading / matched_specular
     visible_duration_s: float | None = None
+    # Where the time went (see _Phases): the student's program (compile, link, draws; what the time limit
+    # counts), the grader's own work; and whether the grader's bound was hit (diagnosis left out from there on).
+    student_s: float | None = None
+    grader_s: float | None = None
+    grader_bound_hit: bool = False
 
     @property
     def model(self) -> tuple[str, str] | None:
@@ -124,6 +135,9 @@ class GradeResult:
                         "binds_with": self.binds_with},
             "scenes": scenes, **_model_fields(self.model),
             "grader_version": __version__, "duration_s": round(self.duration_s, 3),
+            "timing": None if self.student_s is None else {
+                "student_s": round(self.student_s, 3), "grader_s": round(self.grader_s or 0.0, 3),
+                "grader_bound_hit": self.grader_bound_hit},
             "visible": {
                 "score": self.score if self.visible_score is None else self.visible_score,
                 **_model_fields(self.model if self.visible_score is None else self.visible_model),
@@ -177,22 +191,72 @@ def prepare(submission: Submission, assignment: Assignment, profile: Profile,
 
 
 def grade(submission: Submission, assignment: Assignment, profile: Profile, *, pool=None,
-          options: GradeOptions = GradeOptions(), timeout_s: float | None = None) -> GradeResult:
-    """Grade a submission; in a sandboxed worker of `pool` (grader.sandbox.pool.WorkerPool) when given."""
+          options: GradeOptions = GradeOptions(), timeout_s: float | None = None,
+          grader_timeout_s: float | None = None) -> GradeResult:
+    """Grade a submission; in a sandboxed worker of `pool` (grader.sandbox.pool.WorkerPool) when given.
+
+    `timeout_s` limits the student's program: its compile, link and draws on every scene (the sandbox's
+    untrusted phase). `grader_timeout_s` bounds the grader's own work (references, variants, diagnosis,
+    images; the trusted phase): from half of it on no more diagnosis is started, and at the bound the worker is
+    stopped. Either None: the pool's (`timeout_s`, `trusted_timeout_s`).
+    """
     job = prepare(submission, assignment, profile, options)
     if isinstance(job, GradeResult):
         return job
     if pool is None:
         return grade_job(job)
-    outcome = pool.run(grade_job, job, timeout_s=timeout_s)
+    outcome = pool.run(grade_job, job, timeout_s=timeout_s, trusted_timeout_s=grader_timeout_s)
+    return result_of(outcome, assignment, profile)
+
+
+def result_of(outcome, assignment: Assignment, profile: Profile) -> GradeResult:
+    """The grade a sandbox `Outcome` of `grade_job` stands for.
+
+    ``ok``: the job's result. A timeout of the student's program (or a crash) after the visible scenes were
+    graded: `_hidden_unfinished`. The grader's own work stopped at its bound (the trusted phase): graded when
+    every scene was scored by then (its checkpoint), diagnosis left out; else `crashed`, the message saying the
+    student's program is not to blame -- never `timeout`, which is the student's program's time alone.
+    """
     if outcome.status == "ok":
         return outcome.value
-    if outcome.status in ("timeout", "crashed") and isinstance(outcome.checkpoint, GradeResult):
-        return _hidden_unfinished(outcome.checkpoint, assignment, outcome.status, outcome.message,
-                                  outcome.duration_s)
-    status: Status = "timeout" if outcome.status == "timeout" else "crashed"
-    return GradeResult(status, assignment.name, profile.name, message=outcome.message, compile_ok=True,
-                       duration_s=outcome.duration_s)
+    checkpoint = outcome.checkpoint if isinstance(outcome.checkpoint, GradeResult) else None
+    timing = {"student_s": outcome.untrusted_s, "grader_s": outcome.trusted_s}
+    complete = checkpoint is not None and len(checkpoint.scenes) == len(assignment.loaded_scenes)
+    if (outcome.status == "timeout" and outcome.phase == "trusted") or (outcome.status == "crashed" and complete):
+        if checkpoint is not None and complete:  # every scene drawn and scored: the grade stands
+            result = checkpoint
+            result.duration_s, result.grader_bound_hit = outcome.duration_s, True
+            result.message = _bound_note(outcome.message)
+        else:
+            result = GradeResult("crashed", assignment.name, profile.name, compile_ok=True,
+                                 duration_s=outcome.duration_s,
+                                 message=f"The grader's own work (not your program) did not finish: "
+                                         f"{outcome.message}. Grade again.")
+            result.grader_bound_hit = True
+        result.student_s, result.grader_s = timing["student_s"], timing["grader_s"]
+        return result
+    if outcome.status in ("timeout", "crashed") and checkpoint is not None and \
+            len(checkpoint.scenes) < len(assignment.loaded_scenes):
+        result = _hidden_unfinished(checkpoint, assignment, outcome.status, _student_message(outcome),
+                                    outcome.duration_s)
+    else:
+        status: Status = "timeout" if outcome.status == "timeout" else "crashed"
+        result = GradeResult(status, assignment.name, profile.name, message=_student_message(outcome),
+                             compile_ok=True, duration_s=outcome.duration_s)
+    result.student_s, result.grader_s = timing["student_s"], timing["grader_s"]
+    return result
+
+
+def _student_message(outcome) -> str:
+    if outcome.status != "timeout":
+        return outcome.message
+    return (f"the program did not finish within its time limit of {outcome.limit_s:.1f} s (the limit counts its "
+            f"own compile, link and draws; an infinite loop in the shader?)")
+
+
+def _bound_note(why: str) -> str:
+    return (f"The grader's own work reached its time bound ({why}): diagnosis and model matching were left out "
+            f"from there on. The scores are complete; your program's time was within its limit.")
 
 
 def _hidden_unfinished(partial: GradeResult, assignment: Assignment, status: str, message: str,
@@ -291,15 +355,112 @@ def flip_image(reference_png: bytes, student_png: bytes) -> tuple[bytes, float]:
     return _flip_png(flip_screen_map(reference, student))
 
 
+class _Phases:
+    """A grade's time in two parts: the student's program (compile, link and draws: what the time limit counts)
+    and the grader's own work. In a sandbox worker each part is the pool's phase of the same name
+    (grader.sandbox.pool: `untrusted` is the student's, `trusted` the grader's), so the parent charges only the
+    student's part to the time limit; elsewhere they are only measured.
+
+    `grader_over()` is True once the grader's part has used half of its bound (the pool's `trusted_timeout_s`;
+    no bound outside a worker): optional work (diagnosis, model matching) is then not started, so that the rest
+    (the remaining scenes' references and scores) finishes well inside the bound."""
+
+    def __init__(self) -> None:
+        self.state: WorkerState | None
+        try:
+            from grader.sandbox.pool import worker_state
+            self.state = worker_state()
+        except (ImportError, RuntimeError):
+            self.state = None
+        self.seconds = {"student": 0.0, "grader": 0.0}
+        self._part, self._since = "grader", time.perf_counter()
+        limit = self.state.limit_s("trusted") if self.state is not None else float("inf")
+        self.grader_limit_s = limit
+        self.bound_hit = False
+
+    def _enter(self, part: str) -> str:
+        now = time.perf_counter()
+        previous = self._part
+        self.seconds[previous] += now - self._since
+        self._part, self._since = part, now
+        return previous
+
+    @contextmanager
+    def student(self) -> Iterator[None]:
+        previous = self._enter("student")
+        try:
+            if self.state is None:
+                yield
+            else:
+                with self.state.untrusted():
+                    yield
+        finally:
+            self._enter(previous)
+
+    @contextmanager
+    def grader(self) -> Iterator[None]:
+        previous = self._enter("grader")
+        try:
+            if self.state is None:
+                yield
+            else:
+                with self.state.trusted():
+                    yield
+        finally:
+            self._enter(previous)
+
+    def used(self, part: str) -> float:
+        return self.seconds[part] + (time.perf_counter() - self._since if part == self._part else 0.0)
+
+    def grader_over(self) -> bool:
+        if not self.bound_hit and self.used("grader") >= self.grader_limit_s / 2:
+            self.bound_hit = True
+        return self.bound_hit
+
+    def fill(self, result: GradeResult) -> None:
+        result.student_s, result.grader_s = self.used("student"), self.used("grader")
+        if self.bound_hit and result.status == "graded":
+            result.grader_bound_hit = True
+            result.message = _bound_note(f"{self.grader_limit_s / 2:.1f} s, half of its "
+                                         f"{self.grader_limit_s:.1f} s bound")
+
+
 def grade_job(job: GradeJob) -> GradeResult:
-    """Compile, render, compare, score and diagnose; runs where the GL context is (a sandbox worker)."""
+    """Compile, render, compare, score and diagnose; runs where the GL context is (a sandbox worker).
+
+    The student's compile, link and draws are `_Phases.student`, all else the grader's. Scenes go in two groups,
+    the visible ones first: each group's scenes are drawn and scored first, then diagnosed and model-matched,
+    so a checkpoint after a group holds every score so far (the visible group's is the grade a student sees if
+    a hidden scene never ends; the last one is the grade when the grader's own work reaches its bound).
+    """
+    phases = _Phases()
+    with phases.grader():
+        result = _grade_job(job, phases)
+    phases.fill(result)
+    return result
+
+
+@dataclass
+class _Drawn:
+    """A scene drawn and scored, waiting for its diagnosis, model matching and images."""
+
+    index: int
+    entry: AssignmentScene
+    scene: Scene
+    stu: Frame
+    ref: Frame
+    cmp: Comparison
+    score: float
+
+
+def _grade_job(job: GradeJob, phases: _Phases) -> GradeResult:
     started = time.perf_counter()
     cache = worker_cache()
     renderer = cache.renderer
     a, tol, model = job.assignment, job.assignment.tolerances, job.assignment.lighting_model
     result = GradeResult("graded", a.name, job.profile.name)
     try:
-        with stage("compile"):
+        with phases.student(), stage("compile"):
             program, warnings = compile_program(renderer.ctx, job.vertex_source, job.fragment_source,
                                                 vertex_name=job.vertex_name, fragment_name=job.fragment_name)
     except ShaderError as err:
@@ -313,7 +474,7 @@ def grade_job(job: GradeJob) -> GradeResult:
     binder = None
     try:
         try:
-            with stage("compile"):
+            with phases.student(), stage("compile"):
                 binder = job.profile.binder(renderer.ctx, program, fragment_source=job.fragment_source,
                                             vertex_source=job.vertex_source)
         except InputError as err:
@@ -336,64 +497,76 @@ def grade_job(job: GradeJob) -> GradeResult:
         graded: dict[int, dict] = {}
         visible_done = time.perf_counter()  # when the last visible scene was graded (compiled: no scene yet)
         # visible scenes first, so that what a student sees (visible_*) is done before any hidden scene starts
-        order = sorted(range(len(entries)), key=lambda i: entries[i][0].visibility == "hidden")
+        groups = [[i for i in range(len(entries)) if entries[i][0].visibility == visibility]
+                  for visibility in ("visible", "hidden")]
         visible_count = len(visible_scenes)
+        matching = job.options.match_model
 
         def report_visible() -> tuple[str, str] | None:
-            if not (job.options.match_model and visible_count):
+            if not (matching and visible_count) or phases.grader_over():
                 return None
             with stage("match_model"):
                 return report_model(visible_matcher, cache, visible_scenes, visible_diagnosed, tol)
 
-        def send_visible() -> None:
-            """The visible scenes' grade, to the sandbox parent: what stands if a hidden scene never ends."""
-            shading, specular = visible_model or (None, None)
+        def send(score: float, model_: tuple[str, str] | None, duration: float) -> None:
+            """The grade so far, to the sandbox parent: what stands if the rest never ends."""
+            shading, specular = model_ or (None, None)
             _checkpoint(GradeResult(
-                "graded", a.name, job.profile.name, score=round(visible_score, 2), compile_ok=True,
+                "graded", a.name, job.profile.name, score=round(score, 2), compile_ok=True,
                 warnings=result.warnings, scenes=[graded[k] for k in sorted(graded)], matched_shading=shading,
-                matched_specular=specular, duration_s=visible_done - started, images=dict(result.images)))
+                matched_specular=specular, duration_s=duration, images=dict(result.images),
+                visible_score=round(visible_score, 2) if any_hidden and len(graded) > visible_count else None,
+                visible_model=visible_model, visible_duration_s=visible_done - started,
+                student_s=phases.used("student"), grader_s=phases.used("grader"),
+                grader_bound_hit=phases.bound_hit))
 
         if any_hidden and not visible_count:
-            send_visible()
-        for i in order:
-            entry, scene = entries[i]
-            visible = entry.visibility == "visible"
-            stu = render_student(renderer, program, binder, scene, job.profile)
-            ref, cmp = closest_reference(cache, scene, model, stu, tol, with_flip=job.options.flip)
-            score = score_scene(cmp.metrics, pass_fraction=tol.pass_fraction, fail_fraction=tol.fail_fraction)
-            diagnosis = None
-            if job.options.diagnose and score < 100:
-                from grader.grading.diagnosis import diagnose
-                if len(cache.variants) > 256:  # ~1 MB per frame: keep a long-lived worker's memory bounded
-                    cache.variants.clear()
-                found = diagnose(renderer, scene, model, stu, threshold=tol.threshold, reference_frame=ref,
-                                 cache=cache.variants)
-                diagnosis = found.to_dict() if found else None
-                if found:
-                    diagnosed.append(found.mistake_id)
-                    if visible:
-                        visible_diagnosed.append(found.mistake_id)
-            if job.options.match_model:
-                with stage("match_model"):
-                    mistake = MISTAKES_BY_ID[diagnosis["mistake_id"]] if diagnosis else None
-                    add_model_errors(models if visible else matcher, cache, scene, stu, ref, cmp, tol, mistake)
-            graded[i] = {
-                "name": scene.name, "score": score, "weight": entry.weight, "visibility": entry.visibility,
-                "metrics": cmp.metrics.to_dict(), "diagnosis": diagnosis, "notes": _notes(cmp.metrics),
-            }
-            if job.options.images:
-                result.images[scene.name] = _scene_images(ref, stu, cmp, tol.threshold, reference_png(cache, ref))
-            if visible:
-                visible_score += score * entry.weight / visible_weight
-                visible_done = time.perf_counter()
-            if any_hidden and visible and i == order[visible_count - 1]:  # the hidden scenes come next
+            send(visible_score, None, visible_done - started)
+        for group in groups:
+            drawn: list[_Drawn] = []
+            for i in group:  # draw and score
+                entry, scene = entries[i]
+                with phases.student():
+                    stu = render_student(renderer, program, binder, scene, job.profile)
+                ref, cmp = closest_reference(cache, scene, model, stu, tol, with_flip=job.options.flip)
+                score = score_scene(cmp.metrics, pass_fraction=tol.pass_fraction, fail_fraction=tol.fail_fraction)
+                graded[i] = {
+                    "name": scene.name, "score": score, "weight": entry.weight, "visibility": entry.visibility,
+                    "metrics": cmp.metrics.to_dict(), "diagnosis": None, "notes": _notes(cmp.metrics),
+                }
+                drawn.append(_Drawn(i, entry, scene, stu, ref, cmp, score))
+            if len(graded) == len(entries):  # every score: the grade if the grader's bound stops the rest
+                send(sum(graded[k]["score"] * graded[k]["weight"] for k in sorted(graded)) / total_weight, None,
+                     time.perf_counter() - started)
+            for d in drawn:  # diagnose, match, images
+                visible = d.entry.visibility == "visible"
+                diagnosis = None
+                if job.options.diagnose and d.score < 100 and not phases.grader_over():
+                    diagnosis = _diagnose(cache, renderer, d, model, tol, phases)
+                    if diagnosis:
+                        diagnosed.append(diagnosis["mistake_id"])
+                        if visible:
+                            visible_diagnosed.append(diagnosis["mistake_id"])
+                graded[d.index]["diagnosis"] = diagnosis
+                if matching and not phases.grader_over():
+                    with stage("match_model"):
+                        mistake = MISTAKES_BY_ID[diagnosis["mistake_id"]] if diagnosis else None
+                        add_model_errors(models if visible else matcher, cache, d.scene, d.stu, d.ref, d.cmp, tol,
+                                         mistake)
+                if job.options.images:
+                    result.images[d.scene.name] = _scene_images(d.ref, d.stu, d.cmp, tol.threshold,
+                                                                reference_png(cache, d.ref))
+                if visible:
+                    visible_score += d.score * d.entry.weight / visible_weight
+                    visible_done = time.perf_counter()
+            if any_hidden and group is groups[0] and group:  # the hidden scenes come next
                 visible_model = report_visible()
-                send_visible()
+                send(visible_score, visible_model, visible_done - started)
         result.scenes = [graded[i] for i in range(len(entries))]
         for scene_result in result.scenes:  # in the assignment's order, as before hidden scenes went last
             result.score += scene_result["score"] * scene_result["weight"] / total_weight
         result.score = round(result.score, 2)
-        if job.options.match_model:
+        if matching and not phases.grader_over():
             with stage("match_model"):
                 result.matched_shading, result.matched_specular = report_model(
                     matcher, cache, [s for _, s in entries], diagnosed, tol)
@@ -407,6 +580,20 @@ def grade_job(job: GradeJob) -> GradeResult:
             binder.release()
         program.release()
         result.duration_s = time.perf_counter() - started
+
+
+def _diagnose(cache, renderer: Renderer, d: _Drawn, model, tol, phases: _Phases) -> dict | None:
+    """The scene's diagnosis (grader.grading.diagnosis) as result data; None when nothing explains it, or when
+    the grader's bound came first (diagnose stops between variants: `phases.grader_over`)."""
+    from grader.grading.diagnosis import DiagnosisStopped, diagnose
+    if len(cache.variants) > 256:  # ~1 MB per frame: keep a long-lived worker's memory bounded
+        cache.variants.clear()
+    try:
+        found = diagnose(renderer, d.scene, model, d.stu, threshold=tol.threshold, reference_frame=d.ref,
+                         cache=cache.variants, stop=phases.grader_over)
+    except DiagnosisStopped:
+        return None
+    return found.to_dict() if found else None
 
 
 def _interface_error(result: GradeResult, err: InputError, renderer: Renderer, program, job: GradeJob) -> None:

@@ -18,7 +18,8 @@ from pydantic.json_schema import JsonSchemaValue
 from pydantic_core import CoreSchema
 
 __all__ = ["FINAL_STATUSES", "CompileDiagnostic", "CompileInfo", "GradeRecord", "HiddenInfo", "HiddenView",
-           "ResultObject", "SceneDiagnosis", "SceneResult", "Status", "StudentResult", "VisibleInfo", "results_table"]
+           "ResultObject", "SceneDiagnosis", "SceneResult", "Status", "StudentResult", "TimingInfo", "VisibleInfo",
+           "results_table"]
 
 #: A final status: how grading ended (the service adds `queued` and `running` before it).
 Status = Literal["graded", "compile_error", "timeout", "crashed", "invalid"]
@@ -29,9 +30,10 @@ Visibility = Literal["visible", "hidden"]
 
 _STATUS_MEANING = (
     "`graded` · `compile_error` (compile or link failed, or the program does not match its interface profile: "
-    "`compile.errors` of stage `interface`) · `timeout` (the submission did not finish within the limit; infinite "
-    "loops are real) · `crashed` (the sandboxed worker died, e.g. out of memory) · `invalid` (the sources break a "
-    "limit: size, UTF-8, `#version`)")
+    "`compile.errors` of stage `interface`) · `timeout` (the student's program -- its compile, link and draws on "
+    "every scene, not the grader's own work -- took longer than the time limit; infinite loops are real) · "
+    "`crashed` (the sandboxed worker died, e.g. out of memory, or the grader's own work could not finish before "
+    "every scene was scored) · `invalid` (the sources break a limit: size, UTF-8, `#version`)")
 
 
 class _Lenient(BaseModel):
@@ -125,6 +127,19 @@ class HiddenInfo(BaseModel):
     passed: bool | None = Field(description="pass_fail, graded: every hidden scene scored at least pass_score")
 
 
+class TimingInfo(_Lenient):
+    """Where a grade's time went: the student's program, which the time limit measures, and the grader's own work,
+    which has its own bound (docs/results.md, "Time limits")."""
+
+    student_s: float | None = Field(None, description="seconds of the student's program: compile, link and its "
+                                                      "draws on every scene (what the time limit counts)")
+    grader_s: float | None = Field(None, description="seconds of the grader's own work: references, mistake "
+                                                     "variants, diagnosis, model matching, images (not counted)")
+    grader_bound_hit: bool = Field(False, description="the grader's own work reached its bound: the scores are "
+                                                      "complete, diagnosis and model matching were left out from "
+                                                      "there on (`message` says so)")
+
+
 class _ResultBase(_Lenient):
     status: Status = Field(description=_STATUS_MEANING)
     assignment: str = Field(description="name of the assignment it was graded against")
@@ -152,6 +167,11 @@ class _ResultBase(_Lenient):
         None, description="its specular part: `phong` · `blinn-phong` · `undetermined`, or `null`")
     grader_version: str | None = Field(None, description="the grader's version")
     duration_s: float | None = Field(None, description="seconds the grade took")
+    timing: TimingInfo | None = Field(None, description="`{student_s, grader_s, grader_bound_hit}`: the student's "
+                                                        "program's own seconds (compile, link, draws), the "
+                                                        "grader's, and whether the grader's bound was hit; null "
+                                                        "for a result not rendered, in a student's view of an "
+                                                        "assignment with hidden scenes, and in older records")
 
 
 _VISIBLE = ("`{score, matched_model, matched_shading, matched_specular, duration_s}` over the visible scenes "

@@ -11,7 +11,8 @@ The choice (`hidden_view` in the assignment file), in effect from `hidden_releas
   of it (no metrics, diagnosis, notes or images); `score` is then the whole result's score.
 
 In every case `matched_model` and `duration_s` are those of the visible scenes (the result's ``visible``
-block, computed by the engine before any hidden scene is graded); the compile diagnostics and `message`
+block, computed by the engine before any hidden scene is graded), and `timing` is left out when there are hidden
+scenes (the student's program's time includes its hidden draws); the compile diagnostics and `message`
 come from compiling and linking, which no scene takes part in.
 """
 
@@ -98,6 +99,7 @@ def student_result(result: dict, assignment, now: datetime | None = None) -> dic
                            "images": {}})
     out = {k: v for k, v in result.items() if k != "visible"}
     out.update(scenes=scenes, duration_s=visible.get("duration_s"), hidden=hidden,
+               timing=None if hidden else result.get("timing"),  # the student's time includes the hidden draws
                **{key: visible.get(key) for key in MODEL_KEYS})
     out["score"] = result.get("score") if view == "scores" else visible.get("score")
     return out

@@ -147,6 +147,7 @@ class Outcome:
     phase: Phase = "untrusted"       # the phase the job was in at its end (a timeout: which limit it hit)
     untrusted_s: float = 0.0         # seconds the job spent in its untrusted phase (what timeout_s limits)
     trusted_s: float = 0.0           # seconds in its trusted phase (what trusted_timeout_s limits)
+    limit_s: float = 0.0             # the limit of the phase it ended in (timeout_s or trusted_timeout_s)
 
     @property
     def ok(self) -> bool:
@@ -846,7 +847,8 @@ class WorkerPool:
     def _spent(job: _Job, now: float) -> dict[str, Any]:
         """The Outcome fields of a job's phases: the one it is in, and seconds spent in each."""
         used = job.spent(now)
-        return {"phase": job.phase, "untrusted_s": used["untrusted"], "trusted_s": used["trusted"]}
+        return {"phase": job.phase, "untrusted_s": used["untrusted"], "trusted_s": used["trusted"],
+                "limit_s": job.limit(job.phase)}
 
     def _crashed(self, w: _Worker, job: _Job, pid: int | None) -> Outcome:
         how = w.exit_description()

@@ -29,7 +29,13 @@ class Settings(BaseSettings):
     host: str = Field("127.0.0.1", description="interface `grader serve` listens on (--host overrides)")
     port: int = Field(8000, ge=1, le=65535, description="TCP port `grader serve` listens on (--port overrides)")
     workers: int = Field(2, ge=1, le=64, description="sandboxed grading workers (processes), one submission each")
-    timeout_s: float = Field(60.0, gt=0, le=3600, description="wall-clock seconds one submission may take")
+    timeout_s: float = Field(60.0, gt=0, le=3600, description="seconds one submission's program may take: its "
+                                                            "compile, link and draws on every scene (the grader's "
+                                                            "own work is not counted)")
+    grader_timeout_s: float = Field(120.0, gt=0, le=3600, description="seconds the grader's own work may take per "
+                                                                      "submission (references, diagnosis, images): "
+                                                                      "from half of it on no diagnosis is started; "
+                                                                      "the scores are still given")
     worker_memory_mb: int = Field(4096, ge=256, description="memory limit (RLIMIT_DATA) of each worker, MiB")
     max_source_bytes: int = Field(64 * 1024, ge=1024, le=64 * 1024,
                                   description="size limit of each shader source, bytes (the engine's limit "

@@ -131,6 +131,7 @@ class GradingQueue:
             log.warning("requeued %d submission(s) that were being graded when the server last stopped", requeued)
         workers = self.settings.workers
         self.pool = WorkerPool(workers, timeout_s=self.settings.timeout_s,
+                               trusted_timeout_s=self.settings.grader_timeout_s,
                                memory_limit_bytes=self.settings.worker_memory_mb * 2**20,
                                lp_num_threads=max(1, (os.cpu_count() or 1) // workers))
         for i in range(workers):

@@ -253,3 +253,27 @@ def test_errors_count_score_verdict_and_diagnosis_changes():
     other = PointResult("p", DEFAULT, 0.0, [1.0], {"a/x": {"s1": (97.5, "m"), "s2": (40.0, "m")}})
     e = errors(other, truth)
     assert (e.max_error, e.mean_error, e.verdicts_changed, e.diagnoses_changed, e.pairs) == (2.5, 1.25, 1, 1, 2)
+
+
+@pytest.mark.slow
+def test_the_scaling_section_is_computed_from_its_runs(quick_run):
+    """grader.bench.scaling in the quick run: a correct and a wrong diffuse submission, classes of 2 and 4."""
+    from grader.bench.scaling import QUICK_CLASS_SIZES, report_lines
+
+    out, data = quick_run
+    scaling = data["scaling"]
+    ratio, classes = scaling["ratio"], scaling["classes"]
+    assert [(row["case"], row["kind"]) for row in ratio["rows"]] == [("correct-pv227", "correct"),
+                                                                      ("light-direction-reversed", "wrong")]
+    for row in ratio["rows"]:
+        assert 0 < row["student_s"] <= row["worker_s"] and row["ratio"] >= 1.0
+        assert row["ratio"] <= row["ratio_median"] + 1e-9  # the best run's ratio
+    assert ratio["max_ratio"] == max(row["ratio"] for row in ratio["rows"])
+    assert ratio["ok"] == (ratio["max_ratio"] <= ratio["floor"])
+    assert [row["size"] for row in classes["rows"]] == list(QUICK_CLASS_SIZES)
+    for row in classes["rows"]:
+        assert row["per_submission_s"] == pytest.approx(row["wall_s"] / row["size"])
+        assert sum(row["statuses"].values()) == row["size"] and row["correct"] >= 1
+    assert classes["growth"] == pytest.approx(classes["rows"][-1]["per_submission_s"]
+                                              / classes["rows"][0]["per_submission_s"])
+    assert "\n".join(report_lines(scaling)) in (out / "bench.md").read_text()

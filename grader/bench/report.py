@@ -136,6 +136,9 @@ def report(data: dict, *, plot_name: str = "bench.png") -> str:
     lines.append("| **total per submission** | " + " | ".join(f"{v['per_submission_s'] * 1e3:.1f} | 100%"
                                                            for v in stages.values()) + " |")
     lines += ["", _floors_text(data), ""]
+    if data.get("scaling"):
+        from grader.bench.scaling import report_lines
+        lines += [*report_lines(data["scaling"]), ""]
     return "\n".join(lines) + "\n"
 
 

@@ -7,7 +7,7 @@ import json
 import os
 import platform
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -25,7 +25,7 @@ BASELINE = data_dir("bench") / "baseline.json"
 
 
 def run(*, corpus: Path, quick: bool = False, out: Path | None = None,
-        progress: Callable[[str], None] = lambda m: None) -> dict:
+        progress: Callable[[str], None] = lambda m: None, class_sizes: Sequence[int] | None = None) -> dict:
     """Run the benchmark on the corpus folder `corpus` (laid out as tests/students); write bench.md, bench.png and
     bench.json into `out` (if given); return the data. A corpus folder without the benchmark's submissions is an
     InputError, raised before anything is measured."""
@@ -34,11 +34,11 @@ def run(*, corpus: Path, quick: bool = False, out: Path | None = None,
     started = time.perf_counter()
     check_floor_corpus(corpus, QUICK_CORPUS if quick else FULL_CORPUS)  # before anything is measured
     engine = worker_cache()  # the in-process engine cache: its context is the one GL context of this process
-    return _run(engine, corpus, quick=quick, out=out, progress=progress, started=started)
+    return _run(engine, corpus, quick=quick, out=out, progress=progress, started=started, class_sizes=class_sizes)
 
 
 def _run(engine, corpus: Path, *, quick: bool, out: Path | None, progress: Callable[[str], None],
-         started: float) -> dict:
+         started: float, class_sizes: Sequence[int] | None = None) -> dict:
     from grader.spec.assignments import resolve_assignment
 
     grid = QUICK_GRID if quick else FULL_GRID
@@ -96,6 +96,8 @@ def _run(engine, corpus: Path, *, quick: bool, out: Path | None, progress: Calla
     progress("speed floors")
     floor_data = floors(ctx, corpus, quick=quick)
     section("floors")
+    scaling_data = run_scaling(corpus, quick=quick, class_sizes=class_sizes, progress=progress)
+    section("scaling")
 
     data = {
         "mode": "quick" if quick else "full", "date": time.strftime("%Y-%m-%d %H:%M"),
@@ -111,7 +113,7 @@ def _run(engine, corpus: Path, *, quick: bool, out: Path | None, progress: Calla
         "scores": {"ground_truth": truth.scores, "ground_truth_mesh": truth_mesh.scores,
                    **{f"{r.axis} {r.settings.value(r.axis) if r.axis != 'default' else ''}".strip(): r.scores
                       for r in results}},
-        "stages": shares, "flip_on_demand": on_demand, "floors": floor_data,
+        "stages": shares, "flip_on_demand": on_demand, "floors": floor_data, "scaling": scaling_data,
         "baseline": json.loads(BASELINE.read_text()) if BASELINE.exists() else None,
         "seconds": time.perf_counter() - started, "sections_s": sections,
     }
@@ -133,4 +135,28 @@ def run_floors_only(out: Path, *, corpus: Path, quick: bool = False) -> dict:
             "date": time.strftime("%Y-%m-%d %H:%M")}
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(data, indent=1))
+    return data
+
+
+def run_scaling(corpus: Path, *, quick: bool = False, class_sizes: Sequence[int] | None = None,
+                progress: Callable[[str], None] = lambda m: None) -> dict:
+    """The grade / student-program ratio per assignment and the generated classes (grader.bench.scaling)."""
+    from grader.bench.scaling import CLASS_SIZES, QUICK_CLASS_SIZES, measure
+    from grader.spec.assignments import builtin_assignments
+
+    sizes = class_sizes or (QUICK_CLASS_SIZES if quick else CLASS_SIZES)
+    names = ("diffuse",) if quick else tuple(sorted(builtin_assignments()))
+    return measure(corpus, assignments=names, sizes=sizes, reps=1 if quick else 3, progress=progress)
+
+
+def run_scaling_only(out: Path, *, corpus: Path, quick: bool = False, class_sizes: Sequence[int] | None = None,
+                     progress: Callable[[str], None] = lambda m: None) -> dict:
+    """Just the scaling part, written to the JSON file `out` with its bench.md section beside it (OUT.md)."""
+    from grader.bench.scaling import report_lines
+
+    data: dict[str, Any] = {"scaling": run_scaling(corpus, quick=quick, class_sizes=class_sizes, progress=progress),
+            "date": time.strftime("%Y-%m-%d %H:%M")}
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(data, indent=1))
+    out.with_suffix(".md").write_text("\n".join(report_lines(data["scaling"])) + "\n")
     return data

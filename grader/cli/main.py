@@ -182,6 +182,20 @@ def batch(
     print_summary(summary, console)
 
 
+def _class_sizes(text: str) -> tuple[int, ...] | None:
+    """--class-sizes "25,100,400" -> (25, 100, 400); "" -> None (the default)."""
+    if not text.strip():
+        return None
+    try:
+        sizes = tuple(int(part) for part in text.split(","))
+    except ValueError:
+        sizes = ()
+    if not sizes or min(sizes) < 1:
+        raise typer.BadParameter(f"expected positive whole numbers separated by commas, e.g. 25,100,400; got "
+                                 f"{text!r}", param_hint="--class-sizes")
+    return sizes
+
+
 def _print_result(result) -> None:
     console.print(f"[bold]{result.assignment}[/] ({result.profile}): {result.status}, "
                   f"score [bold]{result.score:.2f}[/] / 100", highlight=False)
@@ -265,16 +279,28 @@ def bench(
     floors_only: Annotated[Path | None, typer.Option(
         "--floors-only", metavar="FILE", help="measure only the speed floors and write them to this JSON file (how "
                                               "the package's bench/baseline.json was recorded)")] = None,
+    scaling_only: Annotated[Path | None, typer.Option(
+        "--scaling-only", metavar="FILE", help="measure only the grade/student-program ratio and the generated "
+                                               "classes; write them to this JSON file (and FILE's .md)")] = None,
+    class_sizes: Annotated[str, typer.Option(help="sizes of the generated classes, comma-separated "
+                                                  "(default 25,100,400; --quick 2,4)")] = "",
 ) -> None:
     """Accuracy vs time: sweep the grading settings over a fixed corpus, time it, check the speed floors."""
     from grader.bench.run import run as run_bench
     from grader.bench.run import run_floors_only
 
+    sizes = _class_sizes(class_sizes)
+    if scaling_only is not None:
+        from grader.bench.run import run_scaling_only
+        run_scaling_only(scaling_only, corpus=corpus, quick=quick, class_sizes=sizes,
+                         progress=lambda message: err_console.print(f"bench: {message}", highlight=False))
+        console.print(f"{scaling_only}, {scaling_only.with_suffix('.md')}", highlight=False)
+        return
     if floors_only is not None:
         run_floors_only(floors_only, corpus=corpus, quick=quick)
         console.print(str(floors_only), highlight=False)
         return
-    data = run_bench(corpus=corpus, quick=quick, out=out,
+    data = run_bench(corpus=corpus, quick=quick, out=out, class_sizes=sizes,
                      progress=lambda message: err_console.print(f"bench: {message}", highlight=False))
     console.print(f"{out / 'bench.md'}, {out / 'bench.png'} ({data['seconds']:.0f} s)", highlight=False)
 

@@ -47,6 +47,7 @@ import numpy as np
 from grader.core.timing import stage
 from grader.engine.render import Frame, Renderer
 from grader.grading.mistakes import MISTAKES, Mistake, render_mistake, scene_digest, variant_key
+from grader.grading.uniform_variants import render_uniform_variant
 from grader.imaging.compare import (
     DEFAULT_THRESHOLD,
     difference_box,
@@ -146,7 +147,15 @@ def variant_frame(renderer: Renderer, scene: Scene, model: LightingModel, mistak
     key = variant_key(scene, model, mistake, size, renderer.settings)
     if mistake is None:
         return _cached(cache, key, lambda: renderer.render_reference(scene, model, size=size))
-    return _cached(cache, key, lambda: render_mistake(renderer, scene, model, mistake, size=size))
+    return _cached(cache, key, lambda: _render_variant(renderer, scene, model, mistake, size))
+
+
+def _render_variant(renderer: Renderer, scene: Scene, model: LightingModel, mistake: Mistake,
+                    size: tuple[int, int]) -> Frame:
+    """A mistake's variant: with the reference's own program when only uniforms differ (no compile, no JIT;
+    the same pixels: grader.grading.uniform_variants), else its hook's program."""
+    shared = render_uniform_variant(renderer, scene, model, mistake, size)
+    return shared if shared is not None else render_mistake(renderer, scene, model, mistake, size=size)
 
 
 class DiagnosisStopped(Exception):

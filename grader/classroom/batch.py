@@ -87,7 +87,7 @@ def _invalid(student: Student, assignment: Assignment, profile: Profile) -> Grad
 
 def run_batch(source: str | Path, assignment_ref: str | Path, out: str | Path, *, profile_ref: str | Path = "pv227",
               workers: int | None = None, timeout_s: float = 60.0, force: bool = False, flip: bool = False,
-              progress: Progress | None = None, grader_timeout_s: float = 120.0) -> BatchReport:
+              progress: Progress | None = None, grader_timeout_s: float = 300.0) -> BatchReport:
     """Grade every student of `source` (folder or zip) into `out`; see the module docstring."""
     from grader.sandbox.pool import WorkerPool
 

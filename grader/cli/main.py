@@ -129,7 +129,7 @@ def grade(
     out: Annotated[Optional[Path], typer.Option("--out", "-o", help="folder for per-scene PNGs")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="print the result object as JSON")] = False,
     timeout: Annotated[float, typer.Option(min=0.1, help=TIMEOUT_HELP)] = 60.0,
-    grader_timeout: Annotated[float, typer.Option(min=1.0, help=GRADER_TIMEOUT_HELP)] = 120.0,
+    grader_timeout: Annotated[float, typer.Option(min=1.0, help=GRADER_TIMEOUT_HELP)] = 300.0,
     flip: Annotated[bool, typer.Option("--flip", help=FLIP_HELP)] = False,
 ) -> None:
     """Grade one submission against an assignment (sandboxed), print a table or the JSON result."""
@@ -170,7 +170,7 @@ def batch(
     workers: Annotated[Optional[int], typer.Option(min=1, help="sandboxed workers (default: CPUs)")] = None,
     force: Annotated[bool, typer.Option(help="regrade submissions unchanged since the last run")] = False,
     timeout: Annotated[float, typer.Option(min=0.1, help=TIMEOUT_HELP)] = 60.0,
-    grader_timeout: Annotated[float, typer.Option(min=1.0, help=GRADER_TIMEOUT_HELP)] = 120.0,
+    grader_timeout: Annotated[float, typer.Option(min=1.0, help=GRADER_TIMEOUT_HELP)] = 300.0,
     flip: Annotated[bool, typer.Option("--flip", help=FLIP_HELP)] = False,
 ) -> None:
     """Grade a class (resumable), write per-student results, exports and an HTML report (docs/batch.md)."""

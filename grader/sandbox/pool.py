@@ -33,7 +33,7 @@ ones). Both defaults are names, resolved only in the workers: this package impor
 
 Phases: a job's time is charged to one of two budgets. Everything is ``untrusted`` by default: `timeout_s`
 bounds its total. Work a job marks with ``with worker_state().trusted(): ...`` (its own, trusted code: grading's
-references, diagnosis and images) is charged to `trusted_timeout_s` instead (default 120 s, a guard against a
+references, diagnosis and images) is charged to `trusted_timeout_s` instead (default 300 s, a guard against a
 hang), and ``untrusted()`` marks a stretch inside it as untrusted again (the student's compile and draws). The
 worker reports each change through its pipe with its own clock (CLOCK_MONOTONIC, the same in both processes),
 so the parent's deadline is always that of the phase the job is in: the untrusted time used so far plus what is
@@ -117,7 +117,7 @@ PHASES: tuple[Phase, ...] = ("untrusted", "trusted")
 #: How long a new worker may take to import and report ready (not part of any job's timeout).
 START_TIMEOUT_S = 60.0
 #: The default bound on a job's trusted phase (WorkerState.trusted): generous, it guards against a hang only.
-DEFAULT_TRUSTED_TIMEOUT_S = 120.0
+DEFAULT_TRUSTED_TIMEOUT_S = 300.0
 #: How much of a job's worker output `Outcome.stderr` keeps (its end).
 STDERR_TAIL_BYTES = 8192
 _OOM_MARKERS = ("out of memory", "cannot allocate memory", "std::bad_alloc", "memoryerror")

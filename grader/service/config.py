@@ -32,7 +32,7 @@ class Settings(BaseSettings):
     timeout_s: float = Field(60.0, gt=0, le=3600, description="seconds one submission's program may take: its "
                                                             "compile, link and draws on every scene (the grader's "
                                                             "own work is not counted)")
-    grader_timeout_s: float = Field(120.0, gt=0, le=3600, description="seconds the grader's own work may take per "
+    grader_timeout_s: float = Field(300.0, gt=0, le=3600, description="seconds the grader's own work may take per "
                                                                       "submission (references, diagnosis, images): "
                                                                       "from half of it on no diagnosis is started; "
                                                                       "the scores are still given")

@@ -37,7 +37,8 @@ def _cases(quick: bool) -> list[tuple[str, str, str]]:
     return sorted(out)
 
 
-def _same(renderer, scene_name: str, model_text: str, mistake_id: str) -> None:
+def _same(renderer, scene_name: str, model_text: str, mistake_id: str) -> tuple[np.ndarray, np.ndarray]:
+    """Asserts the two renders are equal; returns (the variant's colour, the reference's)."""
     scene = resolve_scene(scene_name)
     model = type(scene.default_model).parse(model_text)
     mistake = MISTAKES_BY_ID[mistake_id]
@@ -49,9 +50,7 @@ def _same(renderer, scene_name: str, model_text: str, mistake_id: str) -> None:
     assert np.array_equal(shared.colour, hooked.colour, equal_nan=True), \
         f"{mistake_id} on {scene_name} ({model_text}): largest difference " \
         f"{np.nanmax(np.abs(shared.colour - hooked.colour))}"
-    reference = renderer.render_reference(scene, model, size=size)
-    assert not np.array_equal(shared.colour, reference.colour) or mistake_id in ("no-attenuation",), \
-        "the variant changes the image (else the test could not fail)"
+    return shared.colour, renderer.render_reference(scene, model, size=size).colour
 
 
 def test_every_transform_applies_somewhere_in_the_quick_set():
@@ -60,7 +59,8 @@ def test_every_transform_applies_somewhere_in_the_quick_set():
 
 @pytest.mark.parametrize("case", _cases(quick=True), ids="/".join)
 def test_shared_program_variant_is_the_hooks_image(renderer, case):
-    _same(renderer, *case)
+    variant, reference = _same(renderer, *case)
+    assert not np.array_equal(variant, reference), "on these scenes every variant changes the image"
 
 
 @pytest.mark.slow

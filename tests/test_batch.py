@@ -186,7 +186,7 @@ def test_per_student_files_follow_the_grade_json_schema(graded):
     _, out, kinds, _, _ = graded
     keys = {"status", "assignment", "profile", "score", "message", "compile", "scenes", "matched_model",
             "matched_shading", "matched_specular",
-            "grader_version", "duration_s", "visible"}
+            "grader_version", "duration_s", "timing", "visible"}
     for student in kinds:
         folder = out / "instructor" / student
         r = _result(out, student)

@@ -120,14 +120,14 @@ class ProgramCache:
         key = ProgramKey(Path(vertex).resolve(), Path(fragment).resolve(), _freeze(defines))
         program = self._programs.get(key)
         if program is None:
-            vertex, fragment = preprocess(key.vertex, key.defines), preprocess(key.fragment, key.defines)
+            vs, fs = preprocess(key.vertex, key.defines), preprocess(key.fragment, key.defines)
             try:  # the grader's own shaders: compiled once, not first checked stage by stage like a student's
-                program = self.ctx.program(vertex_shader=vertex, fragment_shader=fragment)
+                program = self.ctx.program(vertex_shader=vs, fragment_shader=fs)
             except moderngl.Error:
                 from grader.engine.compiler import compile_program
 
                 program, _warnings = compile_program(  # raises ShaderError with the driver's diagnostics
-                    self.ctx, vertex, fragment, vertex_name=str(key.vertex), fragment_name=str(key.fragment))
+                    self.ctx, vs, fs, vertex_name=str(key.vertex), fragment_name=str(key.fragment))
             self._programs[key] = program
             self.compiles += 1
         return program

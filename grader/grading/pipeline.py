@@ -226,12 +226,13 @@ def result_of(outcome, assignment: Assignment, profile: Profile) -> GradeResult:
         if checkpoint is not None and complete:  # every scene drawn and scored: the grade stands
             result = checkpoint
             result.duration_s, result.grader_bound_hit = outcome.duration_s, True
-            result.message = _bound_note(outcome.message)
+            result.message = _bound_note(f"{outcome.limit_s:.1f} s reached")
         else:
             result = GradeResult("crashed", assignment.name, profile.name, compile_ok=True,
                                  duration_s=outcome.duration_s,
-                                 message=f"The grader's own work (not your program) did not finish: "
-                                         f"{outcome.message}. Grade again.")
+                                 message=f"The grader's own work (not your program) did not finish within its "
+                                         f"{outcome.limit_s:.1f} s bound before every scene was scored; your "
+                                         f"program's time was {outcome.untrusted_s:.1f} s. Grade again.")
             result.grader_bound_hit = True
         result.student_s, result.grader_s = timing["student_s"], timing["grader_s"]
         return result
@@ -421,8 +422,7 @@ class _Phases:
         result.student_s, result.grader_s = self.used("student"), self.used("grader")
         if self.bound_hit and result.status == "graded":
             result.grader_bound_hit = True
-            result.message = _bound_note(f"{self.grader_limit_s / 2:.1f} s, half of its "
-                                         f"{self.grader_limit_s:.1f} s bound")
+            result.message = _bound_note(f"half of its {self.grader_limit_s:.1f} s used")
 
 
 def grade_job(job: GradeJob) -> GradeResult:

@@ -83,6 +83,9 @@ def test_an_outcome_stopped_in_the_graders_phase_is_never_timeout():
     kept = result_of(Outcome(**stopped, checkpoint=complete), assignment, profile)  # type: ignore[arg-type]
     assert kept.status == "graded" and kept.score == 80.0 and kept.grader_bound_hit
     assert kept.to_dict()["timing"] == {"student_s": 0.2, "grader_s": 9.0, "grader_bound_hit": True}
+    crashed = result_of(Outcome("crashed", message="the worker process died (signal 9: SIGKILL) while rendering",
+                                checkpoint=complete, phase="trusted"), assignment, profile)
+    assert crashed.status == "graded" and crashed.score == 80.0 and "after every scene was scored" in crashed.message
     partial = GradeResult("graded", assignment.name, profile.name, compile_ok=True, scenes=scenes[:1])
     for checkpoint in (None, partial):  # not every scene scored: no grade, and not the student's fault
         lost = result_of(Outcome(**stopped, checkpoint=checkpoint), assignment, profile)  # type: ignore[arg-type]

@@ -225,8 +225,13 @@ def result_of(outcome, assignment: Assignment, profile: Profile) -> GradeResult:
     if (outcome.status == "timeout" and outcome.phase == "trusted") or (outcome.status == "crashed" and complete):
         if checkpoint is not None and complete:  # every scene drawn and scored: the grade stands
             result = checkpoint
-            result.duration_s, result.grader_bound_hit = outcome.duration_s, True
-            result.message = _bound_note(f"{outcome.limit_s:.1f} s reached")
+            result.duration_s = outcome.duration_s
+            if outcome.status == "timeout":
+                result.grader_bound_hit = True
+                result.message = _bound_note(f"{outcome.limit_s:.1f} s reached")
+            else:
+                result.message = (f"The grader's worker stopped ({outcome.message}) after every scene was scored: "
+                                  f"diagnosis and model matching were left out. The scores are complete.")
         else:
             result = GradeResult("crashed", assignment.name, profile.name, compile_ok=True,
                                  duration_s=outcome.duration_s,

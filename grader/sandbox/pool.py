@@ -596,7 +596,8 @@ class WorkerPool:
     """A small pool of sandbox worker processes; see the module docstring.
 
     `workers` processes start at construction (in the background; the first job waits for its worker to be
-    ready). `timeout_s` is the default wall-clock limit per job; `memory_limit_bytes` the RLIMIT_DATA of each
+    ready). `timeout_s` is the default limit of a job's untrusted time (all of it, unless the job marks trusted
+    work: see "Phases"), `trusted_timeout_s` that of its trusted time; `memory_limit_bytes` the RLIMIT_DATA of each
     worker (None: no limit); `lp_num_threads` sets LP_NUM_THREADS in the workers (None: inherit). `preload`
     names modules every worker imports before it reports ready, so that no job's timeout pays for them (the
     default, grader.engine.render, brings numpy, moderngl and the scene model: ~0.15 s on an idle machine, seconds on

@@ -15,6 +15,10 @@ from grader.cli.errors import err_console, reports_errors
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="Grade GPU-lighting shader coursework against reference lighting models.")
 console = Console(soft_wrap=True)
+TIMEOUT_HELP = ("seconds the student's program may take: its compile, link and draws on every scene (the grader's "
+                "own work is not counted)")
+GRADER_TIMEOUT_HELP = ("seconds the grader's own work may take per submission (references, diagnosis); at half of "
+                       "it diagnosis stops, the scores are still given")
 FLIP_HELP = "also compute each scene's FLIP perceptual error map (flip.png, metrics flip_mean): ~25 ms a scene"
 
 
@@ -130,7 +134,8 @@ def grade(
     profile: Annotated[str, typer.Option("--profile", "-p", help="built-in name or .toml file")] = "pv227",
     out: Annotated[Optional[Path], typer.Option("--out", "-o", help="folder for per-scene PNGs")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="print the result object as JSON")] = False,
-    timeout: Annotated[float, typer.Option(help="seconds one submission may take")] = 60.0,
+    timeout: Annotated[float, typer.Option(min=0.1, help=TIMEOUT_HELP)] = 60.0,
+    grader_timeout: Annotated[float, typer.Option(min=1.0, help=GRADER_TIMEOUT_HELP)] = 300.0,
     flip: Annotated[bool, typer.Option("--flip", help=FLIP_HELP)] = False,
     gradescope: Annotated[Optional[Path], typer.Option(
         "--gradescope", metavar="FILE", help="also write Gradescope's results.json (docs/batch.md)")] = None,
@@ -164,7 +169,7 @@ def grade(
         write_exports(invalid_result(err, a, prof.name), a, gradescope=gradescope, prairielearn=prairielearn)
         err_console.print(f"[bold red]invalid:[/] {escape(str(err))}", highlight=False, soft_wrap=True)
         raise typer.Exit(1) from None
-    with WorkerPool(1, timeout_s=timeout) as pool:
+    with WorkerPool(1, timeout_s=timeout, trusted_timeout_s=grader_timeout) as pool:
         result = grade_submission(submission, a, prof, pool=pool,
                                   options=GradeOptions(images=out is not None or exporting, flip=flip))
     if exporting:
@@ -194,7 +199,8 @@ def batch(
     profile: Annotated[str, typer.Option("--profile", "-p", help="built-in name or .toml file")] = "pv227",
     workers: Annotated[Optional[int], typer.Option(min=1, help="sandboxed workers (default: CPUs)")] = None,
     force: Annotated[bool, typer.Option(help="regrade submissions unchanged since the last run")] = False,
-    timeout: Annotated[float, typer.Option(min=0.1, help="seconds one submission may take")] = 60.0,
+    timeout: Annotated[float, typer.Option(min=0.1, help=TIMEOUT_HELP)] = 60.0,
+    grader_timeout: Annotated[float, typer.Option(min=1.0, help=GRADER_TIMEOUT_HELP)] = 300.0,
     flip: Annotated[bool, typer.Option("--flip", help=FLIP_HELP)] = False,
 ) -> None:
     """Grade a class (resumable), write per-student results, exports and an HTML report (docs/batch.md)."""
@@ -202,8 +208,22 @@ def batch(
     from grader.cli.batch_ui import RichProgress, print_summary
 
     summary = run_batch(source, assignment, out, profile_ref=profile, workers=workers, timeout_s=timeout,
-                        force=force, flip=flip, progress=RichProgress(err_console))
+                        grader_timeout_s=grader_timeout, force=force, flip=flip, progress=RichProgress(err_console))
     print_summary(summary, console)
+
+
+def _class_sizes(text: str) -> tuple[int, ...] | None:
+    """--class-sizes "25,100,400" -> (25, 100, 400); "" -> None (the default)."""
+    if not text.strip():
+        return None
+    try:
+        sizes = tuple(int(part) for part in text.split(","))
+    except ValueError:
+        sizes = ()
+    if not sizes or min(sizes) < 1:
+        raise typer.BadParameter(f"expected positive whole numbers separated by commas, e.g. 25,100,400; got "
+                                 f"{text!r}", param_hint="--class-sizes")
+    return sizes
 
 
 @app.command("compare")
@@ -266,16 +286,28 @@ def bench(
     floors_only: Annotated[Path | None, typer.Option(
         "--floors-only", metavar="FILE", help="measure only the speed floors and write them to this JSON file (how "
                                               "the package's bench/baseline.json was recorded)")] = None,
+    scaling_only: Annotated[Path | None, typer.Option(
+        "--scaling-only", metavar="FILE", help="measure only the grade/student-program ratio and the generated "
+                                               "classes; write them to this JSON file (and FILE's .md)")] = None,
+    class_sizes: Annotated[str, typer.Option(help="sizes of the generated classes, comma-separated "
+                                                  "(default 25,100,400; --quick 2,4)")] = "",
 ) -> None:
     """Accuracy vs time: sweep the grading settings over a fixed corpus, time it, check the speed floors."""
     from grader.bench.run import run as run_bench
     from grader.bench.run import run_floors_only
 
+    sizes = _class_sizes(class_sizes)
+    if scaling_only is not None:
+        from grader.bench.run import run_scaling_only
+        run_scaling_only(scaling_only, corpus=corpus, quick=quick, class_sizes=sizes,
+                         progress=lambda message: err_console.print(f"bench: {message}", highlight=False))
+        console.print(f"{scaling_only}, {scaling_only.with_suffix('.md')}", highlight=False)
+        return
     if floors_only is not None:
         run_floors_only(floors_only, corpus=corpus, quick=quick)
         console.print(str(floors_only), highlight=False)
         return
-    data = run_bench(corpus=corpus, quick=quick, out=out,
+    data = run_bench(corpus=corpus, quick=quick, out=out, class_sizes=sizes,
                      progress=lambda message: err_console.print(f"bench: {message}", highlight=False))
     console.print(f"{out / 'bench.md'}, {out / 'bench.png'} ({data['seconds']:.0f} s)", highlight=False)
 

@@ -155,6 +155,7 @@ class GradingQueue:
         that take from the queue on their own: a Celery worker's tasks call `grade_next`)."""
         workers = self.settings.workers
         self.pool = WorkerPool(workers, timeout_s=self.settings.timeout_s,
+                               trusted_timeout_s=self.settings.grader_timeout_s,
                                memory_limit_bytes=self.settings.worker_memory_mb * 2**20,
                                lp_num_threads=max(1, (os.cpu_count() or 1) // workers))
         thread = threading.Thread(target=self._heartbeat, name="grader-lease-heartbeat", daemon=True)

@@ -65,8 +65,9 @@ _SWEEP_BATCH = 200
 
 def visibility_timeout_s(settings: Settings) -> float:
     """Seconds Redis waits for an unacknowledged task before it redelivers it: longer than a grade may take
-    (GRADER_TIMEOUT_S) plus a lease, so a running task is rarely delivered twice (harmless when it is)."""
-    return settings.timeout_s + 2 * settings.lease_s + 30
+    (the student's GRADER_TIMEOUT_S plus the grader's own GRADER_GRADER_TIMEOUT_S) plus a lease, so a running
+    task is rarely delivered twice (harmless when it is)."""
+    return settings.timeout_s + settings.grader_timeout_s + 2 * settings.lease_s + 30
 
 
 def celery_app(settings: Settings) -> Celery:

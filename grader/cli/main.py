@@ -192,11 +192,11 @@ def _print_result(result) -> None:
         if w.get("stage") == "interface":
             console.print(f"  note: {w['message']}", highlight=False)
     if result.scenes:
-        table = Table("scene", "visibility", "weight", "score", "diagnosis")
+        table = Table("scene", "visibility", "weight", "score", "diagnosis", "lighting terms (docs/terms.md)")
         for s in result.scenes:
             d = s["diagnosis"]
             table.add_row(s["name"], s["visibility"], f"{s['weight']:g}", f"{s['score']:.2f}",
-                          d["hint"] if d else "")
+                          d["hint"] if d else "", (s.get("terms") or {}).get("summary", ""))
         console.print(table)
     if result.matched_model:
         from grader.grading.matching import describe_model

@@ -36,7 +36,7 @@ from grader.interface.profiles import Profile
 from grader.spec.assignments import Assignment
 from grader.spec.scene import Scene
 
-IMAGE_KINDS = ("reference", "student", "diff", "flip")
+IMAGE_KINDS = ("reference", "student", "diff", "flip", "residual")
 INTERFACE = "interface"
 """The `compile.errors` stage of a program that compiles but does not match its profile (names, types, layout)."""
 FLIP_MEAN_KEY = "FLIP mean"
@@ -67,6 +67,9 @@ class GradeOptions:
     # the rest of a grade together (docs/bench.md); the service and `grader batch --flip` make it from the
     # reference and student PNGs when asked (flip_image).
     flip: bool = False
+    # decompose every graded scene into the reference's lighting terms (grader.grading.terms, docs/terms.md):
+    # the scene's `terms` and, with `images`, its residual PNG
+    terms: bool = True
 
 
 def _model_fields(model: tuple[str, str] | None) -> dict[str, str | None]:
@@ -381,8 +384,11 @@ def grade_job(job: GradeJob) -> GradeResult:
                 "name": scene.name, "score": score, "weight": entry.weight, "visibility": entry.visibility,
                 "metrics": cmp.metrics.to_dict(), "diagnosis": diagnosis, "notes": _notes(cmp.metrics),
             }
+            terms_png = _scene_terms(graded[i], renderer, scene, model, stu, ref, tol.threshold, job.options)
             if job.options.images:
                 result.images[scene.name] = _scene_images(ref, stu, cmp, tol.threshold, reference_png(cache, ref))
+                if terms_png is not None:
+                    result.images[scene.name]["residual"] = terms_png
             if visible:
                 visible_score += score * entry.weight / visible_weight
                 visible_done = time.perf_counter()
@@ -407,6 +413,24 @@ def grade_job(job: GradeJob) -> GradeResult:
             binder.release()
         program.release()
         result.duration_s = time.perf_counter() - started
+
+
+def _scene_terms(scene_result: dict, renderer: Renderer, scene: Scene, model, stu: Frame, ref: Frame,
+                 threshold: float, options: GradeOptions) -> bytes | None:
+    """The term decomposition of one graded scene into `scene_result["terms"]`; its residual PNG (None: not
+    asked for, or a scene without lighting terms)."""
+    if not options.terms:
+        return None
+    from grader.grading.terms import decompose, scene_terms
+
+    if not scene_terms(scene):
+        return None
+    report = decompose(renderer, scene, model, stu, ref, threshold=threshold)
+    scene_result["terms"] = report.to_dict()
+    if not options.images:
+        return None
+    with stage("png"):
+        return report.residual_png()
 
 
 def _interface_error(result: GradeResult, err: InputError, renderer: Renderer, program, job: GradeJob) -> None:

@@ -18,7 +18,8 @@ from pydantic.json_schema import JsonSchemaValue
 from pydantic_core import CoreSchema
 
 __all__ = ["FINAL_STATUSES", "CompileDiagnostic", "CompileInfo", "GradeRecord", "HiddenInfo", "HiddenView",
-           "ResultObject", "SceneDiagnosis", "SceneResult", "Status", "StudentResult", "VisibleInfo", "results_table"]
+           "ResultObject", "SceneDiagnosis", "SceneResult", "SceneTerms", "Status", "StudentResult", "TermShare",
+           "VisibleInfo", "results_table", "terms_table"]
 
 #: A final status: how grading ended (the service adds `queued` and `running` before it).
 Status = Literal["graded", "compile_error", "timeout", "crashed", "invalid"]
@@ -80,6 +81,42 @@ class SceneDiagnosis(_GivenKeys):
     alternatives: list[str] = Field([], description="ids of other mistakes that explain the image about as well")
 
 
+class TermShare(_Lenient):
+    """One lighting term of a scene's decomposition (grader.grading.terms, docs/terms.md)."""
+
+    id: str = Field(description="`ambient`, `diffuse-I`, `specular-I`, or a counterpart `diffuse-back-I` (light "
+                                "I's diffuse from the other side) / `specular-ungated-I` (its highlight where "
+                                "N.L <= 0), I the light's index")
+    kind: str = Field("", description="ambient · diffuse · specular · diffuse-back · specular-ungated")
+    light: int | None = Field(None, description="the light's index; null for ambient")
+    title: str = ""
+    share: float | None = Field(None, description="the student's fitted share of the term (1: as the reference; "
+                                                  "energy-weighted over the channels); null: not seen")
+    channels: list[float | None] = Field([], description="the share per channel (r, g, b); null where the term has "
+                                                         "no light in that channel")
+    verdict: str = Field("", description="`as reference` · `missing` · `scaled` · `coloured` · `misplaced` · "
+                                         "`not seen` (reference terms); `absent` · `extra` · `negative` "
+                                         "(counterparts)")
+    sentence: str = Field("", description="one sentence for the student")
+
+
+class SceneTerms(_Lenient):
+    """A scene's term decomposition: the student's image fitted by the reference's terms."""
+
+    terms: list[TermShare] = []
+    blamed: list[str] = Field([], description="ids of the terms that differ from the reference, the change that "
+                                              "explains most first, and `residual` when the rest is unexplained")
+    summary: str = Field("", description="one line: what the decomposition blames")
+    fitted_pixels: int = Field(0, description="pixels the fit used (covered in both, eroded, finite, unsaturated)")
+    unexplained_fraction: float = Field(0.0, description="fraction of fitted pixels whose residual exceeds the "
+                                                         "threshold")
+    brighter_fraction: float = 0.0
+    darker_fraction: float = 0.0
+    threshold: float = 0.0
+    residual: str = Field("", description="one sentence about the residual (its map is the scene's `residual` "
+                                          "image)")
+
+
 class CompileInfo(_Lenient):
     ok: bool = Field(description="compiled and linked")
     errors: list[CompileDiagnostic] = []
@@ -99,8 +136,12 @@ class SceneResult(_Lenient):
     metrics: dict[str, Any] | None = Field(None, description="grader.imaging.compare's metrics; null when not "
                                                              "rendered to the end, or a student's hidden scene")
     diagnosis: SceneDiagnosis | None = Field(None, description="the known mistake that explains the image, or null")
+    terms: SceneTerms | None = Field(None, description="the image explained by the reference's lighting terms "
+                                                       "(docs/terms.md): per term its fitted share and verdict, "
+                                                       "what it blames; null when not computed")
     notes: list[str] = []
-    images: dict[str, str] = Field({}, description="image kind -> path (grader) or URL (service) of its PNG")
+    images: dict[str, str] = Field({}, description="image kind -> path (grader) or URL (service) of its PNG: "
+                                                    "reference, student, diff, flip, residual (of the terms' fit)")
 
 
 class VisibleInfo(_Lenient):
@@ -141,7 +182,8 @@ class _ResultBase(_Lenient):
                     "1-based in the student's file; `binds_with`: the other built-in profiles the program binds "
                     "with when it does not match the chosen one (else `[]`)")
     scenes: list[SceneResult] = Field([], description="one per assignment scene: `{name, score, weight, "
-                                                      "visibility, metrics, diagnosis, notes, images}`")
+                                                      "visibility, metrics, diagnosis, terms, notes, images}`; "
+                                                      "`terms` (the lighting-term decomposition) in docs/terms.md")
     matched_model: str | None = Field(
         None, description="the reference lighting model the student's images match best, `SHADING/SPECULAR`; "
                           "either part may be `undetermined` (below); `null` when not matched (not graded, or "
@@ -188,6 +230,14 @@ def results_table() -> str:
     fields = {**GradeRecord.model_fields, "hidden": StudentResult.model_fields["hidden"]}
     rows = ["| field | meaning |", "|---|---|"]
     rows += [f"| `{name}` | {info.description or ''} |" for name, info in fields.items()]
+    return "\n".join(rows) + "\n"
+
+
+def terms_table() -> str:
+    """docs/terms.md's field table of a scene's `terms` block, rendered from SceneTerms and TermShare."""
+    rows = ["| field | meaning |", "|---|---|"]
+    rows += [f"| `{name}` | {info.description or ''} |" for name, info in SceneTerms.model_fields.items()]
+    rows += [f"| `terms[].{name}` | {info.description or ''} |" for name, info in TermShare.model_fields.items()]
     return "\n".join(rows) + "\n"
 
 

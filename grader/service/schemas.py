@@ -12,7 +12,7 @@ from grader.grading.result import HiddenView, ResultObject
 from grader.service.models import STATUSES
 
 Status = Literal[STATUSES]  # type: ignore[valid-type]
-ImageKind = Literal["reference", "student", "diff", "flip"]
+ImageKind = Literal["reference", "student", "diff", "flip", "residual"]
 
 #: One line of printable text (no control characters: PostgreSQL text cannot hold NUL, and names are shown).
 Name = Annotated[str, StringConstraints(strip_whitespace=True, min_length=1, max_length=100,

@@ -32,6 +32,14 @@
 //   lighting.glsl   MISTAKE_SHININESS_IGNORED          specular exponent 1
 //   lighting.glsl   MISTAKE_SPECULAR_DIFFUSE_COLOUR    highlight coloured by the diffuse material
 // (Phong <-> Blinn-Phong and Gouraud/flat for a finer shading are lighting-model swaps, not defines.)
+//
+// Term renders (grader/grading/terms.py): with one TERM_ define the program returns that one term of the
+// sum, unclamped (the sum of all reference terms, clamped, is the reference):
+//   TERM_AMBIENT                Ma (global ambient + sum of the lights' attenuated ambient)
+//   TERM_DIFFUSE=i              Md * light i's diffuse term
+//   TERM_SPECULAR=i             Ms * light i's specular term
+//   TERM_DIFFUSE_BACK=i         Md * light i's diffuse from the other side: factor * Ld * max(-N.L, 0)
+//   TERM_SPECULAR_UNGATED=i     Ms * light i's specular term where the reference gates it off (N.L <= 0)
 
 // Only the members an effect needs are declared, so a program compiles (and binds) nothing it does not use.
 struct Light {
@@ -96,7 +104,15 @@ float safe_pow(float x, float s) {
     return x > 0.0 ? pow(x, s) : 0.0;
 }
 
+#if defined(TERM_AMBIENT) || defined(TERM_DIFFUSE) || defined(TERM_SPECULAR) || defined(TERM_DIFFUSE_BACK) \
+    || defined(TERM_SPECULAR_UNGATED)
+#define TERMS_ONLY
+#endif
+
 vec3 shade(vec3 P, vec3 N) {
+#ifdef TERMS_ONLY
+    vec3 term = vec3(0.0);
+#endif
 #ifdef MISTAKE_NO_GLOBAL_AMBIENT
     vec3 ambient = vec3(0.0);
 #else
@@ -173,9 +189,14 @@ vec3 shade(vec3 P, vec3 N) {
 #else
         diffuse += factor * u_lights[i].diffuse * max(NdotL, 0.0);
 #endif
+#if defined(TERM_DIFFUSE)
+        if (i == TERM_DIFFUSE) term += u_material.diffuse * factor * u_lights[i].diffuse * max(NdotL, 0.0);
+#elif defined(TERM_DIFFUSE_BACK)
+        if (i == TERM_DIFFUSE_BACK) term += u_material.diffuse * factor * u_lights[i].diffuse * max(-NdotL, 0.0);
+#endif
 #endif
 #ifdef HAS_SPECULAR
-#ifdef MISTAKE_SPECULAR_NOT_GATED
+#if defined(MISTAKE_SPECULAR_NOT_GATED) || defined(TERM_SPECULAR_UNGATED)
         {
 #else
         if (NdotL > 0.0) {
@@ -204,9 +225,22 @@ vec3 shade(vec3 P, vec3 N) {
 #else
             specular += factor * u_lights[i].specular * safe_pow(max(cos_beta, 0.0), u_material.shininess);
 #endif
+#if defined(TERM_SPECULAR)
+            if (i == TERM_SPECULAR)
+                term += u_material.specular * factor * u_lights[i].specular * safe_pow(max(cos_beta, 0.0), u_material.shininess);
+#elif defined(TERM_SPECULAR_UNGATED)
+            if (i == TERM_SPECULAR_UNGATED && !(NdotL > 0.0))
+                term += u_material.specular * factor * u_lights[i].specular * safe_pow(max(cos_beta, 0.0), u_material.shininess);
+#endif
         }
 #endif
     }
+#endif
+#if defined(TERM_AMBIENT) && defined(HAS_AMBIENT)
+    term = u_material.ambient * ambient;
+#endif
+#ifdef TERMS_ONLY
+    return term;  // one term, unclamped
 #endif
     vec3 colour = vec3(0.0);
 #ifdef HAS_AMBIENT

@@ -15,7 +15,11 @@ layout(location = 0) out vec4 final_color;
 
 void main() {
 #if defined(SHADING_FLAT) || defined(SHADING_GOURAUD)
+#ifdef TERMS_ONLY
+    final_color = vec4(v_colour, 1.0);  // one term, unclamped (lighting.glsl, TERM_)
+#else
     final_color = vec4(clamp(v_colour, 0.0, 1.0), 1.0);  // interpolation may overshoot 1 by rounding
+#endif
 #else
 #ifdef MISTAKE_NO_FRAGMENT_RENORMALIZE
     final_color = vec4(shade(v_position_world, v_normal_world), 1.0);

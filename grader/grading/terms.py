@@ -1,0 +1,539 @@
+"""Term decomposition: explain a student's image by the reference's lighting terms (docs/terms.md).
+
+The reference colour is ``clamp(T_ambient + sum_i (T_diffuse_i + T_specular_i))``, every term an image of its
+own: the reference program with one ``TERM_`` define (reference_shaders/lighting.glsl) returns that term
+unclamped, drawn with the same meshes, camera and render settings as the graded render, into float32. Two
+*counterparts* per light stand for light where the reference has none: ``diffuse-back`` (the light's diffuse
+from the other side, ``max(-N.L, 0)``) and ``specular-ungated`` (its highlight where the reference gates it off,
+``N.L <= 0``).
+
+The fit, per colour channel c, over the *fitted pixels* (covered in both images, the coverage eroded by one
+pixel so that silhouette pixels, whose colour is a mix of surface and background, do not count; every term and
+the student's value finite; the student's value below 1 - 0.5/255, because a saturated pixel says only "at
+least 1"): the shares ``a_kc`` minimising ``sum_px (S_c - sum_k a_kc T_kc)^2`` with ``a_kc >= 0`` for the
+reference terms and the specular counterpart, and ``-1.5 <= a <= 1.5`` for the diffuse counterpart (negative:
+an unclamped N.L darkens the far side). A box-constrained least-squares problem with a handful of unknowns,
+solved exactly by coordinate descent on its Gram matrix; then once more without the pixels whose residual is
+an outlier (over ``max(OUTLIER_FLOOR, 4 x 1.4826 x MAD)``), so that a misplaced highlight or a NaN island
+does not bend the shares of the terms that are right.
+
+Verdicts of a reference term, from its share ``s`` (the channels' shares weighted by the term's energy in
+each) and per-channel shares: ``missing`` (s < MISSING_BELOW), ``coloured`` (channels that carry the term
+differ by more than COLOUR_SPREAD), ``scaled`` (|s - 1| > SCALE_TOLERANCE), ``misplaced`` (a specular term
+scaled below 0.5 while the student's image has bright spots no combination explains), ``not seen`` (under 20
+fitted pixels of it, or it cannot be told apart from another term on this scene: normalised correlation over
+COLLINEAR), else ``as reference``. A counterpart is ``extra`` when its share exceeds EXTRA_ABOVE (light where the
+reference has none), ``negative`` below -EXTRA_ABOVE, else absent. The *residual* ``S - clamp(sum a T)`` over
+the covered pixels is a map of its own (a PNG: red where the student is brighter than any combination of
+terms, blue where darker); its unexplained fraction is the share of fitted pixels where it exceeds the
+assignment's threshold, flagged over UNEXPLAINED_FRACTION.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from grader.core.timing import stage
+from grader.engine.render import Frame, Renderer, bind_reference_object, bind_scene_uniforms
+from grader.engine.shaders import REFERENCE_DIR, reference_defines, reference_version
+from grader.grading.mistakes import scene_digest
+from grader.imaging.images import png_bytes
+from grader.spec.scene import Effect, LightingModel, Scene, active_light_count
+
+MISSING_BELOW = 0.15
+"""A reference term whose share is below this is missing."""
+SCALE_TOLERANCE = 0.10
+"""A share further than this from 1 is a scaled term."""
+COLOUR_SPREAD = 0.15
+"""Per-channel shares further apart than this (and than this fraction of the largest) are another colour."""
+EXTRA_ABOVE = 0.15
+"""A counterpart (light where the reference has none) whose |share| exceeds this is present."""
+UNEXPLAINED_FRACTION = 0.01
+"""A residual over the threshold on more than this fraction of the fitted pixels is reported."""
+COLLINEAR = 0.995
+"""Two terms whose images correlate more than this (cosine over the fitted pixels) cannot be told apart."""
+MIN_SUPPORT = 20
+"""Fitted pixels a term must reach (value > 2/255 in a channel) to be judged at all."""
+OUTLIER_FLOOR = 0.02
+"""Residuals below this never make a pixel an outlier of the robust refit."""
+GAIN = 0.10
+"""A term is freed when fitting it removes more than this fraction of the squared error left."""
+MAX_FREED = 6
+"""At most this many terms are freed (an image that needs more is not a change of a few terms)."""
+CONSISTENT = 1e-3
+"""Pixels where the reference differs from the clamped sum of its terms by more than this are not fitted."""
+_SHARE_BOUND = 8.0
+_SATURATED = 1.0 - 0.5 / 255.0
+_SEEN = 2.0 / 255.0
+_BACK_BOUND = 1.5
+
+REFERENCE_KINDS = ("ambient", "diffuse", "specular")
+COUNTERPART_KINDS = ("diffuse-back", "specular-ungated")
+_DEFINES = {"ambient": "TERM_AMBIENT", "diffuse": "TERM_DIFFUSE", "specular": "TERM_SPECULAR",
+            "diffuse-back": "TERM_DIFFUSE_BACK", "specular-ungated": "TERM_SPECULAR_UNGATED"}
+_TITLES = {"ambient": "ambient", "diffuse": "diffuse", "specular": "specular",
+           "diffuse-back": "diffuse on the far side", "specular-ungated": "specular on the far side"}
+
+
+@dataclass(frozen=True)
+class Term:
+    """One term image: `kind` (REFERENCE_KINDS or COUNTERPART_KINDS) of light `light` (None: ambient)."""
+
+    kind: str
+    light: int | None = None
+
+    @property
+    def id(self) -> str:
+        return self.kind if self.light is None else f"{self.kind}-{self.light}"
+
+    @property
+    def counterpart(self) -> bool:
+        return self.kind in COUNTERPART_KINDS
+
+    @property
+    def title(self) -> str:
+        return _TITLES[self.kind] + ("" if self.light is None else f" of light {self.light}")
+
+    def defines(self) -> dict[str, str]:
+        return {_DEFINES[self.kind]: "" if self.light is None else str(self.light)}
+
+
+def scene_terms(scene: Scene) -> list[Term]:
+    """The terms of `scene`'s lighting: ambient, then per active light diffuse, specular and their counterparts
+    (only the effects the scene calls for)."""
+    effects = scene.effects
+    terms = [Term("ambient")] if Effect.AMBIENT in effects else []
+    for i in range(active_light_count(scene)):
+        if Effect.DIFFUSE in effects:
+            terms.append(Term("diffuse", i))
+        if Effect.SPECULAR in effects:
+            terms.append(Term("specular", i))
+        if Effect.DIFFUSE in effects:
+            terms.append(Term("diffuse-back", i))
+        if Effect.SPECULAR in effects:
+            terms.append(Term("specular-ungated", i))
+    return terms
+
+
+# --- rendering ---------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class TermImages:
+    """A scene's term images stacked for the fit: `stack` (K, H, W, 3) float32 in the order of `terms` (non-finite
+    values zeroed), `finite` (H, W) where every term is finite, `total` (H, W, 3) the clamped sum of the reference
+    terms (what the reference is, where the linear model holds)."""
+
+    terms: tuple[Term, ...]
+    stack: np.ndarray
+    finite: np.ndarray
+    total: np.ndarray
+
+    @classmethod
+    def of(cls, images: Mapping[str, np.ndarray], terms: list[Term] | tuple[Term, ...]) -> TermImages:
+        terms = tuple(terms)
+        if not terms:
+            raise ValueError("a scene without lighting terms has nothing to decompose")
+        stack = np.stack([np.asarray(images[t.id], np.float32)[..., :3] for t in terms], axis=0)
+        finite = np.isfinite(stack).all(axis=(0, 3))
+        stack = np.where(np.isfinite(stack), stack, np.float32(0.0))
+        start = np.array([0.0 if t.counterpart else 1.0 for t in terms], np.float32)
+        total = np.clip(np.tensordot(start, stack, axes=1), 0.0, 1.0)
+        return cls(terms, stack, finite, total)
+
+    def image(self, term_id: str) -> np.ndarray:
+        return self.stack[[t.id for t in self.terms].index(term_id)]
+
+
+_CACHE: dict[tuple, TermImages] = {}
+_CACHE_LIMIT = 64
+
+
+def render_terms(renderer: Renderer, scene: Scene, model: LightingModel, size: tuple[int, int]) -> TermImages:
+    """Every term of `scene` (scene_terms) as an (H, W, 3) float32 image, unclamped, drawn like the reference
+    (same meshes, camera, samples), always into float32. Reference code: memoised per process by (scene digest,
+    model, size, renderer settings, reference version)."""
+    key = (scene_digest(scene), str(model), tuple(size), renderer.settings, reference_version())
+    images = _CACHE.get(key)
+    if images is not None:
+        return images
+    images: dict[str, np.ndarray] = {}
+    base = dict(reference_defines(scene, model))
+    for term in scene_terms(scene):
+        program = renderer.programs.get(REFERENCE_DIR / "reference.vert", REFERENCE_DIR / "reference.frag",
+                                        {**base, **term.defines()})
+        bind_scene_uniforms(program, scene, size)
+        with renderer.target(size, samples=renderer.samples, dtype="f4") as read:
+            renderer.draw_objects(scene, program, bind_reference_object)
+            (colour,), _coverage = read()
+        images[term.id] = colour[..., :3]
+    stacked = TermImages.of(images, scene_terms(scene))
+    if len(_CACHE) >= _CACHE_LIMIT:
+        _CACHE.pop(next(iter(_CACHE)))
+    _CACHE[key] = stacked
+    return stacked
+
+
+# --- the fit -----------------------------------------------------------------------------------------------
+
+def box_least_squares(gram: np.ndarray, rhs: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+                      *, sweeps: int = 500, tol: float = 1e-10) -> np.ndarray:
+    """argmin_a |A a - y|^2 subject to lower <= a <= upper, given gram = A^T A and rhs = A^T y.
+
+    Exact coordinate descent (the problem is convex; each step minimises over one unknown in its box); columns
+    with no energy keep the value nearest 0 in their box."""
+    k = gram.shape[0]
+    diag = np.diag(gram)
+    if k and np.all(diag > 0):
+        try:
+            a = np.linalg.solve(gram, rhs)
+        except np.linalg.LinAlgError:
+            pass
+        else:
+            if np.all(np.isfinite(a)) and np.all(a >= lower) and np.all(a <= upper):
+                return a  # the unconstrained minimum lies in the box: it is the answer
+    a = np.clip(np.zeros(k), lower, upper)
+    for _ in range(sweeps):
+        change = 0.0
+        for j in range(k):
+            if diag[j] <= 0:
+                continue
+            value = (rhs[j] - gram[j] @ a + diag[j] * a[j]) / diag[j]
+            value = min(max(value, lower[j]), upper[j])
+            change = max(change, abs(value - a[j]))
+            a[j] = value
+        if change < tol:
+            break
+    return a
+
+
+def erode(mask: np.ndarray) -> np.ndarray:
+    """`mask` shrunk by one pixel (3x3): a pixel stays when it and its 8 neighbours are set."""
+    p = np.pad(mask, 1)
+    h, w = mask.shape
+    return np.logical_and.reduce([p[dy:dy + h, dx:dx + w] for dy in range(3) for dx in range(3)])
+
+
+@dataclass
+class TermFit:
+    """One term's outcome: its fitted share (scalar and per channel; None for a channel it does not carry)."""
+
+    term: Term
+    share: float | None
+    channels: list[float | None]
+    verdict: str
+    sentence: str
+    correlated_with: str | None = None
+    rank: int | None = None
+    """The order in which the fit freed this term (0: the change that explains most); None: held."""
+
+    def to_dict(self) -> dict:
+        return {"id": self.term.id, "kind": self.term.kind, "light": self.term.light, "title": self.term.title,
+                "share": None if self.share is None else round(self.share, 3),
+                "channels": [None if c is None else round(c, 3) for c in self.channels],
+                "verdict": self.verdict, "sentence": self.sentence}
+
+
+@dataclass
+class TermsReport:
+    """A scene's decomposition: every term's fit, the residual and what it blames."""
+
+    terms: list[TermFit]
+    fitted_pixels: int
+    unexplained_fraction: float
+    brighter_fraction: float
+    darker_fraction: float
+    residual_map: np.ndarray = field(repr=False)
+    """(H, W) signed residual (max-|.| channel) over the covered pixels, 0 elsewhere."""
+    threshold: float = 0.0
+
+    @property
+    def residual_flagged(self) -> bool:
+        return self.unexplained_fraction > UNEXPLAINED_FRACTION
+
+    @property
+    def blamed(self) -> list[str]:
+        """Ids of the terms that differ from the reference (and "residual" when the residual is reported)."""
+        changed = [f for f in self.terms if f.verdict not in ("as reference", "not seen", "absent")]
+        out = [f.term.id for f in sorted(changed, key=lambda f: (f.rank is None, f.rank or 0))]
+        return out + (["residual"] if self.residual_flagged else [])
+
+    def summary(self) -> str:
+        """One line: what the decomposition blames."""
+        parts = [f"{f.term.title} {f.verdict}" + (f" x{f.share:.2f}" if f.verdict in ("scaled", "extra", "negative")
+                                                  and f.share is not None else "")
+                 for f in self.terms if f.verdict not in ("as reference", "not seen", "absent")]
+        if self.residual_flagged:
+            parts.append(f"{100 * self.unexplained_fraction:.1f} % unexplained")
+        return "; ".join(parts) if parts else "every term as the reference's"
+
+    def to_dict(self) -> dict:
+        return {"terms": [f.to_dict() for f in self.terms], "blamed": self.blamed, "summary": self.summary(),
+                "fitted_pixels": self.fitted_pixels, "unexplained_fraction": round(self.unexplained_fraction, 4),
+                "brighter_fraction": round(self.brighter_fraction, 4),
+                "darker_fraction": round(self.darker_fraction, 4), "threshold": self.threshold,
+                "residual": self.residual_sentence()}
+
+    def residual_sentence(self) -> str:
+        if not self.residual_flagged:
+            return "The terms explain your image: no residual over the threshold worth reporting."
+        return (f"{100 * self.unexplained_fraction:.1f} % of the pixels are not explained by any combination of the "
+                f"reference's terms ({100 * self.brighter_fraction:.1f} % brighter, "
+                f"{100 * self.darker_fraction:.1f} % darker): see the residual map.")
+
+    def residual_png(self) -> bytes:
+        """The residual as an image: red where the student is brighter than the fit, blue where darker, black
+        where it is explained (full colour at 4 x the threshold, or 0.25)."""
+        scale = max(4 * self.threshold, 0.05) if self.threshold else 0.25
+        t = np.clip(self.residual_map / scale, -1.0, 1.0)
+        rgb = np.zeros((*t.shape, 3), np.float64)
+        rgb[..., 0] = np.maximum(t, 0.0)
+        rgb[..., 2] = np.maximum(-t, 0.0)
+        rgb[..., 1] = 0.35 * np.abs(t) ** 2  # brighter towards the large end, still red / blue
+        return png_bytes(np.rint(rgb * 255).astype(np.uint8))
+
+
+@dataclass
+class _Normal:
+    """The least-squares problem of one channel in Gram form: |y - A a|^2 = yy - 2 a.b + a^T G a."""
+
+    gram: np.ndarray
+    rhs: np.ndarray
+    yy: float
+    pixels: int
+
+    @classmethod
+    def of(cls, A: np.ndarray, y: np.ndarray) -> _Normal:
+        return cls(A.T @ A, A.T @ y, float(y @ y), y.size)
+
+    def sse(self, a: np.ndarray) -> float:
+        return max(self.yy - 2.0 * float(a @ self.rhs) + float(a @ self.gram @ a), 0.0)
+
+
+def _fit_subset(problems: list[_Normal], grey: list[int], colour: list[int], start: np.ndarray,
+                lower: np.ndarray, upper: np.ndarray) -> tuple[np.ndarray, float]:
+    """Shares (K, 3) and the total SSE: the terms in `grey` fitted with one share for all channels, those in
+    `colour` with one per channel, the others held at `start`."""
+    K = start.size
+    fixed = [k for k in range(K) if k not in grey and k not in colour]
+    # unknowns: one per grey term, then three (r, g, b) per colour term
+    names = [(k, None) for k in grey] + [(k, c) for k in colour for c in range(3)]
+    m = len(names)
+    gram = np.zeros((m, m))
+    rhs = np.zeros(m)
+    for c, p in enumerate(problems):
+        base = p.rhs - (p.gram[:, fixed] @ start[fixed] if fixed else 0.0)
+        rows = [i for i, (_k, cc) in enumerate(names) if cc is None or cc == c]
+        ks = [names[i][0] for i in rows]
+        gram[np.ix_(rows, rows)] += p.gram[np.ix_(ks, ks)]
+        rhs[rows] += base[ks]
+    lo = np.array([lower[k] for k, _ in names])
+    hi = np.array([upper[k] for k, _ in names])
+    x = box_least_squares(gram, rhs, lo, hi) if m else np.zeros(0)
+    shares = np.repeat(start[:, None], 3, axis=1)
+    for value, (k, c) in zip(x, names, strict=True):
+        if c is None:
+            shares[k, :] = value
+        else:
+            shares[k, c] = value
+    total = sum(p.sse(shares[:, c]) for c, p in enumerate(problems))
+    return shares, total
+
+
+def _select(problems: list[_Normal], start: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+            noise: float) -> tuple[np.ndarray, list[int]]:
+    """Greedy forward selection: free, one at a time, the term whose fit (one share for all channels) lowers the
+    error most, while that lowers it by more than GAIN of what is left and what is left is above the noise; then
+    give each freed term a share per channel where that again lowers the error by more than GAIN (module
+    docstring). Returns the shares and the freed terms in the order they were freed."""
+    pixels = sum(p.pixels for p in problems) or 1
+    floor = pixels * noise * noise
+    grey: list[int] = []
+    shares, sse = _fit_subset(problems, grey, [], start, lower, upper)
+    while len(grey) < MAX_FREED and sse > floor:
+        best = None
+        for k in range(start.size):
+            if k in grey:
+                continue
+            cand = _fit_subset(problems, [*grey, k], [], start, lower, upper)
+            if best is None or cand[1] < best[2]:
+                best = (k, cand[0], cand[1])
+        if best is None or sse - best[2] <= max(GAIN * sse, floor):
+            break
+        grey.append(best[0])
+        shares, sse = best[1], best[2]
+    colour: list[int] = []
+    for k in list(grey):
+        if sse <= floor:
+            break
+        rest = [j for j in grey if j != k and j not in colour]
+        cand_shares, cand_sse = _fit_subset(problems, rest, [*colour, k], start, lower, upper)
+        if sse - cand_sse > max(GAIN * sse, floor):
+            colour.append(k)
+            shares, sse = cand_shares, cand_sse
+    return shares, grey
+
+
+def explain(student: Frame, reference: Frame, images: TermImages, *, threshold: float) -> TermsReport:
+    """Fit the student's image by the term images (module docstring) and judge every term."""
+    with stage("terms"):
+        return _explain(student, reference, images, threshold)
+
+
+def _explain(student: Frame, reference: Frame, images: TermImages, threshold: float) -> TermsReport:
+    terms = list(images.terms)
+    K = len(terms)
+    s_rgb = student.rgb
+    covered = student.coverage & reference.coverage
+    # where the reference is not the clamped sum of its terms (per-vertex clamping under Gouraud shading) the
+    # linear model does not hold: such pixels are left out
+    consistent = np.abs(images.total - reference.rgb).max(axis=2) <= CONSISTENT
+    s_finite = np.isfinite(s_rgb).all(axis=2)
+    valid = erode(covered) & s_finite & images.finite & consistent
+    lower = np.array([-_BACK_BOUND if t.kind == "diffuse-back" else 0.0 for t in terms])
+    upper = np.array([_BACK_BOUND if t.kind == "diffuse-back" else _SHARE_BOUND for t in terms])
+    start = np.array([0.0 if t.counterpart else 1.0 for t in terms])
+    noise = threshold / 4.0
+
+    y_valid = np.clip(s_rgb[valid].astype(np.float64), 0.0, 1.0)  # (N, 3)
+    t_valid = images.stack[:, valid, :].astype(np.float64)  # (K, N, 3)
+    # a saturated pixel only says "at least 1": it is left out of its channel's fit
+    masks = [y_valid[:, c] < _SATURATED for c in range(3)]
+    columns = [t_valid[:, masks[c], c].T for c in range(3)]  # (N_c, K)
+    targets = [y_valid[masks[c], c] for c in range(3)]
+    problems = [_Normal.of(columns[c], targets[c]) for c in range(3)]
+    shares, free = _select(problems, start, lower, upper, noise)
+    # once more without the outliers of that fit (a misplaced highlight must not bend the other terms' shares)
+    trimmed = []
+    for c in range(3):
+        r = targets[c] - columns[c] @ shares[:, c]
+        mad = float(np.median(np.abs(r - np.median(r)))) if r.size else 0.0
+        keep = np.abs(r) <= max(OUTLIER_FLOOR, 4 * 1.4826 * mad)
+        trimmed.append(_Normal.of(columns[c][keep], targets[c][keep]))
+    if any(p.pixels != q.pixels for p, q in zip(problems, trimmed, strict=True)):
+        shares, free = _select(trimmed, start, lower, upper, noise)
+
+    # the residual over every covered pixel (NaN / Inf of the student: shown as 0 / 1, as on screen)
+    y_cov = np.clip(np.nan_to_num(s_rgb[covered].astype(np.float64), nan=0.0, posinf=1.0, neginf=0.0), 0.0, 1.0)
+    fitted = np.clip(np.einsum("knc,kc->nc", images.stack[:, covered, :].astype(np.float64), shares), 0.0, 1.0)
+    r_cov = y_cov - fitted
+    signed = np.zeros(covered.shape, np.float32)
+    signed[covered] = np.take_along_axis(r_cov, np.abs(r_cov).argmax(axis=1)[:, None], axis=1)[:, 0]
+    n = int(np.count_nonzero(valid))
+    r_valid = signed[valid]
+    over = np.abs(r_valid) > threshold
+    unexplained = float(np.count_nonzero(over)) / n if n else 0.0
+    brighter = float(np.count_nonzero(over & (r_valid > 0))) / n if n else 0.0
+    darker = float(np.count_nonzero(over & (r_valid < 0))) / n if n else 0.0
+
+    support = np.array([[int(np.count_nonzero(columns[c][:, k] > _SEEN)) for c in range(3)] for k in range(K)])
+    energy = np.array([[float(columns[c][:, k].sum()) for c in range(3)] for k in range(K)])
+    fits: list[TermFit] = []
+    for k, term in enumerate(terms):
+        carries = [bool(support[k, c] >= MIN_SUPPORT) for c in range(3)]
+        channels = [float(shares[k, c]) if carries[c] else None for c in range(3)]
+        if not any(carries):
+            verdict = "absent" if term.counterpart else "not seen"
+            fits.append(TermFit(term, None, channels, verdict, _sentence(term, verdict, None, channels)))
+            continue
+        weights = np.array([energy[k, c] if carries[c] else 0.0 for c in range(3)])
+        share = float(np.sum(weights * shares[k]) / np.sum(weights)) if weights.sum() > 0 else float(start[k])
+        twin = _twin(problems, terms, k) if k in free else None
+        elsewhere = 0.0  # brighter than the fit where this term has nothing: its light seems to be elsewhere
+        if n and k in free:
+            outside = images.stack[k][valid].max(axis=1) <= _SEEN
+            elsewhere = float(np.count_nonzero(over & (r_valid > 0) & outside)) / n
+        verdict = _verdict(term, share, [c for c in channels if c is not None], elsewhere) if k in free else \
+            ("absent" if term.counterpart else "as reference")
+        fits.append(TermFit(term, share, channels, verdict, _sentence(term, verdict, share, channels, twin),
+                            twin.id if twin else None, free.index(k) if k in free else None))
+    return TermsReport(fits, n, unexplained, brighter, darker, signed, threshold)
+
+
+def _twin(problems: list[_Normal], terms: list[Term], k: int) -> Term | None:
+    """Another reference term whose image is (nearly) a multiple of term k's on the fitted pixels."""
+    gram = sum(p.gram for p in problems)
+    for j, other in enumerate(terms):
+        if j == k or other.counterpart or terms[k].counterpart:
+            continue
+        denom = float(np.sqrt(gram[k, k] * gram[j, j]))
+        if denom > 0 and gram[k, j] / denom > COLLINEAR:
+            return other
+    return None
+
+
+def _verdict(term: Term, share: float, channels: list[float], elsewhere: float) -> str:
+    if term.counterpart:
+        if share > EXTRA_ABOVE:
+            return "extra"
+        if share < -EXTRA_ABOVE:
+            return "negative"
+        return "absent"
+    if share < MISSING_BELOW:
+        return "missing"
+    spread = max(channels) - min(channels) if channels else 0.0
+    if len(channels) > 1 and spread > COLOUR_SPREAD and spread > COLOUR_SPREAD * max(channels):
+        return "coloured"
+    if term.kind == "specular" and share < 0.5 and elsewhere > UNEXPLAINED_FRACTION / 2:
+        return "misplaced"
+    if abs(share - 1.0) > SCALE_TOLERANCE:
+        return "scaled"
+    return "as reference"
+
+
+_CHANNEL_NAMES = ("red", "green", "blue")
+
+
+def _sentence(term: Term, verdict: str, share: float | None, channels: list[float | None],
+              twin: Term | None = None) -> str:
+    text = _verdict_sentence(term, verdict, share, channels)
+    if twin is not None:
+        text += f" On this scene it cannot be told apart from the {twin.title}."
+    return text
+
+
+def _verdict_sentence(term: Term, verdict: str, share: float | None, channels: list[float | None]) -> str:
+    what = term.title[0].upper() + term.title[1:]
+    if verdict == "not seen":
+        return f"{what}: too little of it on this scene to judge."
+    if verdict == "absent":
+        return f"{what}: none, as in the reference."
+    assert share is not None
+    if verdict == "as reference":
+        return f"{what}: as in the reference (share {share:.2f})."
+    if verdict == "missing":
+        return f"{what}: missing from your image (share {share:.2f})."
+    if verdict == "scaled":
+        return f"{what}: {share:.2f} times the reference's ({'too bright' if share > 1 else 'too dark'})."
+    if verdict == "coloured":
+        parts = ", ".join(f"{name} x{c:.2f}" for name, c in zip(_CHANNEL_NAMES, channels, strict=True) if c is not None)
+        return f"{what}: another colour than the reference's ({parts})."
+    if verdict == "misplaced":
+        return (f"{what}: the reference's highlights are missing (share {share:.2f}) and your image has bright "
+                f"spots no term explains: the highlight seems to be elsewhere.")
+    if verdict == "extra":
+        if term.kind == "diffuse-back":
+            return (f"{what}: your image lights the side facing away from light {term.light} "
+                    f"(share {share:.2f}), where the reference has no diffuse light.")
+        return (f"{what}: your image has highlights of light {term.light} where the surface faces away from it "
+                f"(share {share:.2f}); the reference has none there.")
+    if verdict == "negative":
+        return (f"{what}: the side facing away from light {term.light} is darker than the other terms allow "
+                f"(share {share:.2f}): light subtracted where N.L < 0.")
+    return f"{what}: {verdict}."
+
+
+def decompose(renderer: Renderer, scene: Scene, model: LightingModel, student: Frame, reference: Frame, *,
+              threshold: float) -> TermsReport:
+    """Render (or reuse) the scene's term images at the student image's size and explain the student's image."""
+    h, w = student.colour.shape[:2]
+    with stage("terms"):
+        images = render_terms(renderer, scene, model, (w, h))
+    return explain(student, reference, images, threshold=threshold)
+
+
+__all__ = ["Term", "TermImages", "TermFit", "TermsReport", "scene_terms", "render_terms", "explain", "decompose",
+           "box_least_squares", "erode", "MISSING_BELOW", "SCALE_TOLERANCE", "COLOUR_SPREAD", "EXTRA_ABOVE",
+           "UNEXPLAINED_FRACTION", "COLLINEAR", "MIN_SUPPORT"]

@@ -418,6 +418,160 @@ def raycast_spheres(scene: Scene, model: LightingModel | None = None, *,
     return OracleFrame(colour.reshape(h, w, 3), coverage, undecided)
 
 
+# --- the pixel probe ---------------------------------------------------------------------------------------
+
+def _vec(v: np.ndarray) -> list[float]:
+    return [float(x) for x in np.asarray(v, np.float64).ravel()]
+
+
+def point_quantities(scene: Scene, model: LightingModel | None, P_world, N_world, material: Material) -> dict:
+    """The lighting of one surface point, step by step as the lecture writes it (the same rules as :func:`shade`):
+    V, per light L, N.L, attenuation, the spot factor, R or H, cos(beta), the specular factor and each term's
+    colour contribution; `colour` is :func:`shade`'s value at the point (clamped) and `unclamped` the terms' sum.
+    """
+    model = model or scene.default_model
+    effects = scene.effects
+    P = np.asarray(P_world, np.float64).reshape(3)
+    N = np.asarray(N_world, np.float64).reshape(3)
+    eye = np.asarray(scene.camera.eye, np.float64)
+    V = normalize(eye - P)
+    ma, md, ms = (np.asarray(c, np.float64) for c in (material.ambient, material.diffuse, material.specular))
+    ambient_light = np.asarray(scene.global_ambient, np.float64).copy()
+    lights = []
+    total_diffuse = np.zeros(3)
+    total_specular = np.zeros(3)
+    for i, light in enumerate(scene.lights[: active_light_count(scene)]):
+        position = np.asarray(light.position_w, np.float64)
+        to_light = position[:3] - P * position[3]
+        L = normalize(to_light)
+        entry: dict = {"index": i, "type": light.type, "L": _vec(L)}
+        attenuation = 1.0
+        if Effect.ATTENUATION in effects and light.type != "directional":
+            k0, k1, k2 = light.attenuation
+            d = float(length(to_light))
+            attenuation = 1.0 / max(k0 + k1 * d + k2 * d * d, _ATTENUATION_FLOOR)
+            entry["distance"] = d
+        entry["attenuation"] = attenuation
+        ambient_light += attenuation * np.asarray(light.ambient, np.float64)
+        spot = 1.0
+        if Effect.SPOT in effects and light.type == "spot":
+            c = float(_dot(-L, normalize(np.asarray(light.spot_direction, np.float64))))
+            inside = c > light.spot_cos_cutoff
+            spot = float(power(np.array(c), light.spot_exponent)) if inside else 0.0
+            entry.update(spot_cos=c, spot_cos_cutoff=light.spot_cos_cutoff, inside_cone=bool(inside))
+        entry["spot_factor"] = spot
+        factor = attenuation * spot
+        n_dot_l = float(_dot(N, L))
+        entry["N_dot_L"] = n_dot_l
+        diffuse = factor * max(n_dot_l, 0.0) * np.asarray(light.diffuse, np.float64)
+        if Effect.DIFFUSE in effects:
+            entry["diffuse"] = _vec(md * diffuse)
+            total_diffuse += diffuse
+        if Effect.SPECULAR in effects:
+            if model.specular is SpecularModel.PHONG:
+                R = -L + 2.0 * n_dot_l * N
+                cos_beta = float(_dot(R, V))
+                entry["R"] = _vec(R)
+            else:
+                H = normalize(L + V)
+                cos_beta = float(_dot(N, H))
+                entry["H"] = _vec(H)
+            gated = n_dot_l > 0.0
+            s_factor = float(power(np.array(max(cos_beta, 0.0)), float(material.shininess))) if gated else 0.0
+            entry.update(cos_beta=cos_beta, lit=bool(gated), specular_factor=s_factor)
+            specular = factor * s_factor * np.asarray(light.specular, np.float64)
+            entry["specular"] = _vec(ms * specular)
+            total_specular += specular
+        lights.append(entry)
+    unclamped = np.zeros(3)
+    terms: dict[str, list[float]] = {}
+    if Effect.AMBIENT in effects:
+        terms["ambient"] = _vec(ma * ambient_light)
+        unclamped += ma * ambient_light
+    if Effect.DIFFUSE in effects:
+        unclamped += md * total_diffuse
+    if Effect.SPECULAR in effects:
+        unclamped += ms * total_specular
+    return {"P": _vec(P), "N": _vec(N), "V": _vec(V), "lights": lights, "terms": terms,
+            "unclamped": _vec(unclamped), "colour": _vec(shade(scene, model, P[None], N[None], material)[0])}
+
+
+def _pixel_ray(scene: Scene, size: tuple[int, int], x: int, y: int) -> tuple[np.ndarray, np.ndarray]:
+    """World-space ray through the centre of pixel (x, y) (row 0 at the top) from the near to the far plane
+    (t in [0, 1] spans the view volume), as :func:`raycast_spheres` casts them."""
+    w, h = size
+    inv_vp = np.linalg.inv(scene_matrices(scene, (w, h))["view_projection"])
+    ndc = np.array([2.0 * (x + 0.5) / w - 1.0, 1.0 - 2.0 * (y + 0.5) / h])
+
+    def unproject(z: float) -> np.ndarray:
+        world = inv_vp @ np.array([ndc[0], ndc[1], z, 1.0])
+        return world[:3] / world[3]
+
+    origin = unproject(-1.0)
+    return origin, unproject(1.0) - origin
+
+
+def probe(scene: Scene, model: LightingModel | None, x: int, y: int, *, size: tuple[int, int] | None = None
+          ) -> dict | None:
+    """What the oracle knows about pixel (x, y) (row 0 at the top) of `scene` at `size` (default: its image size):
+    the surface point under the pixel's centre and its lighting (:func:`point_quantities`), or None where no
+    object covers the centre.
+
+    The surface point is the nearest hit of the ray through the pixel centre with the scene's triangles (the
+    meshes the rasteriser draws), position and normal interpolated with the hit's barycentric coordinates --
+    the perspective-correct interpolation of the G-buffer pass of :func:`render`, computed in float64 without
+    GL. Phong shading lights that point; flat shading lights the triangle's provoking (last) vertex, Gouraud
+    shading the three vertices, and `colour` is then their interpolation (`vertex_colours` lists them).
+    Keys besides point_quantities': `object` (index), `object_name`, `triangle`, `barycentric`, `shading`.
+    """
+    model = model or scene.default_model
+    w, h = size or (scene.image.width, scene.image.height)
+    if not (0 <= x < w and 0 <= y < h):
+        raise ValueError(f"pixel ({x}, {y}) is outside the {w}x{h} image")
+    origin, direction = _pixel_ray(scene, (w, h), x, y)
+    best: tuple[float, int, int, float, float] | None = None
+    for k, obj in enumerate(scene.objects):
+        P, _N = _world_vertices(object_geometry(obj))
+        tri = object_geometry(obj).mesh.indices.reshape(-1, 3)
+        a, b, c = P[tri[:, 0]], P[tri[:, 1]], P[tri[:, 2]]
+        e1, e2 = b - a, c - a
+        pvec = np.cross(direction, e2)
+        det = _dot(e1, pvec)
+        ok = np.abs(det) > 1e-300
+        inv = np.divide(1.0, det, out=np.zeros_like(det), where=ok)
+        tvec = origin - a
+        u = _dot(tvec, pvec) * inv
+        qvec = np.cross(tvec, e1)
+        v = _dot(np.broadcast_to(direction, qvec.shape), qvec) * inv
+        t = _dot(e2, qvec) * inv
+        hit = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t >= 0) & (t <= 1)
+        if hit.any():
+            j = int(np.argmin(np.where(hit, t, np.inf)))
+            if best is None or t[j] < best[0]:
+                best = (float(t[j]), k, j, float(u[j]), float(v[j]))
+    if best is None:
+        return None
+    _t, k, j, u, v = best
+    obj = scene.objects[k]
+    geometry = object_geometry(obj)
+    P, N = _world_vertices(geometry)
+    corners = geometry.mesh.indices.reshape(-1, 3)[j]
+    weights = np.array([1.0 - u - v, u, v])
+    point = weights @ P[corners]
+    normal = normalize(weights @ N[corners])
+    if model.shading is Shading.FLAT:
+        out = point_quantities(scene, model, P[corners[2]], N[corners[2]], obj.material)
+    else:
+        out = point_quantities(scene, model, point, normal, obj.material)
+    if model.shading is Shading.GOURAUD:
+        colours = shade(scene, model, P[corners], N[corners], obj.material)
+        out["vertex_colours"] = [_vec(c) for c in colours]
+        out["colour"] = _vec(np.clip(weights @ colours, 0.0, 1.0))
+    out.update(object=k, object_name=obj.name, triangle=j, barycentric=_vec(weights), shading=model.shading.value,
+               specular_model=model.specular.value, pixel=[x, y])
+    return out
+
+
 def _dilate(mask: np.ndarray) -> np.ndarray:
     """`mask` grown by one pixel (3x3)."""
     p = np.pad(mask, 1)
@@ -426,4 +580,4 @@ def _dilate(mask: np.ndarray) -> np.ndarray:
 
 
 __all__ = ["OracleFrame", "shade", "shade_with_margin", "render", "raycast_spheres", "normalize", "length",
-           "power", "NEAR", "CHANGE"]
+           "power", "probe", "point_quantities", "NEAR", "CHANGE"]

@@ -25,7 +25,7 @@ from grader.service.errors import install_handlers
 from grader.service.limits import BodySizeLimit, RateLimiter, ReadConcurrencyLimit
 from grader.service.migrate import prepare_database
 from grader.service.queue import GradingQueue
-from grader.service.routes import assignments, health, me, pages, profiles, students, submissions
+from grader.service.routes import assignments, health, me, pages, probe, profiles, students, submissions
 from grader.service.storage import ImageStore
 
 log = logging.getLogger("grader.service")
@@ -146,7 +146,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                        stall_timeout_s=settings.body_timeout_s)
     app.add_middleware(ReadConcurrencyLimit, limit=REQUEST_THREADS)
     install_handlers(app)
-    for module in (submissions, assignments, profiles, students, me, health, pages):
+    for module in (submissions, probe, assignments, profiles, students, me, health, pages):
         app.include_router(module.router)
     _name_choices_in_schema(app)
     return app

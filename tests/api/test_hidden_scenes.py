@@ -86,9 +86,13 @@ def _pair(server, assignment: str, unique):
     hidden = [next(s for s in r["scenes"] if s["name"] == HIDDEN_SCENE) for r in records]
     assert hidden[0]["score"] < 50 and hidden[1]["score"] == 100.0  # the probe does tell the two apart
     assert records[0]["score"] != records[1]["score"]
-    for sid in ids:  # the hidden scene's images are never the student's, whatever the choice
-        for kind in ("reference", "student", "diff", "flip"):
+    for sid in ids:  # the hidden scene's images and pixel probe are never the student's, whatever the choice
+        for kind in ("reference", "student", "diff", "flip", "residual"):
             assert student.get(f"/api/submissions/{sid}/scenes/{HIDDEN_SCENE}/{kind}.png").status_code == 404
+        probed = student.get(f"/api/submissions/{sid}/scenes/{HIDDEN_SCENE}/probe?x=160&y=120")
+        unknown = student.get(f"/api/submissions/{sid}/scenes/no-such-scene/probe?x=160&y=120")
+        assert probed.status_code == unknown.status_code == 404  # as if it did not exist
+        assert probed.json()["detail"] == unknown.json()["detail"].replace("no-such-scene", HIDDEN_SCENE)
     return student, seen, records
 
 
@@ -106,7 +110,8 @@ def test_under_pass_fail_a_probe_learns_one_bit_and_nothing_else(hidden_server, 
     _, seen, records = _pair(hidden_server, "probe-pass-fail", unique)
     (black, black_images), (lit, lit_images) = seen
     assert black_images == lit_images and set(black_images) == {f"ambient-spheres/{k}" for k in
-                                                               ("reference", "student", "diff", "flip")}
+                                                               ("reference", "student", "diff", "flip",
+                                                                "residual")}
     bit = ("detail", "result", "hidden", "passed")
     assert black["detail"]["result"]["hidden"]["passed"] is False and lit["detail"]["result"]["hidden"]["passed"]
     assert _without(black, bit) == _without(lit, bit)
@@ -158,8 +163,12 @@ def test_the_instructor_sees_every_scene_and_what_students_are_shown(hidden_serv
     detail = wait_done(hidden_server.instructor, sid)
     result = detail["result"]
     assert [s["name"] for s in result["scenes"]] == ["ambient-spheres", HIDDEN_SCENE]
-    assert set(result["scenes"][1]["images"]) == {"reference", "student", "diff", "flip"}
+    assert set(result["scenes"][1]["images"]) == {"reference", "student", "diff", "flip", "residual"}
     assert hidden_server.instructor.get(result["scenes"][1]["images"]["student"]).status_code == 200
+    assert result["scenes"][1]["terms"]["blamed"]  # the instructor's record explains the black hidden scene
+    # the pixel probe never answers for a hidden scene, not even the instructor
+    r = hidden_server.instructor.get(f"/api/submissions/{sid}/scenes/{HIDDEN_SCENE}/probe?x=160&y=120")
+    assert r.status_code == 403 and "visible scenes only" in r.json()["detail"]
     assert result["hidden"]["passed"] is False and result["visible"]["score"] == 100.0
     assert detail["score"] == result["score"] == 50.0
 

@@ -94,7 +94,8 @@ def test_student_and_instructor_use_the_page(server, unique, page: Page):
     expect(visible.locator(".scene-score .value")).to_have_text("100")
     for caption in ("Reference", "Yours", "Difference (error heatmap)"):
         expect(visible.locator("figcaption", has_text=caption).first).to_be_visible()
-    assert images_loaded(page, "#detail") == 5  # reference, yours, difference; the compare view's two
+    # reference, yours, difference; the compare view's two; the lighting terms' residual
+    assert images_loaded(page, "#detail") == 6
 
     # the hidden scene: one pass/fail for all hidden scenes together (the default choice), no card, no image
     expect(page.locator("article.hidden-scene")).to_have_count(0)
@@ -161,7 +162,7 @@ def test_student_and_instructor_use_the_page(server, unique, page: Page):
     expect(hidden.locator("h4")).to_contain_text("ambient-pawns")  # the instructor sees the hidden scene whole
     expect(hidden.locator(".tag")).to_have_text("hidden")
     expect(page.locator("#hidden-summary")).to_contain_text("Students see of the 1 hidden scene: one pass/fail")
-    assert images_loaded(page, "#detail") == 10
+    assert images_loaded(page, "#detail") == 12
     page.locator("#filter-status").select_option("compile_error")
     expect(rows).to_have_count(1)
     shot(page, "3-instructor")
@@ -186,4 +187,43 @@ def test_an_interface_mismatch_is_not_shown_as_a_compile_error(server, unique, p
     expect(box.locator(".binds-with")).to_contain_text("--profile uniforms")
     expect(box.locator(".diagnostic.general").first).to_contain_text("Interface")
     assert box.locator(".line.marked").count() == 0 and "did not compile" not in box.inner_text()
+    assert page.problems == [], page.problems
+
+
+def test_a_student_reads_the_lighting_terms_and_probes_a_pixel(server, unique, page: Page):
+    name = unique("browser-probe")
+    token = new_student(server, name)
+    page.goto(server.url)
+    sign_in(page, token, f"Signed in as {name}")
+    page.get_by_label("Assignment", exact=True).select_option("diffuse")
+    page.get_by_label("Interface profile").select_option("uniforms")
+    reversed_light = STUDENTS / "diffuse" / "light-direction-reversed"
+    page.get_by_label("Vertex shader", exact=True).fill((reversed_light / "vertex.glsl").read_text())
+    page.get_by_label("Fragment shader", exact=True).fill((reversed_light / "fragment.glsl").read_text())
+    page.get_by_role("button", name="Submit for grading").click()
+    expect(page.locator("#detail-status .badge")).to_have_text("graded", timeout=GRADING_TIMEOUT_MS)
+    card = page.locator("article.scene", has=page.locator("h4", has_text="diffuse-spheres"))
+
+    # the terms: the diffuse term is missing and the far side is lit instead; the residual map is shown
+    terms = card.locator("details.terms-view")
+    expect(terms).to_have_attribute("open", "")
+    expect(terms.locator("tr[data-term='diffuse-0'] .verdict")).to_have_text("missing")
+    expect(terms.locator("tr[data-term='diffuse-back-0'] .verdict")).to_have_text("extra")
+    expect(terms.locator("tr[data-term='diffuse-back-0']")).to_contain_text("lights the side facing away from light 0")
+    images_loaded(page, "article.scene[data-scene='diffuse-spheres'] .terms-view")
+
+    # a click on the centre of the student's image (a sphere there) probes that pixel
+    student_img = card.locator(".shots img[data-kind='student']")
+    images_loaded(page, "article.scene[data-scene='diffuse-spheres'] .shots")
+    box = student_img.bounding_box()
+    assert box is not None
+    student_img.click(position={"x": box["width"] / 2, "y": box["height"] / 2})  # scrolled into view first
+    panel = card.locator(".probe")
+    expect(panel.locator("h5")).to_have_text(re.compile(r"Pixel \(1[78]\d, [78]\d\)"))
+    expect(panel.locator("#probe-reference")).to_contain_text("(")
+    expect(panel.locator("#probe-oracle")).to_contain_text("(")
+    expect(panel.locator("table.probe-lights tbody tr")).to_have_count(1)
+    expect(panel.locator("table.probe-lights thead")).to_contain_text("N·L")
+    panel.scroll_into_view_if_needed()
+    shot(page, "4-student-terms-and-probe")
     assert page.problems == [], page.problems

@@ -89,8 +89,8 @@ def _pair(server, assignment: str, unique):
     for sid in ids:  # the hidden scene's images and pixel probe are never the student's, whatever the choice
         for kind in ("reference", "student", "diff", "flip", "residual"):
             assert student.get(f"/api/submissions/{sid}/scenes/{HIDDEN_SCENE}/{kind}.png").status_code == 404
-        probed = student.get(f"/api/submissions/{sid}/scenes/{HIDDEN_SCENE}/probe?x=160&y=120")
-        unknown = student.get(f"/api/submissions/{sid}/scenes/no-such-scene/probe?x=160&y=120")
+        probed = student.get(f"/api/submissions/{sid}/scenes/{HIDDEN_SCENE}/probe?x=180&y=80")
+        unknown = student.get(f"/api/submissions/{sid}/scenes/no-such-scene/probe?x=180&y=80")
         assert probed.status_code == unknown.status_code == 404  # as if it did not exist
         assert probed.json()["detail"] == unknown.json()["detail"].replace("no-such-scene", HIDDEN_SCENE)
     return student, seen, records
@@ -167,7 +167,7 @@ def test_the_instructor_sees_every_scene_and_what_students_are_shown(hidden_serv
     assert hidden_server.instructor.get(result["scenes"][1]["images"]["student"]).status_code == 200
     assert result["scenes"][1]["terms"]["blamed"]  # the instructor's record explains the black hidden scene
     # the pixel probe never answers for a hidden scene, not even the instructor
-    r = hidden_server.instructor.get(f"/api/submissions/{sid}/scenes/{HIDDEN_SCENE}/probe?x=160&y=120")
+    r = hidden_server.instructor.get(f"/api/submissions/{sid}/scenes/{HIDDEN_SCENE}/probe?x=180&y=80")
     assert r.status_code == 403 and "visible scenes only" in r.json()["detail"]
     assert result["hidden"]["passed"] is False and result["visible"]["score"] == 100.0
     assert detail["score"] == result["score"] == 50.0

@@ -587,10 +587,13 @@
     if (scene.notes && scene.notes.length) card.append(h("ul", { class: "notes" }, scene.notes.map((n) => h("li", {}, n))));
     const images = scene.images || {};
     if (images.reference || images.student) {
-      card.append(imageRow(scene, images),
+      const row = imageRow(scene, images);
+      card.append(row,
         h("p", { class: "hint legend" }, "Difference: black where your image matches the reference; the brighter, the larger the error."),
         compareView(scene, images));
+      if (!hidden) attachProbe(row, scene);
     }
+    if (scene.terms) card.append(termsView(scene));
     if (scene.metrics) card.append(metricsView(scene.metrics));
     return card;
   }
@@ -697,6 +700,109 @@
     ];
     return h("details", { class: "metrics" }, h("summary", {}, "Measurements"),
       h("table", {}, h("tbody", {}, rows.map(([k, v]) => h("tr", {}, h("th", { scope: "row" }, k), h("td", { class: "num" }, v))))));
+  }
+
+  // --- lighting terms (result.scenes[].terms, docs/terms.md) --------------------------------------------
+
+  const VERDICT_CLASS = { "as reference": "ok", absent: "ok", "not seen": "muted" };
+
+  function termsView(scene) {
+    const t = scene.terms;
+    const fmt = (x) => (x === null || x === undefined ? "–" : Number(x).toFixed(2));
+    // counterparts (light where the reference has none) are listed only when present
+    const shown = (t.terms || []).filter((term) => !(term.verdict === "absent"));
+    const rows = shown.map((term) => h("tr", { class: `term verdict-${VERDICT_CLASS[term.verdict] || "off"}`, dataset: { term: term.id } },
+      h("th", { scope: "row" }, term.title || term.id),
+      h("td", { class: "num share" }, fmt(term.share),
+        term.verdict === "coloured" && term.channels ? h("span", { class: "hint" }, ` (r/g/b ${term.channels.map(fmt).join(" / ")})`) : null),
+      h("td", { class: "verdict" }, term.verdict),
+      h("td", {}, term.sentence || "")));
+    const parts = [h("summary", {}, `Lighting terms: ${t.summary || ""}`),
+      h("p", { class: "hint" }, "Your image explained as a sum of the reference's lighting terms: each term's share " +
+        "(1 = as in the reference) comes from a least-squares fit that changes as few terms as it can."),
+      h("table", { class: "terms" },
+        h("thead", {}, h("tr", {}, h("th", { scope: "col" }, "Reference term"), h("th", { scope: "col", class: "num" }, "Your share"),
+          h("th", { scope: "col" }, "Verdict"), h("th", { scope: "col" }, "What it means"))),
+        h("tbody", {}, rows)),
+      h("p", { class: "residual-sentence" }, t.residual || "")];
+    if (scene.images && scene.images.residual) {
+      parts.push(h("div", { class: "shots" }, imageFigure("Residual: red where yours is brighter than any combination of the terms, blue where darker",
+        scene.images.residual, `Residual of the lighting-term fit of ${scene.name}`, "residual")));
+    }
+    return h("details", { class: "terms-view", open: (t.blamed || []).length > 0 }, parts);
+  }
+
+  // --- pixel probe: click a pixel of a visible scene's image ---------------------------------------------
+
+  function attachProbe(row, scene) {
+    const panel = h("div", { class: "probe", role: "region", "aria-live": "polite", "aria-label": `Pixel probe of ${scene.name}` },
+      h("p", { class: "hint" }, "Click a pixel of the reference or of your image to see the lighting there."));
+    for (const img of row.querySelectorAll("img[data-kind='reference'], img[data-kind='student']")) {
+      img.classList.add("probe-target");
+      img.title = "Click to probe this pixel";
+      img.addEventListener("click", (event) => {
+        const rect = img.getBoundingClientRect();
+        const x = Math.floor((event.clientX - rect.left) * img.naturalWidth / rect.width);
+        const y = Math.floor((event.clientY - rect.top) * img.naturalHeight / rect.height);
+        if (!(x >= 0 && y >= 0 && x < img.naturalWidth && y < img.naturalHeight)) return;
+        probePixel(panel, scene, x, y);
+      });
+    }
+    row.after(panel);
+  }
+
+  async function probePixel(panel, scene, x, y) {
+    const owner = state.detailId;
+    panel.replaceChildren(h("p", { class: "hint" }, `Probing pixel (${x}, ${y})…`));
+    let answer;
+    try {
+      answer = await api(`/api/submissions/${owner}/scenes/${encodeURIComponent(scene.name)}/probe?x=${x}&y=${y}`);
+    } catch (err) {
+      if (owner === state.detailId) panel.replaceChildren(h("p", { class: "error" }, `Cannot probe this pixel: ${err.message}`));
+      return;
+    }
+    if (owner !== state.detailId) return;
+    panel.replaceChildren(...probeView(answer));
+  }
+
+  function probeView(a) {
+    const num = (v) => (v === null || v === undefined ? "–" : Number(v).toFixed(3));
+    const vec = (v) => (v ? `(${v.map(num).join(", ")})` : "–");
+    const swatch = (v) => {  // coloured through the CSSOM: the page's CSP allows no inline style attributes
+      const el = h("span", { class: "swatch", "aria-hidden": "true" });
+      if (v) el.style.backgroundColor = `rgb(${v.map((c) => Math.round(Math.min(1, Math.max(0, c)) * 255)).join(",")})`;
+      return el;
+    };
+    const out = [h("h5", {}, `Pixel (${a.x}, ${a.y})`),
+      h("dl", { class: "probe-values" },
+        h("dt", {}, "Reference"), h("dd", { id: "probe-reference" }, swatch(a.reference), " ", vec(a.reference)),
+        h("dt", {}, "Yours"), h("dd", { id: "probe-student" }, swatch(a.student), " ", vec(a.student)),
+        a.surface ? [h("dt", {}, "Oracle (float64)"), h("dd", { id: "probe-oracle" }, swatch(a.surface.colour), " ", vec(a.surface.colour))] : null)];
+    const s = a.surface;
+    if (!s) {
+      out.push(h("p", { class: "hint" }, "No surface under this pixel's centre: background."));
+      return out;
+    }
+    out.push(h("p", { class: "hint" }, `Surface point (world space) P = ${vec(s.P)}, normal N = ${vec(s.N)}, ` +
+      `view vector V = ${vec(s.V)}` + (s.shading === "phong" ? "." : s.shading === "flat"
+        ? "; flat shading: lit at the triangle's last vertex." : "; Gouraud shading: the colour interpolates its vertices' colours.")));
+    const specular = s.lights.some((l) => l.cos_beta !== undefined);
+    const phong = s.specular_model === "phong";
+    const head = ["Light", "L", "N·L", "attenuation", "spot factor",
+      ...(specular ? [phong ? "R" : "H", phong ? "R·V" : "N·H", "specular factor"] : []),
+      "diffuse", ...(specular ? ["specular"] : [])];
+    const rows = s.lights.map((l) => h("tr", {},
+      h("th", { scope: "row" }, `${l.index} (${l.type})`), h("td", {}, vec(l.L)), h("td", { class: "num" }, num(l.N_dot_L)),
+      h("td", { class: "num" }, num(l.attenuation)),
+      h("td", { class: "num" }, l.spot_cos === undefined ? num(l.spot_factor)
+        : `${num(l.spot_factor)} (cos ${num(l.spot_cos)} ${l.inside_cone ? ">" : "≤"} ${num(l.spot_cos_cutoff)})`),
+      ...(specular ? [h("td", {}, vec(l.R || l.H)), h("td", { class: "num" }, num(l.cos_beta)),
+        h("td", { class: "num" }, l.lit ? num(l.specular_factor) : "0 (N·L ≤ 0)")] : []),
+      h("td", {}, vec(l.diffuse)), ...(specular ? [h("td", {}, vec(l.specular))] : [])));
+    out.push(h("div", { class: "table-wrap" }, h("table", { class: "probe-lights" },
+      h("thead", {}, h("tr", {}, head.map((c) => h("th", { scope: "col" }, c)))), h("tbody", {}, rows))));
+    if (s.terms && s.terms.ambient) out.push(h("p", { class: "hint" }, `Ambient term: ${vec(s.terms.ambient)}.`));
+    return out;
   }
 
   // --- wiring --------------------------------------------------------------------------------------------

@@ -8,11 +8,11 @@ from .._server import new_student, submit, wait_done
 
 def test_a_probe_answers_with_both_values_and_the_oracle_lighting_of_a_visible_pixel(server, unique):
     student = server.client(new_student(server, unique()))
-    detail = wait_done(student, submit(student, "diffuse", "light-direction-reversed"))
+    detail = wait_done(student, submit(student, "diffuse", "light-direction-reversed", profile="uniforms"))
     scene = next(s for s in detail["result"]["scenes"] if s["visibility"] == "visible")
     url = f"/api/submissions/{detail['id']}/scenes/{scene['name']}/probe"
     # the centre of the image lies on a sphere in every diffuse scene
-    r = student.get(url, params={"x": 160, "y": 120})
+    r = student.get(url, params={"x": 180, "y": 80})
     assert r.status_code == 200, r.text
     body = r.json()
     assert (body["x"], body["y"], body["scene"]) == (160, 120, scene["name"])
@@ -31,5 +31,5 @@ def test_a_probe_answers_with_both_values_and_the_oracle_lighting_of_a_visible_p
     assert r.status_code == 422 and r.json()["field"] == "x"
     # another student cannot probe it; nobody without a token can
     other = server.client(new_student(server, unique()))
-    assert other.get(url, params={"x": 160, "y": 120}).status_code == 404
-    assert server.client().get(url, params={"x": 160, "y": 120}).status_code == 401
+    assert other.get(url, params={"x": 180, "y": 80}).status_code == 404
+    assert server.client().get(url, params={"x": 180, "y": 80}).status_code == 401

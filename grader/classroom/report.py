@@ -80,7 +80,10 @@ def class_report_html(*, assignment: Any, profile: str, specs: Sequence[SceneSpe
         r = ResultObject.model_validate(data)
         by_name = {s.name: s for s in r.scenes}
         mistakes = sorted({s.diagnosis.mistake_id for s in r.scenes if s.diagnosis})
-        note = ", ".join(mistakes) if r.status == "graded" else (r.message.splitlines() or [""])[0]
+        # where no known mistake explains a scene, the lighting term its decomposition blames first
+        terms = sorted({s.terms.blamed[0] for s in r.scenes if not s.diagnosis and s.terms and s.terms.blamed})
+        named = mistakes + ([f"terms: {', '.join(terms)}"] if terms else [])
+        note = ", ".join(named) if r.status == "graded" else (r.message.splitlines() or [""])[0]
         rows.append({"student": student, "status": r.status, "score": r.score or 0.0, "note": note,
                      "cells": [by_name.get(spec.name) for spec in specs]})
         scores.append(r.score or 0.0)
@@ -95,6 +98,17 @@ def class_report_html(*, assignment: Any, profile: str, specs: Sequence[SceneSpe
 
 _VIEWS = {"nothing": "nothing of them", "pass_fail": "one pass/fail for all of them together",
           "scores": "each one's score (no name, image or diagnosis)"}
+
+
+def _terms_rows(scene) -> dict | None:
+    """A scene's lighting-term decomposition for the page: its rows (counterparts only when present) and the
+    residual's sentence; None when there is none."""
+    terms = scene.terms if scene is not None else None
+    if terms is None:
+        return None
+    rows = [{"title": t.title or t.id, "share": "–" if t.share is None else f"{t.share:.2f}", "verdict": t.verdict,
+             "sentence": t.sentence} for t in terms.terms if t.verdict != "absent"]
+    return {"rows": rows, "summary": terms.summary, "residual": terms.residual}
 
 
 def student_page_html(*, student: str, result: dict, specs: Sequence[SceneSpec],
@@ -137,9 +151,11 @@ def student_page_html(*, student: str, result: dict, specs: Sequence[SceneSpec],
                        f"NaN pixels {m['nan_pixels']}.")
         scene_images = images.get(spec.name, {})
         figures = [(label, base64.b64encode(scene_images[k]).decode()) for k, label in
-                   (("reference", "reference"), ("student", "student"), ("diff", "difference")) if k in scene_images]
+                   (("reference", "reference"), ("student", "student"), ("diff", "difference"),
+                    ("residual", "residual of the lighting terms (red: brighter, blue: darker)"))
+                   if k in scene_images]
         scenes.append({"spec": spec, "result": s, "diagnosis": d, "feedback": (feedback or "").splitlines(),
-                       "metrics": metrics, "figures": figures})
+                       "metrics": metrics, "figures": figures, "terms": _terms_rows(s)})
     return _ENV.get_template("student_page.html").render(
         title=f"{student} - {r.assignment}" + (" (instructor)" if instructor else ""), student=student, r=r,
         instructor=instructor, visible_only=visible_only, hidden_choice=hidden_choice,

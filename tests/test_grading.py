@@ -199,6 +199,9 @@ def test_correct_implementation_scores_at_least_99(assignment: str, profile: str
     assert result.profile == profile and result.assignment == assignment
     assert result.score >= 99.0, _summary(result)
     assert len(result.scenes) == len(resolve_assignment(assignment).scenes)
+    # the lighting-term decomposition blames nothing in a correct submission (docs/terms.md)
+    blamed = {s["name"]: s["terms"]["blamed"] for s in result.scenes if s.get("terms")}
+    assert blamed and all(b == [] for b in blamed.values()), blamed
 
 
 # --- known mistakes ----------------------------------------------------------------------------------------

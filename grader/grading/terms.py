@@ -137,7 +137,7 @@ class TermImages:
         if not terms:
             raise ValueError("a scene without lighting terms has nothing to decompose")
         stack = np.stack([np.asarray(images[t.id], np.float32)[..., :3] for t in terms], axis=0)
-        finite = np.isfinite(stack).all(axis=(0, 3))
+        finite = np.asarray(np.isfinite(stack).all(axis=(0, 3)))
         stack = np.where(np.isfinite(stack), stack, np.float32(0.0))
         start = np.array([0.0 if t.counterpart else 1.0 for t in terms], np.float32)
         total = np.clip(np.tensordot(start, stack, axes=1), 0.0, 1.0)
@@ -156,9 +156,9 @@ def render_terms(renderer: Renderer, scene: Scene, model: LightingModel, size: t
     (same meshes, camera, samples), always into float32. Reference code: memoised per process by (scene digest,
     model, size, renderer settings, reference version)."""
     key = (scene_digest(scene), str(model), tuple(size), renderer.settings, reference_version())
-    images = _CACHE.get(key)
-    if images is not None:
-        return images
+    cached = _CACHE.get(key)
+    if cached is not None:
+        return cached
     images: dict[str, np.ndarray] = {}
     base = dict(reference_defines(scene, model))
     for term in scene_terms(scene):
@@ -319,13 +319,13 @@ def _fit_subset(problems: list[_Normal], grey: list[int], colour: list[int], sta
     K = start.size
     fixed = [k for k in range(K) if k not in grey and k not in colour]
     # unknowns: one per grey term, then three (r, g, b) per colour term
-    names = [(k, None) for k in grey] + [(k, c) for k in colour for c in range(3)]
+    names: list[tuple[int, int | None]] = [(k, None) for k in grey] + [(k, c) for k in colour for c in range(3)]
     m = len(names)
     gram = np.zeros((m, m))
     rhs = np.zeros(m)
-    for c, p in enumerate(problems):
+    for channel, p in enumerate(problems):
         base = p.rhs - (p.gram[:, fixed] @ start[fixed] if fixed else 0.0)
-        rows = [i for i, (_k, cc) in enumerate(names) if cc is None or cc == c]
+        rows = [i for i, (_k, cc) in enumerate(names) if cc is None or cc == channel]
         ks = [names[i][0] for i in rows]
         gram[np.ix_(rows, rows)] += p.gram[np.ix_(ks, ks)]
         rhs[rows] += base[ks]
@@ -333,11 +333,11 @@ def _fit_subset(problems: list[_Normal], grey: list[int], colour: list[int], sta
     hi = np.array([upper[k] for k, _ in names])
     x = box_least_squares(gram, rhs, lo, hi) if m else np.zeros(0)
     shares = np.repeat(start[:, None], 3, axis=1)
-    for value, (k, c) in zip(x, names, strict=True):
-        if c is None:
+    for value, (k, cc) in zip(x, names, strict=True):
+        if cc is None:
             shares[k, :] = value
         else:
-            shares[k, c] = value
+            shares[k, cc] = value
     total = sum(p.sse(shares[:, c]) for c, p in enumerate(problems))
     return shares, total
 
@@ -454,7 +454,7 @@ def _explain(student: Frame, reference: Frame, images: TermImages, threshold: fl
 
 def _twin(problems: list[_Normal], terms: list[Term], k: int) -> Term | None:
     """Another reference term whose image is (nearly) a multiple of term k's on the fitted pixels."""
-    gram = sum(p.gram for p in problems)
+    gram = np.sum([p.gram for p in problems], axis=0)
     for j, other in enumerate(terms):
         if j == k or other.counterpart or terms[k].counterpart:
             continue

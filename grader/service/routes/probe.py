@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Query
@@ -35,7 +36,7 @@ class ProbeAnswer(BaseModel):
                     "surface is under the pixel centre")
 
 
-def _pixel(path, x: int, y: int) -> list[float] | None:
+def _pixel(path: Path | None, x: int, y: int) -> list[float] | None:
     if path is None:
         return None
     try:

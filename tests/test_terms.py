@@ -1,0 +1,226 @@
+"""The lighting-term decomposition (grader.grading.terms, docs/terms.md) on real GL: the terms add up to the
+reference, the fit is exact where it can be, correct images blame nothing, and each mistake that changes one
+term -- the library's variants and mistakes the library does not know -- is blamed on that term."""
+
+from __future__ import annotations
+
+import itertools
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from grader.engine.render import Frame, Renderer
+from grader.grading import visibility
+from grader.grading.mistakes import get_mistake, render_mistake
+from grader.grading.pipeline import GradeOptions, grade
+from grader.grading.submissions import load_submission
+from grader.grading.terms import (
+    CONSISTENT,
+    TermImages,
+    box_least_squares,
+    decompose,
+    erode,
+    explain,
+    render_terms,
+    scene_terms,
+)
+from grader.imaging.compare import DEFAULT_THRESHOLD
+from grader.imaging.images import load_png
+from grader.interface.profiles import load_profile
+from grader.spec.assignments import Assignment, resolve_assignment
+from grader.spec.scene import resolve_scene
+
+CASES = Path(__file__).resolve().parent / "terms_cases"
+THRESHOLD = DEFAULT_THRESHOLD
+
+#: Library mistakes that change one lighting term, on their diagnosis target scene (tests/test_mistakes.py), and
+#: the term kind the decomposition must blame first. docs/terms.md lists every mistake, these and the others.
+ONE_TERM = {
+    "specular-not-gated": ("backlit-spheres", "specular-ungated"),
+    "no-clamp-diffuse": ("ambient-diffuse-spheres", "diffuse-back"),
+    "light-direction-reversed": ("diffuse-spheres", "diffuse"),
+    "reflect-wrong-sign": ("specular-spheres", "specular"),
+    "eye-vector-reversed": ("per-pixel-pawns", "specular"),
+    "eye-at-origin": ("per-pixel-pawns", "specular"),
+    "phong-instead-of-blinn-phong": ("per-pixel-pawns", "specular"),
+    "blinn-phong-instead-of-phong": ("specular-spheres", "specular"),
+    "specular-diffuse-colour": ("per-pixel-pawns", "specular"),
+    "global-ambient-missing": ("ambient-spheres", "ambient"),
+    "spot-on-ambient": ("spot-light-pawns", "ambient"),
+    "first-light-only": ("multiple-lights", "diffuse"),
+}
+
+#: Mistakes the library does not know (tests/terms_cases/, each the multiple-lights corpus solution with one
+#: change), graded on the multiple-lights assignment: on each scene, what must be blamed first (None: nothing).
+NOT_IN_LIBRARY = {
+    "ambient-times-n-dot-l": {"multiple-lights": "ambient", "multiple-lights-spheres": "ambient",
+                              "multiple-lights-backlit": "ambient"},
+    "specular-light-diffuse-colour": {"multiple-lights-spheres": "specular", "multiple-lights-backlit": "specular"},
+    "spot-without-exponent": {"multiple-lights": "diffuse-2"},
+    "attenuation-twice": {"multiple-lights": ("diffuse-1", "diffuse-2", "specular-1", "specular-2"),
+                          "multiple-lights-spheres": ("diffuse-2", "specular-2"),
+                          "multiple-lights-backlit": ("diffuse-1", "specular-1")},
+}
+
+_renderer: list[Renderer] = []
+
+
+def renderer() -> Renderer:
+    if not _renderer:
+        _renderer.append(Renderer())
+    return _renderer[0]
+
+
+def _frames(scene_name: str, mistake_id: str | None = None):
+    scene = resolve_scene(scene_name)
+    ref = renderer().render_reference(scene)
+    stu = ref if mistake_id is None else render_mistake(renderer(), scene, scene.default_model, get_mistake(mistake_id))
+    return scene, ref, stu
+
+
+@pytest.mark.parametrize("scene_name", ["ads-pawns", "multiple-lights", "spot-light-pawns", "attenuation",
+                                        "flat-spheres", "backlit-spheres"])
+def test_the_reference_is_the_clamped_sum_of_its_terms(scene_name: str):
+    scene, ref, _ = _frames(scene_name)
+    images = render_terms(renderer(), scene, scene.default_model, (scene.image.width, scene.image.height))
+    assert [t.id for t in images.terms] == [t.id for t in scene_terms(scene)]
+    error = np.abs(images.total - ref.rgb).max(axis=2)[ref.coverage]
+    if scene.default_model.shading.value == "gouraud":
+        # the reference clamps each vertex's colour before interpolating: where a vertex's sum exceeds 1 the
+        # interpolated sum of the terms is brighter (the fit leaves those pixels out)
+        assert np.mean(error < CONSISTENT) > 0.75
+    else:
+        assert error.max() < 1e-5
+    # counterparts are light where the reference has none: they do not take part in the sum
+    for term in images.terms:
+        if term.counterpart:
+            assert images.image(term.id).max() > 0, term.id  # each of these scenes has a far side
+
+
+def test_box_least_squares_finds_the_bounded_minimum():
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        A = rng.normal(size=(40, 3))
+        y = rng.normal(size=40)
+        lower, upper = np.array([0.0, -0.5, 0.0]), np.array([np.inf, 0.5, 2.0])
+        a = box_least_squares(A.T @ A, A.T @ y, lower, upper)
+        best = np.sum((A @ a - y) ** 2)
+        grid = itertools.product(np.linspace(0, 3, 31), np.linspace(-0.5, 0.5, 21), np.linspace(0, 2, 21))
+        assert all(best <= np.sum((A @ np.array(g) - y) ** 2) + 1e-9 for g in grid)
+        assert np.all(a >= lower - 1e-12) and np.all(a <= upper + 1e-12)
+
+
+def test_erode_keeps_pixels_whose_neighbours_are_all_set():
+    mask = np.zeros((6, 6), bool)
+    mask[1:5, 1:5] = True
+    assert erode(mask).sum() == 4 and erode(mask)[2:4, 2:4].all()
+
+
+@pytest.mark.parametrize("scene_name", ["ambient-spheres", "ambient-diffuse-spheres", "specular-spheres",
+                                        "per-pixel-pawns", "spot-light-pawns", "attenuation", "multiple-lights",
+                                        "scaled-spheres-gouraud", "flat-spheres"])
+def test_the_reference_itself_blames_nothing(scene_name: str):
+    scene, ref, stu = _frames(scene_name)
+    report = decompose(renderer(), scene, scene.default_model, stu, ref, threshold=THRESHOLD)
+    assert report.blamed == [] and report.unexplained_fraction == 0.0
+    assert all(f.verdict in ("as reference", "absent", "not seen") for f in report.terms)
+    assert report.fitted_pixels > 1000
+
+
+@pytest.mark.parametrize("mistake_id", sorted(ONE_TERM))
+def test_a_library_mistake_that_changes_one_term_is_blamed_on_it(mistake_id: str):
+    scene_name, kind = ONE_TERM[mistake_id]
+    scene, ref, stu = _frames(scene_name, mistake_id)
+    report = decompose(renderer(), scene, scene.default_model, stu, ref, threshold=THRESHOLD)
+    assert report.blamed, report.summary()
+    first = next(f for f in report.terms if f.term.id == report.blamed[0])
+    assert first.term.kind == kind, report.summary()
+    if mistake_id == "global-ambient-missing":  # 0.15 of 0.2 of the ambient light is the lights' (the scene)
+        assert first.verdict == "scaled" and first.share == pytest.approx(0.75, abs=0.02)
+    if mistake_id == "specular-not-gated":
+        assert first.verdict == "extra" and report.blamed == ["specular-ungated-0"]
+    if mistake_id == "no-clamp-diffuse":
+        assert first.verdict == "negative" and first.share is not None and first.share < -0.5
+    if mistake_id == "light-direction-reversed":
+        assert report.blamed == ["diffuse-0", "diffuse-back-0"] and first.verdict == "missing"
+    if mistake_id == "first-light-only":
+        assert {"diffuse-1", "diffuse-2", "specular-1", "specular-2"} <= set(report.blamed)
+        assert not {"diffuse-0", "specular-0"} & set(report.blamed)
+
+
+def _only(assignment: Assignment, scene: str) -> Assignment:
+    entries = [entry.model_dump() for entry, s in assignment.loaded_scenes if s.name == scene]
+    return Assignment.model_validate({**assignment.model_dump(), "scenes": entries, "base_dir": assignment.base_dir})
+
+
+@pytest.mark.parametrize("case", sorted(NOT_IN_LIBRARY))
+def test_a_mistake_the_library_does_not_know_is_blamed_on_its_term(case: str):
+    assignment = resolve_assignment("multiple-lights")
+    result = grade(load_submission(CASES / case), assignment, load_profile("pv227"),
+                   options=GradeOptions(images=False, match_model=False, diagnose=True))
+    assert result.status == "graded"
+    for scene in result.scenes:
+        blamed = scene["terms"]["blamed"]
+        expected = NOT_IN_LIBRARY[case].get(scene["name"])
+        assert scene["diagnosis"] is None, scene["diagnosis"]  # no known mistake explains it
+        if expected is None:
+            continue
+        options = (expected,) if isinstance(expected, str) else expected
+        assert blamed and (blamed[0] in options or blamed[0].split("-")[0] in options), (scene["name"], blamed)
+        if isinstance(expected, tuple):  # every blamed term is one of the changed light's
+            assert set(blamed) - {"residual"} <= set(options), (scene["name"], blamed)
+
+
+def test_nan_pixels_and_silhouettes_are_left_out_of_the_fit():
+    scene, ref, _ = _frames("per-pixel-pawns")
+    colour = ref.colour.copy()
+    ys, xs = np.nonzero(erode(ref.coverage))
+    colour[ys[:400], xs[:400], :3] = np.nan  # a NaN island, as an undefined pow() leaves
+    student = Frame(colour, ref.coverage.copy())
+    report = decompose(renderer(), scene, scene.default_model, student, ref, threshold=THRESHOLD)
+    assert report.blamed == []
+    clean = decompose(renderer(), scene, scene.default_model, ref, ref, threshold=THRESHOLD)
+    assert report.fitted_pixels <= clean.fitted_pixels - 400
+    assert clean.fitted_pixels < int(np.count_nonzero(ref.coverage))  # the eroded coverage
+
+
+def test_a_scaled_and_a_recoloured_term_are_measured():
+    scene, ref, _ = _frames("ads-pawns")
+    images = render_terms(renderer(), scene, scene.default_model, (scene.image.width, scene.image.height))
+    parts = {t.id: images.image(t.id) for t in images.terms if not t.counterpart}
+    tint = np.array([1.0, 0.5, 0.5], np.float32)
+    rgb = np.clip(parts["ambient"] + 0.5 * parts["diffuse-0"] + parts["specular-0"] * tint, 0.0, 1.0)
+    colour = np.concatenate([rgb, np.ones((*rgb.shape[:2], 1), np.float32)], axis=2)
+    report = explain(Frame(colour, ref.coverage), ref, images, threshold=THRESHOLD)
+    by_id = {f.term.id: f for f in report.terms}
+    assert by_id["diffuse-0"].verdict == "scaled" and by_id["diffuse-0"].share == pytest.approx(0.5, abs=0.02)
+    assert by_id["specular-0"].verdict == "coloured"
+    assert by_id["specular-0"].channels[0] == pytest.approx(1.0, abs=0.05)
+    assert by_id["specular-0"].channels[1] == pytest.approx(0.5, abs=0.05)
+    assert by_id["ambient"].verdict == "as reference" and not report.residual_flagged
+    png, _ = load_png(report.residual_png())
+    assert png.shape[:2] == ref.rgb.shape[:2]
+
+
+def test_a_hidden_scene_shows_no_terms_to_a_student():
+    terms = {"terms": [], "blamed": ["ambient"], "summary": "ambient missing"}
+    record = {"status": "graded", "assignment": "a", "profile": "pv227", "score": 50.0,
+              "scenes": [{"name": "v", "score": 100.0, "weight": 1.0, "visibility": "visible", "terms": terms},
+                         {"name": "h", "score": 0.0, "weight": 1.0, "visibility": "hidden", "terms": terms}]}
+
+    class Choice:  # what student_result reads of an assignment
+        hidden_scene_count, hidden_view, hidden_release, hidden_pass_score = 1, "scores", None, 100.0
+
+        @staticmethod
+        def hidden_released(now):
+            return True
+
+    view = visibility.student_result(record, Choice())
+    assert view["scenes"][0]["terms"] == terms and "terms" not in view["scenes"][1]
+    assert "ambient missing" not in str(view["scenes"][1])
+
+
+def test_a_scene_without_terms_has_nothing_to_decompose():
+    with pytest.raises(ValueError, match="nothing to decompose"):
+        TermImages.of({}, [])

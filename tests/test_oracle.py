@@ -298,3 +298,53 @@ def test_raycast_rejects_other_meshes(obj):
     scene = parse_scene({"name": "x", "objects": [{"mesh": {"kind": "sphere"}}, obj]})
     with pytest.raises(ValueError, match="raycast_spheres"):
         oracle.raycast_spheres(scene)
+
+
+# --- the pixel probe ---------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("scene_name", ["per-pixel-pawns", "specular-spheres", "flat-spheres", "spot-light-pawns",
+                                        "multiple-lights"])
+def test_the_probe_finds_the_surface_the_rasteriser_draws_and_lights_it_as_the_oracle(renderer, scene_name):
+    """The probe casts a ray at a pixel centre against the scene's triangles (no GL); its colour is the oracle
+    image's at that pixel for every shading model -- the same geometry as the G-buffer pass."""
+    from grader.spec.scene import resolve_scene
+
+    scene = resolve_scene(scene_name)
+    image = oracle.render(renderer, scene)
+    ys, xs = np.nonzero(image.coverage & ~image.undecided)
+    picks = np.random.default_rng(3).choice(xs.size, 60, replace=False)
+    for i in picks:
+        p = oracle.probe(scene, None, int(xs[i]), int(ys[i]))
+        assert p is not None
+        assert np.abs(np.array(p["colour"]) - image.colour[ys[i], xs[i]]).max() < 1e-4, (xs[i], ys[i])
+        assert p["pixel"] == [int(xs[i]), int(ys[i])] and abs(sum(p["barycentric"]) - 1) < 1e-12
+    ys0, xs0 = np.nonzero(~image.coverage)
+    assert oracle.probe(scene, None, int(xs0[0]), int(ys0[0])) is None
+    with pytest.raises(ValueError, match="outside"):
+        oracle.probe(scene, None, scene.image.width, 0)
+
+
+def test_point_quantities_follow_the_lecture_and_add_up_to_the_colour():
+    from grader.spec.scene import resolve_scene
+
+    scene = resolve_scene("multiple-lights")  # directional, point (attenuated) and spot lights, Blinn-Phong
+    material = scene.objects[1].material
+    P, N = np.array([0.3, 0.5, 0.8]), oracle.normalize(np.array([0.2, 0.9, 0.4]))
+    q = oracle.point_quantities(scene, None, P, N, material)
+    assert len(q["lights"]) == 3
+    total = np.array(q["terms"]["ambient"])
+    for light in q["lights"]:
+        L = np.array(light["L"])
+        assert light["N_dot_L"] == pytest.approx(float(N @ L))
+        H = oracle.normalize(L + np.array(q["V"]))
+        assert light["H"] == pytest.approx(list(H)) and light["cos_beta"] == pytest.approx(float(N @ H))
+        if light["lit"]:
+            assert light["specular_factor"] == pytest.approx(max(light["cos_beta"], 0.0) ** material.shininess)
+        total += np.array(light["diffuse"]) + np.array(light["specular"])
+    kinds = [light["type"] for light in q["lights"]]
+    assert kinds == ["directional", "point", "spot"]
+    assert q["lights"][0]["attenuation"] == 1.0 and q["lights"][1]["attenuation"] < 1.0
+    assert "spot_cos" in q["lights"][2] and "spot_cos" not in q["lights"][1]
+    assert np.allclose(total, q["unclamped"])
+    assert np.allclose(np.clip(total, 0, 1), q["colour"])
+    assert np.allclose(q["colour"], oracle.shade(scene, None, P[None], N[None], material)[0])

@@ -224,3 +224,10 @@ def test_a_hidden_scene_shows_no_terms_to_a_student():
 def test_a_scene_without_terms_has_nothing_to_decompose():
     with pytest.raises(ValueError, match="nothing to decompose"):
         TermImages.of({}, [])
+
+
+def test_docs_field_table_is_generated_from_the_model():
+    from grader.grading.result import terms_table
+
+    text = (Path(__file__).resolve().parent.parent / "docs" / "terms.md").read_text(encoding="utf-8")
+    assert terms_table() in text, "docs/terms.md's field table drifted: regenerate it (see the comment above it)"

@@ -7,26 +7,26 @@ unclamped, drawn with the same meshes, camera and render settings as the graded 
 from the other side, ``max(-N.L, 0)``) and ``specular-ungated`` (its highlight where the reference gates it off,
 ``N.L <= 0``).
 
-The fit, per colour channel c, over the *fitted pixels* (covered in both images, the coverage eroded by one
-pixel so that silhouette pixels, whose colour is a mix of surface and background, do not count; every term and
-the student's value finite; the student's value below 1 - 0.5/255, because a saturated pixel says only "at
-least 1"): the shares ``a_kc`` minimising ``sum_px (S_c - sum_k a_kc T_kc)^2`` with ``a_kc >= 0`` for the
-reference terms and the specular counterpart, and ``-1.5 <= a <= 1.5`` for the diffuse counterpart (negative:
-an unclamped N.L darkens the far side). A box-constrained least-squares problem with a handful of unknowns,
-solved exactly by coordinate descent on its Gram matrix; then once more without the pixels whose residual is
-an outlier (over ``max(OUTLIER_FLOOR, 4 x 1.4826 x MAD)``), so that a misplaced highlight or a NaN island
-does not bend the shares of the terms that are right.
+The fit (docs/terms.md has the reasoning): over the *fitted pixels* (covered in both images, the coverage eroded
+by one pixel; every term and the student's value finite; the reference equal to the clamped sum of its terms,
+which per-vertex clamping breaks under Gouraud shading; per channel, the student's value below 1 - 0.5/255, since
+a saturated pixel says only "at least 1") the shares ``a_kc`` minimising ``sum_px,c (S_c - sum_k a_kc T_kc)^2``,
+``a >= 0`` for the reference terms and the specular counterpart, ``-1.5 <= a <= 1.5`` for the diffuse one
+(negative: an unclamped N.L darkens the far side). Parsimoniously: from the reference (shares 1, counterparts 0)
+the term whose one share for all channels lowers the error most is freed, while that gains more than GAIN of the
+error left and the error is above the noise; then a freed term gets a share per channel if that gains GAIN
+again. Each step is an exact box-constrained least-squares problem of a few unknowns on the channels' Gram
+matrices. The selection is run again without the outliers of the first (residual over ``max(OUTLIER_FLOOR,
+4 x 1.4826 x MAD)``), so that a misplaced highlight does not bend the shares of the terms that are right.
 
-Verdicts of a reference term, from its share ``s`` (the channels' shares weighted by the term's energy in
-each) and per-channel shares: ``missing`` (s < MISSING_BELOW), ``coloured`` (channels that carry the term
-differ by more than COLOUR_SPREAD), ``scaled`` (|s - 1| > SCALE_TOLERANCE), ``misplaced`` (a specular term
-scaled below 0.5 while the student's image has bright spots no combination explains), ``not seen`` (under 20
-fitted pixels of it, or it cannot be told apart from another term on this scene: normalised correlation over
-COLLINEAR), else ``as reference``. A counterpart is ``extra`` when its share exceeds EXTRA_ABOVE (light where the
-reference has none), ``negative`` below -EXTRA_ABOVE, else absent. The *residual* ``S - clamp(sum a T)`` over
-the covered pixels is a map of its own (a PNG: red where the student is brighter than any combination of
-terms, blue where darker); its unexplained fraction is the share of fitted pixels where it exceeds the
-assignment's threshold, flagged over UNEXPLAINED_FRACTION.
+Verdicts of a freed reference term, from its share ``s`` (the channels' shares weighted by the term's energy in
+each) and per-channel shares: ``missing`` (s < MISSING_BELOW), ``coloured`` (channels differ by more than
+COLOUR_SPREAD, absolutely and relatively), ``misplaced`` (a specular term below 0.5 while the student is brighter
+than the fit where the term is zero), ``scaled`` (|s - 1| > SCALE_TOLERANCE), else ``as reference``; a term with
+under MIN_SUPPORT fitted pixels is ``not seen``. A counterpart is ``extra`` above EXTRA_ABOVE, ``negative`` below
+-EXTRA_ABOVE, else ``absent``. The *residual* ``S - clamp(sum a T)`` over the covered pixels is a map of its own
+(a PNG: red where the student is brighter than the fit, blue where darker); its unexplained fraction is the share
+of fitted pixels where it exceeds the assignment's threshold, reported over UNEXPLAINED_FRACTION.
 """
 
 from __future__ import annotations
@@ -534,6 +534,59 @@ def decompose(renderer: Renderer, scene: Scene, model: LightingModel, student: F
     return explain(student, reference, images, threshold=threshold)
 
 
+def measure(scene_names: list[str] | None = None, repeats: int = 5) -> list[dict]:
+    """What the decomposition costs per scene (docs/bench.md): the term renders (once per worker and scene: they
+    are reference code, memoised: compiling their programs included), the fit (every graded scene, the median of
+    `repeats`), the reference render for scale (its program compiled). Seconds of CPU time of this process (all
+    its threads, llvmpipe's included), so that the other load of a shared machine does not count."""
+    import time
+
+    from grader.core.resources import data_dir
+    from grader.spec.scene import resolve_scene
+
+    names = scene_names or sorted(p.stem for p in data_dir("scenes").glob("*.toml"))
+    renderer = Renderer()
+    rows = []
+    try:
+        for name in names:
+            scene = resolve_scene(name)
+            model = scene.default_model
+            if not scene_terms(scene):
+                continue
+            size = (scene.image.width, scene.image.height)
+            t0 = time.process_time()
+            ref = renderer.render_reference(scene, model)
+            t1 = time.process_time()
+            _CACHE.clear()
+            images = render_terms(renderer, scene, model, size)
+            t2 = time.process_time()
+            fits = []
+            for _ in range(repeats):
+                start = time.process_time()
+                explain(ref, ref, images, threshold=0.02)
+                fits.append(time.process_time() - start)
+            rows.append({"scene": name, "model": str(model), "pixels": size[0] * size[1], "terms": len(images.terms),
+                         "reference_s": t1 - t0, "term_renders_s": t2 - t1, "fit_s": sorted(fits)[len(fits) // 2]})
+    finally:
+        renderer.release()
+    return rows
+
+
 __all__ = ["Term", "TermImages", "TermFit", "TermsReport", "scene_terms", "render_terms", "explain", "decompose",
            "box_least_squares", "erode", "MISSING_BELOW", "SCALE_TOLERANCE", "COLOUR_SPREAD", "EXTRA_ABOVE",
-           "UNEXPLAINED_FRACTION", "COLLINEAR", "MIN_SUPPORT"]
+           "UNEXPLAINED_FRACTION", "COLLINEAR", "MIN_SUPPORT", "measure"]
+
+
+if __name__ == "__main__":  # python -m grader.grading.terms [SCENE ...]: the cost table of docs/bench.md
+    import sys
+
+    table = measure(sys.argv[1:] or None)
+    print("| scene | model | terms | reference render ms | term renders ms (once per worker) | fit ms (per grade) |")
+    print("|---|---|---|---|---|---|")
+    for row in table:
+        print(f"| {row['scene']} | {row['model']} | {row['terms']} | {1000 * row['reference_s']:.0f} | "
+              f"{1000 * row['term_renders_s']:.0f} | {1000 * row['fit_s']:.0f} |")
+    fits = sorted(r["fit_s"] for r in table)
+    renders = sorted(r["term_renders_s"] for r in table)
+    print(f"\nmedian over {len(table)} scenes: fit {1000 * fits[len(fits) // 2]:.0f} ms, "
+          f"term renders {1000 * renders[len(renders) // 2]:.0f} ms")

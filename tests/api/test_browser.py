@@ -86,7 +86,8 @@ def test_student_and_instructor_use_the_page(server, unique, page: Page):
     page.set_input_files("#fragment-file", str(correct / "fragment.glsl"))
     expect(page.get_by_label("Vertex shader", exact=True)).to_have_value(re.compile(r"#version"))
     page.get_by_role("button", name="Submit for grading").click()
-    expect(page.locator("#detail-status")).to_contain_text("graded", timeout=GRADING_TIMEOUT_MS)
+    # the badge, not the status line: "running ... being graded now" contains "graded" too
+    expect(page.locator("#detail-status .badge")).to_have_text("graded", timeout=GRADING_TIMEOUT_MS)
     expect(page.locator("#detail-score")).to_have_text("100 / 100")
 
     visible = page.locator("article.scene:not(.hidden-scene)")

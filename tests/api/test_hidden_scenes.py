@@ -134,7 +134,7 @@ def test_under_scores_a_probe_learns_the_scores_and_nothing_else(hidden_server, 
     assert black_images == lit_images
     scenes = lit["detail"]["result"]["scenes"]
     assert scenes[1] == {"name": "hidden-1", "score": 100.0, "weight": 1.0, "visibility": "hidden",
-                         "metrics": None, "diagnosis": None, "notes": [], "images": {}}
+                         "metrics": None, "diagnosis": None, "terms": None, "notes": [], "images": {}}
     assert lit["detail"]["score"] == records[1]["score"]  # the whole score: the scene scores tell it anyway
     assert black["detail"]["result"]["scenes"][1]["score"] < 50
 

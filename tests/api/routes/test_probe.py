@@ -15,7 +15,7 @@ def test_a_probe_answers_with_both_values_and_the_oracle_lighting_of_a_visible_p
     r = student.get(url, params={"x": 180, "y": 80})
     assert r.status_code == 200, r.text
     body = r.json()
-    assert (body["x"], body["y"], body["scene"]) == (160, 120, scene["name"])
+    assert (body["x"], body["y"], body["scene"]) == (180, 80, scene["name"])
     surface = body["surface"]
     assert surface is not None and len(surface["lights"]) >= 1
     light = surface["lights"][0]

@@ -397,11 +397,13 @@ def _explain(student: Frame, reference: Frame, images: TermImages, threshold: fl
     start = np.array([0.0 if t.counterpart else 1.0 for t in terms])
     noise = threshold / 4.0
 
+    t_cov = images.stack[:, covered, :]  # (K, N_covered, 3) float32, gathered once
+    in_valid = valid[covered]
     y_valid = np.clip(s_rgb[valid].astype(np.float64), 0.0, 1.0)  # (N, 3)
-    t_valid = images.stack[:, valid, :].astype(np.float64)  # (K, N, 3)
+    t_valid = t_cov[:, in_valid, :].astype(np.float64)  # (K, N, 3)
     # a saturated pixel only says "at least 1": it is left out of its channel's fit
     masks = [y_valid[:, c] < _SATURATED for c in range(3)]
-    columns = [t_valid[:, masks[c], c].T for c in range(3)]  # (N_c, K)
+    columns = [np.ascontiguousarray(t_valid[:, masks[c], c].T) for c in range(3)]  # (N_c, K), for BLAS
     targets = [y_valid[masks[c], c] for c in range(3)]
     problems = [_Normal.of(columns[c], targets[c]) for c in range(3)]
     shares, free = _select(problems, start, lower, upper, noise)
@@ -410,14 +412,19 @@ def _explain(student: Frame, reference: Frame, images: TermImages, threshold: fl
     for c in range(3):
         r = targets[c] - columns[c] @ shares[:, c]
         mad = float(np.median(np.abs(r - np.median(r)))) if r.size else 0.0
-        keep = np.abs(r) <= max(OUTLIER_FLOOR, 4 * 1.4826 * mad)
-        trimmed.append(_Normal.of(columns[c][keep], targets[c][keep]))
-    if any(p.pixels != q.pixels for p, q in zip(problems, trimmed, strict=True)):
+        out = np.abs(r) > max(OUTLIER_FLOOR, 4 * 1.4826 * mad)
+        if out.any():  # the Gram form without the outliers' rows: subtract what they added
+            A, y = columns[c][out], targets[c][out]
+            p = problems[c]
+            trimmed.append(_Normal(p.gram - A.T @ A, p.rhs - A.T @ y, p.yy - float(y @ y), p.pixels - int(out.sum())))
+        else:
+            trimmed.append(problems[c])
+    if any(p is not q for p, q in zip(problems, trimmed, strict=True)):
         shares, free = _select(trimmed, start, lower, upper, noise)
 
     # the residual over every covered pixel (NaN / Inf of the student: shown as 0 / 1, as on screen)
     y_cov = np.clip(np.nan_to_num(s_rgb[covered].astype(np.float64), nan=0.0, posinf=1.0, neginf=0.0), 0.0, 1.0)
-    fitted = np.clip(np.einsum("knc,kc->nc", images.stack[:, covered, :].astype(np.float64), shares), 0.0, 1.0)
+    fitted = np.clip(np.einsum("knc,kc->nc", t_cov, shares.astype(np.float32)), 0.0, 1.0)
     r_cov = y_cov - fitted
     signed = np.zeros(covered.shape, np.float32)
     signed[covered] = np.take_along_axis(r_cov, np.abs(r_cov).argmax(axis=1)[:, None], axis=1)[:, 0]

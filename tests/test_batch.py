@@ -399,7 +399,8 @@ def test_flip_option_adds_flip_maps_and_regrades_a_class_graded_without(tmp_path
     means = {}
     for student in ("correct", "renorm"):
         for scene in _result(out, student)["scenes"]:
-            assert set(scene["images"]) == {"reference", "student", "diff", "flip", "residual"}
+            residual = {"residual"} if scene["score"] < 100 else set()  # the lighting terms' fit (docs/terms.md)
+            assert set(scene["images"]) == {"reference", "student", "diff", "flip"} | residual
             with Image.open(out / "instructor" / student / scene["images"]["flip"]) as png:
                 assert float(png.text["FLIP mean"]) == pytest.approx(scene["metrics"]["flip_mean"], rel=1e-5)
             means[student, scene["name"]] = scene["metrics"]["flip_mean"]

@@ -194,7 +194,8 @@ def test_the_corpus_is_not_the_reference():
 @pytest.mark.parametrize("profile", PROFILES)
 @pytest.mark.parametrize("assignment", ASSIGNMENTS)
 def test_correct_implementation_scores_at_least_99(assignment: str, profile: str):
-    result = _grade(assignment, f"correct-{profile}", profile)
+    result = _grade(assignment, f"correct-{profile}", profile, options=GradeOptions(
+        images=False, match_model=False, flip=False, terms="all"))
     assert result.status == "graded", _summary(result)
     assert result.profile == profile and result.assignment == assignment
     assert result.score >= 99.0, _summary(result)

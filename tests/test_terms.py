@@ -158,7 +158,7 @@ def _only(assignment: Assignment, scene: str) -> Assignment:
 def test_a_mistake_the_library_does_not_know_is_blamed_on_its_term(case: str):
     assignment = resolve_assignment("multiple-lights")
     result = grade(load_submission(CASES / case), assignment, load_profile("pv227"),
-                   options=GradeOptions(images=False, match_model=False, diagnose=True))
+                   options=GradeOptions(images=False, match_model=False, diagnose=True, terms="all"))
     assert result.status == "graded"
     for scene in result.scenes:
         blamed = scene["terms"]["blamed"]

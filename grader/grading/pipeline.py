@@ -39,6 +39,8 @@ from grader.spec.scene import Scene
 IMAGE_KINDS = ("reference", "student", "diff", "flip", "residual")
 INTERFACE = "interface"
 """The `compile.errors` stage of a program that compiles but does not match its profile (names, types, layout)."""
+TERMS_CHOICES = ("failing", "all", "off")
+"""GradeOptions.terms: which graded scenes the lighting-term decomposition explains."""
 FLIP_MEAN_KEY = "FLIP mean"
 """The PNG text chunk of a flip image that holds the map's mean (FLIP's own score of the scene)."""
 
@@ -67,9 +69,14 @@ class GradeOptions:
     # the rest of a grade together (docs/bench.md); the service and `grader batch --flip` make it from the
     # reference and student PNGs when asked (flip_image).
     flip: bool = False
-    # decompose every graded scene into the reference's lighting terms (grader.grading.terms, docs/terms.md):
-    # the scene's `terms` and, with `images`, its residual PNG
-    terms: bool = True
+    # decompose graded scenes into the reference's lighting terms (grader.grading.terms, docs/terms.md): the
+    # scene's `terms` and, with `images`, its residual PNG. "failing": the scenes scoring under 100 (a scene that
+    # passes has nothing to explain, and the fit's cost stays off correct submissions); "all"; "off".
+    terms: str = "failing"
+
+    def __post_init__(self) -> None:
+        if self.terms not in TERMS_CHOICES:
+            raise ValueError(f"GradeOptions.terms must be one of {', '.join(TERMS_CHOICES)}, not {self.terms!r}")
 
 
 def _model_fields(model: tuple[str, str] | None) -> dict[str, str | None]:
@@ -384,7 +391,8 @@ def grade_job(job: GradeJob) -> GradeResult:
                 "name": scene.name, "score": score, "weight": entry.weight, "visibility": entry.visibility,
                 "metrics": cmp.metrics.to_dict(), "diagnosis": diagnosis, "notes": _notes(cmp.metrics),
             }
-            terms_png = _scene_terms(graded[i], renderer, scene, model, stu, ref, tol.threshold, job.options)
+            terms_png = _scene_terms(graded[i], renderer, scene, model, stu, ref, tol.threshold, job.options) \
+                if job.options.terms == "all" or (job.options.terms == "failing" and score < 100) else None
             if job.options.images:
                 result.images[scene.name] = _scene_images(ref, stu, cmp, tol.threshold, reference_png(cache, ref))
                 if terms_png is not None:
@@ -419,8 +427,6 @@ def _scene_terms(scene_result: dict, renderer: Renderer, scene: Scene, model, st
                  threshold: float, options: GradeOptions) -> bytes | None:
     """The term decomposition of one graded scene into `scene_result["terms"]`; its residual PNG (None: not
     asked for, or a scene without lighting terms)."""
-    if not options.terms:
-        return None
     from grader.grading.terms import decompose, scene_terms
 
     if not scene_terms(scene):

@@ -95,8 +95,7 @@ def test_student_and_instructor_use_the_page(server, unique, page: Page):
     expect(visible.locator(".scene-score .value")).to_have_text("100")
     for caption in ("Reference", "Yours", "Difference (error heatmap)"):
         expect(visible.locator("figcaption", has_text=caption).first).to_be_visible()
-    # reference, yours, difference; the compare view's two; the lighting terms' residual
-    assert images_loaded(page, "#detail") == 6
+    assert images_loaded(page, "#detail") == 5  # reference, yours, difference; the compare view's two
 
     # the hidden scene: one pass/fail for all hidden scenes together (the default choice), no card, no image
     expect(page.locator("article.hidden-scene")).to_have_count(0)
@@ -163,7 +162,7 @@ def test_student_and_instructor_use_the_page(server, unique, page: Page):
     expect(hidden.locator("h4")).to_contain_text("ambient-pawns")  # the instructor sees the hidden scene whole
     expect(hidden.locator(".tag")).to_have_text("hidden")
     expect(page.locator("#hidden-summary")).to_contain_text("Students see of the 1 hidden scene: one pass/fail")
-    assert images_loaded(page, "#detail") == 12
+    assert images_loaded(page, "#detail") == 10
     page.locator("#filter-status").select_option("compile_error")
     expect(rows).to_have_count(1)
     shot(page, "3-instructor")

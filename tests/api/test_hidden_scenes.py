@@ -110,8 +110,7 @@ def test_under_pass_fail_a_probe_learns_one_bit_and_nothing_else(hidden_server, 
     _, seen, records = _pair(hidden_server, "probe-pass-fail", unique)
     (black, black_images), (lit, lit_images) = seen
     assert black_images == lit_images and set(black_images) == {f"ambient-spheres/{k}" for k in
-                                                               ("reference", "student", "diff", "flip",
-                                                                "residual")}
+                                                               ("reference", "student", "diff", "flip")}
     bit = ("detail", "result", "hidden", "passed")
     assert black["detail"]["result"]["hidden"]["passed"] is False and lit["detail"]["result"]["hidden"]["passed"]
     assert _without(black, bit) == _without(lit, bit)

@@ -36,7 +36,8 @@ def test_correct_submission_is_graded_with_result_object_and_images(any_server, 
     assert [s["name"] for s in visible] == ["ambient-spheres"]
     scene = visible[0]
     assert scene["score"] == 100.0 and scene["metrics"]["pixels_compared"] > 0
-    assert set(scene["images"]) == {"reference", "student", "diff", "flip", "residual"}
+    # no `residual`: a scene that scores 100 has no lighting terms to explain (docs/terms.md)
+    assert set(scene["images"]) == {"reference", "student", "diff", "flip"} and scene["terms"] is None
     for kind, url in scene["images"].items():
         assert url == f"/api/submissions/{accepted['id']}/scenes/ambient-spheres/{kind}.png"
         image = student.get(url)

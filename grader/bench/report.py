@@ -135,8 +135,29 @@ def report(data: dict, *, plot_name: str = "bench.png") -> str:
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     lines.append("| **total per submission** | " + " | ".join(f"{v['per_submission_s'] * 1e3:.1f} | 100%"
                                                            for v in stages.values()) + " |")
+    if data.get("terms"):
+        lines += ["", terms_text(data["terms"])]
     lines += ["", _floors_text(data), ""]
     return "\n".join(lines) + "\n"
+
+
+def terms_text(rows: list[dict]) -> str:
+    """The section on what the lighting-term decomposition (docs/terms.md) costs per scene."""
+    lines = ["## Lighting terms", "",
+             "What the term decomposition of a graded scene costs (grader.grading.terms.measure, CPU seconds of "
+             "the process, llvmpipe's threads included, so the machine's other load does not count): the term "
+             "renders (one program per term, compiled and drawn once per worker and scene: reference code, "
+             "memoised), and the fit, which runs for every graded scene that scores under 100. The reference "
+             "render (its first, with its program's compile) is there for scale. `python -m grader.grading.terms "
+             "[SCENE ...]` prints this table for any scenes.", "",
+             "| scene | model | terms | reference render ms | term renders ms (once per worker) | fit ms (per grade) |",
+             "|---|---|---:|---:|---:|---:|"]
+    for r in rows:
+        lines.append(f"| {r['scene']} | {r['model']} | {r['terms']} | {1000 * r['reference_s']:.0f} | "
+                     f"{1000 * r['term_renders_s']:.0f} | {1000 * r['fit_s']:.0f} |")
+    fits = sorted(r["fit_s"] for r in rows)
+    lines += ["", f"Median fit {1000 * fits[len(fits) // 2]:.0f} ms a scene; a scene that scores 100 costs nothing."]
+    return "\n".join(lines)
 
 
 def _defaults_text(data: dict) -> str:

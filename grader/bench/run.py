@@ -24,6 +24,11 @@ from grader.core.resources import data_dir
 BASELINE = data_dir("bench") / "baseline.json"
 
 
+TERMS_SCENES = ("diffuse-spheres", "specular-spheres", "per-pixel-pawns", "spot-light-pawns", "attenuation",
+                "multiple-lights", "multiple-lights-spheres")
+"""Scenes whose lighting-term decomposition is timed (grader.grading.terms.measure): one to seventeen terms."""
+
+
 def run(*, corpus: Path, quick: bool = False, out: Path | None = None,
         progress: Callable[[str], None] = lambda m: None) -> dict:
     """Run the benchmark on the corpus folder `corpus` (laid out as tests/students); write bench.md, bench.png and
@@ -93,6 +98,10 @@ def _run(engine, corpus: Path, *, quick: bool, out: Path | None, progress: Calla
     shares = stage_shares(sources, assignments, option_sets(), runs=1 if quick else 2)
     on_demand = flip_on_demand(sources, assignments)
     section("stage shares")
+    progress("lighting terms")
+    from grader.grading.terms import measure as measure_terms
+    terms_rows = measure_terms(list(TERMS_SCENES), repeats=3 if quick else 7)
+    section("terms")
     progress("speed floors")
     floor_data = floors(ctx, corpus, quick=quick)
     section("floors")
@@ -111,7 +120,7 @@ def _run(engine, corpus: Path, *, quick: bool, out: Path | None, progress: Calla
         "scores": {"ground_truth": truth.scores, "ground_truth_mesh": truth_mesh.scores,
                    **{f"{r.axis} {r.settings.value(r.axis) if r.axis != 'default' else ''}".strip(): r.scores
                       for r in results}},
-        "stages": shares, "flip_on_demand": on_demand, "floors": floor_data,
+        "stages": shares, "flip_on_demand": on_demand, "terms": terms_rows, "floors": floor_data,
         "baseline": json.loads(BASELINE.read_text()) if BASELINE.exists() else None,
         "seconds": time.perf_counter() - started, "sections_s": sections,
     }

@@ -226,6 +226,7 @@ class TermFit:
     verdict: str
     sentence: str
     correlated_with: str | None = None
+    """Another term whose image is (nearly) proportional to this one's on the scene: they cannot be told apart."""
     rank: int | None = None
     """The order in which the fit freed this term (0: the change that explains most); None: held."""
 
@@ -261,10 +262,11 @@ class TermsReport:
         return out + (["residual"] if self.residual_flagged else [])
 
     def summary(self) -> str:
-        """One line: what the decomposition blames."""
+        """One line: what the decomposition blames, the biggest change first."""
+        by_id = {f.term.id: f for f in self.terms}
+        changed = [by_id[i] for i in self.blamed if i in by_id]
         parts = [f"{f.term.title} {f.verdict}" + (f" x{f.share:.2f}" if f.verdict in ("scaled", "extra", "negative")
-                                                  and f.share is not None else "")
-                 for f in self.terms if f.verdict not in ("as reference", "not seen", "absent")]
+                                                  and f.share is not None else "") for f in changed]
         if self.residual_flagged:
             parts.append(f"{100 * self.unexplained_fraction:.1f} % unexplained")
         return "; ".join(parts) if parts else "every term as the reference's"

@@ -1,8 +1,8 @@
 """Term decomposition: explain a student's image by the reference's lighting terms (docs/terms.md).
 
 The reference colour is ``clamp(T_ambient + sum_i (T_diffuse_i + T_specular_i))``, every term an image of its
-own: the reference program with one ``TERM_`` define (reference_shaders/lighting.glsl) returns that term
-unclamped, drawn with the same meshes, camera and render settings as the graded render, into float32. Two
+own: the reference program with ``TERMS_ONLY`` (reference_shaders/lighting.glsl) returns the term two uniforms
+choose, unclamped, drawn with the same meshes, camera and render settings as the graded render, into float32. Two
 *counterparts* per light stand for light where the reference has none: ``diffuse-back`` (the light's diffuse
 from the other side, ``max(-N.L, 0)``) and ``specular-ungated`` (its highlight where the reference gates it off,
 ``N.L <= 0``).
@@ -37,7 +37,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from grader.core.timing import stage
-from grader.engine.render import Frame, Renderer, bind_reference_object, bind_scene_uniforms
+from grader.engine.render import Frame, Renderer, bind_reference_object, bind_scene_uniforms, set_uniform
 from grader.engine.shaders import REFERENCE_DIR, reference_defines, reference_version
 from grader.grading.mistakes import scene_digest
 from grader.imaging.images import png_bytes
@@ -72,8 +72,8 @@ _BACK_BOUND = 1.5
 
 REFERENCE_KINDS = ("ambient", "diffuse", "specular")
 COUNTERPART_KINDS = ("diffuse-back", "specular-ungated")
-_DEFINES = {"ambient": "TERM_AMBIENT", "diffuse": "TERM_DIFFUSE", "specular": "TERM_SPECULAR",
-            "diffuse-back": "TERM_DIFFUSE_BACK", "specular-ungated": "TERM_SPECULAR_UNGATED"}
+_KIND_CODES = {"ambient": 0, "diffuse": 1, "specular": 2, "diffuse-back": 3, "specular-ungated": 4}
+"""u_term_kind of the reference program with TERMS_ONLY (reference_shaders/lighting.glsl)."""
 _TITLES = {"ambient": "ambient", "diffuse": "diffuse", "specular": "specular",
            "diffuse-back": "diffuse on the far side", "specular-ungated": "specular on the far side"}
 
@@ -97,8 +97,10 @@ class Term:
     def title(self) -> str:
         return _TITLES[self.kind] + ("" if self.light is None else f" of light {self.light}")
 
-    def defines(self) -> dict[str, str]:
-        return {_DEFINES[self.kind]: "" if self.light is None else str(self.light)}
+    @property
+    def code(self) -> tuple[int, int]:
+        """(u_term_kind, u_term_light) of the term program (reference_shaders/lighting.glsl)."""
+        return _KIND_CODES[self.kind], -1 if self.light is None else self.light
 
 
 def scene_terms(scene: Scene) -> list[Term]:
@@ -160,11 +162,14 @@ def render_terms(renderer: Renderer, scene: Scene, model: LightingModel, size: t
     if cached is not None:
         return cached
     images: dict[str, np.ndarray] = {}
-    base = dict(reference_defines(scene, model))
+    # one program draws every term (chosen by two uniforms): one compile per scene, one draw per term
+    program = renderer.programs.get(REFERENCE_DIR / "reference.vert", REFERENCE_DIR / "reference.frag",
+                                    {**dict(reference_defines(scene, model)), "TERMS_ONLY": ""})
+    bind_scene_uniforms(program, scene, size)
     for term in scene_terms(scene):
-        program = renderer.programs.get(REFERENCE_DIR / "reference.vert", REFERENCE_DIR / "reference.frag",
-                                        {**base, **term.defines()})
-        bind_scene_uniforms(program, scene, size)
+        kind, light = term.code
+        set_uniform(program, "u_term_kind", kind)
+        set_uniform(program, "u_term_light", light)
         with renderer.target(size, samples=renderer.samples, dtype="f4") as read:
             renderer.draw_objects(scene, program, bind_reference_object)
             (colour,), _coverage = read()
@@ -437,8 +442,8 @@ def _explain(student: Frame, reference: Frame, images: TermImages, threshold: fl
     brighter = float(np.count_nonzero(over & (r_valid > 0))) / n if n else 0.0
     darker = float(np.count_nonzero(over & (r_valid < 0))) / n if n else 0.0
 
-    support = np.array([[int(np.count_nonzero(columns[c][:, k] > _SEEN)) for c in range(3)] for k in range(K)])
-    energy = np.array([[float(columns[c][:, k].sum()) for c in range(3)] for k in range(K)])
+    support = np.stack([np.count_nonzero(columns[c] > _SEEN, axis=0) for c in range(3)], axis=1).reshape(K, 3)
+    energy = np.stack([columns[c].sum(axis=0) for c in range(3)], axis=1).reshape(K, 3)
     fits: list[TermFit] = []
     for k, term in enumerate(terms):
         carries = [bool(support[k, c] >= MIN_SUPPORT) for c in range(3)]

@@ -33,13 +33,14 @@
 //   lighting.glsl   MISTAKE_SPECULAR_DIFFUSE_COLOUR    highlight coloured by the diffuse material
 // (Phong <-> Blinn-Phong and Gouraud/flat for a finer shading are lighting-model swaps, not defines.)
 //
-// Term renders (grader/grading/terms.py): with one TERM_ define the program returns that one term of the
-// sum, unclamped (the sum of all reference terms, clamped, is the reference):
-//   TERM_AMBIENT                Ma (global ambient + sum of the lights' attenuated ambient)
-//   TERM_DIFFUSE=i              Md * light i's diffuse term
-//   TERM_SPECULAR=i             Ms * light i's specular term
-//   TERM_DIFFUSE_BACK=i         Md * light i's diffuse from the other side: factor * Ld * max(-N.L, 0)
-//   TERM_SPECULAR_UNGATED=i     Ms * light i's specular term where the reference gates it off (N.L <= 0)
+// Term renders (grader/grading/terms.py): with TERMS_ONLY defined the program returns one term of the sum,
+// unclamped (the sum of all reference terms, clamped, is the reference), chosen by two uniforms, so that one
+// program draws every term of a scene: u_term_light = i and u_term_kind =
+//   0 (TERM_AMBIENT)            Ma (global ambient + sum of the lights' attenuated ambient)
+//   1 (TERM_DIFFUSE)            Md * light i's diffuse term
+//   2 (TERM_SPECULAR)           Ms * light i's specular term
+//   3 (TERM_DIFFUSE_BACK)       Md * light i's diffuse from the other side: factor * Ld * max(-N.L, 0)
+//   4 (TERM_SPECULAR_UNGATED)   Ms * light i's specular term where the reference gates it off (N.L <= 0)
 
 // Only the members an effect needs are declared, so a program compiles (and binds) nothing it does not use.
 struct Light {
@@ -104,9 +105,9 @@ float safe_pow(float x, float s) {
     return x > 0.0 ? pow(x, s) : 0.0;
 }
 
-#if defined(TERM_AMBIENT) || defined(TERM_DIFFUSE) || defined(TERM_SPECULAR) || defined(TERM_DIFFUSE_BACK) \
-    || defined(TERM_SPECULAR_UNGATED)
-#define TERMS_ONLY
+#ifdef TERMS_ONLY
+uniform int u_term_kind;   // see the header: 0 ambient, 1 diffuse, 2 specular, 3 diffuse-back, 4 specular-ungated
+uniform int u_term_light;  // the light of a diffuse or specular term
 #endif
 
 vec3 shade(vec3 P, vec3 N) {
@@ -189,14 +190,15 @@ vec3 shade(vec3 P, vec3 N) {
 #else
         diffuse += factor * u_lights[i].diffuse * max(NdotL, 0.0);
 #endif
-#if defined(TERM_DIFFUSE)
-        if (i == TERM_DIFFUSE) term += u_material.diffuse * factor * u_lights[i].diffuse * max(NdotL, 0.0);
-#elif defined(TERM_DIFFUSE_BACK)
-        if (i == TERM_DIFFUSE_BACK) term += u_material.diffuse * factor * u_lights[i].diffuse * max(-NdotL, 0.0);
+#ifdef TERMS_ONLY
+        if (i == u_term_light && u_term_kind == 1)
+            term += u_material.diffuse * factor * u_lights[i].diffuse * max(NdotL, 0.0);
+        if (i == u_term_light && u_term_kind == 3)
+            term += u_material.diffuse * factor * u_lights[i].diffuse * max(-NdotL, 0.0);
 #endif
 #endif
 #ifdef HAS_SPECULAR
-#if defined(MISTAKE_SPECULAR_NOT_GATED) || defined(TERM_SPECULAR_UNGATED)
+#if defined(MISTAKE_SPECULAR_NOT_GATED) || defined(TERMS_ONLY)
         {
 #else
         if (NdotL > 0.0) {
@@ -225,19 +227,16 @@ vec3 shade(vec3 P, vec3 N) {
 #else
             specular += factor * u_lights[i].specular * safe_pow(max(cos_beta, 0.0), u_material.shininess);
 #endif
-#if defined(TERM_SPECULAR)
-            if (i == TERM_SPECULAR)
-                term += u_material.specular * factor * u_lights[i].specular * safe_pow(max(cos_beta, 0.0), u_material.shininess);
-#elif defined(TERM_SPECULAR_UNGATED)
-            if (i == TERM_SPECULAR_UNGATED && !(NdotL > 0.0))
+#ifdef TERMS_ONLY
+            if (i == u_term_light && ((u_term_kind == 2 && NdotL > 0.0) || (u_term_kind == 4 && !(NdotL > 0.0))))
                 term += u_material.specular * factor * u_lights[i].specular * safe_pow(max(cos_beta, 0.0), u_material.shininess);
 #endif
         }
 #endif
     }
 #endif
-#if defined(TERM_AMBIENT) && defined(HAS_AMBIENT)
-    term = u_material.ambient * ambient;
+#if defined(TERMS_ONLY) && defined(HAS_AMBIENT)
+    if (u_term_kind == 0) term = u_material.ambient * ambient;
 #endif
 #ifdef TERMS_ONLY
     return term;  // one term, unclamped

@@ -16,7 +16,7 @@ layout(location = 0) out vec4 final_color;
 void main() {
 #if defined(SHADING_FLAT) || defined(SHADING_GOURAUD)
 #ifdef TERMS_ONLY
-    final_color = vec4(v_colour, 1.0);  // one term, unclamped (lighting.glsl, TERM_)
+    final_color = vec4(v_colour, 1.0);  // one term, unclamped (lighting.glsl, TERMS_ONLY)
 #else
     final_color = vec4(clamp(v_colour, 0.0, 1.0), 1.0);  // interpolation may overshoot 1 by rounding
 #endif

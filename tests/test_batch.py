@@ -192,7 +192,8 @@ def test_per_student_files_follow_the_grade_json_schema(graded):
         r = _result(out, student)
         assert set(r) == keys
         for scene in r["scenes"]:
-            assert set(scene["images"]) == {"reference", "student", "diff"}  # flip with --flip
+            residual = {"residual"} if scene["score"] < 100 else set()  # the lighting terms' fit (docs/terms.md)
+            assert set(scene["images"]) == {"reference", "student", "diff"} | residual  # flip with --flip
             assert scene["metrics"]["flip_mean"] is None
             for rel in scene["images"].values():
                 with Image.open(folder / rel) as png:
@@ -313,11 +314,15 @@ def test_report_html_is_one_offline_page_with_every_student(graded):
     visible = [s for s in specs if s.visibility == "visible"]
     hidden = [s for s in specs if s.visibility == "hidden"]
     renorm = (out / "students" / "renorm-0" / "report.html").read_text()
-    assert renorm.count("data:image/png;base64,") == 3 * len(visible)  # reference, student, difference
+    scores = {s["name"]: s["score"] for s in _result(out, "renorm-0")["scenes"]}
+    failing = [s for s in specs if scores[s.name] < 100]  # those have the lighting terms' residual too
+    # reference, student, difference (and residual)
+    assert renorm.count("data:image/png;base64,") == 3 * len(visible) + len([s for s in failing if s in visible])
     assert "normalize the normal" in renorm  # the diagnosis sentence
     assert all(s.name not in renorm for s in hidden) and "hidden scene" in renorm  # the pass/fail sentence
     staff = (out / "instructor" / "renorm-0" / "instructor.html").read_text()
-    assert staff.count("data:image/png;base64,") == 3 * len(specs) and all(s.name in staff for s in hidden)
+    assert staff.count("data:image/png;base64,") == 3 * len(specs) + len(failing)
+    assert all(s.name in staff for s in hidden)
     # the student's folder holds no image of a hidden scene
     for student in kinds:
         assert not any((out / "students" / student / s.name).exists() for s in hidden)

@@ -217,11 +217,15 @@ def test_the_corpus_is_not_the_reference():
 @pytest.mark.parametrize("profile", PROFILES)
 @pytest.mark.parametrize("assignment", ASSIGNMENTS)
 def test_correct_implementation_scores_at_least_99(assignment: str, profile: str):
-    result = _grade(assignment, f"correct-{profile}", profile)
+    result = _grade(assignment, f"correct-{profile}", profile, options=GradeOptions(
+        images=False, match_model=False, flip=False, terms="all"))
     assert result.status == "graded", _summary(result)
     assert result.profile == profile and result.assignment == assignment
     assert result.score >= 99.0, _summary(result)
     assert len(result.scenes) == len(resolve_assignment(assignment).scenes)
+    # the lighting-term decomposition blames nothing in a correct submission (docs/terms.md)
+    blamed = {s["name"]: s["terms"]["blamed"] for s in result.scenes if s.get("terms")}
+    assert blamed and all(b == [] for b in blamed.values()), blamed
 
 
 def test_every_convention_assignment_has_its_correct_corpus():
@@ -351,7 +355,8 @@ def test_flip_made_afterwards_from_the_pngs_matches_the_in_grade_flip(case):
 def default_options_leave_flip_out(scene: str, case) -> bool:
     result = _grade(*case, options=GradeOptions())
     s = next(s for s in result.scenes if s["name"] == scene)
-    return s["metrics"]["flip_mean"] is None and set(result.images[scene]) == {"reference", "student", "diff"}
+    residual = {"residual"} if s["score"] < 100 else set()  # the lighting terms' fit (docs/terms.md)
+    return s["metrics"]["flip_mean"] is None and set(result.images[scene]) == {"reference", "student", "diff"} | residual
 
 
 def test_flip_image_names_a_bad_png():

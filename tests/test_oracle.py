@@ -298,3 +298,81 @@ def test_raycast_rejects_other_meshes(obj):
     scene = parse_scene({"name": "x", "objects": [{"mesh": {"kind": "sphere"}}, obj]})
     with pytest.raises(ValueError, match="raycast_spheres"):
         oracle.raycast_spheres(scene)
+
+
+# --- the pixel probe ---------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("scene_name", ["per-pixel-pawns", "specular-spheres", "flat-spheres", "spot-light-pawns",
+                                        "multiple-lights"])
+def test_the_probe_finds_the_surface_the_rasteriser_draws_and_lights_it_as_the_oracle(renderer, scene_name):
+    """The probe casts a ray at a pixel centre against the scene's triangles (no GL); its colour is the oracle
+    image's at that pixel for every shading model -- the same geometry as the G-buffer pass."""
+    from grader.spec.scene import resolve_scene
+
+    scene = resolve_scene(scene_name)
+    image = oracle.render(renderer, scene)
+    ys, xs = np.nonzero(image.coverage & ~image.undecided)
+    picks = np.random.default_rng(3).choice(xs.size, 60, replace=False)
+    for i in picks:
+        p = oracle.probe(scene, None, int(xs[i]), int(ys[i]))
+        assert p is not None
+        assert np.abs(np.array(p["colour"]) - image.colour[ys[i], xs[i]]).max() < 1e-4, (xs[i], ys[i])
+        assert p["pixel"] == [int(xs[i]), int(ys[i])] and abs(sum(p["barycentric"]) - 1) < 1e-12
+    ys0, xs0 = np.nonzero(~image.coverage)
+    assert oracle.probe(scene, None, int(xs0[0]), int(ys0[0])) is None
+    with pytest.raises(ValueError, match="outside"):
+        oracle.probe(scene, None, scene.image.width, 0)
+
+
+@pytest.mark.parametrize("scene_name, conventions", [
+    ("backlit-spheres", {"specular_gating": "none"}), ("spot-smooth-pawns", {"spot_edge": "smooth"}),
+    ("two-sided-planes", {"two_sided": True}), ("point-light-side", {"two_sided": True, "specular_gating": "none"})])
+def test_the_probe_lights_by_the_assignments_conventions(renderer, scene_name, conventions):
+    """Under a convention the probe's colour is still the oracle image's (ungated specular, a smooth spot edge,
+    back faces lit with the flipped normal)."""
+    from grader.spec.conventions import Conventions
+    from grader.spec.scene import resolve_scene
+
+    scene = resolve_scene(scene_name)
+    model = scene.default_model.model_copy(update={"conventions": Conventions(**conventions)})
+    image = oracle.render(renderer, scene, model)
+    lecture = oracle.render(renderer, scene)
+    decided = image.coverage & ~image.undecided & ~lecture.undecided
+    changed = decided & (np.abs(image.colour - lecture.colour).max(axis=-1) > 1e-3)  # where the convention shows
+    assert changed.sum() >= 20
+    rng = np.random.default_rng(5)
+    for mask in (decided, changed):
+        ys, xs = np.nonzero(mask)
+        picks = rng.choice(xs.size, 20, replace=False)
+        for x, y in zip(xs[picks], ys[picks], strict=True):
+            p = oracle.probe(scene, model, int(x), int(y))
+            assert p is not None
+            assert np.abs(np.array(p["colour"]) - image.colour[y, x]).max() < 1e-4, (x, y, p["colour"])
+            if p["shading"] != "gouraud":  # the per-light quantities shown add up to that colour too
+                assert np.abs(np.clip(p["unclamped"], 0, 1) - p["colour"]).max() < 1e-6, (x, y, p["lights"])
+
+
+def test_point_quantities_follow_the_lecture_and_add_up_to_the_colour():
+    from grader.spec.scene import resolve_scene
+
+    scene = resolve_scene("multiple-lights")  # directional, point (attenuated) and spot lights, Blinn-Phong
+    material = scene.objects[1].material
+    P, N = np.array([0.3, 0.5, 0.8]), oracle.normalize(np.array([0.2, 0.9, 0.4]))
+    q = oracle.point_quantities(scene, None, P, N, material)
+    assert len(q["lights"]) == 3
+    total = np.array(q["terms"]["ambient"])
+    for light in q["lights"]:
+        L = np.array(light["L"])
+        assert light["N_dot_L"] == pytest.approx(float(N @ L))
+        H = oracle.normalize(L + np.array(q["V"]))
+        assert light["H"] == pytest.approx(list(H)) and light["cos_beta"] == pytest.approx(float(N @ H))
+        if light["lit"]:
+            assert light["specular_factor"] == pytest.approx(max(light["cos_beta"], 0.0) ** material.shininess)
+        total += np.array(light["diffuse"]) + np.array(light["specular"])
+    kinds = [light["type"] for light in q["lights"]]
+    assert kinds == ["directional", "point", "spot"]
+    assert q["lights"][0]["attenuation"] == 1.0 and q["lights"][1]["attenuation"] < 1.0
+    assert "spot_cos" in q["lights"][2] and "spot_cos" not in q["lights"][1]
+    assert np.allclose(total, q["unclamped"])
+    assert np.allclose(np.clip(total, 0, 1), q["colour"])
+    assert np.allclose(q["colour"], oracle.shade(scene, None, P[None], N[None], material)[0])

@@ -2,7 +2,8 @@
 
 Compile errors appear once (file:line:column, message, the offending line), not also as the message's summary of
 them; an interface mismatch's explanation once; the table names each scene's diagnosis by its title and the
-hint of each diagnosis follows the table once, with the scenes it applies to; the scoring rule once.
+hint of each diagnosis follows the table once, with the scenes it applies to; the scoring rule once; a column
+of the lighting terms' summary (docs/terms.md) when a scene was decomposed.
 """
 
 from __future__ import annotations
@@ -45,7 +46,10 @@ def print_result(result: GradeResult, console: Console, *, assignment: Assignmen
 
 
 def _print_scenes(result: GradeResult, console: Console, assignment: Assignment) -> None:
-    table = Table("scene", "visibility", "weight", "score", "diagnosis")
+    with_terms = any((s.get("terms") or {}).get("summary") for s in result.scenes)
+    columns = ("scene", "visibility", "weight", "score", "diagnosis") + \
+        (("lighting terms (docs/terms.md)",) if with_terms else ())
+    table = Table(*columns)
     hints: dict[str, tuple[str, list[str]]] = {}  # title -> (hint, scenes), in order of first appearance
     notes: dict[str, list[str]] = {}
     for s in result.scenes:
@@ -60,7 +64,8 @@ def _print_scenes(result: GradeResult, console: Console, assignment: Assignment)
             cell = f"{100 * metrics['fraction_over_threshold']:.1f} % of pixels differ; no known mistake"
         else:
             cell = "matches"
-        table.add_row(s["name"], s["visibility"], f"{s['weight']:g}", f"{s['score']:.2f}", cell)
+        row = [s["name"], s["visibility"], f"{s['weight']:g}", f"{s['score']:.2f}", cell]
+        table.add_row(*row, *([(s.get("terms") or {}).get("summary", "")] if with_terms else []))
         for note in s.get("notes") or []:
             if not note.startswith("Scoring:"):  # the rule is said once below
                 notes.setdefault(note, []).append(s["name"])

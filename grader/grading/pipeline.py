@@ -43,9 +43,11 @@ from grader.spec.scene import Scene
 if TYPE_CHECKING:
     from grader.sandbox.pool import WorkerState
 
-IMAGE_KINDS = ("reference", "student", "diff", "flip")
+IMAGE_KINDS = ("reference", "student", "diff", "flip", "residual")
 INTERFACE = "interface"
 """The `compile.errors` stage of a program that compiles but does not match its profile (names, types, layout)."""
+TERMS_CHOICES = ("failing", "all", "off")
+"""GradeOptions.terms: which graded scenes the lighting-term decomposition explains."""
 FLIP_MEAN_KEY = "FLIP mean"
 """The PNG text chunk of a flip image that holds the map's mean (FLIP's own score of the scene)."""
 
@@ -74,6 +76,14 @@ class GradeOptions:
     # the rest of a grade together (docs/bench.md); the service and `grader batch --flip` make it from the
     # reference and student PNGs when asked (flip_image).
     flip: bool = False
+    # decompose graded scenes into the reference's lighting terms (grader.grading.terms, docs/terms.md): the
+    # scene's `terms` and, with `images`, its residual PNG. "failing": the scenes scoring under 100 (a scene that
+    # passes has nothing to explain, and the fit's cost stays off correct submissions); "all"; "off".
+    terms: str = "failing"
+
+    def __post_init__(self) -> None:
+        if self.terms not in TERMS_CHOICES:
+            raise ValueError(f"GradeOptions.terms must be one of {', '.join(TERMS_CHOICES)}, not {self.terms!r}")
 
 
 def _model_fields(model: tuple[str, str] | None) -> dict[str, str | None]:
@@ -561,9 +571,14 @@ def _grade_job(job: GradeJob, phases: _Phases) -> GradeResult:
                         mistake = MISTAKES_BY_ID[diagnosis["mistake_id"]] if diagnosis else None
                         add_model_errors(models if visible else matcher, cache, d.scene, d.stu, d.ref, d.cmp, tol,
                                          mistake, conventions=model.conventions)
+                wants_terms = job.options.terms == "all" or (job.options.terms == "failing" and d.score < 100)
+                terms_png = _scene_terms(graded[d.index], renderer, d.scene, model, d.stu, d.ref, tol.threshold,
+                                         job.options) if wants_terms and not phases.grader_over() else None
                 if job.options.images:
                     result.images[d.scene.name] = _scene_images(d.ref, d.stu, d.cmp, tol.threshold,
                                                                 reference_png(cache, d.ref))
+                    if terms_png is not None:
+                        result.images[d.scene.name]["residual"] = terms_png
                 if visible:
                     visible_score += d.score * d.entry.weight / visible_weight
                     visible_done = time.perf_counter()
@@ -602,6 +617,22 @@ def _diagnose(cache, renderer: Renderer, d: _Drawn, model, tol, phases: _Phases)
     except DiagnosisStopped:
         return None
     return found.to_dict() if found else None
+
+
+def _scene_terms(scene_result: dict, renderer: Renderer, scene: Scene, model, stu: Frame, ref: Frame,
+                 threshold: float, options: GradeOptions) -> bytes | None:
+    """The term decomposition of one graded scene into `scene_result["terms"]`; its residual PNG (None: not
+    asked for, or a scene without lighting terms)."""
+    from grader.grading.terms import decompose, scene_terms
+
+    if not scene_terms(scene):
+        return None
+    report = decompose(renderer, scene, model, stu, ref, threshold=threshold)
+    scene_result["terms"] = report.to_dict()
+    if not options.images:
+        return None
+    with stage("png"):
+        return report.residual_png()
 
 
 def _interface_error(result: GradeResult, err: InputError, renderer: Renderer, program, job: GradeJob) -> None:

@@ -26,7 +26,7 @@ from grader.service.limits import BodySizeLimit, RateLimiter, ReadConcurrencyLim
 from grader.service.metrics import ServiceMetrics
 from grader.service.migrate import prepare_database
 from grader.service.queue import GradingQueue
-from grader.service.routes import assignments, gradebook, health, me, pages, profiles, students, submissions
+from grader.service.routes import assignments, gradebook, health, me, pages, probe, profiles, students, submissions
 from grader.service.storage import ImageStore
 
 log = logging.getLogger("grader.service")
@@ -164,7 +164,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                        stall_timeout_s=settings.body_timeout_s)
     app.add_middleware(ReadConcurrencyLimit, limit=REQUEST_THREADS)
     install_handlers(app)
-    for module in (submissions, assignments, profiles, students, gradebook, me, health, pages):
+    for module in (submissions, probe, assignments, profiles, students, gradebook, me, health, pages):
         app.include_router(module.router)
     _name_choices_in_schema(app)
     return app

@@ -41,6 +41,15 @@
 //   reference.*     MISTAKE_ONE_SIDED                  (TWO_SIDED) back faces lit with N as it is
 //   reference.vert  MISTAKE_VERTEX_RENORMALIZED        (RENORMALIZE_FRAGMENT_ONLY) normalised before interpolation
 // (Phong <-> Blinn-Phong and Gouraud/flat for a finer shading are lighting-model swaps, not defines.)
+//
+// Term renders (grader/grading/terms.py): with TERMS_ONLY defined the program returns one term of the sum,
+// unclamped (the sum of all reference terms, clamped, is the reference), chosen by two uniforms, so that one
+// program draws every term of a scene: u_term_light = i and u_term_kind =
+//   0 (TERM_AMBIENT)            Ma (global ambient + sum of the lights' attenuated ambient)
+//   1 (TERM_DIFFUSE)            Md * light i's diffuse term
+//   2 (TERM_SPECULAR)           Ms * light i's specular term
+//   3 (TERM_DIFFUSE_BACK)       Md * light i's diffuse from the other side: factor * Ld * max(-N.L, 0)
+//   4 (TERM_SPECULAR_UNGATED)   Ms * light i's specular term where the reference gates it off (N.L <= 0)
 
 // Only the members an effect needs are declared, so a program compiles (and binds) nothing it does not use.
 struct Light {
@@ -108,7 +117,15 @@ float safe_pow(float x, float s) {
     return x > 0.0 ? pow(x, s) : 0.0;
 }
 
+#ifdef TERMS_ONLY
+uniform int u_term_kind;   // see the header: 0 ambient, 1 diffuse, 2 specular, 3 diffuse-back, 4 specular-ungated
+uniform int u_term_light;  // the light of a diffuse or specular term
+#endif
+
 vec3 shade(vec3 P, vec3 N) {
+#ifdef TERMS_ONLY
+    vec3 term = vec3(0.0);
+#endif
 #ifdef MISTAKE_NO_GLOBAL_AMBIENT
     vec3 ambient = vec3(0.0);
 #else
@@ -191,9 +208,16 @@ vec3 shade(vec3 P, vec3 N) {
 #else
         diffuse += factor * u_lights[i].diffuse * max(NdotL, 0.0);
 #endif
+#ifdef TERMS_ONLY
+        if (i == u_term_light && u_term_kind == 1)
+            term += u_material.diffuse * factor * u_lights[i].diffuse * max(NdotL, 0.0);
+        if (i == u_term_light && u_term_kind == 3)
+            term += u_material.diffuse * factor * u_lights[i].diffuse * max(-NdotL, 0.0);
+#endif
 #endif
 #ifdef HAS_SPECULAR
-#if defined(MISTAKE_SPECULAR_NOT_GATED) || (defined(SPECULAR_UNGATED) && !defined(MISTAKE_SPECULAR_GATED))
+#if defined(MISTAKE_SPECULAR_NOT_GATED) || (defined(SPECULAR_UNGATED) && !defined(MISTAKE_SPECULAR_GATED)) || \
+    defined(TERMS_ONLY)
         {
 #else
         if (NdotL > 0.0) {
@@ -222,9 +246,23 @@ vec3 shade(vec3 P, vec3 N) {
 #else
             specular += factor * u_lights[i].specular * safe_pow(max(cos_beta, 0.0), u_material.shininess);
 #endif
+#if defined(TERMS_ONLY) && defined(SPECULAR_UNGATED)
+            if (i == u_term_light && u_term_kind == 2)  // ungated: the reference's own specular everywhere
+#elif defined(TERMS_ONLY)
+            if (i == u_term_light && ((u_term_kind == 2 && NdotL > 0.0) || (u_term_kind == 4 && !(NdotL > 0.0))))
+#endif
+#ifdef TERMS_ONLY
+                term += u_material.specular * factor * u_lights[i].specular * safe_pow(max(cos_beta, 0.0), u_material.shininess);
+#endif
         }
 #endif
     }
+#endif
+#if defined(TERMS_ONLY) && defined(HAS_AMBIENT)
+    if (u_term_kind == 0) term = u_material.ambient * ambient;
+#endif
+#ifdef TERMS_ONLY
+    return term;  // one term, unclamped
 #endif
     vec3 colour = vec3(0.0);
 #ifdef HAS_AMBIENT

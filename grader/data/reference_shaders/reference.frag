@@ -27,7 +27,11 @@ void main() {
 #else
     vec3 colour = v_colour;
 #endif
+#ifdef TERMS_ONLY
+    final_color = vec4(colour, 1.0);  // one term, unclamped (lighting.glsl, TERMS_ONLY)
+#else
     final_color = vec4(clamp(colour, 0.0, 1.0), 1.0);  // interpolation may overshoot 1 by rounding
+#endif
 #else
 #ifdef MISTAKE_NO_FRAGMENT_RENORMALIZE
     vec3 N = v_normal_world;

@@ -797,7 +797,7 @@ mvp = "model_view_projection"
     ('[[blocks]]\nname = "B"\nbinding = true\nmembers = [{ type = "mat4", name = "m" }]', "blocks[0] (B).binding",
      "must be an integer, not bool (True)"),
     ('glsl_version = "430"', "glsl_version", "must be an integer, not str ('430')"),
-    ('[uniforms]\na = 1\nb = "model"\nc = 2', "uniforms.a", "must be a string, not int (1); also uniforms.c: must be"),
+    ('[uniforms]\na = 1\nb = "model"\nc = 2', "uniforms.a", "must be a string or an array of them, not int (1); also uniforms.c: must be"),
     ('[[blocks]]\nname = "B"\nmembers = [{ type = "mat4", name = "m" }]', "blocks[0] (B).binding",
      "missing required key 'binding'"),
     ('[structs]\nS = [{ type = "vec3", name = "a", quantity = "ambient" }]\n[[blocks]]\nname = "B"\nbinding = 0\n'
@@ -854,7 +854,7 @@ def test_the_example_profile_in_the_docs_is_valid(tmp_path):
     assert block.size == 16 + 8 * 32
     assert profile.resolve_uniform("lightPos[3]")[1] == 3
     paths = {bl.leaf.path: bl for bl in block.leaves}
-    assert paths["lamps[7].pad"].quantities == (None,) and paths["lamps[7].colour"].quantities[0][1] == 7
+    assert paths["lamps[7].pad"].quantities == (None,) and paths["lamps[7].colour"].quantities[0][0].index == 7
 
 
 def test_plain_uniforms_read_back_through_gl(gl):

@@ -173,6 +173,7 @@ def prepare(submission: Submission, assignment: Assignment, profile: Profile,
         return GradeResult("invalid", assignment.name, profile.name, message=str(err),
                            errors=[{"stage": "source", "file": err.file, "line": err.line, "column": None,
                                     "message": err.detail, "source_line": None}])
+    profile.check_scenes([scene for _, scene in assignment.loaded_scenes])  # the instructor's: raises
     return GradeJob(assignment, profile, vs, fs, submission.vertex_name, submission.fragment_name, options)
 
 

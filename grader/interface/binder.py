@@ -22,7 +22,7 @@ from grader.engine.geometry import ObjectGeometry
 from grader.engine.render import scene_matrices
 from grader.interface import std140
 from grader.interface.introspect import ProgramInterface, declares, member_type
-from grader.interface.vocabulary import FrameContext, ObjectContext, Quantity, adapt_value
+from grader.interface.vocabulary import FrameContext, ObjectContext, Ref, scene_field
 from grader.spec.scene import Scene, SceneObject, active_light_count
 
 if TYPE_CHECKING:
@@ -58,7 +58,7 @@ def indent(text: str) -> str:
 class UniformPlan:
     member: moderngl.Uniform
     glsl_type: str
-    elements: list[tuple[Quantity, int | None]]
+    elements: list[tuple[Ref, ...]]  # per array element: the first is written, the others must equal it
     scope: str
 
 
@@ -195,9 +195,9 @@ class ProgramMatch:
                 continue
             t = member_type(member)
             names = [name] if member.array_length == 1 else [f"{name}[{k}]" for k in range(member.array_length)]
-            refs = [p.resolve_uniform(n) for n in names]
+            refs = [p.resolve(n) for n in names]
             if member.array_length == 1 and refs[0] is None:
-                refs = [p.resolve_uniform(f"{name}[0]")]
+                refs = [p.resolve(f"{name}[0]")]
             shown = name if member.array_length == 1 else f"{name}[{member.array_length}]"
             found = [r for r in refs if r is not None]
             if len(found) < len(refs):
@@ -205,25 +205,75 @@ class ProgramMatch:
                 group = re.sub(r"\[\d+\]", "[i]", missing)
                 unknown.setdefault(f"{group}\0{t}", []).append(missing)
                 continue
-            bad = next((q for q, _ in found if t not in q.types), None)
-            if bad is not None:
-                self.problems.append(f"uniform '{shown}' is {t}, but profile '{p.name}' maps it to "
-                                     f"'{bad.name}', which is {' or '.join(bad.types)}")
+            if not any(found):
+                continue  # declared unused: nothing written
+            if any(not r for r in found):
+                self.problems.append(f"uniform '{shown}': profile '{p.name}' declares some elements unused and "
+                                     f"maps others; map them all or none")
                 continue
-            scope = "object" if any(q.scope == "object" for q, _ in found) else "frame"
+            bad = next((r.quantity for refs_ in found for r in refs_ if t not in r.quantity.types), None)
+            if bad is not None:
+                what = f"'{bad.name}', which is" if not bad.name.startswith("constant ") else f"{bad.name}, which fits"
+                self.problems.append(f"uniform '{shown}' is {t}, but profile '{p.name}' maps it to "
+                                     f"{what} {' or '.join(bad.types)}")
+                continue
+            scope = "object" if any(r.quantity.scope == "object" for refs_ in found for r in refs_) else "frame"
             self.uniforms.append(UniformPlan(member, t, found, scope))
         for key, elements in unknown.items():
             pattern, t = key.split("\0")
             shown = elements[0] if len(elements) == 1 else pattern
             count = "" if len(elements) == 1 else f", {len(elements)} of them"
+            if t.startswith("sampler") or "sampler" in t:
+                maps = [u.display for u in p.uniforms if "sampler2D" in u.types]
+                offered = f"it binds {', '.join(repr(m) for m in maps)}" if maps else "it binds no sampler"
+                self.problems.append(f"sampler '{shown}' ({t}{count}) cannot be bound: profile '{p.name}' maps no "
+                                     f"texture to it ({offered}); map it to a texture quantity such as "
+                                     f"'material.diffuse_map' (docs/profiles.md, Textures)")
+                continue
             close = close_names(shown, [u.display for u in p.uniforms])
             hint = f" (did you mean {' or '.join(repr(c) for c in close)}?)" if close else ""
             self.problems.append(f"uniform '{shown}' ({t}{count}) is not in profile '{p.name}'{hint}")
-        if unknown:
+        if any(not k.split("\0")[1].startswith("sampler") for k in unknown):
             self.problems.append(f"profile '{p.name}' offers: {p.offers()}")
 
 
 # =========================================================================== binding
+
+
+class SharedValueError(GraderError):
+    """A scene gives the quantities one uniform receives different values: an instructor's error (the profile
+    and the assignment's scenes do not fit together), not the student's."""
+
+
+def _same(a: Any, b: Any) -> bool:
+    if isinstance(a, (np.ndarray, list, tuple, float, int)) and isinstance(b, (np.ndarray, list, tuple, float, int)):
+        x, y = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+        return x.shape == y.shape and bool(np.allclose(x, y, rtol=1e-6, atol=1e-9))
+    return bool(a == b)
+
+
+def _show(value: Any) -> str:
+    if isinstance(value, (np.ndarray, list, tuple)):
+        return "(" + ", ".join(f"{float(x):.6g}" for x in np.asarray(value, dtype=np.float64).ravel()) + ")"
+    return str(value)
+
+
+def shared_value_problem(name: str, refs: tuple[Ref, ...], frame: FrameContext, obj: ObjectContext | None,
+                         glsl_type: str, object_index: int | None = None) -> str | None:
+    """Why the quantities of one uniform (or block member) `name` differ in this scene, naming the scene and its
+    fields, or None if they agree."""
+    values = [r.value(frame, obj, glsl_type) for r in refs]
+    if all(_same(values[0], v) for v in values[1:]):
+        return None
+    scene = frame.scene
+    if object_index is None and obj is not None:
+        object_index = next((k for k, o in enumerate(scene.objects) if o.material == obj.material), None)
+    label = scene.objects[object_index].name if object_index is not None else ""
+    parts = [f"{r.text} = {_show(v)} (scene field {scene_field(r, object_index, label)})"
+             for r, v in zip(refs, values, strict=True)]
+    return (f"scene '{scene.name}': '{name}' receives {' and '.join(r.text for r in refs)}, which the profile "
+            f"says are equal, but the scene gives " + "; ".join(parts)
+            + ". Make the scene's values equal, or map the quantities to separate uniforms")
 
 
 def uniform_bytes(glsl_type: str, value: Any) -> bytes:
@@ -288,16 +338,21 @@ class Binder:
             raise GraderError("Binder.bind_scene must be called before bind_object")
         self._write(scope="object", obj=ObjectContext(geometry.model, geometry.model_it, obj.material))
 
-    def _value(self, q: Quantity, index: int | None, obj: ObjectContext | None, glsl_type: str) -> Any:
+    def _value(self, refs: tuple[Ref, ...], obj: ObjectContext | None, glsl_type: str, name: str) -> Any:
         if self._frame is None:
             raise GraderError("Binder.bind_scene must be called first")
-        return adapt_value(q.compute(self._frame, obj, index), glsl_type)
+        value = refs[0].value(self._frame, obj, glsl_type)
+        if len(refs) > 1:
+            problem = shared_value_problem(name, refs, self._frame, obj, glsl_type)
+            if problem:
+                raise SharedValueError(problem)
+        return value
 
     def _write(self, scope: str, obj: ObjectContext | None) -> None:
         for plan in self._uniforms:
             if plan.scope != scope:
                 continue
-            values = [self._value(q, i, obj, plan.glsl_type) for q, i in plan.elements]
+            values = [self._value(refs, obj, plan.glsl_type, plan.member.name) for refs in plan.elements]
             plan.member.write(b"".join(uniform_bytes(plan.glsl_type, v) for v in values))
             self.uniform_values[plan.member.name] = values
         for spec, _block in self._blocks:
@@ -305,11 +360,50 @@ class Binder:
                 record = self.block_values.setdefault(spec.name, {})
                 items = []
                 for bl in spec.leaves:
-                    values = [None if ref is None else self._value(ref[0], ref[1], obj, bl.leaf.type)
-                              for ref in bl.quantities]
+                    values = [None if refs is None else self._value(refs, obj, bl.leaf.type,
+                                                                    f"{spec.name}.{bl.leaf.path}")
+                              for refs in bl.quantities]
                     items.append((bl.leaf, values))
                     record[bl.leaf.path] = values
                 data = std140.pack(self._buffers[spec.name].size, items)
                 self._buffers[spec.name].write(data)
                 self.block_data[spec.name] = data
             self._buffers[spec.name].bind_to_uniform_block(spec.binding)
+
+
+def scene_problems(profile: Profile, scene: Scene) -> list[str]:
+    """Every name of `profile` that receives several quantities (`lightColor = ["light[0].diffuse",
+    "light[0].specular"]`) to which `scene` gives different values: what grading this scene through the profile
+    would get wrong. Needs no GL."""
+    from grader.engine.geometry import object_geometry
+    from grader.interface.vocabulary import MAX_LIGHTS
+
+    m = scene_matrices(scene)
+    frame = FrameContext(scene, m["view"], m["projection"], active_light_count(scene))
+    shared: list[tuple[str, tuple[Ref, ...], str]] = []
+    for spec in profile.uniforms:
+        if len(spec.quantities) < 2:
+            continue
+        names = [spec.key.replace("{i}", str(i)) for i in range(MAX_LIGHTS)] if "{i}" in spec.key else [spec.key]
+        for name in names:
+            refs = spec.match(name)
+            if refs:
+                shared.append((name, refs, refs[0].quantity.types[0]))
+    for block in profile.blocks:
+        for bl in block.leaves:
+            for k, refs in enumerate(bl.quantities):
+                if refs is not None and len(refs) > 1:
+                    suffix = f"[{k}]" if bl.leaf.array > 1 else ""
+                    shared.append((f"{block.name}.{bl.leaf.path.removesuffix('[0]')}{suffix}", refs, bl.leaf.type))
+    problems: list[str] = []
+    objects: list[tuple[int | None, ObjectContext | None]] = [
+        (k, ObjectContext(g.model, g.model_it, o.material)) for k, o in enumerate(scene.objects)
+        for g in [object_geometry(o)]]
+    for name, refs, glsl_type in shared:
+        per_object = any(r.quantity.scope == "object" for r in refs)
+        for k, obj in (objects if per_object else [(None, None)]):  # type: ignore[assignment]
+            problem = shared_value_problem(name, refs, frame, obj, glsl_type, object_index=k)
+            if problem:
+                problems.append(problem)
+                break
+    return problems

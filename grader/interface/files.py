@@ -23,16 +23,31 @@ from grader.core.errors import InputError
 from grader.core.resources import builtin_or_file, data_dir
 from grader.core.tomlfile import read_toml
 from grader.interface import std140
-from grader.interface.binder import Binder, ProgramMatch
-from grader.interface.vocabulary import MAX_LIGHTS, VOCABULARY, Quantity, canonical_quantity, parse_quantity
+from grader.interface.binder import Binder, ProgramMatch, scene_problems
+from grader.interface.vocabulary import (
+    MAX_LIGHTS,
+    UNUSED,
+    VOCABULARY,
+    Quantity,
+    Ref,
+    canonical_quantity,
+    constant_quantity,
+    fill_index,
+    parse_ref,
+    resolve_ref,
+    split_scale,
+)
+from grader.spec.scene import Scene
 
 PROFILES_DIR = data_dir("profiles")
 DEFAULT_PROFILE = "pv227"
 
 _NAME = r"[A-Za-z_]\w*"
 _UNIFORM_KEY = re.compile(rf"^{_NAME}(?:\[(?:\d+|\{{i\}})\])?(?:\.{_NAME}(?:\[(?:\d+|\{{i\}})\])?)*$")
-ROLES = ("position", "normal")
-_ROLE_TYPES = {"position": ("vec3", "vec4"), "normal": ("vec3",)}
+ROLES = ("position", "normal", "texcoord")
+_ROLE_TYPES = {"position": ("vec3", "vec4"), "normal": ("vec3",), "texcoord": ("vec2",)}
+Constant = bool | int | float | list[bool | int | float] | list[list[int | float]]
+"""A constant's value in a profile file: a bool, a number, a vector or a matrix (a list of columns)."""
 
 
 class ProfileError(InputError):
@@ -65,6 +80,7 @@ class AttributeEntry(_Table):
 class AttributesTable(_Table):
     position: AttributeEntry
     normal: AttributeEntry
+    texcoord: AttributeEntry | None = None  # the mesh's texture coordinates (vec2), for texture lookups
 
 
 class OutputEntry(_Table):
@@ -75,7 +91,8 @@ class OutputEntry(_Table):
 class MemberEntry(_Table):
     type: str
     name: str
-    quantity: str | None = None
+    quantity: str | list[str] | None = None  # several: the scene must give them equal values
+    value: Constant | None = None            # a constant instead of a quantity
 
 
 class BlockEntry(_Table):
@@ -93,13 +110,19 @@ class ProfileFile(_Table):
     glsl_version: int | None = None
     attributes: AttributesTable
     output: OutputEntry
-    uniforms: dict[str, str] = {}
+    uniforms: dict[str, str | list[str]] = {}
+    constants: dict[str, Constant] = {}
     blocks: list[BlockEntry] = []
     structs: dict[str, list[MemberEntry]] = {}
 
 
 _KINDS = {"string_type": "a string", "int_type": "an integer", "model_type": "a table", "dict_type": "a table",
           "list_type": "an array"}
+
+
+_UNION_TAG = re.compile(r"^(str|int|float|bool|list\[.*\]|dict\[.*\])$")
+_KINDS_OF_UNION = {"an array": "an array of them"}
+_KINDS.update({"bool_type": "a boolean", "float_type": "a number"})
 
 
 def _unwrap(t: Any) -> Any:
@@ -162,8 +185,21 @@ def _shape(data: dict[str, Any], source: str) -> ProfileFile:
     try:
         return ProfileFile.model_validate(data)
     except ValidationError as err:
-        errors = err.errors()
-        problems = [(field_path(e["loc"], data) or "(top level)", _message(e)) for e in errors]
+        # a union (`str | list[str]`, a constant's types) fails once per member, each with its tag in `loc`
+        grouped: dict[tuple[str | int, ...], list[Any]] = {}
+        for e in err.errors():
+            loc = tuple(p for p in e["loc"] if not (isinstance(p, str) and _UNION_TAG.match(p)))
+            grouped.setdefault(loc, []).append({**e, "loc": loc})
+        problems = []
+        for loc, errors in grouped.items():
+            kinds = [_KINDS[e["type"]] for e in errors if e["type"] in _KINDS]
+            if len(errors) > 1 and len(kinds) == len(errors):
+                value = errors[0]["input"]
+                kinds = list(dict.fromkeys(_KINDS_OF_UNION.get(k, k) for k in kinds))
+                msg = f"must be {' or '.join(kinds)}, not {type(value).__name__} ({value!r})"
+            else:
+                msg = _message(errors[0])
+            problems.append((field_path(loc, data) or "(top level)", msg))
         fld, msg = problems[0]
         more = "" if len(problems) == 1 else "; also " + "; ".join(f"{f}: {m}" for f, m in problems[1:4])
         raise ProfileError(msg + more, file=source, field=fld) from None
@@ -197,19 +233,43 @@ class OutputSpec:
 @dataclass(frozen=True)
 class UniformSpec:
     key: str                  # GLSL name, `{i}` standing for a light index
-    quantity: str             # vocabulary reference, `{i}` where the key has it
+    quantities: tuple[str, ...]  # vocabulary references, `{i}` where the key has it; () for a constant or unused
     regex: re.Pattern = field(repr=False, compare=False)
+    constant: Any = None      # a constant's value (`[constants]`), else None
+    unused: bool = False      # declared "unused": accepted, nothing written
 
-    def match(self, glsl_name: str) -> str | None:
-        """The quantity reference (index filled in) if `glsl_name` is this entry's, else None."""
+    @property
+    def quantity(self) -> str:
+        """The first (written) reference, or what the entry is: "unused", "constant ..."."""
+        if self.quantities:
+            return self.quantities[0]
+        return UNUSED if self.unused else constant_quantity(self.constant).name
+
+    def match(self, glsl_name: str) -> tuple[Ref, ...] | None:
+        """What `glsl_name` receives if it is this entry's (the first Ref is written, the others must have the
+        same value in a scene; () if unused), else None."""
         m = self.regex.fullmatch(glsl_name)
         if not m:
             return None
-        return self.quantity.replace("{i}", m.group("i")) if "i" in m.groupdict() else self.quantity
+        if self.unused:
+            return ()
+        if not self.quantities:
+            return (Ref(constant_quantity(self.constant)),)
+        index = m.group("i") if "i" in m.groupdict() else None
+        return tuple(resolve_ref(q if index is None else fill_index(q, index)) for q in self.quantities)
 
     @property
     def display(self) -> str:
         return self.key.replace("{i}", "i")
+
+    @property
+    def types(self) -> tuple[str, ...]:
+        """The GLSL types the entry accepts."""
+        if self.unused:
+            return ("any",)
+        if not self.quantities:
+            return constant_quantity(self.constant).types
+        return VOCABULARY[canonical_quantity(self.quantities[0])].types
 
 
 @dataclass(frozen=True)
@@ -217,12 +277,18 @@ class MemberSpec:
     type: str                 # as written, e.g. "PhongLight[8]"
     name: str
     quantity: str | None      # leaf: vocabulary reference; struct: prefix; None: padding / no prefix
+    also: tuple[str, ...] = ()  # leaf: further references that must have the same value in a scene
+    value: Any = None         # leaf: a constant instead of a quantity
+
+    @property
+    def parts(self) -> tuple[str, ...]:
+        return () if self.quantity is None or self.quantity == UNUSED else (self.quantity, *self.also)
 
 
 @dataclass(frozen=True)
 class BlockLeaf:
     leaf: std140.Leaf
-    quantities: tuple[tuple[Quantity, int | None] | None, ...]  # one per array element; None: padding
+    quantities: tuple[tuple[Ref, ...] | None, ...]  # one per array element (first written); None: padding
 
 
 @dataclass(frozen=True)
@@ -241,7 +307,8 @@ class BlockSpec:
 
     @property
     def scope(self) -> str:
-        per_object = any(q is not None and q[0].scope == "object" for b in self.leaves for q in b.quantities)
+        per_object = any(refs is not None and any(r.quantity.scope == "object" for r in refs)
+                         for b in self.leaves for refs in b.quantities)
         return "object" if per_object else "frame"
 
 
@@ -255,14 +322,15 @@ def _err(msg: str, file: str, field_: str | None = None) -> ProfileError:
 def _check_ref(text: str, types: Sequence[str] | None, file: str, fld: str, *, indexed: bool
                ) -> tuple[Quantity, str | int | None]:
     try:
-        q, index = parse_quantity(text)
+        q, index, _scale = parse_ref(text)
     except KeyError as exc:
         raise _err(exc.args[0], file, fld) from None
     if isinstance(index, int) and not 0 <= index < MAX_LIGHTS:
         raise _err(f"light index {index} in '{text}' is out of range 0..{MAX_LIGHTS - 1}", file, fld)
-    if indexed and index != "{i}":
+    symbolic = isinstance(index, str)
+    if indexed and not symbolic:
         raise _err(f"'{text}' needs the light index '{{i}}' (its name or array has one)", file, fld)
-    if not indexed and index == "{i}":
+    if not indexed and symbolic:
         raise _err(f"'{text}' uses '{{i}}' but its GLSL name has no '[{{i}}]' (nor an array around it)", file, fld)
     if types is not None:
         bad = [t for t in types if t not in q.types]
@@ -270,6 +338,26 @@ def _check_ref(text: str, types: Sequence[str] | None, file: str, fld: str, *, i
             raise _err(f"type {bad[0]} does not fit quantity '{q.name}', which is {' or '.join(q.types)}",
                        file, fld)
     return q, index
+
+
+def _check_constant(value: Any, types: Sequence[str] | None, file: str, fld: str) -> Quantity:
+    try:
+        q = constant_quantity(value)
+    except ValueError as exc:
+        raise _err(str(exc), file, fld) from None
+    bad = [t for t in types or () if t not in q.types]
+    if bad:
+        raise _err(f"type {bad[0]} does not fit the constant {value!r}, which is {' or '.join(q.types)}", file, fld)
+    return q
+
+
+def _refs(value: str | list[str], file: str, fld: str) -> tuple[str, ...]:
+    refs = (value,) if isinstance(value, str) else tuple(value)
+    if not refs:
+        raise _err("must name at least one quantity", file, fld)
+    if len(refs) > 1 and UNUSED in refs:
+        raise _err(f"'{UNUSED}' stands alone: a name is either unused or receives quantities", file, fld)
+    return refs
 
 
 def _members(entries: list[MemberEntry], file: str, fld: str) -> tuple[MemberSpec, ...]:
@@ -289,7 +377,13 @@ def _members(entries: list[MemberEntry], file: str, fld: str) -> tuple[MemberSpe
             std140.parse_type(m.type)
         except std140.LayoutError as exc:
             raise _err(str(exc), file, f"{mf}.type") from None
-        out.append(MemberSpec(m.type, m.name, m.quantity))
+        if m.value is not None and m.quantity is not None:
+            raise _err("a member has a quantity or a value, not both", file, f"{mf}.value")
+        if m.quantity is None:
+            out.append(MemberSpec(m.type, m.name, None, (), m.value))
+        else:
+            refs = _refs(m.quantity, file, f"{mf}.quantity")
+            out.append(MemberSpec(m.type, m.name, refs[0], refs[1:]))
     return tuple(out)
 
 
@@ -311,14 +405,21 @@ def _resolve_block(members: tuple[MemberSpec, ...], structs: dict[str, tuple[Mem
             if count is not None and indexed:
                 raise _err("arrays nested in arrays are not supported", file, mf)
             inner_indexed = indexed or count is not None
-            part = spec.quantity or ""
-            full = f"{prefix}.{part}" if prefix and part else prefix or part
             if base in std140.BASIC_TYPES:
-                if spec.quantity is None:
-                    continue  # padding: written as zeros
-                _check_ref(full, [base], file, f"{mf}.quantity", indexed=inner_indexed)
+                if spec.value is not None:
+                    _check_constant(spec.value, [base], file, f"{mf}.value")
+                for part in spec.parts:  # none: padding, written as zeros
+                    scale, rest = split_scale(part)
+                    full = f"{prefix}.{rest}" if prefix else rest
+                    sign = "" if scale == 1.0 else "-" if scale == -1.0 else f"{scale:g} * "
+                    _check_ref(sign + full, [base], file, f"{mf}.quantity", indexed=inner_indexed)
             else:
-                if full and not re.fullmatch(r"light\[(\{i\}|\d+)\]|material", full):
+                if spec.also or spec.value is not None:
+                    raise _err("a struct member's quantity is one prefix (its members name the rest)", file,
+                               f"{mf}.quantity")
+                part = spec.quantity or ""
+                full = f"{prefix}.{part}" if prefix and part else prefix or part
+                if full and not re.fullmatch(r"light\[\s*(\{i\}|\d+)\s*([+-]\s*\d+\s*)?\]|material", full):
                     raise _err(f"'{full}' is not a struct prefix: a struct member's quantity is 'light[{{i}}]', "
                                f"'light[N]' or 'material' (its members name the rest), or left out",
                                file, f"{mf}.quantity")
@@ -326,30 +427,36 @@ def _resolve_block(members: tuple[MemberSpec, ...], structs: dict[str, tuple[Mem
 
     check(members, "", False, f"{fld}.members", 0)
 
-    def quantity_of(path: tuple[tuple[str, int | None], ...]) -> list[tuple[Quantity, int | None] | None]:
-        specs, text, count = members, "", None
+    def quantity_of(path: tuple[tuple[str, int | None], ...]) -> list[tuple[Ref, ...] | None]:
+        specs, prefix = members, ""
         for member_name, index in path:
             spec = next(s for s in specs if s.name == member_name)
             base, n = std140.parse_type(spec.type)
-            part = spec.quantity or ""
-            if spec.quantity is None and base in std140.BASIC_TYPES:
-                return [None] * (n or 1)
             if index is not None:
-                part = part.replace("{i}", str(index))
-                text = text.replace("{i}", str(index))
-            text = f"{text}.{part}" if text and part else text or part
-            if base in std140.BASIC_TYPES:
-                count = n
-            else:
+                prefix = fill_index(prefix, index)
+            if base not in std140.BASIC_TYPES:
+                part = spec.quantity or ""
+                if index is not None:
+                    part = fill_index(part, index)
+                prefix = f"{prefix}.{part}" if prefix and part else prefix or part
                 specs = structs[base]
-        if count is None:
-            q, idx = parse_quantity(text)
-            return [(q, idx if isinstance(idx, int) else None)]
-        out: list[tuple[Quantity, int | None] | None] = []
-        for k in range(count):
-            q, idx = parse_quantity(text.replace("{i}", str(k)))
-            out.append((q, idx if isinstance(idx, int) else None))
-        return out
+                continue
+            if spec.value is not None:
+                return [(Ref(constant_quantity(spec.value)),)] * (n or 1)
+            if not spec.parts:
+                return [None] * (n or 1)
+
+            def refs(k: int | None, spec: MemberSpec = spec, prefix: str = prefix) -> tuple[Ref, ...]:
+                out = []
+                for part in spec.parts:
+                    scale, rest = split_scale(part)
+                    text = f"{prefix}.{rest}" if prefix else rest
+                    ref = resolve_ref(text if k is None else fill_index(text, k))
+                    out.append(Ref(ref.quantity, ref.index, scale))
+                return tuple(out)
+
+            return [refs(None)] if n is None else [refs(k) for k in range(n)]
+        raise AssertionError(f"no leaf at {path}")
 
     leaves = [BlockLeaf(leaf, tuple(quantity_of(leaf.field_path))) for leaf in std140.leaves(fields)]
     return fields, end, leaves
@@ -376,28 +483,51 @@ class Profile:
         return _unpickle_profile, (self.raw, self.name, self.path)
 
     @property
-    def attribute_names(self) -> tuple[str, str]:
-        """(position input name, normal input name), as `Renderer.draw_objects(attributes=...)` wants."""
-        return self.attributes["position"].name, self.attributes["normal"].name
+    def attribute_names(self) -> tuple[str, ...]:
+        """(position input name, normal input name[, texture-coordinate input name]), as
+        `Renderer.draw_objects(attributes=...)` wants."""
+        names = [self.attributes["position"].name, self.attributes["normal"].name]
+        if "texcoord" in self.attributes:
+            names.append(self.attributes["texcoord"].name)
+        return tuple(names)
 
     @property
     def output_name(self) -> str:
         return self.output.name
 
-    def resolve_uniform(self, glsl_name: str) -> tuple[Quantity, int | None] | None:
-        """The quantity (and light index) behind a GLSL uniform name, or None if the profile lacks it."""
+    def resolve(self, glsl_name: str) -> tuple[Ref, ...] | None:
+        """What a GLSL uniform name receives: its Refs (the first is written; the others must have the same
+        value in a scene), () if the profile declares it unused, None if the profile lacks it."""
         for spec in sorted(self.uniforms, key=lambda s: "{i}" in s.key):  # exact names first
-            ref = spec.match(glsl_name)
-            if ref is not None:
-                q, index = parse_quantity(ref)
-                return q, index if isinstance(index, int) else None
+            refs = spec.match(glsl_name)
+            if refs is not None:
+                return refs
         return None
+
+    def resolve_uniform(self, glsl_name: str) -> tuple[Quantity, int | None] | None:
+        """The (first) quantity and light index behind a GLSL uniform name, or None if the profile lacks it (or
+        declares it unused)."""
+        refs = self.resolve(glsl_name)
+        return (refs[0].quantity, refs[0].index) if refs else None
 
     def offers(self) -> str:
         """A one-line summary of the names the profile gives a program (for error messages)."""
-        parts = [f"{u.display} ({'|'.join(VOCABULARY[canonical_quantity(u.quantity)].types)})" for u in self.uniforms]
+        parts = [f"{u.display} ({'|'.join(u.types)})" for u in self.uniforms]
         blocks = [f"block {b.name} (binding {b.binding})" for b in self.blocks]
         return ", ".join(parts + blocks) or "nothing"
+
+    def scene_problems(self, scene: Scene) -> list[str]:
+        """Where `scene` gives different values to the quantities one name of this profile receives (an
+        instructor's error: the scene does not fit the profile); empty if it fits."""
+        return scene_problems(self, scene)
+
+    def check_scenes(self, scenes: Sequence[Scene]) -> None:
+        """Raise ProfileError listing every scene that does not fit this profile (see scene_problems)."""
+        problems = [p for scene in scenes for p in self.scene_problems(scene)]
+        if problems:
+            raise ProfileError(f"the assignment's scenes do not fit profile '{self.name}':\n"
+                               + "\n".join(f"  - {p}" for p in problems), problems=problems,
+                               file=str(self.path or self.name))
 
     def check(self, ctx: moderngl.Context, program: moderngl.Program, *, vertex_source: str | None = None,
               fragment_source: str | None = None) -> list[str]:
@@ -426,25 +556,46 @@ def parse_profile(data: dict[str, Any], *, source: str = "<profile>", default_na
     file = _shape(data, f)
     attributes = {}
     for role in ROLES:
-        a: AttributeEntry = getattr(file.attributes, role)
+        entry: AttributeEntry | None = getattr(file.attributes, role)
+        if entry is None:
+            continue  # texcoord is optional
+        a = entry
         types = a.type if a.type is not None else list(_ROLE_TYPES[role])
         for t in types:
             if t not in _ROLE_TYPES[role]:
                 raise _err(f"the {role} input can be {' or '.join(_ROLE_TYPES[role])}, not {t!r}", f,
                            f"attributes.{role}.type")
         attributes[role] = AttributeSpec(role, a.name, a.location, tuple(types))
-    if attributes["position"].name == attributes["normal"].name:
-        raise _err("position and normal inputs need different names", f, "attributes")
+    if len({a.name for a in attributes.values()}) < len(attributes):
+        raise _err("position, normal and texcoord inputs need different names", f, "attributes")
     output = OutputSpec(file.output.name, file.output.location)
 
     uniforms = []
-    for key, ref in file.uniforms.items():
-        fld = f"uniforms.{key}"
+    uniform_entries: list[tuple[str, str | list[str] | None, Any]] = [(k, v, None) for k, v in file.uniforms.items()]
+    uniform_entries += [(k, None, v) for k, v in file.constants.items()]
+    for key, value, constant in uniform_entries:
+        fld = f"uniforms.{key}" if constant is None else f"constants.{key}"
         if not _UNIFORM_KEY.match(key) or key.count("{i}") > 1:
             raise _err(f"'{key}' is not a GLSL uniform name (identifiers, '.', and [N] or one [{{i}}])", f, fld)
-        _check_ref(ref, None, f, fld, indexed="{i}" in key)
+        if key in file.uniforms and key in file.constants:
+            raise _err(f"'{key}' is both in [uniforms] and in [constants]", f, fld)
         regex = re.compile(re.escape(key).replace(re.escape("{i}"), r"(?P<i>\d+)"))
-        uniforms.append(UniformSpec(key, ref, regex))
+        if value is None:
+            _check_constant(constant, None, f, fld)
+            uniforms.append(UniformSpec(key, (), regex, constant=constant))
+            continue
+        refs = _refs(value, f, fld)
+        if refs == (UNUSED,):
+            uniforms.append(UniformSpec(key, (), regex, unused=True))
+            continue
+        common: set[str] | None = None
+        for k, ref in enumerate(refs):
+            q, _ = _check_ref(ref, None, f, fld if len(refs) == 1 else f"{fld}[{k}]", indexed="{i}" in key)
+            common = set(q.types) if common is None else common & set(q.types)
+        if not common:
+            raise _err(f"{' and '.join(repr(r) for r in refs)} have no GLSL type in common: one uniform cannot "
+                       f"receive them all", f, fld)
+        uniforms.append(UniformSpec(key, refs, regex))
 
     structs: dict[str, tuple[MemberSpec, ...]] = {}
     for sname, entries in file.structs.items():

@@ -72,11 +72,12 @@ def _obj(o: ObjectContext | None) -> ObjectContext:
 
 
 def _light(f: FrameContext, index: int | None) -> dict[str, Any]:
-    """World-space values of the scene's light i, or a dark light past the scene's lights."""
+    """World-space values of the scene's light i, or a dark light past the scene's lights (and before light 0,
+    which an index offset such as `light[{i}-1]` can reach)."""
     if index is None:
         raise GraderError("a light quantity was computed without a light index")
     i = index
-    if i >= len(f.scene.lights):
+    if not 0 <= i < len(f.scene.lights):
         return _DARK_LIGHT
     light = f.scene.lights[i]
     return dict(position=light.position_w, ambient=light.ambient, diffuse=light.diffuse,
@@ -141,7 +142,8 @@ def _build_vocabulary() -> dict[str, Quantity]:
         "inverse transpose of the upper 3x3 of `view` (pv227's `view_it`)", lambda f, o, i: _it3(f.view))
     add("eye_position_world", "vec3", "frame", "world", "the camera position",
         lambda f, o, i: _a(f.scene.camera.eye))
-    add("global_ambient", "vec3", "frame", "-", "global ambient colour", lambda f, o, i: _a(f.scene.global_ambient))
+    add("global_ambient", "vec3|vec4", "frame", "-", "global ambient colour",
+        lambda f, o, i: _a(f.scene.global_ambient))
     add("light_count", "int", "frame", "-",
         "how many lights to sum over (the reference's count: all lights in multiple-light scenes, else 1)",
         lambda f, o, i: f.light_count)
@@ -158,9 +160,9 @@ def _build_vocabulary() -> dict[str, Quantity]:
          "direction towards a directional light (xyz of `position_world`: the position for other lights)",
          lambda f, i: _a(_light(f, i)["position"])[:3]),
         ("direction_eye", "vec3", "eye", "xyz of `position_eye`", lambda f, i: eye_pos(f, i)[:3]),
-        ("ambient", "vec3", "-", "ambient colour", lambda f, i: _a(_light(f, i)["ambient"])),
-        ("diffuse", "vec3", "-", "diffuse colour", lambda f, i: _a(_light(f, i)["diffuse"])),
-        ("specular", "vec3", "-", "specular colour", lambda f, i: _a(_light(f, i)["specular"])),
+        ("ambient", "vec3|vec4", "-", "ambient colour", lambda f, i: _a(_light(f, i)["ambient"])),
+        ("diffuse", "vec3|vec4", "-", "diffuse colour", lambda f, i: _a(_light(f, i)["diffuse"])),
+        ("specular", "vec3|vec4", "-", "specular colour", lambda f, i: _a(_light(f, i)["specular"])),
         ("spot_direction_world", "vec3", "world", "where a spot points ((0, 0, -1) for other lights)",
          lambda f, i: _a(_light(f, i)["spot_direction"])),
         ("spot_direction_eye", "vec3", "eye", "`spot_direction_world` rotated by `view`",
@@ -179,9 +181,9 @@ def _build_vocabulary() -> dict[str, Quantity]:
     for name, types, space, doc, of_light in lights:
         add(f"light[i].{name}", types, "frame", space, doc, _of_light(of_light))
     materials: list[tuple[str, str, str, Callable[[Material], Any]]] = [
-        ("ambient", "vec3", "ambient reflectance", lambda m: _a(m.ambient)),
-        ("diffuse", "vec3", "diffuse reflectance", lambda m: _a(m.diffuse)),
-        ("specular", "vec3", "specular reflectance", lambda m: _a(m.specular)),
+        ("ambient", "vec3|vec4", "ambient reflectance", lambda m: _a(m.ambient)),
+        ("diffuse", "vec3|vec4", "diffuse reflectance", lambda m: _a(m.diffuse)),
+        ("specular", "vec3|vec4", "specular reflectance", lambda m: _a(m.specular)),
         ("shininess", "float", "Phong exponent", lambda m: m.shininess),
         ("alpha", "float", "opacity (always 1)", lambda m: 1.0),
     ]
@@ -192,16 +194,40 @@ def _build_vocabulary() -> dict[str, Quantity]:
 
 VOCABULARY: dict[str, Quantity] = _build_vocabulary()
 
-_LIGHT_REF = re.compile(r"^light\[(\{i\}|\d+)\]\.([a-z_]+)$")
+# light[{i}], light[{i}+1], light[{i}-2], light[3], light[3+1]
+_LIGHT_REF = re.compile(r"^light\[\s*(\{i\}|\d+)\s*(?:([+-])\s*(\d+)\s*)?\]\.([a-z_]+)$")
+_SCALED = re.compile(r"^\s*(?P<neg>-)?\s*(?:(?P<k>(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?)\s*\*\s*)?(?P<rest>\S.*?)\s*$")
+SCALABLE_TYPES = frozenset({"float", "vec2", "vec3", "vec4"})
+UNUSED = "unused"
+"""The quantity of a name a program declares (and the compiler keeps active) but never reads: accepted, written
+nothing (Mesa keeps every member of a struct uniform active once one member is read)."""
+
+
+def split_scale(text: str) -> tuple[float, str]:
+    """`"-direction_world"` -> (-1.0, "direction_world"); `"0.5 * material.diffuse"` -> (0.5, ...);
+    `"model"` -> (1.0, "model")."""
+    m = _SCALED.match(text)
+    if not m:
+        return 1.0, text.strip()
+    scale = float(m.group("k")) if m.group("k") else 1.0
+    return (-scale if m.group("neg") else scale), m.group("rest")
+
+
+def light_index_text(base: str, sign: str | None, offset: str | None) -> str | int:
+    """The index of a light reference: an int (`3`, `3+1` -> 4) or the symbolic `{i}` / `{i}+1` / `{i}-1`."""
+    k = 0 if offset is None else (int(offset) if sign == "+" else -int(offset))
+    if base == "{i}":
+        return "{i}" if k == 0 else f"{{i}}{k:+d}"
+    return int(base) + k
 
 
 def parse_quantity(text: str) -> tuple[Quantity, str | int | None]:
-    """`"light[{i}].diffuse"` -> (Quantity light[i].diffuse, "{i}"); `"model"` -> (Quantity model, None).
-    Raises KeyError with an explanation."""
-    m = _LIGHT_REF.match(text)
+    """`"light[{i}].diffuse"` -> (Quantity light[i].diffuse, "{i}"); `"light[{i}+1].diffuse"` -> (.., "{i}+1");
+    `"light[2+1].diffuse"` -> (.., 3); `"model"` -> (Quantity model, None). Raises KeyError with an explanation."""
+    m = _LIGHT_REF.match(text.strip())
     if m:
-        q = VOCABULARY.get(f"light[i].{m.group(2)}")
-        index: str | int | None = m.group(1) if m.group(1) == "{i}" else int(m.group(1))
+        q = VOCABULARY.get(f"light[i].{m.group(4)}")
+        index: str | int | None = light_index_text(m.group(1), m.group(2), m.group(3))
     else:
         q, index = VOCABULARY.get(text), None
         if q is not None and q.per_light:
@@ -215,15 +241,127 @@ def parse_quantity(text: str) -> tuple[Quantity, str | int | None]:
     return q, index
 
 
+@dataclass(frozen=True)
+class Ref:
+    """One quantity a name receives: the quantity, its light index (None: not a light quantity) and a scale
+    (-1 for a negated one, e.g. a direction of travel `-light[0].direction_world`)."""
+
+    quantity: Quantity
+    index: int | None = None
+    scale: float = 1.0
+
+    @property
+    def text(self) -> str:
+        name = self.quantity.name if self.index is None else self.quantity.name.replace("[i]", f"[{self.index}]")
+        if self.scale == 1.0:
+            return name
+        return f"-{name}" if self.scale == -1.0 else f"{self.scale:g} * {name}"
+
+    def value(self, frame: FrameContext, obj: ObjectContext | None, glsl_type: str) -> Any:
+        value = self.quantity.compute(frame, obj, self.index)
+        if self.scale != 1.0:
+            value = _a(value) * self.scale
+        return adapt_value(value, glsl_type)
+
+
+def parse_ref(text: str) -> tuple[Quantity, str | int | None, float]:
+    """A quantity reference as a profile writes it, with an optional sign or factor: `"-direction_world"`,
+    `"0.5 * material.specular"`. Raises KeyError with an explanation."""
+    scale, rest = split_scale(text)
+    q, index = parse_quantity(rest)
+    if scale != 1.0 and not set(q.types) <= SCALABLE_TYPES:
+        raise KeyError(f"'{text}' scales '{q.name}', which is {' or '.join(q.types)}: only float and vector "
+                       f"quantities can be negated or scaled")
+    return q, index, scale
+
+
+def resolve_ref(text: str) -> Ref:
+    """The Ref of a reference whose light index is a number (`{i}` already filled in)."""
+    q, index, scale = parse_ref(text)
+    if isinstance(index, str):
+        raise KeyError(f"'{text}' still has a symbolic light index")
+    return Ref(q, index, scale)
+
+
+def fill_index(text: str, i: int | str) -> str:
+    """`text` with `{i}` replaced by light index `i`, offsets evaluated: ("light[{i}+1].x", 2) -> "light[3].x"."""
+    def sub(m: re.Match[str]) -> str:
+        k = int(m.group(1).replace(" ", "")) if m.group(1) else 0
+        return f"[{int(i) + k}]"
+    return re.sub(r"\[\s*\{i\}\s*([+-]\s*\d+)?\s*\]", sub, text)
+
+
+_CONSTANT_TYPES = {bool: ("bool", "int", "uint", "float"), int: ("int", "uint", "float", "bool"),
+                   float: ("float",)}
+
+
+def constant_quantity(value: Any) -> Quantity:
+    """A quantity that is always `value` (a profile's constant: `blinn = true`, `ambientStrength = 0.1`): a bool,
+    an int, a float, a list of 2 to 4 numbers (a vector) or of 2 to 4 such lists (a matrix's columns).
+    Raises ValueError if `value` is none of these."""
+    def vector_types(n: int, items: list[Any]) -> tuple[str, ...]:
+        if all(isinstance(x, bool) for x in items):
+            return (f"bvec{n}", f"ivec{n}", f"vec{n}")
+        if all(isinstance(x, int) and not isinstance(x, bool) for x in items):
+            return (f"ivec{n}", f"uvec{n}", f"vec{n}")
+        if all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in items):
+            return (f"vec{n}",)
+        raise ValueError("a vector constant's components must all be numbers (or all booleans)")
+
+    if isinstance(value, (bool, int, float)):
+        types = _CONSTANT_TYPES[type(value)]
+        stored: Any = value
+    elif isinstance(value, list) and 2 <= len(value) <= 4 and all(isinstance(c, list) for c in value):
+        rows = {len(c) for c in value}
+        if len(rows) != 1 or not 2 <= next(iter(rows)) <= 4 or any(
+                isinstance(x, bool) or not isinstance(x, (int, float)) for c in value for x in c):
+            raise ValueError("a matrix constant is a list of 2 to 4 columns, each a list of 2 to 4 numbers")
+        cols, r = len(value), next(iter(rows))
+        types = (f"mat{cols}",) if cols == r else (f"mat{cols}x{r}",)
+        stored = np.asarray(value, dtype=np.float64).T  # columns as written -> M[row, col]
+    elif isinstance(value, list) and 2 <= len(value) <= 4:
+        types = vector_types(len(value), value)
+        stored = value
+    else:
+        raise ValueError(f"a constant is a bool, an int, a float, a vector (2 to 4 numbers) or a matrix "
+                         f"(2 to 4 columns), not {value!r}")
+    text = "true" if value is True else "false" if value is False else repr(value)
+    return Quantity(f"constant {text}", types, "frame", "-", "a value fixed by the profile",
+                    lambda f, o, i: stored)
+
+
 def adapt_value(value: Any, glsl_type: str) -> Any:
-    """A quantity's value in the GLSL type a program declared (vec4 positions as vec3: xyz)."""
+    """A quantity's value in the GLSL type a program declared: vec4 positions as vec3: xyz; RGB colours as vec4:
+    alpha 1."""
     if glsl_type == "vec3":
         arr = _a(value)
         return arr[:3]
+    if glsl_type == "vec4":
+        arr = _a(value)
+        return np.append(arr, 1.0) if arr.shape == (3,) else arr
     return value
 
 
 def canonical_quantity(ref: str) -> str:
-    """The vocabulary name behind a reference: `"light[{i}].diffuse"` -> `"light[i].diffuse"`."""
-    q, _ = parse_quantity(ref.replace("{i}", "0"))
+    """The vocabulary name behind a reference: `"light[{i}].diffuse"` -> `"light[i].diffuse"`,
+    `"-light[{i}+1].direction_world"` -> `"light[i].direction_world"`."""
+    q, _, _ = parse_ref(fill_index(ref, 0))
     return q.name
+
+
+def scene_field(ref: Ref, object_index: int | None, object_name: str = "") -> str:
+    """Where a scene file writes the value behind `ref` (for an instructor's error message)."""
+    name = ref.quantity.name
+    if ref.quantity.per_light:
+        member = name.removeprefix("light[i].")
+        for prefix, written in (("position", "position (or to_light)"), ("direction", "to_light"),
+                                ("spot_direction", "spot_direction"), ("spot_c", "spot_cutoff_deg"),
+                                ("attenuation", "attenuation")):
+            if member.startswith(prefix):
+                member = written
+                break
+        return f"lights[{ref.index}].{member}"
+    if name.startswith("material."):
+        label = f" ({object_name})" if object_name else ""
+        return f"objects[{object_index}]{label}.{name}"
+    return {"eye_position_world": "camera.eye"}.get(name, name)

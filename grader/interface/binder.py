@@ -397,12 +397,13 @@ def scene_problems(profile: Profile, scene: Scene) -> list[str]:
                     shared.append((f"{block.name}.{bl.leaf.path.removesuffix('[0]')}{suffix}", refs, bl.leaf.type))
     problems: list[str] = []
     objects: list[tuple[int | None, ObjectContext | None]] = [
-        (k, ObjectContext(g.model, g.model_it, o.material)) for k, o in enumerate(scene.objects)
+        (j, ObjectContext(g.model, g.model_it, o.material)) for j, o in enumerate(scene.objects)
         for g in [object_geometry(o)]]
     for name, refs, glsl_type in shared:
         per_object = any(r.quantity.scope == "object" for r in refs)
-        for k, obj in (objects if per_object else [(None, None)]):  # type: ignore[assignment]
-            problem = shared_value_problem(name, refs, frame, obj, glsl_type, object_index=k)
+        targets: list[tuple[int | None, ObjectContext | None]] = objects if per_object else [(None, None)]
+        for object_index, obj in targets:
+            problem = shared_value_problem(name, refs, frame, obj, glsl_type, object_index=object_index)
             if problem:
                 problems.append(problem)
                 break

@@ -123,7 +123,7 @@ def test_outward_winding_encloses_positive_volume(name):
 @pytest.mark.parametrize(("stacks", "slices"), [(2, 3), (3, 4), (5, 7), (16, 32)])
 def test_sphere_counts(stacks, slices):
     mesh = sphere(stacks, slices)
-    assert mesh.vertex_count == 2 + (stacks - 1) * slices
+    assert mesh.vertex_count == 2 + (stacks - 1) * (slices + 1)  # the seam column is duplicated
     assert mesh.triangle_count == 2 * slices * (stacks - 1)
 
 
@@ -157,9 +157,9 @@ def test_pawn_flat_cap():
     mesh = pawn(16)
     down = np.all(mesh.normals == np.float32([0, -1, 0]), axis=1)
     assert np.all(mesh.positions[down, 1] == np.float32(-1.0))
-    assert down.sum() == 16 + 1  # a duplicated rim ring plus the centre
+    assert down.sum() == 17 + 1  # a duplicated rim ring (with its seam vertex) plus the centre
     rim = np.isclose(mesh.positions[:, 1], -1.0) & ~down
-    assert rim.sum() == 16  # the side's own copy of the rim, with side normals
+    assert rim.sum() == 17  # the side's own copy of the rim, with side normals
     assert np.abs(mesh.normals[rim, 1]).max() < 0.5
 
 
@@ -179,10 +179,13 @@ FINE = {"pawn": lambda: pawn(192), "torus": lambda: torus(tessellation=128),
 def test_smooth_normals_match_the_surface(build):
     """Analytic normals agree with area-weighted face normals of the fine mesh (flat cap excluded)."""
     mesh = build()
-    tri = mesh.indices.astype(np.int64)
-    accumulated = np.zeros((mesh.vertex_count, 3))
+    # seam vertices are bit-identical copies (for texture coordinates): weld them first
+    _, welded = np.unique(np.concatenate([mesh.positions, mesh.normals], axis=1), axis=0, return_inverse=True)
+    welded = welded.ravel()
+    tri = welded[mesh.indices.astype(np.int64)]
+    accumulated = np.zeros((welded.max() + 1, 3))
     np.add.at(accumulated, tri.ravel(), np.repeat(_cross(mesh), 3, axis=0))
-    estimate = accumulated / np.linalg.norm(accumulated, axis=1, keepdims=True)
+    estimate = (accumulated / np.linalg.norm(accumulated, axis=1, keepdims=True))[welded]
     side = mesh.normals[:, 1] != -1.0
     cos = np.einsum("ij,ij->i", estimate[side], mesh.normals[side])
     assert np.degrees(np.arccos(np.clip(cos, -1, 1))).max() < 2.0
@@ -222,7 +225,7 @@ def test_cube(n):
 def test_torus_counts_and_geometry(tessellation):
     mesh = torus(2.0, 0.5, tessellation)
     tube = max(3, tessellation // 2)
-    assert (mesh.vertex_count, mesh.triangle_count) == (tessellation * tube, 2 * tessellation * tube)
+    assert (mesh.vertex_count, mesh.triangle_count) == ((tessellation + 1) * (tube + 1), 2 * tessellation * tube)
     p = mesh.positions.astype(np.float64)
     ring = np.hypot(p[:, 0], p[:, 2])
     # distance to the major circle is the minor radius, and the normal points away from it
@@ -328,9 +331,55 @@ def test_bad_arguments_raise_value_error(call):
 
 
 def test_numpy_integers_are_accepted():
-    assert sphere(np.int64(3), np.int32(4)).vertex_count == 10
+    assert sphere(np.int64(3), np.int32(4)).vertex_count == 12
 
 
 def test_public_names():
     assert set(meshes.__all__) == {"Mesh", "sphere", "pawn", "plane", "cube", "torus", "faceted",
                                    "from_arrays"}
+
+
+# --------------------------------------------------------------------------------------------------
+# texture coordinates
+
+
+@pytest.mark.parametrize("build", [lambda: sphere(8, 12), lambda: pawn(12), lambda: torus(tessellation=12),
+                                   lambda: plane(2.0, 3), lambda: cube(2), lambda: faceted(sphere(4, 6))],
+                         ids=["sphere", "pawn", "torus", "plane", "cube", "faceted"])
+def test_every_builtin_mesh_has_texture_coordinates_in_the_unit_square(build):
+    mesh = build()
+    assert mesh.texcoords.dtype == np.float32 and mesh.texcoords.shape == (mesh.vertex_count, 2)
+    assert mesh.texcoords.min() >= 0.0 and mesh.texcoords.max() <= 1.0
+    # no triangle spans the seam: within a triangle u and v change by at most half the square (pole fans,
+    # whose pole vertex has u = 0.5, left out)
+    on_axis = np.all(mesh.positions[:, [0, 2]] == 0, axis=1)
+    keep = ~on_axis[mesh.indices].any(axis=1)
+    t = mesh.texcoords[mesh.indices[keep]]
+    assert keep.sum() > 0.5 * len(keep) and (t.max(axis=1) - t.min(axis=1)).max() <= 0.5
+
+
+def test_sphere_texture_coordinates_follow_longitude_and_latitude():
+    mesh = sphere(8, 16)
+    p, t = mesh.positions.astype(np.float64), mesh.texcoords.astype(np.float64)
+    side = np.abs(p[:, 1]) < 0.999
+    np.testing.assert_allclose(t[:, 1], np.arccos(np.clip(p[:, 1], -1, 1)) * -1 / np.pi + 1, atol=1e-6)
+    phi = np.mod(np.arctan2(-p[side, 2], p[side, 0]), 2 * np.pi) / (2 * np.pi)
+    u = t[side, 0]
+    np.testing.assert_allclose(np.where(np.isclose(u, 1.0) & np.isclose(phi, 0.0), 1.0, phi), u, atol=1e-6)
+    # the seam column copies column 0 bit for bit
+    assert (u == 1.0).sum() == (u == 0.0).sum() == 7
+    np.testing.assert_array_equal(mesh.positions[side][u == 1.0], mesh.positions[side][u == 0.0])
+
+
+def test_plane_texture_coordinates_and_inline_meshes():
+    mesh = plane(2.0, 1)
+    by_corner = {(p[0], p[2]): tuple(t) for p, t in zip(mesh.positions.tolist(), mesh.texcoords.tolist(), strict=True)}
+    assert by_corner[(-1.0, 1.0)] == (0.0, 0.0) and by_corner[(1.0, -1.0)] == (1.0, 1.0)
+    tri = from_arrays([[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 0, 1]] * 3, [[0, 1, 2]])
+    assert np.all(tri.texcoords == 0)
+    tri = from_arrays([[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 0, 1]] * 3, [[0, 1, 2]], [[0, 0], [1, 0], [0, 1]])
+    assert tri.texcoords[1].tolist() == [1.0, 0.0]
+    with pytest.raises(InputError, match=r"expected shape \(N, 2\)"):
+        from_arrays([[0, 0, 0]] * 3, [[0, 0, 1]] * 3, [[0, 1, 2]], [[0, 0, 0]] * 3)
+    with pytest.raises(InputError, match="2 texcoords for 3 positions"):
+        from_arrays([[0, 0, 0]] * 3, [[0, 0, 1]] * 3, [[0, 1, 2]], [[0, 0]] * 2)

@@ -4,7 +4,7 @@ Conventions, shared by every mesh here:
 
 * object space, right-handed, +y up; lengths in object-space units (the scene's model matrix places them);
 * ``positions`` (V, 3) float32, ``normals`` (V, 3) float32 unit vectors in object space,
-  ``indices`` (T, 3) uint32;
+  ``indices`` (T, 3) uint32, ``texcoords`` (V, 2) float32 texture coordinates (u, v) in [0, 1];
 * front faces are counter-clockwise seen from outside, i.e. ``cross(b - a, c - a)`` points outward,
   the same side as the vertex normals;
 * the built-in meshes contain no zero-area triangles (poles are triangle fans, not collapsed quads).
@@ -12,6 +12,12 @@ Conventions, shared by every mesh here:
 Surfaces of revolution (sphere, torus, pawn) revolve a profile curve given in the (r, y) half-plane
 around the +y axis: profile point (r, y) at angle phi goes to (r cos phi, y, -r sin phi), which is a
 counter-clockwise rotation seen from +y.
+
+Texture coordinates: surfaces of revolution have u = phi / 2 pi around the axis and v running from 1 at the
+first profile point (the top) to 0 at the last by arc length (the torus: around the tube, from its top
+outward); their seam (phi = 0 = 2 pi, and the torus's tube seam) has duplicated vertices, positions and normals
+bit-identical to the ones they copy, so the surface is unchanged. A pole is one vertex with u = 0.5. The plane
+has u along +x and v along -z (v = 1 at the far edge, seen from +y); every cube face maps the whole [0, 1]^2.
 """
 
 from __future__ import annotations
@@ -37,9 +43,13 @@ class Mesh:
     positions: np.ndarray  # (V, 3) float32, object space
     normals: np.ndarray    # (V, 3) float32, object space, unit length (user meshes may hold zero vectors)
     indices: np.ndarray    # (T, 3) uint32, counter-clockwise seen from outside
+    texcoords: np.ndarray | None = None  # (V, 2) float32 (u, v); None: all (0, 0)
 
     def __post_init__(self) -> None:
-        for name, dtype in (("positions", np.float32), ("normals", np.float32), ("indices", np.uint32)):
+        if self.texcoords is None:
+            object.__setattr__(self, "texcoords", np.zeros((len(self.positions), 2)))
+        for name, dtype in (("positions", np.float32), ("normals", np.float32), ("indices", np.uint32),
+                            ("texcoords", np.float32)):
             array = np.array(getattr(self, name), dtype=dtype, order="C", copy=True)
             array.setflags(write=False)
             object.__setattr__(self, name, array)
@@ -82,6 +92,7 @@ def _merge(*meshes: Mesh) -> Mesh:
         np.concatenate([m.positions for m in meshes]),
         np.concatenate([m.normals for m in meshes]),
         np.concatenate([m.indices.astype(np.int64) + o for m, o in zip(meshes, offsets, strict=True)]),
+        np.concatenate([m.texcoords for m in meshes]),
     )
 
 
@@ -93,43 +104,60 @@ def _revolve(r, y, nr, ny, slices: int, *, poles: tuple[bool, bool] = (False, Fa
     ``(nr[i], ny[i])`` is the profile tangent rotated by +90 degrees (e.g. top to bottom down the
     outside of a solid). ``poles[0]`` / ``poles[1]``: the first / last point lies on the axis and
     becomes a single vertex closed with a triangle fan. ``wrap``: the profile is a closed loop.
+    Texture coordinates as the module docstring says (seam columns and, with ``wrap``, the closing ring
+    duplicated).
     """
     r, y, nr, ny = (np.asarray(a, dtype=np.float64) for a in (r, y, nr, ny))
     top, bottom = poles
+    # v by arc length along the profile: 1 at the first point, 0 at the last (or, wrapped, back at the first)
+    pts = np.stack([r, y], -1)
+    if wrap:
+        pts = np.concatenate([pts, pts[:1]])
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
+    v_all = 1.0 - arc / arc[-1]
     ring = slice(1 if top else 0, len(r) - 1 if bottom else len(r))
-    rings = len(r[ring])
+    rr, yr, nrr, nyr, vr = r[ring], y[ring], nr[ring], ny[ring], v_all[:len(r)][ring]
+    if wrap:  # the closing ring: a copy of the first, at v = 0
+        rr, yr, nrr, nyr = (np.append(a, a[0]) for a in (rr, yr, nrr, nyr))
+        vr = np.append(vr, 0.0)
+    rings = len(rr)
+    columns = slices + 1  # the seam column (phi = 2 pi) copies column 0 bit for bit
 
     phi = 2.0 * np.pi * np.arange(slices) / slices
-    cos, sin = np.cos(phi), np.sin(phi)
+    cos, sin = np.append(np.cos(phi), 1.0), np.append(np.sin(phi), 0.0)
 
-    def revolve(a_r, a_y):  # (rings,) x (slices,) -> (rings * slices, 3)
+    def revolve(a_r, a_y):  # (rings,) x (columns,) -> (rings * columns, 3)
         return np.stack(np.broadcast_arrays(a_r[:, None] * cos, a_y[:, None], -a_r[:, None] * sin),
                         axis=-1).reshape(-1, 3)
 
-    positions = [revolve(r[ring], y[ring])]
-    normals = revolve(nr[ring], ny[ring])
+    positions = [revolve(rr, yr)]
+    normals = revolve(nrr, nyr)
     normals = [normals / np.linalg.norm(normals, axis=1, keepdims=True)]
+    u = np.arange(columns) / slices
+    texcoords = [np.stack(np.broadcast_arrays(u[None, :], vr[:, None]), -1).reshape(-1, 2)]
 
-    # quad (k, j) spans rings k, k+1 and slices j, j+1: triangles (a, b, c) and (a, c, d)
+    # quad (k, j) spans rings k, k+1 and columns j, j+1: triangles (a, b, c) and (a, c, d)
     j = np.arange(slices)
-    j1 = (j + 1) % slices
-    k = np.arange(rings if wrap else rings - 1)[:, None]
-    k1 = (k + 1) % rings
-    a, b, c, d = k * slices + j, k1 * slices + j, k1 * slices + j1, k * slices + j1
+    j1 = j + 1
+    k = np.arange(rings - 1)[:, None]
+    a, b, c, d = k * columns + j, (k + 1) * columns + j, (k + 1) * columns + j1, k * columns + j1
     triangles = [np.stack([a, b, c], -1).reshape(-1, 3), np.stack([a, c, d], -1).reshape(-1, 3)]
 
-    next_vertex = rings * slices
+    next_vertex = rings * columns
     if top:
         positions.append([[0.0, y[0], 0.0]])
         normals.append([[0.0, math.copysign(1.0, ny[0]), 0.0]])
+        texcoords.append([[0.5, v_all[0]]])
         triangles.append(np.stack([np.full(slices, next_vertex), j, j1], -1))
         next_vertex += 1
     if bottom:
-        last = (rings - 1) * slices
+        last = (rings - 1) * columns
         positions.append([[0.0, y[-1], 0.0]])
         normals.append([[0.0, math.copysign(1.0, ny[-1]), 0.0]])
+        texcoords.append([[0.5, v_all[len(r) - 1]]])
         triangles.append(np.stack([last + j, np.full(slices, next_vertex), last + j1], -1))
-    return Mesh(np.concatenate(positions), np.concatenate(normals), np.concatenate(triangles))
+    return Mesh(np.concatenate(positions), np.concatenate(normals), np.concatenate(triangles),
+                np.concatenate(texcoords))
 
 
 def _grid(size: float, subdivisions: int) -> Mesh:
@@ -143,7 +171,8 @@ def _grid(size: float, subdivisions: int) -> Mesh:
     a = (i * n1 + j).ravel()
     b, c, d = a + 1, a + n1 + 1, a + n1  # a -> b is +z, a -> d is +x: cross(+z, +x) = +y
     indices = np.concatenate([np.stack([a, b, c], -1), np.stack([a, c, d], -1)])
-    return Mesh(positions, normals, indices)
+    texcoords = np.stack([x / size + 0.5, 0.5 - z / size], -1).reshape(-1, 2)  # u along +x, v along -z
+    return Mesh(positions, normals, indices, texcoords)
 
 
 def _face_normals(positions: np.ndarray, indices: np.ndarray) -> np.ndarray:
@@ -294,7 +323,7 @@ def cube(subdivisions: int = 1, size: float = 2.0) -> Mesh:
         x = np.roll(axis, 1)
         rotation = np.column_stack([x, axis, np.cross(x, axis)])
         faces.append(Mesh(face.positions @ rotation.T + axis * (size / 2.0),
-                          face.normals @ rotation.T, face.indices))
+                          face.normals @ rotation.T, face.indices, face.texcoords))
     return _merge(*faces)
 
 
@@ -320,14 +349,14 @@ def faceted(mesh: Mesh) -> Mesh:
     normal (object space); zero-area triangles get (0, 0, 0). Triangle order and winding are kept."""
     corners = mesh.indices.reshape(-1)
     normals = np.repeat(_face_normals(mesh.positions, mesh.indices), 3, axis=0)
-    return Mesh(mesh.positions[corners], normals, np.arange(corners.size).reshape(-1, 3))
+    return Mesh(mesh.positions[corners], normals, np.arange(corners.size).reshape(-1, 3), mesh.texcoords[corners])
 
 
 # --------------------------------------------------------------------------------------------------
 # user data
 
 
-def _as_array(value, field: str, kinds: str, name: str) -> np.ndarray:
+def _as_array(value, field: str, kinds: str, name: str, width: int = 3) -> np.ndarray:
     try:
         array = np.asarray(value)
     except (TypeError, ValueError) as exc:  # ragged nested lists and the like
@@ -335,16 +364,16 @@ def _as_array(value, field: str, kinds: str, name: str) -> np.ndarray:
     if array.dtype.kind not in kinds:
         raise InputError(f"expected {'integers' if kinds == 'iu' else 'numbers'}, got dtype {array.dtype}",
                          file=name, field=field)
-    if array.ndim != 2 or array.shape[1] != 3:
-        raise InputError(f"expected shape (N, 3), got {array.shape}", file=name, field=field)
+    if array.ndim != 2 or array.shape[1] != width:
+        raise InputError(f"expected shape (N, {width}), got {array.shape}", file=name, field=field)
     return array
 
 
-def from_arrays(positions, normals, indices, *, name: str = "mesh") -> Mesh:
+def from_arrays(positions, normals, indices, texcoords=None, *, name: str = "mesh") -> Mesh:
     """Validate user-supplied mesh data and wrap it (copied, as float32 / uint32) in a :class:`Mesh`.
 
     ``positions`` (V, 3) and ``normals`` (V, 3) object space, finite; ``indices`` (T, 3) integers in
-    [0, V), T >= 1. Normals are taken as given: zero-length normals and zero-area triangles are legal
+    [0, V), T >= 1; ``texcoords`` (V, 2) finite, or None for all (0, 0). Normals are taken as given: zero-length normals and zero-area triangles are legal
     (they exercise the shaders' numerical safety). Raises :class:`InputError` with ``file=name`` and
     ``field`` naming the offending array or row (e.g. ``"indices[4]"``).
     """
@@ -355,7 +384,12 @@ def from_arrays(positions, normals, indices, *, name: str = "mesh") -> Mesh:
         raise InputError("no vertices", file=name, field="positions")
     if n.shape != p.shape:
         raise InputError(f"{n.shape[0]} normals for {p.shape[0]} positions", file=name, field="normals")
-    for field, array in (("positions", p), ("normals", n)):
+    t = None if texcoords is None else _as_array(texcoords, "texcoords", "iuf", name, width=2)
+    if t is not None and t.shape[0] != p.shape[0]:
+        raise InputError(f"{t.shape[0]} texcoords for {p.shape[0]} positions", file=name, field="texcoords")
+    for field, array in (("positions", p), ("normals", n), ("texcoords", t)):
+        if array is None:
+            continue
         # NaN, inf and values that overflow to inf as float32
         bad = ~(np.abs(array.astype(np.float64)) <= np.finfo(np.float32).max).all(axis=1)
         if bad.any():
@@ -369,4 +403,4 @@ def from_arrays(positions, normals, indices, *, name: str = "mesh") -> Mesh:
         row = int(np.argmax(bad))
         raise InputError(f"vertex index out of range [0, {p.shape[0]}): {i[row].tolist()}",
                          file=name, field=f"indices[{row}]")
-    return Mesh(p, n, i)
+    return Mesh(p, n, i, t)

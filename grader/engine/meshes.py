@@ -373,7 +373,8 @@ def from_arrays(positions, normals, indices, texcoords=None, *, name: str = "mes
     """Validate user-supplied mesh data and wrap it (copied, as float32 / uint32) in a :class:`Mesh`.
 
     ``positions`` (V, 3) and ``normals`` (V, 3) object space, finite; ``indices`` (T, 3) integers in
-    [0, V), T >= 1; ``texcoords`` (V, 2) finite, or None for all (0, 0). Normals are taken as given: zero-length normals and zero-area triangles are legal
+    [0, V), T >= 1; ``texcoords`` (V, 2) finite, or None for all (0, 0). Normals are taken as given:
+    zero-length normals and zero-area triangles are legal
     (they exercise the shaders' numerical safety). Raises :class:`InputError` with ``file=name`` and
     ``field`` naming the offending array or row (e.g. ``"indices[4]"``).
     """

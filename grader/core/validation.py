@@ -5,7 +5,8 @@ from __future__ import annotations
 from pydantic import ValidationError
 
 #: pydantic's tags of union members: not part of the field path a user wrote
-_UNION_TAGS = ("sphere", "pawn", "plane", "cube", "torus", "inline", "function-after", "tagged-union")
+_UNION_TAGS = ("sphere", "pawn", "plane", "cube", "torus", "inline", "function-after", "tagged-union", "constant",
+               "checker", "png")
 
 
 def field_path(loc: tuple) -> str:

@@ -30,7 +30,7 @@ def _mesh_from_json(spec_json: str) -> Mesh:
 def build_mesh(spec: MeshSpec) -> Mesh:
     """The procedural (or inline) mesh a spec describes, with smooth or faceted normals."""
     if spec.kind == "inline":
-        return meshes.from_arrays(spec.positions, spec.normals, spec.indices)
+        return meshes.from_arrays(spec.positions, spec.normals, spec.indices, spec.texcoords)
     if spec.kind == "sphere":
         mesh = meshes.sphere(spec.stacks, spec.slices)
     elif spec.kind == "pawn":

@@ -23,7 +23,7 @@ has u along +x and v along -z (v = 1 at the far edge, seen from +y); every cube 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from numbers import Integral, Real
 
 import numpy as np
@@ -43,10 +43,10 @@ class Mesh:
     positions: np.ndarray  # (V, 3) float32, object space
     normals: np.ndarray    # (V, 3) float32, object space, unit length (user meshes may hold zero vectors)
     indices: np.ndarray    # (T, 3) uint32, counter-clockwise seen from outside
-    texcoords: np.ndarray | None = None  # (V, 2) float32 (u, v); None: all (0, 0)
+    texcoords: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))  # (V, 2) float32 (u, v); default 0
 
     def __post_init__(self) -> None:
-        if self.texcoords is None:
+        if self.texcoords is None or len(self.texcoords) == 0:
             object.__setattr__(self, "texcoords", np.zeros((len(self.positions), 2)))
         for name, dtype in (("positions", np.float32), ("normals", np.float32), ("indices", np.uint32),
                             ("texcoords", np.float32)):
@@ -147,14 +147,14 @@ def _revolve(r, y, nr, ny, slices: int, *, poles: tuple[bool, bool] = (False, Fa
     if top:
         positions.append([[0.0, y[0], 0.0]])
         normals.append([[0.0, math.copysign(1.0, ny[0]), 0.0]])
-        texcoords.append([[0.5, v_all[0]]])
+        texcoords.append(np.array([[0.5, v_all[0]]]))
         triangles.append(np.stack([np.full(slices, next_vertex), j, j1], -1))
         next_vertex += 1
     if bottom:
         last = (rings - 1) * columns
         positions.append([[0.0, y[-1], 0.0]])
         normals.append([[0.0, math.copysign(1.0, ny[-1]), 0.0]])
-        texcoords.append([[0.5, v_all[len(r) - 1]]])
+        texcoords.append(np.array([[0.5, v_all[len(r) - 1]]]))
         triangles.append(np.stack([last + j, np.full(slices, next_vertex), last + j1], -1))
     return Mesh(np.concatenate(positions), np.concatenate(normals), np.concatenate(triangles),
                 np.concatenate(texcoords))
@@ -388,7 +388,7 @@ def from_arrays(positions, normals, indices, texcoords=None, *, name: str = "mes
     t = None if texcoords is None else _as_array(texcoords, "texcoords", "iuf", name, width=2)
     if t is not None and t.shape[0] != p.shape[0]:
         raise InputError(f"{t.shape[0]} texcoords for {p.shape[0]} positions", file=name, field="texcoords")
-    for field, array in (("positions", p), ("normals", n), ("texcoords", t)):
+    for label, array in (("positions", p), ("normals", n), ("texcoords", t)):
         if array is None:
             continue
         # NaN, inf and values that overflow to inf as float32
@@ -396,7 +396,7 @@ def from_arrays(positions, normals, indices, texcoords=None, *, name: str = "mes
         if bad.any():
             row = int(np.argmax(bad))
             raise InputError(f"not a finite float32 vector: {array[row].tolist()}",
-                             file=name, field=f"{field}[{row}]")
+                             file=name, field=f"{label}[{row}]")
     if i.shape[0] == 0:
         raise InputError("no triangles (need at least one)", file=name, field="indices")
     bad = ((i < 0) | (i >= p.shape[0])).any(axis=1)
@@ -404,4 +404,4 @@ def from_arrays(positions, normals, indices, texcoords=None, *, name: str = "mes
         row = int(np.argmax(bad))
         raise InputError(f"vertex index out of range [0, {p.shape[0]}): {i[row].tolist()}",
                          file=name, field=f"indices[{row}]")
-    return Mesh(p, n, i, t)
+    return Mesh(p, n, i, np.zeros((p.shape[0], 2)) if t is None else t)

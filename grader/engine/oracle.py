@@ -13,7 +13,9 @@ numpy float64 by :func:`shade`, written from the specification (issue 2, "Refere
 - attenuation (point and spot, with Effect.ATTENUATION): 1 / (k0 + k1 d + k2 d^2), scaling ambient,
   diffuse and specular;
 - colour = Ma (global_ambient + sum light ambient) + Md sum diffuse + Ms sum specular, clamped to [0, 1];
-  only the terms in `scene.effects` are computed, over the first `active_light_count(scene)` lights.
+  only the terms in `scene.effects` are computed, over the first `active_light_count(scene)` lights;
+- lighting maps (textured scenes): Ma, Md and Ms are multiplied by the material's maps at the point's texture
+  coordinates (grader.engine.textures: bilinear, repeating; per-vertex shading samples them at the vertices).
 
 Where the maths is undefined the oracle defines it as the reference does: normalize(0) = 0 (a zero normal
 gets ambient only), x^0 = 1 where lit (also for x = 0), x^s = 0 for x <= 0 and s > 0, and the attenuation
@@ -42,6 +44,7 @@ import numpy as np
 from grader.engine.geometry import ObjectGeometry, object_geometry
 from grader.engine.render import Renderer, scene_matrices, set_uniform
 from grader.engine.shaders import INTERNAL_DIR
+from grader.engine.textures import sample, texels
 from grader.spec.scene import (
     Effect,
     LightingModel,
@@ -115,10 +118,25 @@ def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 # --- lighting ----------------------------------------------------------------------------------------------
 
+Maps = tuple[np.ndarray, np.ndarray, np.ndarray]
+"""Per-point multipliers (N, 3) of a material's ambient, diffuse and specular colours: its lighting maps."""
+
+
+def material_maps(scene: Scene, material: Material, uv: np.ndarray) -> Maps | None:
+    """The material's lighting maps sampled at texture coordinates `uv` (N, 2), or None if it has none."""
+    if not any(name is not None for name in material.maps):
+        return None
+    uv = np.asarray(uv, np.float64).reshape(-1, 2)
+    a, d, s = (np.ones((uv.shape[0], 3)) if name is None else sample(texels(scene.textures[name]), uv)
+               for name in material.maps)
+    return a, d, s
+
+
 def _lighting(scene: Scene, model: LightingModel, P: np.ndarray, N: np.ndarray, material: Material,
-              flip: tuple[str, int] | None = None, near: float = NEAR
+              flip: tuple[str, int] | None = None, near: float = NEAR, maps: Maps | None = None
               ) -> tuple[np.ndarray, list[tuple[str, int, np.ndarray]]]:
-    """Colours (N, 3) and the comparisons near their thresholds, as (kind, light index, mask).
+    """Colours (N, 3) and the comparisons near their thresholds, as (kind, light index, mask). `maps`: the
+    material's lighting maps at each point (None: none).
 
     `flip = (kind, i)` inverts comparison `kind` ("spot": c > cos(cutoff); "lit": N.L > 0 for the specular
     term) of light i at every point: the value the other side of the threshold would give.
@@ -187,35 +205,43 @@ def _lighting(scene: Scene, model: LightingModel, P: np.ndarray, N: np.ndarray, 
             specular += s[:, None] * np.asarray(light.specular, np.float64)
 
     colour = np.zeros((n, 3))
+    ma, md, ms = (np.asarray(c, np.float64) for c in (material.ambient, material.diffuse, material.specular))
+    if maps is not None:  # lighting maps: per-point reflectances
+        ma, md, ms = ma * maps[0], md * maps[1], ms * maps[2]
     if Effect.AMBIENT in effects:
-        colour += np.asarray(material.ambient, np.float64) * ambient
+        colour += ma * ambient
     if Effect.DIFFUSE in effects:
-        colour += np.asarray(material.diffuse, np.float64) * diffuse
+        colour += md * diffuse
     if Effect.SPECULAR in effects:
-        colour += np.asarray(material.specular, np.float64) * specular
+        colour += ms * specular
     return np.clip(colour, 0.0, 1.0), close
 
 
 def shade(scene: Scene, model: LightingModel | None, P_world: np.ndarray, N_world: np.ndarray,
-          material: Material) -> np.ndarray:
+          material: Material, uv: np.ndarray | None = None) -> np.ndarray:
     """Lit colour (N, 3) float64 in [0, 1] of world-space points `P_world` (N, 3) with unit (or zero)
-    world-space normals `N_world` (N, 3), for `material` under the scene's lights and effects."""
-    return _lighting(scene, model or scene.default_model, P_world, N_world, material)[0]
+    world-space normals `N_world` (N, 3), for `material` under the scene's lights and effects; `uv` (N, 2): the
+    points' texture coordinates, for the material's lighting maps."""
+    maps = None if uv is None else material_maps(scene, material, uv)
+    return _lighting(scene, model or scene.default_model, P_world, N_world, material, maps=maps)[0]
 
 
 def shade_with_margin(scene: Scene, model: LightingModel | None, P_world: np.ndarray, N_world: np.ndarray,
-                      material: Material, *, near: float = NEAR) -> tuple[np.ndarray, np.ndarray]:
+                      material: Material, *, near: float = NEAR, uv: np.ndarray | None = None
+                      ) -> tuple[np.ndarray, np.ndarray]:
     """Colours (N, 3) as :func:`shade`, and (N,) how much each could change if its comparisons that lie
     within `near` of their threshold went the other way: the sum over those comparisons of the max-channel
     change that flipping it alone causes (0 where no comparison is near)."""
     model = model or scene.default_model
-    colour, close = _lighting(scene, model, P_world, N_world, material, near=near)
+    maps = None if uv is None else material_maps(scene, material, uv)
+    colour, close = _lighting(scene, model, P_world, N_world, material, near=near, maps=maps)
     amount = np.zeros(colour.shape[0])
     P = np.asarray(P_world, np.float64).reshape(-1, 3)
     N = np.asarray(N_world, np.float64).reshape(-1, 3)
     for kind, i, mask in close:
         if mask.any():
-            alt, _ = _lighting(scene, model, P[mask], N[mask], material, flip=(kind, i))
+            sub = None if maps is None else (maps[0][mask], maps[1][mask], maps[2][mask])
+            alt, _ = _lighting(scene, model, P[mask], N[mask], material, flip=(kind, i), maps=sub)
             amount[mask] += np.abs(alt - colour[mask]).max(axis=1)
     return colour, amount
 
@@ -288,15 +314,19 @@ def render(renderer: Renderer, scene: Scene, model: LightingModel | None = None,
     geometries = [object_geometry(obj) for obj in scene.objects]
     vertices = [_world_vertices(g) for g in geometries]
 
+    textured = scene.textured
     if model.shading is Shading.PHONG:
-        program = renderer.programs.get(INTERNAL_DIR / "oracle_gbuffer.vert", INTERNAL_DIR / "oracle_gbuffer.frag")
-        extra = _per_object(scene, [list(v) for v in vertices],
-                            [("3f", "world_position"), ("3f", "world_normal")])
+        program = renderer.programs.get(INTERNAL_DIR / "oracle_gbuffer.vert", INTERNAL_DIR / "oracle_gbuffer.frag",
+                                        {"ORACLE_TEXCOORD": ""} if textured else {})
+        arrays = [list(v) + ([g.mesh.texcoords] if textured else []) for v, g in zip(vertices, geometries,
+                                                                                     strict=True)]
+        names = [("3f", "world_position"), ("3f", "world_normal")] + ([("2f", "world_texcoord")] if textured else [])
+        extra = _per_object(scene, arrays, names)
         set_uniform(program, "u_view_projection", view_projection)
-        with renderer.target(size, outputs=2) as read:
+        with renderer.target(size, outputs=3 if textured else 2) as read:
             renderer.draw_objects(scene, program, _bind_object_index(scene),
                                   extra_buffers=lambda g: extra(renderer, g))
-            (gpos, gnormal), coverage = read()
+            (gpos, gnormal, *gtex), coverage = read()
         colour = np.zeros((h, w, 3))
         undecided = np.zeros((h, w), bool)
         object_index = np.rint(gpos[..., 3]).astype(np.int64)
@@ -306,14 +336,16 @@ def render(renderer: Renderer, scene: Scene, model: LightingModel | None = None,
                 continue
             P = gpos[sel][:, :3].astype(np.float64)
             N = normalize(gnormal[sel][:, :3].astype(np.float64))
-            c, amount = shade_with_margin(scene, model, P, N, obj.material)
+            uv = gtex[0][sel][:, :2].astype(np.float64) if textured else None
+            c, amount = shade_with_margin(scene, model, P, N, obj.material, uv=uv)
             colour[sel] = c
             undecided[sel] = amount > CHANGE
         return OracleFrame(colour, coverage, undecided)
 
     data = []
-    for obj, (P, N) in zip(scene.objects, vertices, strict=True):
-        c, amount = shade_with_margin(scene, model, P, N, obj.material)
+    for obj, (P, N), g in zip(scene.objects, vertices, geometries, strict=True):
+        uv = g.mesh.texcoords if textured else None  # per-vertex lighting: the maps at the vertices
+        c, amount = shade_with_margin(scene, model, P, N, obj.material, uv=uv)
         data.append([P, np.concatenate([c, amount[:, None]], axis=1)])
     defines = {"ORACLE_FLAT": ""} if model.shading is Shading.FLAT else {}
     program = renderer.programs.get(INTERNAL_DIR / "oracle_colour.vert", INTERNAL_DIR / "oracle_colour.frag",
@@ -409,7 +441,10 @@ def raycast_spheres(scene: Scene, model: LightingModel | None = None, *,
         p_object = o[sel] + t * d[sel]
         P = origin[sel] + t * direction[sel]
         N = normalize(normalize(p_object) @ g.model_it.T)
-        c, amount = shade_with_margin(scene, model, P, N, obj.material, near=near)
+        unit = normalize(p_object)  # the sphere's texture coordinates (grader.engine.meshes.sphere), exactly
+        uv = np.stack([np.mod(np.arctan2(-unit[:, 2], unit[:, 0]), 2 * np.pi) / (2 * np.pi),
+                       1.0 - np.arccos(np.clip(unit[:, 1], -1.0, 1.0)) / np.pi], -1)
+        c, amount = shade_with_margin(scene, model, P, N, obj.material, near=near, uv=uv)
         colour[sel] = c
         undecided[sel] = amount > CHANGE
         graze[sel] = _dot(N, normalize(eye - P)) < grazing
@@ -426,4 +461,4 @@ def _dilate(mask: np.ndarray) -> np.ndarray:
 
 
 __all__ = ["OracleFrame", "shade", "shade_with_margin", "render", "raycast_spheres", "normalize", "length",
-           "power", "NEAR", "CHANGE"]
+           "power", "material_maps", "NEAR", "CHANGE"]

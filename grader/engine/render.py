@@ -20,6 +20,7 @@ from grader.core import timing
 from grader.engine.geometry import ObjectGeometry, object_geometry
 from grader.engine.gl import shared_context
 from grader.engine.shaders import REFERENCE_DIR, Defines, ProgramCache, reference_defines
+from grader.engine.textures import TextureCache
 from grader.spec.scene import LightingModel, Scene, SceneObject, active_light_count
 
 CLEAR_COLOUR = (0.0, 0.0, 0.0, 0.0)
@@ -115,7 +116,9 @@ class Renderer:
         and released by its owner, not by release()."""
         # GL's framebuffer 0: bound before a target is released, so that moderngl never rebinds a deleted one
         self._idle_fbo = self.ctx.detect_framebuffer(0)
-        self._buffers: dict[str, tuple[moderngl.Buffer, moderngl.Buffer, moderngl.Buffer, int]] = {}
+        self._buffers: dict[str, tuple[moderngl.Buffer, moderngl.Buffer, moderngl.Buffer, moderngl.Buffer, int]] = {}
+        self.textures = TextureCache(self.ctx)
+        """GL textures of scene lighting maps (grader.engine.textures), released by release()."""
         self._targets: OrderedDict[tuple, _Target] = OrderedDict()
 
     @property
@@ -136,10 +139,11 @@ class Renderer:
         self._targets.clear()
         if self._owns_programs:
             self.programs.release()
-        for vbo_p, vbo_n, ibo, _ in self._buffers.values():
-            for buffer in (vbo_p, vbo_n, ibo):
+        for *buffers, _ in self._buffers.values():
+            for buffer in buffers:
                 buffer.release()
         self._buffers.clear()
+        self.textures.release()
 
     # --- framebuffers ----------------------------------------------------------------------------------
 
@@ -187,24 +191,27 @@ class Renderer:
             mesh = geometry.mesh
             self._buffers[key] = (self.ctx.buffer(mesh.positions.astype("f4").tobytes()),
                                   self.ctx.buffer(mesh.normals.astype("f4").tobytes()),
+                                  self.ctx.buffer(mesh.texcoords.astype("f4").tobytes()),
                                   self.ctx.buffer(mesh.indices.astype("u4").tobytes()),
                                   mesh.indices.size)
         return self._buffers[key]
 
     def draw_objects(self, scene: Scene, program: moderngl.Program,
                      bind: Callable[[moderngl.Program, SceneObject, ObjectGeometry], None], *,
-                     attributes: Sequence[str] = ("position", "normal"),
+                     attributes: Sequence[str] = ("position", "normal", "texcoord"),
                      extra_buffers: Callable[[ObjectGeometry], Sequence[tuple]] | None = None) -> None:
         """Draw every object of `scene` with `program`; `bind` writes the per-object uniforms.
 
-        `attributes` names the program's position and normal inputs (a profile may call them otherwise);
-        positions are fed as vec3, so a `vec4` input gets w = 1.
+        `attributes` names the program's position, normal and (optional) texture-coordinate inputs (a profile
+        may call them otherwise); positions are fed as vec3, so a `vec4` input gets w = 1.
         """
         with timing.stage("render"):
             for obj in scene.objects:
                 geometry = object_geometry(obj)
-                vbo_p, vbo_n, ibo, count = self._mesh_buffers(geometry)
+                vbo_p, vbo_n, vbo_t, ibo, count = self._mesh_buffers(geometry)
                 content = [(vbo_p, "3f", attributes[0]), (vbo_n, "3f", attributes[1])]
+                if len(attributes) > 2:
+                    content.append((vbo_t, "2f", attributes[2]))
                 content = [c for c in content if c[2] in program]
                 extras = list(extra_buffers(geometry)) if extra_buffers else []
                 vao = self.ctx.vertex_array(program, content + extras, ibo)
@@ -235,9 +242,14 @@ class Renderer:
         else:
             program = self.programs.reference(scene, model)
         bind_scene_uniforms(program, scene, size)
+        bind = bind_reference_object
+        if scene.textured:
+            def bind(program: moderngl.Program, obj: SceneObject, geometry: ObjectGeometry) -> None:
+                bind_reference_maps(self.textures, program, scene, obj)
+                bind_reference_object(program, obj, geometry)
         with self.target(size, samples=self.samples if samples is None else samples,
                          dtype=self.colour_dtype) as read:
-            self.draw_objects(scene, program, bind_reference_object)
+            self.draw_objects(scene, program, bind)
             (colour,), coverage = read()
         return Frame(colour, coverage)
 
@@ -322,6 +334,16 @@ def bind_scene_uniforms(program: moderngl.Program, scene: Scene, size: tuple[int
         set_uniform(program, p + "spot_exponent", light.spot_exponent)
         set_uniform(program, p + "spot_cos_cutoff", light.spot_cos_cutoff)
         set_uniform(program, p + "attenuation", light.attenuation)
+
+
+def bind_reference_maps(textures: TextureCache, program: moderngl.Program, scene: Scene, obj: SceneObject) -> None:
+    """The object's lighting maps (white where it has none) on texture units 0, 1, 2: ambient, diffuse,
+    specular (the reference's HAS_TEXTURES samplers)."""
+    for unit, (kind, name) in enumerate(zip(("ambient", "diffuse", "specular"), obj.material.maps, strict=True)):
+        textures.get(scene.textures[name] if name is not None else None).use(location=unit)
+        sampler = program.get(f"u_{kind}_map", None)
+        if isinstance(sampler, moderngl.Uniform):
+            sampler.value = unit
 
 
 def bind_reference_object(program: moderngl.Program, obj: SceneObject, geometry: ObjectGeometry) -> None:

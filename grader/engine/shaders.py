@@ -89,6 +89,8 @@ def reference_defines(scene: Scene, model: LightingModel) -> Defines:
             d[name] = ""
     if Effect.SPECULAR in effects:
         d["SPECULAR_" + model.specular.name] = ""
+    if scene.textured:
+        d["HAS_TEXTURES"] = ""  # lighting maps (not an effect: they change colours, not the lighting)
     return _freeze(d)
 
 

@@ -8,10 +8,14 @@ Conventions (units and spaces are in the field names):
 - `spot_direction` is where the spot points; `spot_cutoff_deg` is the cone's half-angle.
 - directions (`to_light`, `spot_direction`) may be written as any non-zero vector; parsing normalises them, so
   the reference, the oracle and every profile hand the same unit vectors on (as a course framework does).
+- textures (`[textures.NAME]`: a constant colour, a checker, or a PNG beside the scene file) are lighting maps:
+  a material's `ambient_map`, `diffuse_map` and `specular_map` multiply its colours at each point by the map's
+  texel at the point's texture coordinates (bilinear, repeating; grader.engine.textures).
 """
 
 from __future__ import annotations
 
+import hashlib
 import math
 from enum import Enum
 from functools import cached_property
@@ -203,6 +207,7 @@ class InlineMesh(_Strict):
     positions: list[Vec3]
     normals: list[Vec3]
     indices: list[tuple[int, int, int]]
+    texcoords: list[tuple[GLFloat, GLFloat]] | None = Field(None, description="(u, v) per vertex; default (0, 0)")
 
 
 MeshSpec = Annotated[
@@ -210,11 +215,64 @@ MeshSpec = Annotated[
 ]
 
 
+class ConstantTexture(_Strict):
+    """One colour everywhere (a 1 x 1 texture)."""
+
+    kind: Literal["constant"]
+    colour: Colour = (1.0, 1.0, 1.0)
+
+
+class CheckerTexture(_Strict):
+    """`squares` x `squares` squares alternating between two colours, the first at (u, v) = (0, 0), each square
+    `texels` x `texels` texels (bilinear filtering blurs a square's edge over one texel)."""
+
+    kind: Literal["checker"]
+    squares: int = Field(8, ge=1, le=256, description="squares per side")
+    texels: int = Field(4, ge=1, le=64, description="texels per square side")
+    colours: tuple[Colour, Colour] = ((1.0, 1.0, 1.0), (0.2, 0.2, 0.2))
+
+
+class PngTexture(_Strict):
+    """A PNG file beside the scene file (a relative `file` is relative to the scene's folder); RGB values are
+    taken as linear, like the scene's colours; alpha is ignored. Row 0 of the image is v = 1 (the top)."""
+
+    kind: Literal["png"]
+    file: str
+    digest: str = Field("", description="sha256 of the file: filled in when the scene is read (part of the "
+                        "scene's identity, so a changed image is a changed scene)")
+
+    @model_validator(mode="after")
+    def _read(self) -> "PngTexture":
+        from grader.imaging.images import load_png  # a readable PNG or an error naming the file
+
+        path = Path(self.file)
+        if not path.is_file():
+            raise ValueError(f"no such PNG file: {self.file}")
+        load_png(path)
+        digest = hashlib.sha256(path.read_bytes()).hexdigest()
+        if self.digest and self.digest != digest:
+            raise ValueError(f"{self.file} changed since the scene was read (digest {self.digest[:12]}...)")
+        object.__setattr__(self, "digest", digest)
+        return self
+
+
+TextureSpec = Annotated[ConstantTexture | CheckerTexture | PngTexture, Field(discriminator="kind")]
+MAP_KINDS = ("ambient", "diffuse", "specular")
+
+
 class Material(_Strict):
     ambient: Colour = (0.2, 0.2, 0.2)
     diffuse: Colour = (0.8, 0.8, 0.8)
     specular: Colour = (0.0, 0.0, 0.0)
     shininess: GLFloat = Field(32.0, ge=0.0, le=1e6, description="Phong exponent s; 0 means factor 1 where lit")
+    ambient_map: str | None = Field(None, description="a texture of the scene's [textures]: multiplies `ambient`")
+    diffuse_map: str | None = Field(None, description="a texture of the scene's [textures]: multiplies `diffuse`")
+    specular_map: str | None = Field(None, description="a texture of the scene's [textures]: multiplies `specular`")
+
+    @property
+    def maps(self) -> tuple[str | None, str | None, str | None]:
+        """(ambient_map, diffuse_map, specular_map)."""
+        return self.ambient_map, self.diffuse_map, self.specular_map
 
 
 class Transform(_Strict):
@@ -348,8 +406,25 @@ class Scene(_Strict):
     lights: list[Light] = Field(default_factory=list, max_length=8)
     objects: list[SceneObject] = Field(min_length=1)
     declared_effects: frozenset[Effect] | None = Field(None, alias="effects")
+    textures: dict[str, TextureSpec] = Field(default_factory=dict, description="lighting maps by name")
 
     model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True)
+
+    @model_validator(mode="after")
+    def _maps_exist(self) -> "Scene":
+        for k, obj in enumerate(self.objects):
+            for kind, name in zip(MAP_KINDS, obj.material.maps, strict=True):
+                if name is not None and name not in self.textures:
+                    label = f" ({obj.name})" if obj.name else ""
+                    known = ", ".join(sorted(self.textures)) or "none"
+                    raise ValueError(f"objects[{k}]{label}.material.{kind}_map: no texture '{name}' in [textures] "
+                                     f"(the scene's textures: {known})")
+        return self
+
+    @property
+    def textured(self) -> bool:
+        """Whether any object's material has a lighting map."""
+        return any(name is not None for obj in self.objects for name in obj.material.maps)
 
     @property
     def default_model(self) -> LightingModel:
@@ -419,6 +494,11 @@ def load_scene(path: str | Path) -> Scene:
     path = Path(path)
     data = read_toml(path, SceneError, "scene")
     data.setdefault("name", path.stem)
+    textures = data.get("textures")
+    if isinstance(textures, dict):  # PNGs live beside the scene file
+        for spec in textures.values():
+            if isinstance(spec, dict) and isinstance(spec.get("file"), str):
+                spec["file"] = str((path.parent / spec["file"]).resolve())
     return parse_scene(data, source=str(path))
 
 

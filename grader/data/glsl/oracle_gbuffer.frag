@@ -9,8 +9,15 @@ uniform float u_object;  // index of the object in the scene, read back to pick 
 
 layout(location = 0) out vec4 out_position;
 layout(location = 1) out vec4 out_normal;
+#ifdef ORACLE_TEXCOORD
+in vec2 v_texcoord;
+layout(location = 2) out vec4 out_texcoord;
+#endif
 
 void main() {
     out_position = vec4(v_position, u_object);
     out_normal = vec4(v_normal, 0.0);
+#ifdef ORACLE_TEXCOORD
+    out_texcoord = vec4(v_texcoord, 0.0, 0.0);
+#endif
 }

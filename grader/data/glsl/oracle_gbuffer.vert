@@ -4,6 +4,10 @@
 
 in vec3 world_position;
 in vec3 world_normal;
+#ifdef ORACLE_TEXCOORD
+in vec2 world_texcoord;  // texture coordinates, for lighting maps sampled in numpy
+out vec2 v_texcoord;
+#endif
 
 uniform mat4 u_view_projection;  // world -> clip
 
@@ -13,5 +17,8 @@ out vec3 v_normal;
 void main() {
     v_position = world_position;
     v_normal = world_normal;
+#ifdef ORACLE_TEXCOORD
+    v_texcoord = world_texcoord;
+#endif
     gl_Position = u_view_projection * vec4(world_position, 1.0);
 }

@@ -3,6 +3,7 @@
 //   HAS_AMBIENT HAS_DIFFUSE HAS_SPECULAR SPECULAR_BLINN_PHONG|SPECULAR_PHONG
 //   HAS_POSITIONAL HAS_SPOT HAS_ATTENUATION LIGHT_COUNT=n
 //   CLAMP_AFTER_INTERPOLATION (Gouraud only): the equally valid variant that clamps after interpolating
+//   HAS_TEXTURES: lighting maps (the scene's textures) multiply the material's colours, see "Textures" below
 // Nothing here relies on what GLSL leaves undefined: pow(0, 0), pow(x < 0, y), normalize(0),
 // normalize of an overflowing vector, inversesqrt(0).
 //
@@ -73,6 +74,30 @@ uniform Light u_lights[LIGHT_COUNT];
 #ifdef MISTAKE_LIGHT_EYE_SPACE
 uniform mat4 u_view;           // world -> eye, used only by this mistake
 #endif
+
+// ---- Textures (HAS_TEXTURES): lighting maps, sampled by sample_maps() before shade(); the filtering (bilinear,
+// repeating, no mipmaps) is the textures' state, grader/engine/textures.py. A material without a map has white.
+#ifdef HAS_TEXTURES
+uniform sampler2D u_ambient_map;
+uniform sampler2D u_diffuse_map;
+uniform sampler2D u_specular_map;
+vec3 map_ambient = vec3(1.0);
+vec3 map_diffuse = vec3(1.0);
+vec3 map_specular = vec3(1.0);
+void sample_maps(vec2 uv) {
+    map_ambient = textureLod(u_ambient_map, uv, 0.0).rgb;
+    map_diffuse = textureLod(u_diffuse_map, uv, 0.0).rgb;
+    map_specular = textureLod(u_specular_map, uv, 0.0).rgb;
+}
+#define MAP_AMBIENT map_ambient
+#define MAP_DIFFUSE map_diffuse
+#define MAP_SPECULAR map_specular
+#else
+#define MAP_AMBIENT vec3(1.0)
+#define MAP_DIFFUSE vec3(1.0)
+#define MAP_SPECULAR vec3(1.0)
+#endif
+// ---- end of Textures
 
 // Length-safe normalise: scale by the largest component first so that squaring neither overflows
 // (|v| ~ 1e20) nor underflows (|v| ~ 1e-20); the zero vector (and NaN) maps to zero.
@@ -210,15 +235,15 @@ vec3 shade(vec3 P, vec3 N) {
 #endif
     vec3 colour = vec3(0.0);
 #ifdef HAS_AMBIENT
-    colour += u_material.ambient * ambient;
+    colour += u_material.ambient * MAP_AMBIENT * ambient;
 #endif
 #ifdef HAS_DIFFUSE
-    colour += u_material.diffuse * diffuse;
+    colour += u_material.diffuse * MAP_DIFFUSE * diffuse;
 #endif
 #if defined(HAS_SPECULAR) && defined(HAS_DIFFUSE) && defined(MISTAKE_SPECULAR_DIFFUSE_COLOUR)
-    colour += u_material.diffuse * specular;
+    colour += u_material.diffuse * MAP_DIFFUSE * specular;
 #elif defined(HAS_SPECULAR)
-    colour += u_material.specular * specular;
+    colour += u_material.specular * MAP_SPECULAR * specular;
 #endif
 #ifdef CLAMP_AFTER_INTERPOLATION
     return colour;  // per-vertex shading variant: the fragment stage (or an 8-bit framebuffer) clamps

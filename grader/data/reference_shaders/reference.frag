@@ -10,6 +10,9 @@ in vec3 v_colour;
 in vec3 v_position_world;
 in vec3 v_normal_world;
 #endif
+#if defined(HAS_TEXTURES) && defined(SHADING_PHONG)
+in vec2 v_texcoord;
+#endif
 
 layout(location = 0) out vec4 final_color;
 
@@ -17,6 +20,9 @@ void main() {
 #if defined(SHADING_FLAT) || defined(SHADING_GOURAUD)
     final_color = vec4(clamp(v_colour, 0.0, 1.0), 1.0);  // interpolation may overshoot 1 by rounding
 #else
+#ifdef HAS_TEXTURES
+    sample_maps(v_texcoord);
+#endif
 #ifdef MISTAKE_NO_FRAGMENT_RENORMALIZE
     final_color = vec4(shade(v_position_world, v_normal_world), 1.0);
 #else

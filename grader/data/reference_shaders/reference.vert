@@ -5,6 +5,9 @@
 
 layout(location = 0) in vec4 position;  // object space
 layout(location = 1) in vec3 normal;    // object space
+#ifdef HAS_TEXTURES
+layout(location = 2) in vec2 texcoord;  // the lighting maps' coordinates
+#endif
 
 uniform mat4 u_model;            // object -> world
 uniform mat3 u_model_it;         // inverse transpose of the upper 3x3 of u_model (the normal matrix)
@@ -18,6 +21,9 @@ out vec3 v_colour;
 out vec3 v_position_world;
 out vec3 v_normal_world;
 #endif
+#if defined(HAS_TEXTURES) && defined(SHADING_PHONG)
+out vec2 v_texcoord;
+#endif
 
 void main() {
     vec4 P = u_model * position;
@@ -30,8 +36,14 @@ void main() {
 #endif
     gl_Position = u_view_projection * P;
 #if defined(SHADING_FLAT) || defined(SHADING_GOURAUD)
+#ifdef HAS_TEXTURES
+    sample_maps(texcoord);  // per-vertex lighting: the maps at the vertex, like its other material data
+#endif
     v_colour = shade(P.xyz / P.w, N);
 #else
+#ifdef HAS_TEXTURES
+    v_texcoord = texcoord;
+#endif
     v_position_world = P.xyz / P.w;
     v_normal_world = N;
 #endif

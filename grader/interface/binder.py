@@ -20,9 +20,10 @@ import numpy as np
 from grader.core.errors import GraderError
 from grader.engine.geometry import ObjectGeometry
 from grader.engine.render import scene_matrices
+from grader.engine.textures import TextureCache
 from grader.interface import std140
 from grader.interface.introspect import ProgramInterface, declares, member_type
-from grader.interface.vocabulary import FrameContext, ObjectContext, Ref, scene_field
+from grader.interface.vocabulary import SAMPLER_TYPES, FrameContext, ObjectContext, Ref, TextureValue, scene_field
 from grader.spec.scene import Scene, SceneObject, active_light_count
 
 if TYPE_CHECKING:
@@ -217,6 +218,9 @@ class ProgramMatch:
                 self.problems.append(f"uniform '{shown}' is {t}, but profile '{p.name}' maps it to "
                                      f"{what} {' or '.join(bad.types)}")
                 continue
+            if t in SAMPLER_TYPES and member.array_length > 1:
+                self.problems.append(f"sampler array '{shown}' cannot be bound: profiles bind single samplers")
+                continue
             scope = "object" if any(r.quantity.scope == "object" for refs_ in found for r in refs_) else "frame"
             self.uniforms.append(UniformPlan(member, t, found, scope))
         for key, elements in unknown.items():
@@ -300,6 +304,12 @@ class Binder:
         self.ctx = ctx
         self.program = program
         self._uniforms = match.uniforms
+        self._units: dict[str, int] = {}  # sampler uniform -> texture unit
+        for plan in self._uniforms:
+            if plan.glsl_type in SAMPLER_TYPES:
+                self._units[plan.member.name] = unit = len(self._units)
+                plan.member.value = unit
+        self.textures = TextureCache(ctx)
         self.notes = list(match.notes)
         self._blocks = match.blocks
         for block, binding in match.rebind:
@@ -320,6 +330,7 @@ class Binder:
         for buf in self._buffers.values():
             buf.release()
         self._buffers.clear()
+        self.textures.release()
 
     def __call__(self, program: moderngl.Program, obj: SceneObject, geometry: ObjectGeometry) -> None:
         if program is not self.program:
@@ -353,7 +364,11 @@ class Binder:
             if plan.scope != scope:
                 continue
             values = [self._value(refs, obj, plan.glsl_type, plan.member.name) for refs in plan.elements]
-            plan.member.write(b"".join(uniform_bytes(plan.glsl_type, v) for v in values))
+            if plan.glsl_type in SAMPLER_TYPES:
+                texture: TextureValue = values[0]
+                self.textures.get(texture.spec, texture.colour).use(location=self._units[plan.member.name])
+            else:
+                plan.member.write(b"".join(uniform_bytes(plan.glsl_type, v) for v in values))
             self.uniform_values[plan.member.name] = values
         for spec, _block in self._blocks:
             if spec.scope == scope:

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from grader.core.errors import GraderError
-from grader.spec.scene import Material, Scene
+from grader.spec.scene import MAP_KINDS, Material, Scene, TextureSpec
 
 MAX_LIGHTS = 8  # a scene has at most 8 lights; light indices in profile files are 0..7
 
@@ -38,6 +38,24 @@ class ObjectContext:
     model: np.ndarray
     model_it: np.ndarray
     material: Material
+
+
+@dataclass(frozen=True)
+class TextureValue:
+    """What a sampler quantity hands a program: the texels of a scene texture (`name`, `spec`; None: white)
+    times `colour`. The binder uploads it (grader.engine.textures)."""
+
+    name: str | None
+    spec: TextureSpec | None
+    colour: tuple[float, float, float] = (1.0, 1.0, 1.0)
+
+    def __str__(self) -> str:
+        colour = "(" + ", ".join(f"{c:g}" for c in self.colour) + ")"
+        what = f"texture '{self.name}'" if self.name else "no texture (white)"
+        return what if self.colour == (1.0, 1.0, 1.0) else f"{what} x {colour}"
+
+
+SAMPLER_TYPES = ("sampler2D",)
 
 
 Compute = Callable[[FrameContext, ObjectContext | None, int | None], Any]
@@ -189,6 +207,22 @@ def _build_vocabulary() -> dict[str, Quantity]:
     ]
     for name, types, doc, of_material in materials:
         add(f"material.{name}", types, "object", "-", doc, _of_material(of_material))
+
+    def material_map(kind: str, coloured: bool) -> Compute:
+        def compute(f: FrameContext, o: ObjectContext | None, i: int | None) -> TextureValue:
+            material = _obj(o).material
+            name = dict(zip(MAP_KINDS, material.maps, strict=True))[kind]
+            colour = getattr(material, kind) if coloured else (1.0, 1.0, 1.0)
+            return TextureValue(name, f.scene.textures[name] if name else None, tuple(float(c) for c in colour))
+        return compute
+
+    for kind in MAP_KINDS:
+        add(f"material.{kind}_map", "sampler2D", "object", "texture",
+            f"the material's {kind} map (white where it has none); the program multiplies by `material.{kind}`",
+            material_map(kind, coloured=False))
+        add(f"material.{kind}_colour_map", "sampler2D", "object", "texture",
+            f"`material.{kind}` times the {kind} map (the colour alone where it has none): LearnOpenGL's "
+            f"`sampler2D material.{kind}`", material_map(kind, coloured=True))
     return {x.name: x for x in q}
 
 
@@ -362,6 +396,9 @@ def scene_field(ref: Ref, object_index: int | None, object_name: str = "") -> st
                 break
         return f"lights[{ref.index}].{member}"
     if name.startswith("material."):
-        label = f" ({object_name})" if object_name else ""
-        return f"objects[{object_index}]{label}.{name}"
+        where = f"objects[{object_index}]" + (f" ({object_name})" if object_name else "")
+        if name.endswith("_colour_map"):
+            kind = name.removeprefix("material.").removesuffix("_colour_map")
+            return f"{where}.material.{kind} and {kind}_map"
+        return f"{where}.{name}"
     return {"eye_position_world": "camera.eye"}.get(name, name)

@@ -25,7 +25,7 @@ from typing import Annotated, Literal
 import numpy as np
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from grader.core.errors import SceneError
+from grader.core.errors import InputError, SceneError
 from grader.core.resources import builtin_or_file, data_dir
 from grader.core.tomlfile import read_toml
 from grader.core.validation import field_messages
@@ -248,7 +248,10 @@ class PngTexture(_Strict):
         path = Path(self.file)
         if not path.is_file():
             raise ValueError(f"no such PNG file: {self.file}")
-        load_png(path)
+        try:
+            load_png(path)
+        except InputError as err:
+            raise ValueError(f"{self.file}: {err.detail}") from None
         digest = hashlib.sha256(path.read_bytes()).hexdigest()
         if self.digest and self.digest != digest:
             raise ValueError(f"{self.file} changed since the scene was read (digest {self.digest[:12]}...)")

@@ -40,7 +40,9 @@ void main()
 LIGHTING_MAPS_FS = """#version 330 core
 out vec4 FragColor;
 struct Material { sampler2D diffuse; sampler2D specular; float shininess; };
-struct Light { vec3 position; vec3 ambient; vec3 diffuse; vec3 specular; float constant; float linear; float quadratic; };
+struct Light {
+    vec3 position; vec3 ambient; vec3 diffuse; vec3 specular; float constant; float linear; float quadratic;
+};
 in vec3 FragPos;
 in vec3 Normal;
 in vec2 TexCoords;

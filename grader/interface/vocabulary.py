@@ -213,7 +213,8 @@ def _build_vocabulary() -> dict[str, Quantity]:
             material = _obj(o).material
             name = dict(zip(MAP_KINDS, material.maps, strict=True))[kind]
             colour = getattr(material, kind) if coloured else (1.0, 1.0, 1.0)
-            return TextureValue(name, f.scene.textures[name] if name else None, tuple(float(c) for c in colour))
+            r, g, b = (float(c) for c in colour)
+            return TextureValue(name, f.scene.textures[name] if name else None, (r, g, b))
         return compute
 
     for kind in MAP_KINDS:

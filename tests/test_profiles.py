@@ -846,7 +846,7 @@ def test_docs_name_every_quantity_and_every_uniforms_profile_name():
 
 def test_the_example_profile_in_the_docs_is_valid(tmp_path):
     docs = (ROOT / "docs" / "profiles.md").read_text()
-    (example,) = re.findall(r"```toml\n(.*?)```", docs, re.S)
+    (example,) = [b for b in re.findall(r"```toml\n(.*?)```", docs, re.S) if b.startswith('name = "course"')]
     path = tmp_path / "course.toml"
     path.write_text(example)
     profile = load_profile(path)

@@ -276,6 +276,9 @@ def bench(
 from grader.cli.service import students_app  # noqa: E402 - light: imports what it needs when a command runs
 
 app.add_typer(students_app, name="students")
+from grader.cli.profile import profile_app  # noqa: E402 - light, like students_app
+
+app.add_typer(profile_app, name="profile")
 
 
 def main() -> None:  # pragma: no cover - console entry point

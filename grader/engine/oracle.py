@@ -17,6 +17,14 @@ numpy float64 by :func:`shade`, written from the specification (issue 2, "Refere
 - lighting maps (textured scenes): Ma, Md and Ms are multiplied by the material's maps at the point's texture
   coordinates (grader.engine.textures: bilinear, repeating; per-vertex shading samples them at the vertices).
 
+Under the model's lighting conventions (grader/spec/conventions.py; the above are the lecture's):
+
+- specular_gating "none": the specular term also where N.L <= 0;
+- spot_edge "smooth": clamp((c - cos(outer)) / (cos(inner) - cos(outer)), 0, 1) c^exponent (no inner cone:
+  the hard edge at the cutoff);
+- renormalize "fragment": per-fragment shading interpolates normalize-free model_it @ n (normalised per pixel);
+- two_sided: back faces (as the rasteriser decides them, gl_FrontFacing) are lit with -N.
+
 Where the maths is undefined the oracle defines it as the reference does: normalize(0) = 0 (a zero normal
 gets ambient only), x^0 = 1 where lit (also for x = 0), x^s = 0 for x <= 0 and s > 0, and the attenuation
 denominator is floored at 1e-30. Vectors are normalised in a stable form (divided by their largest
@@ -153,6 +161,8 @@ def _lighting(scene: Scene, model: LightingModel, P: np.ndarray, N: np.ndarray, 
     specular = np.zeros((n, 3))
     close: list[tuple[str, int, np.ndarray]] = []
     shininess = float(material.shininess)
+    gated = model.conventions.specular_gating == "n_dot_l"
+    smooth_spot = model.conventions.spot_edge == "smooth"
 
     for i, light in enumerate(scene.lights[: active_light_count(scene)]):
         position = np.asarray(light.position_w, dtype=np.float64)
@@ -173,7 +183,14 @@ def _lighting(scene: Scene, model: LightingModel, P: np.ndarray, N: np.ndarray, 
             factor = 1.0 / np.maximum(k0 + k1 * d + k2 * d * d, _ATTENUATION_FLOOR)
         ambient += factor[:, None] * np.asarray(light.ambient, np.float64)
 
-        if Effect.SPOT in effects and light.type == "spot":
+        if Effect.SPOT in effects and light.type == "spot" and smooth_spot and \
+                light.spot_cos_inner > light.spot_cos_cutoff:
+            axis = normalize(np.asarray(light.spot_direction, np.float64))
+            c = _dot(-L, axis)
+            # continuous in c: no comparison float32 could decide otherwise
+            edge = np.clip((c - light.spot_cos_cutoff) / (light.spot_cos_inner - light.spot_cos_cutoff), 0.0, 1.0)
+            factor = factor * edge * power(c, light.spot_exponent)
+        elif Effect.SPOT in effects and light.type == "spot":
             axis = normalize(np.asarray(light.spot_direction, np.float64))
             c = _dot(-L, axis)
             cos_cutoff = light.spot_cos_cutoff
@@ -188,13 +205,16 @@ def _lighting(scene: Scene, model: LightingModel, P: np.ndarray, N: np.ndarray, 
         n_dot_l = _dot(N, L)
         diffuse += (factor * np.maximum(n_dot_l, 0.0))[:, None] * np.asarray(light.diffuse, np.float64)
 
-        if Effect.SPECULAR in effects:
+        if Effect.SPECULAR in effects and not gated:
+            lit = np.ones(n, bool)
+        elif Effect.SPECULAR in effects:
             lit = n_dot_l > 0.0
             # rounding of N.L is relative to the size of its terms: N.L = 0 with every term exactly 0
             # (a normal perpendicular to an axis-aligned light) is decided in float32 too
             close.append(("lit", i, np.abs(n_dot_l) < near * _dot(np.abs(N), l_scale)))
             if flip == ("lit", i):
                 lit = ~lit
+        if Effect.SPECULAR in effects:
             if model.specular is SpecularModel.PHONG:
                 R = -L + 2.0 * n_dot_l[:, None] * N
                 cos_beta = _dot(R, V)
@@ -248,12 +268,14 @@ def shade_with_margin(scene: Scene, model: LightingModel | None, P_world: np.nda
 
 # --- rendering through the rasteriser ----------------------------------------------------------------------
 
-def _world_vertices(geometry: ObjectGeometry) -> tuple[np.ndarray, np.ndarray]:
-    """World positions (model @ p) and unit world normals (normalize(model_it @ n)), float64."""
+def _world_vertices(geometry: ObjectGeometry, unit: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """World positions (model @ p) and world normals (normalize(model_it @ n); not normalised when `unit` is
+    False: renormalize = "fragment"), float64."""
     p = geometry.mesh.positions.astype(np.float64)
     n = geometry.mesh.normals.astype(np.float64)
     P = p @ geometry.model[:3, :3].T + geometry.model[:3, 3]
-    return P, normalize(n @ geometry.model_it.T)
+    N = n @ geometry.model_it.T
+    return P, normalize(N) if unit else N
 
 
 def _per_object(scene: Scene, arrays: list[list[np.ndarray]], names: list[tuple[str, str]]):
@@ -312,7 +334,10 @@ def render(renderer: Renderer, scene: Scene, model: LightingModel | None = None,
     w, h = size
     view_projection = scene_matrices(scene, size)["view_projection"]
     geometries = [object_geometry(obj) for obj in scene.objects]
-    vertices = [_world_vertices(g) for g in geometries]
+    two_sided = model.conventions.two_sided
+    vertices = [_world_vertices(g, unit=not (model.shading is Shading.PHONG
+                                             and model.conventions.renormalize == "fragment"))
+                for g in geometries]
 
     textured = scene.textured
     if model.shading is Shading.PHONG:
@@ -337,6 +362,8 @@ def render(renderer: Renderer, scene: Scene, model: LightingModel | None = None,
             P = gpos[sel][:, :3].astype(np.float64)
             N = normalize(gnormal[sel][:, :3].astype(np.float64))
             uv = gtex[0][sel][:, :2].astype(np.float64) if textured else None
+            if two_sided:  # the G-buffer's normal.w is gl_FrontFacing
+                N = np.where(gnormal[sel][:, 3:4] > 0.5, N, -N)
             c, amount = shade_with_margin(scene, model, P, N, obj.material, uv=uv)
             colour[sel] = c
             undecided[sel] = amount > CHANGE
@@ -347,10 +374,17 @@ def render(renderer: Renderer, scene: Scene, model: LightingModel | None = None,
         uv = g.mesh.texcoords if textured else None  # per-vertex lighting: the maps at the vertices
         c, amount = shade_with_margin(scene, model, P, N, obj.material, uv=uv)
         data.append([P, np.concatenate([c, amount[:, None]], axis=1)])
+        if two_sided:  # the back face's colour, lit with -N; the fragment stage picks by gl_FrontFacing
+            c, amount = shade_with_margin(scene, model, P, -N, obj.material, uv=uv)
+            data[-1].append(np.concatenate([c, amount[:, None]], axis=1))
     defines = {"ORACLE_FLAT": ""} if model.shading is Shading.FLAT else {}
+    names = [("3f", "world_position"), ("4f", "vertex_data")]
+    if two_sided:
+        defines["ORACLE_TWO_SIDED"] = ""
+        names.append(("4f", "vertex_back"))
     program = renderer.programs.get(INTERNAL_DIR / "oracle_colour.vert", INTERNAL_DIR / "oracle_colour.frag",
                                     defines)
-    extra = _per_object(scene, data, [("3f", "world_position"), ("4f", "vertex_data")])
+    extra = _per_object(scene, data, names)
     set_uniform(program, "u_view_projection", view_projection)
     with renderer.target(size, outputs=1) as read:
         renderer.draw_objects(scene, program, lambda *_: None, extra_buffers=lambda g: extra(renderer, g))
@@ -441,6 +475,9 @@ def raycast_spheres(scene: Scene, model: LightingModel | None = None, *,
         p_object = o[sel] + t * d[sel]
         P = origin[sel] + t * direction[sel]
         N = normalize(normalize(p_object) @ g.model_it.T)
+        if model.conventions.two_sided:  # a back face as GL decides it: seen from inside, mirrored by det < 0
+            back = (_dot(N, direction[sel]) > 0) != (np.linalg.det(g.model[:3, :3]) < 0)
+            N = np.where(back[:, None], -N, N)
         unit = normalize(p_object)  # the sphere's texture coordinates (grader.engine.meshes.sphere), exactly
         uv = np.stack([np.mod(np.arctan2(-unit[:, 2], unit[:, 0]), 2 * np.pi) / (2 * np.pi),
                        1.0 - np.arccos(np.clip(unit[:, 1], -1.0, 1.0)) / np.pi], -1)

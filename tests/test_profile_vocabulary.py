@@ -255,3 +255,38 @@ def test_errors_name_the_field(tmp_path, text, field, words):
         load_profile(path)
     assert info.value.field == field, (info.value.field, str(info.value))
     assert words in str(info.value), str(info.value)
+
+
+def test_a_name_mapped_per_glsl_type_binds_a_colour_or_a_lighting_map(gl, tmp_path):
+    """LearnOpenGL's `material.diffuse` is a vec3 in "Materials" and a sampler2D in "Lighting maps"."""
+    profile = _profile(tmp_path, """
+"material.diffuse" = { vec3 = "material.diffuse", sampler2D = "material.diffuse_colour_map" }
+""")
+    colour = """#version 330 core
+struct Material { vec3 diffuse; }; uniform Material material;
+in vec3 nn; out vec4 c;
+void main() { c = vec4(material.diffuse + nn, 1.0); }
+"""
+    program, binder = _bound(gl, profile, colour)
+    try:
+        np.testing.assert_allclose(_value(program, "material.diffuse"), (0.3, 0.2, 0.1), rtol=1e-6)
+    finally:
+        binder.release()
+        program.release()
+    mapped = colour.replace("vec3 diffuse;", "sampler2D diffuse;").replace(
+        "material.diffuse + nn", "texture(material.diffuse, nn.xy).rgb")
+    program, binder = _bound(gl, profile, mapped)
+    try:
+        (texture,) = binder.uniform_values["material.diffuse"]
+        assert texture.colour == (0.3, 0.2, 0.1) and texture.spec is None  # the colour, no map: a 1x1 texture
+    finally:
+        binder.release()
+        program.release()
+    path = tmp_path / "bad.toml"
+    path.write_text(BASE + '[uniforms]\n"m.d" = { vec5 = "material.diffuse" }\n')
+    with pytest.raises(ProfileError, match="'vec5' is not a GLSL type") as info:
+        load_profile(path)
+    assert info.value.field == "uniforms.m.d.vec5"
+    path.write_text(BASE + '[uniforms]\n"m.d" = { sampler2D = "material.diffuse" }\n')
+    with pytest.raises(ProfileError, match="type sampler2D does not fit quantity 'material.diffuse'"):
+        load_profile(path)

@@ -797,7 +797,7 @@ mvp = "model_view_projection"
     ('[[blocks]]\nname = "B"\nbinding = true\nmembers = [{ type = "mat4", name = "m" }]', "blocks[0] (B).binding",
      "must be an integer, not bool (True)"),
     ('glsl_version = "430"', "glsl_version", "must be an integer, not str ('430')"),
-    ('[uniforms]\na = 1\nb = "model"\nc = 2', "uniforms.a", "must be a string or an array of them, not int (1); also uniforms.c: must be"),
+    ('[uniforms]\na = 1\nb = "model"\nc = 2', "uniforms.a", "must be a string or an array of them or a table, not int (1); also uniforms.c: must be"),
     ('[[blocks]]\nname = "B"\nmembers = [{ type = "mat4", name = "m" }]', "blocks[0] (B).binding",
      "missing required key 'binding'"),
     ('[structs]\nS = [{ type = "vec3", name = "a", quantity = "ambient" }]\n[[blocks]]\nname = "B"\nbinding = 0\n'

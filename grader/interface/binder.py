@@ -196,9 +196,9 @@ class ProgramMatch:
                 continue
             t = member_type(member)
             names = [name] if member.array_length == 1 else [f"{name}[{k}]" for k in range(member.array_length)]
-            refs = [p.resolve(n) for n in names]
+            refs = [p.resolve(n, t) for n in names]
             if member.array_length == 1 and refs[0] is None:
-                refs = [p.resolve(f"{name}[0]")]
+                refs = [p.resolve(f"{name}[0]", t)]
             shown = name if member.array_length == 1 else f"{name}[{member.array_length}]"
             found = [r for r in refs if r is not None]
             if len(found) < len(refs):
@@ -397,13 +397,15 @@ def scene_problems(profile: Profile, scene: Scene) -> list[str]:
     frame = FrameContext(scene, m["view"], m["projection"], active_light_count(scene))
     shared: list[tuple[str, tuple[Ref, ...], str]] = []
     for spec in profile.uniforms:
-        if len(spec.quantities) < 2:
+        if max([len(spec.quantities)] + [len(r) for _, r in spec.by_type]) < 2:
             continue
         names = [spec.key.replace("{i}", str(i)) for i in range(MAX_LIGHTS)] if "{i}" in spec.key else [spec.key]
         for name in names:
-            refs = spec.match(name)
-            if refs:
-                shared.append((name, refs, refs[0].quantity.types[0]))
+            types: list[str | None] = [t for t, _ in spec.by_type] or [None]
+            for glsl_type in types:
+                refs = spec.match(name, glsl_type)
+                if refs and len(refs) > 1:
+                    shared.append((name, refs, glsl_type or refs[0].quantity.types[0]))
     for block in profile.blocks:
         for bl in block.leaves:
             for k, refs in enumerate(bl.quantities):

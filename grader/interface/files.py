@@ -26,6 +26,7 @@ from grader.interface import std140
 from grader.interface.binder import Binder, ProgramMatch, scene_problems
 from grader.interface.vocabulary import (
     MAX_LIGHTS,
+    SAMPLER_TYPES,
     UNUSED,
     VOCABULARY,
     Quantity,
@@ -110,7 +111,7 @@ class ProfileFile(_Table):
     glsl_version: int | None = None
     attributes: AttributesTable
     output: OutputEntry
-    uniforms: dict[str, str | list[str]] = {}
+    uniforms: dict[str, str | list[str] | dict[str, str | list[str]]] = {}
     constants: dict[str, Constant] = {}
     blocks: list[BlockEntry] = []
     structs: dict[str, list[MemberEntry]] = {}
@@ -237,6 +238,7 @@ class UniformSpec:
     regex: re.Pattern = field(repr=False, compare=False)
     constant: Any = None      # a constant's value (`[constants]`), else None
     unused: bool = False      # declared "unused": accepted, nothing written
+    by_type: tuple[tuple[str, tuple[str, ...]], ...] = ()  # (GLSL type, references) when the mapping is per type
 
     @property
     def quantity(self) -> str:
@@ -245,9 +247,10 @@ class UniformSpec:
             return self.quantities[0]
         return UNUSED if self.unused else constant_quantity(self.constant).name
 
-    def match(self, glsl_name: str) -> tuple[Ref, ...] | None:
-        """What `glsl_name` receives if it is this entry's (the first Ref is written, the others must have the
-        same value in a scene; () if unused), else None."""
+    def match(self, glsl_name: str, glsl_type: str | None = None) -> tuple[Ref, ...] | None:
+        """What `glsl_name` (declared as `glsl_type`, which picks among per-type mappings) receives if it is this
+        entry's (the first Ref is written, the others must have the same value in a scene; () if unused), else
+        None."""
         m = self.regex.fullmatch(glsl_name)
         if not m:
             return None
@@ -256,7 +259,8 @@ class UniformSpec:
         if not self.quantities:
             return (Ref(constant_quantity(self.constant)),)
         index = m.group("i") if "i" in m.groupdict() else None
-        return tuple(resolve_ref(q if index is None else fill_index(q, index)) for q in self.quantities)
+        refs = dict(self.by_type).get(glsl_type or "", self.quantities)
+        return tuple(resolve_ref(q if index is None else fill_index(q, index)) for q in refs)
 
     @property
     def display(self) -> str:
@@ -269,6 +273,8 @@ class UniformSpec:
             return ("any",)
         if not self.quantities:
             return constant_quantity(self.constant).types
+        if self.by_type:
+            return tuple(t for t, _ in self.by_type)
         return VOCABULARY[canonical_quantity(self.quantities[0])].types
 
 
@@ -495,11 +501,12 @@ class Profile:
     def output_name(self) -> str:
         return self.output.name
 
-    def resolve(self, glsl_name: str) -> tuple[Ref, ...] | None:
-        """What a GLSL uniform name receives: its Refs (the first is written; the others must have the same
-        value in a scene), () if the profile declares it unused, None if the profile lacks it."""
+    def resolve(self, glsl_name: str, glsl_type: str | None = None) -> tuple[Ref, ...] | None:
+        """What a GLSL uniform name (of `glsl_type`, for per-type mappings) receives: its Refs (the first is
+        written; the others must have the same value in a scene), () if the profile declares it unused, None if
+        the profile lacks it."""
         for spec in sorted(self.uniforms, key=lambda s: "{i}" in s.key):  # exact names first
-            refs = spec.match(glsl_name)
+            refs = spec.match(glsl_name, glsl_type)
             if refs is not None:
                 return refs
         return None
@@ -571,7 +578,8 @@ def parse_profile(data: dict[str, Any], *, source: str = "<profile>", default_na
     output = OutputSpec(file.output.name, file.output.location)
 
     uniforms = []
-    uniform_entries: list[tuple[str, str | list[str] | None, Any]] = [(k, v, None) for k, v in file.uniforms.items()]
+    uniform_entries: list[tuple[str, str | list[str] | dict[str, str | list[str]] | None, Any]] = [
+        (k, v, None) for k, v in file.uniforms.items()]
     uniform_entries += [(k, None, v) for k, v in file.constants.items()]
     for key, value, constant in uniform_entries:
         fld = f"uniforms.{key}" if constant is None else f"constants.{key}"
@@ -583,6 +591,20 @@ def parse_profile(data: dict[str, Any], *, source: str = "<profile>", default_na
         if value is None:
             _check_constant(constant, None, f, fld)
             uniforms.append(UniformSpec(key, (), regex, constant=constant))
+            continue
+        if isinstance(value, dict):  # per GLSL type: { vec3 = "material.diffuse", sampler2D = "..." }
+            if not value:
+                raise _err("must map at least one GLSL type", f, fld)
+            alternatives = []
+            for glsl_type, sub in value.items():
+                tf = f"{fld}.{glsl_type}"
+                if glsl_type not in std140.BASIC_TYPES and glsl_type not in SAMPLER_TYPES:
+                    raise _err(f"'{glsl_type}' is not a GLSL type (a per-type mapping's keys are types)", f, tf)
+                sub_refs = _refs(sub, f, tf)
+                for k, ref in enumerate(sub_refs):
+                    _check_ref(ref, [glsl_type], f, tf if len(sub_refs) == 1 else f"{tf}[{k}]", indexed="{i}" in key)
+                alternatives.append((glsl_type, sub_refs))
+            uniforms.append(UniformSpec(key, alternatives[0][1], regex, by_type=tuple(alternatives)))
             continue
         refs = _refs(value, f, fld)
         if refs == (UNUSED,):

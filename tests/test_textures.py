@@ -16,7 +16,7 @@ from grader.grading.submissions import load_submission
 from grader.imaging.images import save_png
 from grader.interface.profiles import ProfileError, load_profile
 from grader.spec.assignments import load_assignment
-from grader.spec.scene import CheckerTexture, load_scene, parse_scene
+from grader.spec.scene import SCENES_DIR, CheckerTexture, load_scene, parse_scene
 
 LIGHTING_MAPS_VS = """#version 330 core
 layout (location = 0) in vec3 aPos;
@@ -170,11 +170,15 @@ def test_a_lighting_maps_program_binds_its_samplers_and_matches_the_reference(tm
 
 def test_a_scene_whose_colours_differ_where_the_profile_shares_a_sampler_is_an_instructors_error(tmp_path):
     # textured-checker's ball has ambient colour 1 and diffuse 0.9: one sampler cannot carry both
-    with pytest.raises(ProfileError) as info:
-        _grade(tmp_path, LIGHTING_MAPS_FS, scene="textured-checker")
-    message = str(info.value)
-    assert "scene 'textured-checker'" in message and "'material.diffuse'" in message
-    assert "objects[0] (ball).material.diffuse and diffuse_map" in message
+    result = _grade(tmp_path, LIGHTING_MAPS_FS, scene="textured-checker")
+    assert result.status == "invalid" and "an instructor's error" in result.message
+    (error,) = result.errors
+    assert error["stage"] == "profile"
+    assert "scene 'textured-checker'" in error["message"] and "'material.diffuse'" in error["message"]
+    assert "objects[0] (ball).material.diffuse and diffuse_map" in error["message"]
+    # the profile's own check over every shared name says the same
+    with pytest.raises(ProfileError, match="objects\\[0\\] \\(ball\\).material.diffuse and diffuse_map"):
+        load_profile(tmp_path / "maps.toml").check_scenes([load_scene(SCENES_DIR / "textured-checker.toml")])
 
 
 def test_scene_files_in_a_string_resolve_pngs_from_the_working_folder(tmp_path, monkeypatch):

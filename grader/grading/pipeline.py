@@ -38,6 +38,8 @@ from grader.spec.scene import Scene
 
 IMAGE_KINDS = ("reference", "student", "diff", "flip")
 INTERFACE = "interface"
+PROFILE_SCENES = "profile"
+"""The `errors` stage of an assignment whose scenes give one uniform's quantities different values."""
 """The `compile.errors` stage of a program that compiles but does not match its profile (names, types, layout)."""
 FLIP_MEAN_KEY = "FLIP mean"
 """The PNG text chunk of a flip image that holds the map's mean (FLIP's own score of the scene)."""
@@ -173,7 +175,6 @@ def prepare(submission: Submission, assignment: Assignment, profile: Profile,
         return GradeResult("invalid", assignment.name, profile.name, message=str(err),
                            errors=[{"stage": "source", "file": err.file, "line": err.line, "column": None,
                                     "message": err.detail, "source_line": None}])
-    profile.check_scenes([scene for _, scene in assignment.loaded_scenes])  # the instructor's: raises
     return GradeJob(assignment, profile, vs, fs, submission.vertex_name, submission.fragment_name, options)
 
 
@@ -319,6 +320,14 @@ def grade_job(job: GradeJob) -> GradeResult:
                                             vertex_source=job.vertex_source)
         except InputError as err:
             _interface_error(result, err, renderer, program, job)
+            return result
+        scene_problems = [p for _, scene in a.loaded_scenes for p in binder.scene_problems(scene)]
+        if scene_problems:  # the instructor's error: the assignment's scenes break the profile's promises
+            result.status, result.compile_ok = "invalid", True
+            result.message = (f"the assignment's scenes do not fit profile '{job.profile.name}' (an instructor's "
+                              f"error, not the submission's):\n" + "\n".join(f"  - {p}" for p in scene_problems))
+            result.errors = [Diagnostic(PROFILE_SCENES, None, None, "error", p, None).to_dict()
+                             for p in scene_problems]
             return result
         result.warnings += [Diagnostic(INTERFACE, None, None, "warning", note, None).to_dict()
                             for note in binder.notes]  # accepted, but the student should know

@@ -31,7 +31,8 @@ _STATUS_MEANING = (
     "`graded` · `compile_error` (compile or link failed, or the program does not match its interface profile: "
     "`compile.errors` of stage `interface`) · `timeout` (the submission did not finish within the limit; infinite "
     "loops are real) · `crashed` (the sandboxed worker died, e.g. out of memory) · `invalid` (the sources break a "
-    "limit: size, UTF-8, `#version`)")
+    "limit: size, UTF-8, `#version`; or, the instructor's error, the assignment's scenes break a promise of the "
+    "profile: `errors` of stage `profile`)")
 
 
 class _Lenient(BaseModel):

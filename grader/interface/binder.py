@@ -94,6 +94,8 @@ class ProgramMatch:
                                  f"profile '{p.name}' feeds; it feeds {feeds}")
         for spec in p.attributes.values():
             attr = active.get(spec.name)
+            if attr is None and spec.role == "texcoord":
+                continue  # optional: a program without textures needs none
             if attr is None:
                 declared = declares(vertex_source, "in", spec.name)
                 if not declared and (vertex_source is not None or unknown or spec.role == "position"):
@@ -348,6 +350,40 @@ class Binder:
         if self._frame is None:
             raise GraderError("Binder.bind_scene must be called before bind_object")
         self._write(scope="object", obj=ObjectContext(geometry.model, geometry.model_it, obj.material))
+
+    def scene_problems(self, scene: Scene) -> list[str]:
+        """Where `scene` gives different values to the quantities one of the program's names receives (an
+        instructor's error: the scene does not fit the profile); empty if it fits. Only names the program uses
+        count: a profile may map more than a program declares."""
+        from grader.engine.geometry import object_geometry
+
+        m = scene_matrices(scene)
+        frame = FrameContext(scene, m["view"], m["projection"], active_light_count(scene))
+        shared: list[tuple[str, tuple[Ref, ...], str]] = []
+        for plan in self._uniforms:
+            for k, refs in enumerate(plan.elements):
+                if len(refs) > 1:
+                    suffix = f"[{k}]" if len(plan.elements) > 1 else ""
+                    shared.append((plan.member.name + suffix, refs, plan.glsl_type))
+        for spec, _block in self._blocks:
+            for bl in spec.leaves:
+                for k, refs in enumerate(bl.quantities):
+                    if refs is not None and len(refs) > 1:
+                        suffix = f"[{k}]" if bl.leaf.array > 1 else ""
+                        shared.append((f"{spec.name}.{bl.leaf.path.removesuffix('[0]')}{suffix}", refs, bl.leaf.type))
+        objects: list[tuple[int | None, ObjectContext | None]] = [
+            (j, ObjectContext(g.model, g.model_it, o.material)) for j, o in enumerate(scene.objects)
+            for g in [object_geometry(o)]]
+        problems = []
+        for name, refs, glsl_type in shared:
+            per_object = any(r.quantity.scope == "object" for r in refs)
+            targets: list[tuple[int | None, ObjectContext | None]] = objects if per_object else [(None, None)]
+            for object_index, obj in targets:
+                problem = shared_value_problem(name, refs, frame, obj, glsl_type, object_index=object_index)
+                if problem:
+                    problems.append(problem)
+                    break
+        return problems
 
     def _value(self, refs: tuple[Ref, ...], obj: ObjectContext | None, glsl_type: str, name: str) -> Any:
         if self._frame is None:

@@ -109,6 +109,13 @@ def _a(x: Any) -> np.ndarray:
     return np.asarray(x, dtype=np.float64)
 
 
+def _pointing(f: FrameContext, i: int | None) -> np.ndarray:
+    light = _light(f, i)
+    if light["position"][3] == 0.0 and light is not _DARK_LIGHT:
+        return -_a(light["position"])[:3]
+    return _a(light["spot_direction"])
+
+
 def _it3(m: np.ndarray) -> np.ndarray:
     return np.linalg.inv(m[:3, :3]).T
 
@@ -178,6 +185,12 @@ def _build_vocabulary() -> dict[str, Quantity]:
          "direction towards a directional light (xyz of `position_world`: the position for other lights)",
          lambda f, i: _a(_light(f, i)["position"])[:3]),
         ("direction_eye", "vec3", "eye", "xyz of `position_eye`", lambda f, i: eye_pos(f, i)[:3]),
+        ("pointing_world", "vec3", "world",
+         "where the light points: a directional light's direction of travel (-`direction_world`), a spot's axis "
+         "(`spot_direction_world`); (0, 0, -1) for point lights (LearnOpenGL's `light.direction`)",
+         lambda f, i: _pointing(f, i)),
+        ("pointing_eye", "vec3", "eye", "`pointing_world` rotated by `view`",
+         lambda f, i: f.view[:3, :3] @ _pointing(f, i)),
         ("ambient", "vec3|vec4", "-", "ambient colour", lambda f, i: _a(_light(f, i)["ambient"])),
         ("diffuse", "vec3|vec4", "-", "diffuse colour", lambda f, i: _a(_light(f, i)["diffuse"])),
         ("specular", "vec3|vec4", "-", "specular colour", lambda f, i: _a(_light(f, i)["specular"])),

@@ -367,10 +367,11 @@ class Binder:
                     shared.append((plan.member.name + suffix, refs, plan.glsl_type))
         for spec, _block in self._blocks:
             for bl in spec.leaves:
-                for k, refs in enumerate(bl.quantities):
-                    if refs is not None and len(refs) > 1:
+                for k, leaf_refs in enumerate(bl.quantities):
+                    if leaf_refs is not None and len(leaf_refs) > 1:
                         suffix = f"[{k}]" if bl.leaf.array > 1 else ""
-                        shared.append((f"{spec.name}.{bl.leaf.path.removesuffix('[0]')}{suffix}", refs, bl.leaf.type))
+                        shared.append((f"{spec.name}.{bl.leaf.path.removesuffix('[0]')}{suffix}", leaf_refs,
+                                       bl.leaf.type))
         objects: list[tuple[int | None, ObjectContext | None]] = [
             (j, ObjectContext(g.model, g.model_it, o.material)) for j, o in enumerate(scene.objects)
             for g in [object_geometry(o)]]

@@ -1,0 +1,17 @@
+#version 430
+// Cookbook-style spotlight vertex shader (written for the grader's kit).
+layout (location = 0) in vec3 VertexPosition;
+layout (location = 1) in vec3 VertexNormal;
+
+out vec3 Position;
+out vec3 Normal;
+
+uniform mat4 ModelViewMatrix;
+uniform mat3 NormalMatrix;
+uniform mat4 MVP;
+
+void main() {
+    Normal = normalize(NormalMatrix * VertexNormal);
+    Position = (ModelViewMatrix * vec4(VertexPosition, 1.0)).xyz;
+    gl_Position = MVP * vec4(VertexPosition, 1.0);
+}

@@ -1,0 +1,11 @@
+#version 330
+
+in Data {
+    vec4 color;
+} DataIn;
+
+out vec4 colorOut;
+
+void main() {
+    colorOut = DataIn.color;
+}

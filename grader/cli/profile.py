@@ -38,7 +38,7 @@ def draft(
     try:
         result = draft_profile(ctx, program, name=name or folder.resolve().name,
                                source=f"{folder.name}/ ({vertex.name}, {fragment.name})",
-                               glsl_version=int(version.group(1)) if version else None)
+                               glsl_version=int(version.group(1)) if version else None, sources=(vs, fs))
         profile = parse_profile(tomllib.loads(result.text), source=str(out or "draft"))
         problems = profile.check(ctx, program, vertex_source=vs, fragment_source=fs)
     finally:

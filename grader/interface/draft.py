@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 import moderngl
 
 from grader.interface import std140
-from grader.interface.introspect import ProgramInterface, member_type
+from grader.interface.introspect import ProgramInterface, member_type, strip_comments
 
 _ROLE_WORDS = {"position": ("position", "pos", "vertex", "vert", "p"), "normal": ("normal", "norm", "nor", "n"),
                "texcoord": ("texcoord", "texcoords", "uv", "tex", "st", "coord")}
@@ -108,6 +108,18 @@ class _Context:
     light_base: dict[str, int]              # light owner (flat) -> index of its first light
     light_arrays: set[str]                  # owners that are arrays (indexed by {i})
     spot_owners: set[str]                   # owners with a cutoff member
+    smooth_owners: set[str] = field(default_factory=set)  # owners with an outer (and inner) cutoff
+    sources: str = ""                       # the shaders' text, comments removed (for hints such as `-dir`)
+
+    def negated(self, glsl_name: str) -> bool | None:
+        """Whether the sources use `glsl_name` negated (`-light.direction`); None without sources."""
+        if not self.sources:
+            return None
+        parts = re.sub(r"\[\d+\]", "", glsl_name).split(".")
+        member = re.escape(parts[-1])
+        # `-light.direction` also where a function's parameter holds the struct (`CalcDirLight(DirLight light)`)
+        owner = r"[A-Za-z_]\w*(?:\[[^\]]*\])?\." if len(parts) > 1 else ""
+        return re.search(rf"-\s*{owner}{member}\b", self.sources) is not None
 
 
 def _light_owner(parts: list[str]) -> str | None:
@@ -127,7 +139,7 @@ def _light_ref(owner: str, ctx: _Context, member: str) -> str:
     return f"light[{index}].{member}"
 
 
-def _guess_light(owner: str, member: str, glsl_type: str, ctx: _Context
+def _guess_light(owner: str, member: str, glsl_type: str, ctx: _Context, glsl_name: str = ""
                  ) -> tuple[object, str | None] | None:
     """(quantity reference(s), unsure reason) of a light member, or None."""
     s = ctx.space
@@ -144,8 +156,11 @@ def _guess_light(owner: str, member: str, glsl_type: str, ctx: _Context
     if re.fullmatch(r"(light)?(direction|dir)", member) and glsl_type == "vec3":
         if spot:
             return ref(f"spot_direction_{s}"), space_note
-        return "-" + ref(f"direction_{s}"), ("a direction of travel (LearnOpenGL's dirLight.direction); "
-                                              "towards the light: drop the '-'")
+        if ctx.negated(glsl_name) is False:  # used as it is: towards the light (lighthouse3d's l_dir)
+            return ref(f"direction_{s}"), ("towards the light (the shader uses it as it is); a direction of "
+                                           "travel: '-" + ref(f"direction_{s}") + "'")
+        return "-" + ref(f"direction_{s}"), ("a direction of travel (the shader negates it: LearnOpenGL's "
+                                              "dirLight.direction); towards the light: drop the '-'")
     if re.fullmatch(r"spot(direction|dir)", member):
         return ref(f"spot_direction_{s}"), space_note
     colours: tuple[tuple[tuple[str, ...], str], ...] = (
@@ -167,8 +182,11 @@ def _guess_light(owner: str, member: str, glsl_type: str, ctx: _Context
         if member in names:
             return ref(q), None
     if "cutoff" in member or member in ("cosangle", "angle"):
-        if "outer" in member or "inner" in member:
-            return "unused", "an inner/outer spot cone: map it to the smooth-edge quantity of your conventions"
+        smooth = "a smooth spot edge (conventions.spot_edge = \"smooth\"): the cosines of"
+        if "outer" in member:
+            return ref("spot_cos_cutoff"), f"{smooth} the outer cone (spot_cutoff_deg)"
+        if "inner" in member or owner in ctx.smooth_owners:
+            return ref("spot_cos_inner"), f"{smooth} the inner cone (spot_inner_deg)"
         if "cos" in member:
             return ref("spot_cos_cutoff"), None
         return ref("spot_cos_cutoff"), ("the cosine of the half-angle? degrees: spot_cutoff_deg; radians: "
@@ -185,10 +203,14 @@ def _guess(name: str, glsl_type: str, ctx: _Context, matrices: dict[str, str]
     member = _flat(re.sub(r"\[.*", "", parts[-1]))
     whole = _flat(re.sub(r"\[[^\]]*\]", "", name).replace(".", ""))
     owner = _light_owner(parts) if len(parts) > 1 else None
+    if re.match(r"l_", parts[-1]):  # lighthouse3d: l_dir, l_pos, l_spotDir
+        guessed = _guess_light("light", _flat(parts[-1][2:]), glsl_type, ctx, name)
+        if guessed:
+            return "uniform", *guessed
     if len(parts) == 1 and re.match(r"(light|lamp|sun)", member):
         owner = re.match(r"(light|lamp|sun)", member).group(1)  # type: ignore[union-attr]
-        guessed = _guess_light(owner, member, glsl_type, ctx) or _guess_light(
-            owner, member.removeprefix(owner), glsl_type, ctx)
+        guessed = _guess_light(owner, member, glsl_type, ctx, name) or _guess_light(
+            owner, member.removeprefix(owner), glsl_type, ctx, name)
         if guessed:
             return "uniform", *guessed
     if owner is not None:
@@ -196,7 +218,7 @@ def _guess(name: str, glsl_type: str, ctx: _Context, matrices: dict[str, str]
             return "uniform", "light_count", None
         if glsl_type == "bool":
             return "constant", True, "a switch: true (lights past the scene's are dark anyway)"
-        guessed = _guess_light(owner, member, glsl_type, ctx)
+        guessed = _guess_light(owner, member, glsl_type, ctx, name)
         if guessed:
             return "uniform", *guessed
     if glsl_type in ("mat4", "mat3"):
@@ -245,8 +267,8 @@ def _guess(name: str, glsl_type: str, ctx: _Context, matrices: dict[str, str]
 
 
 _MATRIX_WORDS = [
-    (r"(modelviewprojection|mvp|modelviewproj|mvpmatrix|modelviewprojectionmatrix)", "model_view_projection"),
-    (r"(modelview|mv|modelviewmatrix|mvmatrix)", "model_view"),
+    (r"(modelviewprojection|mvp|pvm|modelviewproj|mvpmatrix|modelviewprojectionmatrix)", "model_view_projection"),
+    (r"(modelview|mv|viewmodel|vm|modelviewmatrix|mvmatrix)", "model_view"),
     (r"(viewprojection|viewproj|vp|viewprojectionmatrix)", "view_projection"),
     (r"(model|modelmatrix|world|worldmatrix|m)", "model"),
     (r"(view|viewmatrix|camera|v)", "view"),
@@ -261,6 +283,7 @@ def _matrices(uniforms: dict[str, str]) -> tuple[dict[str, str], str, bool]:
         flat = _flat(name)
         inverse = bool(re.search(r"inv|inverse", flat))
         base = re.sub(r"(inverse|inv)", "", flat).removesuffix("matrix") or flat
+        base = re.sub(r"^m(?=pvm|mvp|vm|pv|viewmodel|modelview|model|view|proj|normal)", "", base)  # m_pvm
         if t == "mat3":
             if re.search(r"normal", flat) or flat in ("modelit", "nm", "modelinvtranspose", "modelinversetranspose"):
                 out[name] = "normal_matrix_?" if "model" not in flat else "normal_matrix_world"
@@ -286,13 +309,14 @@ def _matrices(uniforms: dict[str, str]) -> tuple[dict[str, str], str, bool]:
     return out, space, sure
 
 
-def _light_layout(names: Iterable[str]) -> tuple[dict[str, int], set[str], set[str]]:
+def _light_layout(names: Iterable[str]) -> tuple[dict[str, int], set[str], set[str], set[str]]:
     """Light owners in order of first appearance, directional ones first; each owner's first light index, the
     array owners, and the owners with a cutoff (spots)."""
     order: list[str] = []
     sizes: dict[str, int] = {}
     arrays: set[str] = set()
     spots: set[str] = set()
+    smooth: set[str] = set()
     for name in names:
         parts = name.split(".")
         owner = _light_owner(parts) if len(parts) > 1 else None
@@ -307,12 +331,14 @@ def _light_layout(names: Iterable[str]) -> tuple[dict[str, int], set[str], set[s
             sizes[owner] = max(sizes[owner], int(m.group(1)) + 1)
         if "cutoff" in _flat(parts[-1]):
             spots.add(owner)
+        if "outer" in _flat(parts[-1]):
+            smooth.add(owner)
     order.sort(key=lambda o: 0 if re.search(r"dir|sun", o) else 2 if o in spots and o not in arrays else 1)
     base, k = {}, 0
     for owner in order:
         base[owner] = k
         k += sizes[owner]
-    return base, arrays, spots
+    return base, arrays, spots, smooth
 
 
 # =========================================================================== the program
@@ -410,8 +436,9 @@ def _block_text(block_name: str, binding: int, members: dict[str, tuple[str, int
 
 
 def draft_profile(ctx: moderngl.Context, program: moderngl.Program, *, name: str = "course", source: str = "",
-                  glsl_version: int | None = None) -> Draft:
-    """The drafted profile of a linked `program` (see the module docstring)."""
+                  glsl_version: int | None = None, sources: Iterable[str] = ()) -> Draft:
+    """The drafted profile of a linked `program` (see the module docstring); `sources`, the shaders' text, give
+    hints (a direction the shader negates is a direction of travel)."""
     draft = Draft(name, glsl_version, source=source)
     members = {n: program[n] for n in program}
     draft_attrs = {n: (member_type(m), m.location) for n, m in members.items()
@@ -432,10 +459,10 @@ def draft_profile(ctx: moderngl.Context, program: moderngl.Program, *, name: str
     block_basics = {n.split(".")[-1]: t for b, blk in members.items() if isinstance(blk, moderngl.UniformBlock)
                     for n, (t, *_rest) in intro.block_members(blk.index).items() if "[" not in n}
     matrices, space, sure = _matrices({**block_basics, **uniforms})
-    base, arrays, spots = _light_layout(list(uniforms) + [
+    base, arrays, spots, smooth = _light_layout(list(uniforms) + [
         f"{b}.{m}" for b, blk in members.items() if isinstance(blk, moderngl.UniformBlock)
         for m in intro.block_members(blk.index)])
-    ctx_ = _Context(space, sure, base, arrays, spots)
+    ctx_ = _Context(space, sure, base, arrays, spots, smooth, strip_comments("\n".join(sources)))
     for key, (glsl_name, t) in _grouped(uniforms, arrays).items():
         if "{i}" in key and "." not in key:  # an array of plain values: lightPos[{i}]
             stem = key.split("[")[0]
@@ -448,9 +475,12 @@ def draft_profile(ctx: moderngl.Context, program: moderngl.Program, *, name: str
         if t.startswith("sampler") and value == "unused":
             unsure = f"a sampler with no likely texture: {unsure}"
         (draft.constants if kind == "constant" else draft.uniforms).append(Entry(key, value, unsure))
-    for n, blk in members.items():
-        if isinstance(blk, moderngl.UniformBlock):
-            draft.blocks.append(_block_text(n, blk.binding, intro.block_members(blk.index), ctx_, matrices))
+    blocks = [(n, blk) for n, blk in members.items() if isinstance(blk, moderngl.UniformBlock)]
+    taken = {blk.binding for _, blk in blocks if blk.binding}
+    free = (b for b in range(64) if b not in taken)
+    for n, blk in blocks:  # a block without a binding qualifier (binding 0) gets a free binding point
+        binding = blk.binding if blk.binding or len(blocks) == 1 else next(free)
+        draft.blocks.append(_block_text(n, binding, intro.block_members(blk.index), ctx_, matrices))
     return draft
 
 

@@ -4,6 +4,7 @@ drafted and graded in tests/test_course_kits.py)."""
 from __future__ import annotations
 
 import tomllib
+from pathlib import Path
 
 import pytest
 from typer.testing import CliRunner
@@ -11,6 +12,7 @@ from typer.testing import CliRunner
 import tests.test_profiles as styles
 from grader.cli.main import app
 from grader.engine.compiler import compile_program
+from grader.grading.submissions import find_shaders
 from grader.interface.draft import draft_profile
 from grader.interface.profiles import load_profile, parse_profile
 from tests.test_textures import LIGHTING_MAPS_FS, LIGHTING_MAPS_VS
@@ -93,3 +95,21 @@ def test_the_command_writes_a_draft_that_binds(tmp_path):
     assert profile.name == "template" and profile.attribute_names == ("aPos", "aNormal", "aTexCoords")
     result = runner.invoke(app, ["profile", "draft", str(tmp_path / "nothing")])
     assert result.exit_code == 2 and "error:" in result.output
+
+
+CORPUS = sorted(p for p in (Path(__file__).parent / "students").glob("*/correct-*") if p.is_dir())
+
+
+@pytest.mark.parametrize("folder", CORPUS, ids=[f"{p.parent.name}/{p.name}" for p in CORPUS])
+def test_drafts_of_the_corpus_bind_their_programs(gl, folder):
+    """Every correct submission of the test corpus (pv227 blocks, eye-space uniforms, every convention)."""
+    vertex, fragment = find_shaders(folder)
+    vs, fs = vertex.read_text(), fragment.read_text()
+    program, _ = compile_program(gl, vs, fs)
+    try:
+        draft = draft_profile(gl, program, name="drafted", source=str(folder), sources=(vs, fs))
+        profile = parse_profile(tomllib.loads(draft.text), source="draft")
+        assert profile.check(gl, program, vertex_source=vs, fragment_source=fs) == [], draft.text
+        assert draft.unsure <= 1, draft.text
+    finally:
+        program.release()

@@ -181,10 +181,12 @@ def _guess_light(owner: str, member: str, glsl_type: str, ctx: _Context, glsl_na
     for names, q in attenuation:
         if member in names:
             return ref(q), None
-    if "cutoff" in member or member in ("cosangle", "angle"):
+    if "cutoff" in member or member in ("cosangle", "angle") or re.search(r"inner|outer", member):
         smooth = "a smooth spot edge (conventions.spot_edge = \"smooth\"): the cosines of"
         if "outer" in member:
             return ref("spot_cos_cutoff"), f"{smooth} the outer cone (spot_cutoff_deg)"
+        if "inner" in member and "cos" in member:
+            return ref("spot_cos_inner"), None
         if "inner" in member or owner in ctx.smooth_owners:
             return ref("spot_cos_inner"), f"{smooth} the inner cone (spot_inner_deg)"
         if "cos" in member:

@@ -19,7 +19,6 @@ from dataclasses import dataclass, field
 
 import moderngl
 
-from grader.interface import std140
 from grader.interface.introspect import ProgramInterface, member_type, strip_comments
 
 _ROLE_WORDS = {"position": ("position", "pos", "vertex", "vert", "p"), "normal": ("normal", "norm", "nor", "n"),
@@ -486,4 +485,4 @@ def draft_profile(ctx: moderngl.Context, program: moderngl.Program, *, name: str
     return draft
 
 
-__all__ = ["Draft", "Entry", "draft_profile", "std140"]
+__all__ = ["Draft", "Entry", "draft_profile"]

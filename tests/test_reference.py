@@ -132,7 +132,7 @@ CONVENTION_SCENES = [
                                            "diffuse-ellipsoids", "hard/nonuniform-scale"]),
     (Conventions(two_sided=True), ["two-sided-planes", "per-pixel-pawns", "hard/degenerate-mesh"]),
     (Conventions(specular_gating="none", spot_edge="smooth", renormalize="fragment", two_sided=True),
-     ["spot-smooth-side", "two-sided-planes"]),
+     ["spot-smooth-side", "two-sided-planes", "lighting-maps", "textured-checker"]),  # with textures too
 ]
 CONVENTION_CASES = [pytest.param(name, m, id=f"{name}-{m}") for conventions, names in CONVENTION_SCENES
                     for name in names for m in all_models(scene_named(name).effects, conventions)]

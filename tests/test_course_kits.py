@@ -37,6 +37,8 @@ CASES: dict[tuple[str, str, str], str | None] = {
     ("cookbook", "spotlight", "correct"): None,
     ("cookbook", "spotlight", "spot-scales-ambient"): "spot-on-ambient",
     ("cookbook", "flat", "correct"): None,
+    ("cookbook", "two-sided", "correct"): None,
+    ("cookbook", "two-sided", "one-sided"): "one-sided-lighting",
     ("lighthouse3d", "directional-per-vertex", "correct"): None,
     ("lighthouse3d", "directional-per-pixel", "correct"): None,
     ("lighthouse3d", "directional-per-pixel", "light-reversed"): "light-direction-reversed",

@@ -320,6 +320,9 @@ from grader.cli.kit import kit_app  # noqa: E402
 
 app.add_typer(kit_app, name="kit")
 app.command(help=worker.__doc__)(worker)
+from grader.cli.profile import profile_app  # noqa: E402 - light, like students_app
+
+app.add_typer(profile_app, name="profile")
 
 
 def main() -> None:  # pragma: no cover - console entry point

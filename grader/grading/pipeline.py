@@ -45,6 +45,8 @@ if TYPE_CHECKING:
 
 IMAGE_KINDS = ("reference", "student", "diff", "flip", "residual")
 INTERFACE = "interface"
+PROFILE_SCENES = "profile"
+"""The `errors` stage of an assignment whose scenes give one uniform's quantities different values."""
 """The `compile.errors` stage of a program that compiles but does not match its profile (names, types, layout)."""
 TERMS_CHOICES = ("failing", "all", "off")
 """GradeOptions.terms: which graded scenes the lighting-term decomposition explains."""
@@ -495,6 +497,14 @@ def _grade_job(job: GradeJob, phases: _Phases) -> GradeResult:
                                             vertex_source=job.vertex_source)
         except InputError as err:
             _interface_error(result, err, renderer, program, job)
+            return result
+        scene_problems = [p for _, scene in a.loaded_scenes for p in binder.scene_problems(scene)]
+        if scene_problems:  # the instructor's error: the assignment's scenes break the profile's promises
+            result.status, result.compile_ok = "invalid", True
+            result.message = (f"the assignment's scenes do not fit profile '{job.profile.name}' (an instructor's "
+                              f"error, not the submission's):\n" + "\n".join(f"  - {p}" for p in scene_problems))
+            result.errors = [Diagnostic(PROFILE_SCENES, None, None, "error", p, None).to_dict()
+                             for p in scene_problems]
             return result
         result.warnings += [Diagnostic(INTERFACE, None, None, "warning", note, None).to_dict()
                             for note in binder.notes]  # accepted, but the student should know

@@ -33,7 +33,8 @@ _STATUS_MEANING = (
     "`compile.errors` of stage `interface`) · `timeout` (the student's program -- its compile, link and draws on "
     "every scene, not the grader's own work -- took longer than the time limit; infinite loops are real) · "
     "`crashed` (the sandboxed worker died, e.g. out of memory, or the grader's own work could not finish before "
-    "every scene was scored) · `invalid` (the sources break a limit: size, UTF-8, `#version`)")
+    "every scene was scored) · `invalid` (the sources break a limit: size, UTF-8, `#version`; or, the instructor's "
+    "error, the assignment's scenes break a promise of the profile: `errors` of stage `profile`)")
 
 
 class _Lenient(BaseModel):

@@ -11,6 +11,9 @@ in vec3 v_colour;
 in vec3 v_position_world;
 in vec3 v_normal_world;
 #endif
+#if defined(HAS_TEXTURES) && defined(SHADING_PHONG)
+in vec2 v_texcoord;
+#endif
 
 #if defined(TWO_SIDED) && !defined(MISTAKE_ONE_SIDED) && defined(SHADING_FLAT)
 flat in vec3 v_colour_back;
@@ -33,6 +36,9 @@ void main() {
     final_color = vec4(clamp(colour, 0.0, 1.0), 1.0);  // interpolation may overshoot 1 by rounding
 #endif
 #else
+#ifdef HAS_TEXTURES
+    sample_maps(v_texcoord);
+#endif
 #ifdef MISTAKE_NO_FRAGMENT_RENORMALIZE
     vec3 N = v_normal_world;
 #else

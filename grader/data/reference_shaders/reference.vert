@@ -7,6 +7,9 @@
 
 layout(location = 0) in vec4 position;  // object space
 layout(location = 1) in vec3 normal;    // object space
+#ifdef HAS_TEXTURES
+layout(location = 2) in vec2 texcoord;  // the lighting maps' coordinates
+#endif
 
 uniform mat4 u_model;            // object -> world
 uniform mat3 u_model_it;         // inverse transpose of the upper 3x3 of u_model (the normal matrix)
@@ -19,6 +22,9 @@ out vec3 v_colour;
 #else
 out vec3 v_position_world;
 out vec3 v_normal_world;
+#endif
+#if defined(HAS_TEXTURES) && defined(SHADING_PHONG)
+out vec2 v_texcoord;
 #endif
 
 #if defined(TWO_SIDED) && !defined(MISTAKE_ONE_SIDED) && defined(SHADING_FLAT)
@@ -47,11 +53,17 @@ void main() {
 #endif
     gl_Position = u_view_projection * P;
 #if defined(SHADING_FLAT) || defined(SHADING_GOURAUD)
+#ifdef HAS_TEXTURES
+    sample_maps(texcoord);  // per-vertex lighting: the maps at the vertex, like its other material data
+#endif
     v_colour = shade(P.xyz / P.w, N);
 #if defined(TWO_SIDED) && !defined(MISTAKE_ONE_SIDED)
     v_colour_back = shade(P.xyz / P.w, -N);
 #endif
 #else
+#ifdef HAS_TEXTURES
+    v_texcoord = texcoord;
+#endif
     v_position_world = P.xyz / P.w;
     v_normal_world = N;
 #endif

@@ -98,6 +98,27 @@ def test_the_reference_is_the_clamped_sum_of_its_terms(scene_name: str):
             assert images.image(term.id).max() > 0, term.id  # each of these scenes has a far side
 
 
+@pytest.mark.parametrize("scene_name, conventions", [
+    ("lighting-maps", {}), ("textured-checker", {}), ("backlit-spheres", {"specular_gating": "none"}),
+    ("spot-smooth-pawns", {"spot_edge": "smooth"}), ("two-sided-planes", {"two_sided": True})])
+def test_terms_sum_to_the_reference_with_textures_and_under_conventions(scene_name: str, conventions: dict):
+    """The term renders multiply by the lighting maps and follow the assignment's conventions as the reference
+    does: their sum is the reference, and the reference blames nothing."""
+    from grader.spec.conventions import Conventions
+
+    scene = resolve_scene(scene_name)
+    model = scene.default_model.model_copy(update={"conventions": Conventions(**conventions)})
+    ref = renderer().render_reference(scene, model)
+    images = render_terms(renderer(), scene, model, (scene.image.width, scene.image.height))
+    error = np.abs(np.clip(images.total, 0, 1) - ref.rgb).max(axis=2)[ref.coverage]
+    if model.shading.value == "gouraud":
+        assert np.mean(error < CONSISTENT) > 0.75
+    else:
+        assert error.max() < 1e-5, error.max()
+    report = decompose(renderer(), scene, model, ref, ref, threshold=THRESHOLD)
+    assert report.blamed == [], report.blamed
+
+
 def test_box_least_squares_finds_the_bounded_minimum():
     rng = np.random.default_rng(1)
     for _ in range(20):

@@ -242,16 +242,22 @@ class Renderer:
         else:
             program = self.programs.reference(scene, model)
         bind_scene_uniforms(program, scene, size)
-        bind = bind_reference_object
-        if scene.textured:
-            def bind(program: moderngl.Program, obj: SceneObject, geometry: ObjectGeometry) -> None:
-                bind_reference_maps(self.textures, program, scene, obj)
-                bind_reference_object(program, obj, geometry)
         with self.target(size, samples=self.samples if samples is None else samples,
                          dtype=self.colour_dtype) as read:
-            self.draw_objects(scene, program, bind)
+            self.draw_objects(scene, program, self.reference_binder(scene))
             (colour,), coverage = read()
         return Frame(colour, coverage)
+
+    def reference_binder(self, scene: Scene) -> Callable[[moderngl.Program, SceneObject, ObjectGeometry], None]:
+        """How a reference program binds each object of `scene`: its transforms and material, and its lighting
+        maps when the scene is textured."""
+        if not scene.textured:
+            return bind_reference_object
+
+        def bind(program: moderngl.Program, obj: SceneObject, geometry: ObjectGeometry) -> None:
+            bind_reference_maps(self.textures, program, scene, obj)
+            bind_reference_object(program, obj, geometry)
+        return bind
 
 
 def sampling(samples: int, max_samples: int) -> tuple[int, int]:

@@ -37,7 +37,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from grader.core.timing import stage
-from grader.engine.render import Frame, Renderer, bind_reference_object, bind_scene_uniforms, set_uniform
+from grader.engine.render import Frame, Renderer, bind_scene_uniforms, set_uniform
 from grader.engine.shaders import REFERENCE_DIR, reference_defines, reference_version
 from grader.grading.mistakes import scene_digest
 from grader.imaging.images import png_bytes
@@ -171,7 +171,7 @@ def render_terms(renderer: Renderer, scene: Scene, model: LightingModel, size: t
         set_uniform(program, "u_term_kind", kind)
         set_uniform(program, "u_term_light", light)
         with renderer.target(size, samples=renderer.samples, dtype="f4") as read:
-            renderer.draw_objects(scene, program, bind_reference_object)
+            renderer.draw_objects(scene, program, renderer.reference_binder(scene))
             (colour,), _coverage = read()
         images[term.id] = colour[..., :3]
     stacked = TermImages.of(images, scene_terms(scene))

@@ -235,9 +235,9 @@ vec3 shade(vec3 P, vec3 N) {
 #endif
 #ifdef TERMS_ONLY
         if (i == u_term_light && u_term_kind == 1)
-            term += u_material.diffuse * factor * u_lights[i].diffuse * max(NdotL, 0.0);
+            term += u_material.diffuse * MAP_DIFFUSE * factor * u_lights[i].diffuse * max(NdotL, 0.0);
         if (i == u_term_light && u_term_kind == 3)
-            term += u_material.diffuse * factor * u_lights[i].diffuse * max(-NdotL, 0.0);
+            term += u_material.diffuse * MAP_DIFFUSE * factor * u_lights[i].diffuse * max(-NdotL, 0.0);
 #endif
 #endif
 #ifdef HAS_SPECULAR
@@ -277,14 +277,15 @@ vec3 shade(vec3 P, vec3 N) {
             if (i == u_term_light && ((u_term_kind == 2 && NdotL > 0.0) || (u_term_kind == 4 && !(NdotL > 0.0))))
 #endif
 #ifdef TERMS_ONLY
-                term += u_material.specular * factor * u_lights[i].specular * safe_pow(max(cos_beta, 0.0), u_material.shininess);
+                term += u_material.specular * MAP_SPECULAR * factor * u_lights[i].specular *
+                        safe_pow(max(cos_beta, 0.0), u_material.shininess);
 #endif
         }
 #endif
     }
 #endif
 #if defined(TERMS_ONLY) && defined(HAS_AMBIENT)
-    if (u_term_kind == 0) term = u_material.ambient * ambient;
+    if (u_term_kind == 0) term = u_material.ambient * MAP_AMBIENT * ambient;
 #endif
 #ifdef TERMS_ONLY
     return term;  // one term, unclamped

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import os
+import shutil
+import tempfile
 from pathlib import Path
 
 import moderngl
@@ -34,6 +37,21 @@ def renderer(ctx: moderngl.Context) -> Renderer:
     r.release()
 
 
+def pytest_configure(config: pytest.Config) -> None:
+    """The persistent render cache (grader.engine.framestore) of this run: a fresh folder, so that no test reads
+    or fills the user's ~/.cache/grader and every run starts cold. Subprocesses (CLI, servers) inherit it."""
+    folder = tempfile.mkdtemp(prefix="grader-test-cache-")
+    config.stash[_CACHE_KEY] = folder
+    os.environ["GRADER_CACHE_DIR"] = folder
+
+
+def pytest_unconfigure(config: pytest.Config) -> None:
+    folder = config.stash.get(_CACHE_KEY, None)
+    if folder:
+        shutil.rmtree(folder, ignore_errors=True)
+
+
+_CACHE_KEY = pytest.StashKey[str]()
 API_TESTS = Path(__file__).resolve().parent / "api"
 
 

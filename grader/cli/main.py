@@ -10,6 +10,7 @@ from rich.console import Console
 from rich.table import Column, Table
 
 from grader.cli.errors import err_console, reports_errors
+from grader.cli.warm import NO_CACHE_HELP, cache_setting, warm
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="Grade GPU-lighting shader coursework against reference lighting models.")
@@ -126,6 +127,7 @@ def grade(
     as_json: Annotated[bool, typer.Option("--json", help="print the result object as JSON")] = False,
     timeout: Annotated[float, typer.Option(help="seconds one submission may take")] = 60.0,
     flip: Annotated[bool, typer.Option("--flip", help=FLIP_HELP)] = False,
+    no_cache: Annotated[bool, typer.Option("--no-cache", help=NO_CACHE_HELP)] = False,
 ) -> None:
     """Grade one submission against an assignment (sandboxed), print a table or the JSON result."""
     import json
@@ -140,7 +142,7 @@ def grade(
     a = resolve_assignment(assignment)
     prof = load_profile(profile)
     submission = load_submission(path)
-    with WorkerPool(1, timeout_s=timeout) as pool:
+    with cache_setting(no_cache=no_cache), WorkerPool(1, timeout_s=timeout) as pool:
         result = grade_submission(submission, a, prof, pool=pool,
                                   options=GradeOptions(images=out is not None, flip=flip))
     paths = {}
@@ -166,13 +168,15 @@ def batch(
     force: Annotated[bool, typer.Option(help="regrade submissions unchanged since the last run")] = False,
     timeout: Annotated[float, typer.Option(min=0.1, help="seconds one submission may take")] = 60.0,
     flip: Annotated[bool, typer.Option("--flip", help=FLIP_HELP)] = False,
+    no_cache: Annotated[bool, typer.Option("--no-cache", help=NO_CACHE_HELP)] = False,
 ) -> None:
     """Grade a class (resumable), write per-student results, exports and an HTML report (docs/batch.md)."""
     from grader.classroom.batch import run_batch
     from grader.cli.batch_ui import RichProgress, print_summary
 
-    summary = run_batch(source, assignment, out, profile_ref=profile, workers=workers, timeout_s=timeout,
-                        force=force, flip=flip, progress=RichProgress(err_console))
+    with cache_setting(no_cache=no_cache):
+        summary = run_batch(source, assignment, out, profile_ref=profile, workers=workers, timeout_s=timeout,
+                            force=force, flip=flip, progress=RichProgress(err_console))
     print_summary(summary, console)
 
 
@@ -276,6 +280,7 @@ def bench(
 from grader.cli.service import students_app  # noqa: E402 - light: imports what it needs when a command runs
 
 app.add_typer(students_app, name="students")
+app.command()(warm)
 
 
 def main() -> None:  # pragma: no cover - console entry point

@@ -14,7 +14,8 @@ Stage names used by the engine: ``compile`` (the student's program, including th
 ``render`` (drawing: the student's scenes, reference and variant renders), ``readback`` (copying pixels
 back, resolving multisampling), ``compare`` (image comparison and scoring statistics), ``diagnosis``
 (the diagnosis's own work outside its renders and comparisons), ``match_model``, ``flip`` (the FLIP map),
-``png`` (PNG encoding, heatmaps included).
+``png`` (PNG encoding, heatmaps included), ``render_cache`` (reading and writing the persistent render store,
+grader.engine.framestore).
 """
 
 from __future__ import annotations

@@ -1,11 +1,21 @@
-"""Reference renders of one worker: the warm cache keyed by what determines an image, the reference a student
-is graded against (Gouraud's two readings of the clamp), the reference PNG encoded once."""
+"""Reference renders of one worker: the warm cache keyed by what determines an image (in memory, over the
+persistent store of grader.engine.framestore), the reference a student is graded against (Gouraud's two
+readings of the clamp), the reference PNG encoded once."""
 
 from __future__ import annotations
 
 import weakref
+from collections.abc import Iterator, MutableMapping
+from pathlib import Path
 
+import moderngl
+import numpy as np
+
+from grader import __version__
+from grader.core.resources import data_dir
 from grader.core.timing import stage
+from grader.engine.framestore import FrameStore, cache_dir_setting, source_digest, user_cache_dir
+from grader.engine.gl import describe
 from grader.engine.render import Frame, Renderer
 from grader.engine.shaders import reference_version
 from grader.grading.mistakes import scene_digest
@@ -23,14 +33,78 @@ from grader.spec.scene import LightingModel, Scene, Shading
 
 # --- worker side -----------------------------------------------------------------------------------------
 
+_PACKAGE = Path(__file__).resolve().parents[1]
+
+
+def render_environment(ctx: moderngl.Context) -> tuple:
+    """What besides a render's key decides its pixels, for the persistent store's names: the GL vendor, renderer
+    and version strings of `ctx`, the grader's version with a digest of the code that draws (grader.engine,
+    grader.spec, the mistakes' definitions) and the reference shaders, numpy's and moderngl's versions."""
+    gl = describe(ctx)
+    code = source_digest(_PACKAGE / "engine", _PACKAGE / "spec", _PACKAGE / "grading" / "mistakes.py",
+                         Path(__file__))
+    return (("gl", gl["GL_VENDOR"], gl["GL_RENDERER"], gl["GL_VERSION"]), ("grader", __version__, code),
+            ("reference", reference_version()), ("numpy", np.__version__), ("moderngl", moderngl.__version__))
+
+
+def open_store(ctx: moderngl.Context, default: Path | None = None) -> FrameStore | None:
+    """The persistent store in the folder GRADER_CACHE_DIR names (None when it says ``off``), else in `default`
+    (the command line's: the user's cache folder; grader.engine.framestore)."""
+    directory = cache_dir_setting(user_cache_dir() if default is None else default)
+    if directory is None:
+        return None
+    return FrameStore(directory, environment=render_environment(ctx))
+
+
+class FrameMap(MutableMapping[tuple, Frame]):
+    """Frames by key in memory, read through from and written through to a persistent `FrameStore` (if any)
+    under `namespace`. ``clear()`` and ``del`` drop the memory copies only: the stored entries stay right (the
+    store has its own bound). ``len`` and iteration are over the memory copies."""
+
+    def __init__(self, store: FrameStore | None, namespace: str) -> None:
+        self.store, self.namespace = store, namespace
+        self._memory: dict[tuple, Frame] = {}
+
+    def __getitem__(self, key: tuple) -> Frame:
+        frame = self._memory.get(key)
+        if frame is None and self.store is not None:
+            with stage("render_cache"):
+                frame = self.store.get((self.namespace, key))
+            if frame is not None:
+                self._memory[key] = frame
+        if frame is None:
+            raise KeyError(key)
+        return frame
+
+    def __setitem__(self, key: tuple, frame: Frame) -> None:
+        self._memory[key] = frame
+        if self.store is not None:
+            with stage("render_cache"):
+                self.store.put((self.namespace, key), frame)
+
+    def __delitem__(self, key: tuple) -> None:
+        del self._memory[key]
+
+    def __iter__(self) -> Iterator[tuple]:
+        return iter(self._memory)
+
+    def __len__(self) -> int:
+        return len(self._memory)
+
+    def clear(self) -> None:
+        self._memory.clear()
+
+
 class WorkerCache:
     """Per-process warm state: the renderer and reference / mistake renders keyed by what determines them
-    (scene contents, lighting model, extra defines, the renderer's settings, the reference version)."""
+    (scene contents, lighting model, extra defines, the renderer's settings, the reference version), in memory
+    and in the persistent `store` (grader.engine.framestore; None: memory only)."""
 
-    def __init__(self, renderer: Renderer) -> None:
+    def __init__(self, renderer: Renderer, store: FrameStore | None = None) -> None:
         self.renderer = renderer
-        self.frames: dict[tuple, Frame] = {}
-        self.variants: dict[tuple, Frame] = {}  # grader.grading.diagnosis's cache, keyed by mistakes.variant_key
+        self.store = store
+        self.frames = FrameMap(store, "reference")
+        self.variants = FrameMap(store, "variant")  # grader.grading.diagnosis's cache, keyed by mistakes.variant_key
         self.reference_pngs: weakref.WeakKeyDictionary[Frame, bytes] = weakref.WeakKeyDictionary()
         self.distinct: dict[tuple, bool] = {}  # grader.grading.matching's tells-apart answers
 
@@ -53,7 +127,8 @@ _local_cache: WorkerCache | None = None
 
 
 def worker_cache() -> WorkerCache:
-    """The worker's cache (inside a sandbox worker) or a process-local one."""
+    """The worker's cache (inside a sandbox worker) or a process-local one, over the persistent store that
+    GRADER_CACHE_DIR names when the cache is first made (open_store)."""
     global _local_cache
     try:
         from grader.engine.worker import gl_worker_state as worker_state
@@ -62,10 +137,11 @@ def worker_cache() -> WorkerCache:
         state = None
     if state is not None:  # a sandbox.WorkerState: its renderer lives on the worker's context
         if "grading" not in state.cache:
-            state.cache["grading"] = WorkerCache(state.renderer)
+            state.cache["grading"] = WorkerCache(state.renderer, open_store(state.renderer.ctx))
         return state.cache["grading"]
     if _local_cache is None:
-        _local_cache = WorkerCache(Renderer())
+        renderer = Renderer()
+        _local_cache = WorkerCache(renderer, open_store(renderer.ctx))
     return _local_cache
 
 

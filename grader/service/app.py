@@ -113,9 +113,11 @@ def start_services(settings: Settings) -> Services:
     # the connections grading needs.
     grading_db = open_database(settings, pool_size=settings.workers + 2, max_overflow=2)
     queue = GradingQueue(settings, grading_db, store)
+    os.environ.update(settings.render_cache_env())  # the workers' render cache (inherited when they start)
     queue.start()
     log.info("grading with %d sandboxed worker(s); database %s; data in %s", settings.workers,
              db.url.render_as_string(hide_password=True), data_dir)
+    log.info("render cache: %s", settings.render_cache_dir or "off")
     return Services(settings, db, store, queue, RateLimiter(settings.submissions_per_minute), token.value)
 
 

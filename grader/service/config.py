@@ -44,6 +44,12 @@ class Settings(BaseSettings):
                                                            "offers instead of the built-in ones")
     diagnose: bool = Field(True, description="name the known mistake that explains an imperfect scene")
     match_model: bool = Field(True, description="report which reference lighting model the images match best")
+    cache_dir: str | None = Field(None, description="folder of the persistent render cache the workers share "
+                                                    "(reference and mistake-variant images; `grader warm` "
+                                                    "fills it), or `off`; default: render-cache in the data "
+                                                    "folder")
+    cache_max_mb: int = Field(2048, ge=1, description="size bound of the render cache, MiB (the least recently "
+                                                      "used entries are removed first)")
     instructor_token: SecretStr | None = Field(None, description="the instructor's bearer token; if unset, one "
                                                                  "is generated at first start and stored in "
                                                                  "the data folder")
@@ -61,6 +67,22 @@ class Settings(BaseSettings):
     @property
     def images_dir(self) -> Path:
         return self.resolved_data_dir / "images"
+
+    @property
+    def render_cache_dir(self) -> Path | None:
+        """The render cache's folder (None: `off`)."""
+        if self.cache_dir is None or not self.cache_dir.strip():
+            return self.resolved_data_dir / "render-cache"
+        if self.cache_dir.strip().lower() == "off":
+            return None
+        return Path(self.cache_dir.strip()).expanduser().resolve()
+
+    def render_cache_env(self) -> dict[str, str]:
+        """The environment that gives sandboxed workers this render cache (grader.engine.framestore reads it when
+        a worker starts): set it before the worker pool starts."""
+        folder = self.render_cache_dir
+        return {"GRADER_CACHE_DIR": "off" if folder is None else str(folder),
+                "GRADER_CACHE_MAX_MB": str(self.cache_max_mb)}
 
 
 def load_settings(**overrides: Any) -> Settings:

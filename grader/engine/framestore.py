@@ -1,0 +1,320 @@
+"""A persistent, content-addressed store of reference and mistake-variant renders (`Frame`s), shared by every
+process that grades on this machine: `grader grade`, `grader batch`, the service's workers, `grader warm`.
+
+An entry's name is the SHA-256 of the render's key (what the in-process caches key it by: scene digest,
+lighting model, extra defines or mistake id, size, renderer settings, reference version) together with the
+store's *environment* (the GL vendor, renderer and version strings of the context, the grader's version and a
+digest of the code that draws, the numpy and moderngl versions): a change to any of them is a different name,
+so a different driver or grader never reads another's images.
+
+File format (one file an entry, ``<sha256>.frame``): a magic line, a JSON header (the key and environment as
+text, the image's shape, the encoding, the payload's length and CRC-32) and the payload: the coverage mask
+packed to bits and the float32 RGBA values exactly as rendered, bit for bit (float16 is not exact, and an
+approximate reference would change scores) -- of the covered pixels only, when every uncovered pixel holds
+the same value (the clear colour; always, for the reference shaders), else of every pixel. Measured on this
+machine (320x240, 56 % covered): 1.2 MB raw, 0.69 MB stored, ~1 ms to decode; zlib (level 1, bytes shuffled)
+would save another ~40 % for ~2-5 ms a read, and a wrong submission reads dozens of frames.
+
+Guarantees:
+- never a wrong image: a file whose magic, header, key, length or CRC do not match is a miss, and is removed;
+- concurrent writers: an entry is written to a temporary file in the same folder and renamed over its name
+  (``os.replace``, atomic on POSIX), so readers see a whole file or none, and two processes writing the same
+  key leave one valid entry;
+- bounded: when the folder holds more than ``max_bytes``, the least recently used entries (by mtime, which a
+  hit refreshes) are removed down to 80 % of it. Each process re-counts the folder at its first write, every
+  ``RECOUNT_EVERY`` writes and whenever its running count passes the bound;
+- never an error: a folder that cannot be created or written makes the store read-only (or empty) for the
+  process, with one warning in the log.
+
+Settings (environment, read when a store is opened): ``GRADER_CACHE_DIR`` -- the folder, or ``off`` for no
+persistent store; unset, the caller's default (the service: ``<data>/render-cache``; the command line: the
+user's cache folder, ``$XDG_CACHE_HOME/grader`` or ``~/.cache/grader``). ``GRADER_CACHE_MAX_MB`` -- the bound,
+MiB (default `DEFAULT_MAX_MB`).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import os
+import tempfile
+import time
+import zlib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from grader.core.errors import InputError
+from grader.engine.render import Frame
+
+log = logging.getLogger(__name__)
+
+ENV_DIR = "GRADER_CACHE_DIR"
+ENV_MAX_MB = "GRADER_CACHE_MAX_MB"
+OFF = "off"
+DEFAULT_MAX_MB = 2048
+"""The default bound, MiB: `grader warm --all` fills ~{see docs/bench.md} of it."""
+SUFFIX = ".frame"
+MAGIC = b"grader-frame 1\n"
+RECOUNT_EVERY = 64
+"""Writes after which a process re-counts the folder (other processes write to it too)."""
+STALE_TMP_S = 600.0
+"""Temporary files older than this (a writer that died mid-write) are removed when the folder is counted."""
+_LOW_WATER = 0.8
+_PIXEL = np.dtype((np.void, 16))
+"""One RGBA float32 pixel as an opaque 16-byte element."""
+
+
+def user_cache_dir() -> Path:
+    """The user's cache folder for the grader: ``$XDG_CACHE_HOME/grader``, else ``~/.cache/grader``."""
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base).expanduser() / "grader"
+
+
+def cache_dir_setting(default: Path | None) -> Path | None:
+    """The store's folder: ``GRADER_CACHE_DIR`` when set (None for ``off``), else `default` (None: no store)."""
+    value = os.environ.get(ENV_DIR, "").strip()
+    if not value:
+        return default
+    if value.lower() == OFF:
+        return None
+    return Path(value).expanduser().resolve()
+
+
+def max_bytes_setting() -> int:
+    """``GRADER_CACHE_MAX_MB`` in bytes (default DEFAULT_MAX_MB); InputError naming the variable if it is not a
+    whole number of MiB >= 1."""
+    value = os.environ.get(ENV_MAX_MB, "").strip()
+    if not value:
+        return DEFAULT_MAX_MB * 2**20
+    try:
+        mb = int(value)
+    except ValueError:
+        mb = 0
+    if mb < 1:
+        raise InputError(f"must be a whole number of MiB, at least 1 (got {value!r})", field=ENV_MAX_MB)
+    return mb * 2**20
+
+
+def source_digest(*paths: Path) -> str:
+    """A digest of the named files and of every ``*.py`` in the named folders (names and contents)."""
+    h = hashlib.sha256()
+    for path in paths:
+        files = sorted(path.glob("*.py")) if path.is_dir() else [path]
+        for file in files:
+            h.update(file.name.encode() + b"\0" + file.read_bytes() + b"\0")
+    return h.hexdigest()[:16]
+
+
+@dataclass
+class StoreStats:
+    """What one process did with a store: reads that found an entry, reads that did not, entries written."""
+
+    hits: int = 0
+    misses: int = 0
+    writes: int = 0
+    bytes_written: int = 0
+    removed_corrupt: int = 0
+    evicted: int = 0
+
+
+class FrameStore:
+    """Frames on disk by key: :meth:`get` (None on a miss) and :meth:`put`. See the module docstring."""
+
+    def __init__(self, directory: Path, *, environment: tuple, max_bytes: int | None = None) -> None:
+        self.directory = Path(directory)
+        self.environment = tuple(environment)
+        self.max_bytes = max_bytes_setting() if max_bytes is None else int(max_bytes)
+        self.stats = StoreStats()
+        self._counted: int | None = None  # bytes in the folder at the last count, plus this process's writes since
+        self._writes_since_count = 0
+        self._writable = True
+
+    # --- names -----------------------------------------------------------------------------------------------
+
+    def _text(self, key: tuple) -> str:
+        return repr((self.environment, tuple(key)))
+
+    def path(self, key: tuple) -> Path:
+        """The file of `key`'s entry (it may not exist)."""
+        return self.directory / (hashlib.sha256(self._text(key).encode()).hexdigest() + SUFFIX)
+
+    # --- reading ---------------------------------------------------------------------------------------------
+
+    def get(self, key: tuple) -> Frame | None:
+        """The frame stored under `key`, or None (no entry, or one that is unreadable: it is removed)."""
+        path = self.path(key)
+        try:
+            data = path.read_bytes()
+        except OSError:
+            self.stats.misses += 1
+            return None
+        frame = self._decode(data, self._text(key))
+        if frame is None:
+            self.stats.misses += 1
+            self.stats.removed_corrupt += 1
+            log.warning("render cache: removed an unreadable entry %s", path)
+            _unlink(path)
+            return None
+        self.stats.hits += 1
+        try:
+            os.utime(path)  # least recently used goes first
+        except OSError:
+            pass
+        return frame
+
+    @staticmethod
+    def _decode(data: bytes, text: str) -> Frame | None:
+        try:
+            if not data.startswith(MAGIC):
+                return None
+            end = data.index(b"\n", len(MAGIC))
+            header = json.loads(data[len(MAGIC):end])
+            if header.get("key") != text:
+                return None
+            h, w = (int(v) for v in header["shape"])
+            payload = memoryview(data)[end + 1:]
+            if len(payload) != header["length"] or zlib.crc32(payload) != header["crc32"]:
+                return None
+            return _unpack(payload, h, w, header["encoding"])
+        except (ValueError, KeyError, TypeError, json.JSONDecodeError):
+            return None
+
+    # --- writing ---------------------------------------------------------------------------------------------
+
+    def put(self, key: tuple, frame: Frame) -> None:
+        """Store `frame` under `key` (replacing an entry of the same key); never raises for the file system."""
+        if not self._writable:
+            return
+        encoding, payload = _pack(frame)
+        header = {"key": self._text(key), "shape": list(frame.coverage.shape), "encoding": encoding,
+                  "length": len(payload), "crc32": zlib.crc32(payload)}
+        data = MAGIC + json.dumps(header).encode() + b"\n" + payload
+        path = self.path(key)
+        try:
+            self.directory.mkdir(parents=True, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(dir=self.directory, prefix=".", suffix=".tmp")
+            try:
+                with os.fdopen(fd, "wb") as f:
+                    f.write(data)
+                os.replace(tmp, path)
+            except BaseException:
+                _unlink(Path(tmp))
+                raise
+        except OSError as exc:
+            self._writable = False
+            log.warning("render cache: cannot write to %s (%s); it is read-only for this process", self.directory,
+                        exc)
+            return
+        self.stats.writes += 1
+        self.stats.bytes_written += len(data)
+        self._writes_since_count += 1
+        if self._counted is None or self._writes_since_count >= RECOUNT_EVERY:
+            self._counted = self.size_bytes()
+            self._writes_since_count = 0
+        else:
+            self._counted += len(data)
+        if self._counted > self.max_bytes:
+            self.evict()
+
+    # --- the folder ------------------------------------------------------------------------------------------
+
+    def _entries(self) -> list[tuple[float, int, Path]]:
+        """(mtime, bytes, path) of every entry; removes temporary files a dead writer left."""
+        out = []
+        now = time.time()
+        try:
+            items = list(os.scandir(self.directory))
+        except OSError:
+            return []
+        for item in items:
+            try:
+                st = item.stat()
+            except OSError:
+                continue  # removed meanwhile
+            if item.name.endswith(SUFFIX):
+                out.append((st.st_mtime, st.st_size, Path(item.path)))
+            elif item.name.endswith(".tmp") and now - st.st_mtime > STALE_TMP_S:
+                _unlink(Path(item.path))
+        return out
+
+    def size_bytes(self) -> int:
+        """Bytes in the folder's entries now."""
+        return sum(size for _, size, _ in self._entries())
+
+    def count(self) -> int:
+        """Entries in the folder now."""
+        return len(self._entries())
+
+    def evict(self) -> int:
+        """Remove the least recently used entries until the folder holds at most 80 % of `max_bytes`; how many."""
+        entries = sorted(self._entries(), key=lambda e: e[0])
+        total = sum(size for _, size, _ in entries)
+        removed = 0
+        if total > self.max_bytes:
+            goal = self.max_bytes * _LOW_WATER
+            for _, size, path in entries:
+                if total <= goal:
+                    break
+                _unlink(path)
+                total -= size
+                removed += 1
+        self._counted, self._writes_since_count = total, 0
+        self.stats.evicted += removed
+        return removed
+
+
+def _pack(frame: Frame) -> tuple[str, bytes]:
+    """(encoding, payload) of a frame: the coverage mask packed to bits, then either ``sparse`` -- one RGBA value
+    every uncovered pixel has (bitwise) and the covered pixels' RGBA in row order -- or, when the uncovered
+    pixels differ, ``dense``: every pixel's RGBA. float32 little-endian throughout, bit-exact."""
+    colour = np.ascontiguousarray(frame.colour, dtype="<f4")
+    coverage = np.asarray(frame.coverage, dtype=bool)
+    if colour.ndim != 3 or colour.shape[2] != 4 or coverage.shape != colour.shape[:2]:
+        raise ValueError(f"a frame's colour must be (H, W, 4) with an (H, W) coverage, not {colour.shape} and "
+                         f"{coverage.shape}")
+    pixels = colour.reshape(-1).view(_PIXEL)  # a pixel's 16 bytes as one element: copied bit for bit, fast
+    flat = coverage.ravel()
+    mask = np.packbits(flat).tobytes()
+    background = pixels[~flat]
+    if background.size == 0 or bool((background == background[0]).all()):
+        first = background[0].tobytes() if background.size else bytes(16)
+        return "sparse", mask + first + pixels[flat].tobytes()
+    return "dense", mask + pixels.tobytes()
+
+
+def _unpack(payload: memoryview, h: int, w: int, encoding: str) -> Frame | None:
+    """The frame `_pack` made, or None if the payload does not fit its shape and encoding."""
+    n = h * w
+    mask_bytes = (n + 7) // 8
+    if len(payload) < mask_bytes:
+        return None
+    flat = np.unpackbits(np.frombuffer(payload[:mask_bytes], dtype=np.uint8), count=n).view(bool)
+    rest = payload[mask_bytes:]
+    if encoding == "dense":
+        if len(rest) != n * 16:
+            return None
+        pixels = np.frombuffer(rest, dtype="<f4").astype(np.float32)
+    elif encoding == "sparse":
+        if len(rest) != 16 + int(np.count_nonzero(flat)) * 16:
+            return None
+        pixels = np.empty(n * 4, dtype=np.float32)
+        cells = pixels.view(_PIXEL)
+        cells[:] = np.frombuffer(rest[:16], dtype=_PIXEL)
+        cells[flat] = np.frombuffer(rest[16:], dtype=_PIXEL)
+    else:
+        return None
+    return Frame(pixels.reshape(h, w, 4), flat.reshape(h, w))
+
+
+def _unlink(path: Path) -> None:
+    try:
+        path.unlink()
+    except OSError:
+        pass  # another process removed it first, or the folder is read-only
+
+
+__all__ = ["FrameStore", "StoreStats", "cache_dir_setting", "max_bytes_setting", "source_digest",
+           "user_cache_dir", "ENV_DIR", "ENV_MAX_MB", "OFF", "DEFAULT_MAX_MB"]

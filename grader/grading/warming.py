@@ -1,0 +1,105 @@
+"""Filling the persistent render store ahead of time (`grader warm`): every reference and mistake variant a grade
+of an assignment may render, so that a fresh process (a `grader grade`, a Gradescope or PrairieLearn container,
+a restarted service) grades without compiling any reference program.
+
+What a grade of a scene may render (grader.grading.pipeline, diagnosis, matching), and so what is warmed:
+- the reference of the assignment's model, and for Gouraud shading its second reading of the clamp
+  (grader.grading.references.closest_reference);
+- the reference of every lighting model that makes a difference for the scene (the model report);
+- the variant of every known mistake that applies to the scene under the assignment's model, at the scene's
+  size (the diagnosis), and of every model such a mistake applies to (the model report of a diagnosed scene).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+
+from grader.grading.diagnosis import variant_frame
+from grader.grading.mistakes import MISTAKES, scene_digest
+from grader.grading.references import CLAMP_AFTER_INTERPOLATION, WorkerCache, worker_cache
+from grader.sandbox.pool import Outcome, WorkerPool
+from grader.spec.assignments import Assignment
+from grader.spec.scene import Scene, Shading, all_models
+
+
+@dataclass
+class WarmReport:
+    """What warming did: frames already stored, entries written and their bytes, the time it took."""
+
+    present: int = 0
+    written: int = 0
+    bytes_written: int = 0
+    seconds: float = 0.0
+
+
+def warm_scene(cache: WorkerCache, scene: Scene, assignment: Assignment) -> None:
+    """Every frame a grade of `scene` in `assignment` may render, through `cache` (rendered and stored unless
+    stored already)."""
+    model = assignment.lighting_model
+    size = (scene.image.width, scene.image.height)
+    cache.reference(scene, model)
+    if model.shading is Shading.GOURAUD:
+        cache.reference(scene, model, CLAMP_AFTER_INTERPOLATION)
+    models = all_models(scene.effects)
+    for m in models:
+        cache.reference(scene, m)
+    for mistake in MISTAKES:
+        if not mistake.applies(scene, model):
+            continue
+        variant_frame(cache.renderer, scene, model, mistake, size, cache.variants)
+        if mistake.defines:  # grader.grading.matching.add_model_errors of a scene this mistake explains
+            for m in models:
+                if m != model and mistake.applies(scene, m):
+                    variant_frame(cache.renderer, scene, m, mistake, size, cache.variants)
+
+
+def warm_job(job: tuple[Assignment, int]) -> tuple[int, int, int]:
+    """A sandbox worker's job: warm scene `index` of the assignment into the worker's store (the one
+    GRADER_CACHE_DIR names); (entries already there, entries written, bytes written)."""
+    assignment, index = job
+    cache = worker_cache()
+    if cache.store is None:
+        raise ValueError("the render cache is off (GRADER_CACHE_DIR=off): there is nothing to warm")
+    stats = cache.store.stats
+    before = (stats.hits, stats.writes, stats.bytes_written)
+    try:
+        warm_scene(cache, assignment.loaded_scenes[index][1], assignment)
+    finally:  # a long warm holds one scene's frames at a time
+        cache.frames.clear()
+        cache.variants.clear()
+    return stats.hits - before[0], stats.writes - before[1], stats.bytes_written - before[2]
+
+
+def warm(pool: WorkerPool, assignments: list[Assignment], *,
+         progress: Callable[[str], None] = lambda message: None) -> WarmReport:
+    """Warm the store the pool's workers use for every scene of `assignments`, a job a scene (a scene and model
+    two assignments share: once); RuntimeError naming the scene if a job fails."""
+    started = time.perf_counter()
+    jobs: dict[tuple[str, str], tuple[Assignment, int]] = {}
+    for a in assignments:
+        for i, (_, scene) in enumerate(a.loaded_scenes):
+            jobs.setdefault((scene_digest(scene), str(a.lighting_model)), (a, i))
+    report = WarmReport()
+    progress(f"{len(assignments)} assignment(s), {len(jobs)} scene(s), {pool.size} worker(s)")
+
+    def run(job: tuple[Assignment, int]) -> tuple[Assignment, int, Outcome]:
+        return job[0], job[1], pool.run(warm_job, job)
+
+    with ThreadPoolExecutor(pool.size) as threads:  # pool.run from several threads: a worker each
+        for done, (a, i, outcome) in enumerate(threads.map(run, jobs.values()), start=1):
+            name = a.loaded_scenes[i][1].name
+            if not outcome.ok:
+                raise RuntimeError(f"warming {a.name} scene {name} failed ({outcome.status}): {outcome.message}")
+            present, written, size = outcome.value
+            report.present += present
+            report.written += written
+            report.bytes_written += size
+            progress(f"{done}/{len(jobs)} {a.name} {name}: {written} written, {present} there")
+    report.seconds = time.perf_counter() - started
+    return report
+
+
+__all__ = ["WarmReport", "warm", "warm_job", "warm_scene"]

@@ -6,7 +6,7 @@ import os
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated
 
 import typer
 from rich.console import Console
@@ -46,13 +46,13 @@ def _size(n: int) -> str:
 
 @reports_errors
 def warm(
-    assignment: Annotated[Optional[list[str]], typer.Option(
+    assignment: Annotated[list[str] | None, typer.Option(
         "--assignment", "-a", help="built-in name or .toml file (repeatable)")] = None,
     all_: Annotated[bool, typer.Option("--all", help="every built-in assignment")] = False,
-    cache_dir: Annotated[Optional[Path], typer.Option(
+    cache_dir: Annotated[Path | None, typer.Option(
         "--cache-dir", help="the cache folder (default: GRADER_CACHE_DIR, else ~/.cache/grader; a service's is "
                             "DATA/render-cache)")] = None,
-    workers: Annotated[Optional[int], typer.Option(min=1, help="worker processes (default: CPUs)")] = None,
+    workers: Annotated[int | None, typer.Option(min=1, help="worker processes (default: CPUs)")] = None,
 ) -> None:
     """Fill the render cache with every reference and mistake-variant image grading the assignments may need.
 

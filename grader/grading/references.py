@@ -12,7 +12,6 @@ import moderngl
 import numpy as np
 
 from grader import __version__
-from grader.core.resources import data_dir
 from grader.core.timing import stage
 from grader.engine.framestore import FrameStore, cache_dir_setting, source_digest, user_cache_dir
 from grader.engine.gl import describe
@@ -44,7 +43,8 @@ def render_environment(ctx: moderngl.Context) -> tuple:
     code = source_digest(_PACKAGE / "engine", _PACKAGE / "spec", _PACKAGE / "grading" / "mistakes.py",
                          Path(__file__))
     return (("gl", gl["GL_VENDOR"], gl["GL_RENDERER"], gl["GL_VERSION"]), ("grader", __version__, code),
-            ("reference", reference_version()), ("numpy", np.__version__), ("moderngl", moderngl.__version__))
+            ("reference", reference_version()), ("numpy", np.__version__),
+            ("moderngl", getattr(moderngl, "__version__", "")))
 
 
 def open_store(ctx: moderngl.Context, default: Path | None = None) -> FrameStore | None:

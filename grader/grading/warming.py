@@ -22,7 +22,7 @@ from grader.grading.mistakes import MISTAKES, scene_digest
 from grader.grading.references import CLAMP_AFTER_INTERPOLATION, WorkerCache, worker_cache
 from grader.sandbox.pool import Outcome, WorkerPool
 from grader.spec.assignments import Assignment
-from grader.spec.scene import Scene, Shading, all_models
+from grader.spec.scene import LightingModel, Scene, Shading, all_models
 
 
 @dataclass
@@ -35,39 +35,41 @@ class WarmReport:
     seconds: float = 0.0
 
 
-def warm_scene(cache: WorkerCache, scene: Scene, assignment: Assignment) -> None:
+def warm_scene(cache: WorkerCache, scene: Scene, assignment: Assignment, part: LightingModel | None = None) -> None:
     """Every frame a grade of `scene` in `assignment` may render, through `cache` (rendered and stored unless
-    stored already)."""
+    stored already); with `part`, only the frames rendered with that lighting model (one of
+    all_models(scene.effects): a job of `warm`)."""
     model = assignment.lighting_model
     size = (scene.image.width, scene.image.height)
-    cache.reference(scene, model)
-    if model.shading is Shading.GOURAUD:
-        cache.reference(scene, model, CLAMP_AFTER_INTERPOLATION)
     models = all_models(scene.effects)
-    for m in models:
+    if model not in models:
+        models.insert(0, model)
+    applicable = [mistake for mistake in MISTAKES if mistake.applies(scene, model)]
+    for m in models if part is None else [part]:
         cache.reference(scene, m)
-    for mistake in MISTAKES:
-        if not mistake.applies(scene, model):
-            continue
-        variant_frame(cache.renderer, scene, model, mistake, size, cache.variants)
-        if mistake.defines:  # grader.grading.matching.add_model_errors of a scene this mistake explains
-            for m in models:
-                if m != model and mistake.applies(scene, m):
+        if m == model:
+            if model.shading is Shading.GOURAUD:
+                cache.reference(scene, model, CLAMP_AFTER_INTERPOLATION)
+            for mistake in applicable:
+                variant_frame(cache.renderer, scene, model, mistake, size, cache.variants)
+        else:  # grader.grading.matching.add_model_errors of a scene one of these mistakes explains
+            for mistake in applicable:
+                if mistake.defines and mistake.applies(scene, m):
                     variant_frame(cache.renderer, scene, m, mistake, size, cache.variants)
 
 
-def warm_job(job: tuple[Assignment, int]) -> tuple[int, int, int]:
-    """A sandbox worker's job: warm scene `index` of the assignment into the worker's store (the one
-    GRADER_CACHE_DIR names); (entries already there, entries written, bytes written)."""
-    assignment, index = job
+def warm_job(job: tuple[Assignment, int, str]) -> tuple[int, int, int]:
+    """A sandbox worker's job: warm scene `index` of the assignment, the frames of one lighting model, into the
+    worker's store (the one GRADER_CACHE_DIR names); (entries already there, entries written, bytes written)."""
+    assignment, index, part = job
     cache = worker_cache()
     if cache.store is None:
         raise ValueError("the render cache is off (GRADER_CACHE_DIR=off): there is nothing to warm")
     stats = cache.store.stats
     before = (stats.hits, stats.writes, stats.bytes_written)
     try:
-        warm_scene(cache, assignment.loaded_scenes[index][1], assignment)
-    finally:  # a long warm holds one scene's frames at a time
+        warm_scene(cache, assignment.loaded_scenes[index][1], assignment, LightingModel.parse(part))
+    finally:  # a long warm holds one job's frames at a time
         cache.frames.clear()
         cache.variants.clear()
     return stats.hits - before[0], stats.writes - before[1], stats.bytes_written - before[2]
@@ -75,29 +77,33 @@ def warm_job(job: tuple[Assignment, int]) -> tuple[int, int, int]:
 
 def warm(pool: WorkerPool, assignments: list[Assignment], *,
          progress: Callable[[str], None] = lambda message: None) -> WarmReport:
-    """Warm the store the pool's workers use for every scene of `assignments`, a job a scene (a scene and model
-    two assignments share: once); RuntimeError naming the scene if a job fails."""
+    """Warm the store the pool's workers use for every scene of `assignments`: a job per scene and lighting model
+    (what two assignments share, once); RuntimeError naming the scene if a job fails."""
     started = time.perf_counter()
-    jobs: dict[tuple[str, str], tuple[Assignment, int]] = {}
+    jobs: dict[tuple[str, str, str], tuple[Assignment, int, str]] = {}
     for a in assignments:
+        model = a.lighting_model
         for i, (_, scene) in enumerate(a.loaded_scenes):
-            jobs.setdefault((scene_digest(scene), str(a.lighting_model)), (a, i))
+            for m in dict.fromkeys([model, *all_models(scene.effects)]):
+                jobs.setdefault((scene_digest(scene), str(model), str(m)), (a, i, str(m)))
     report = WarmReport()
-    progress(f"{len(assignments)} assignment(s), {len(jobs)} scene(s), {pool.size} worker(s)")
+    progress(f"{len(assignments)} assignment(s), {len(jobs)} job(s) (scene x lighting model), "
+             f"{pool.size} worker(s)")
 
-    def run(job: tuple[Assignment, int]) -> tuple[Assignment, int, Outcome]:
-        return job[0], job[1], pool.run(warm_job, job)
+    def run(job: tuple[Assignment, int, str]) -> tuple[tuple[Assignment, int, str], Outcome]:
+        return job, pool.run(warm_job, job)
 
     with ThreadPoolExecutor(pool.size) as threads:  # pool.run from several threads: a worker each
-        for done, (a, i, outcome) in enumerate(threads.map(run, jobs.values()), start=1):
+        for done, ((a, i, part), outcome) in enumerate(threads.map(run, jobs.values()), start=1):
             name = a.loaded_scenes[i][1].name
             if not outcome.ok:
-                raise RuntimeError(f"warming {a.name} scene {name} failed ({outcome.status}): {outcome.message}")
+                raise RuntimeError(f"warming {a.name} scene {name} ({part}) failed ({outcome.status}): "
+                                   f"{outcome.message}")
             present, written, size = outcome.value
             report.present += present
             report.written += written
             report.bytes_written += size
-            progress(f"{done}/{len(jobs)} {a.name} {name}: {written} written, {present} there")
+            progress(f"{done}/{len(jobs)} {a.name} {name} {part}: {written} written, {present} there")
     report.seconds = time.perf_counter() - started
     return report
 

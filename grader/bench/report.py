@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import statistics
 
+from grader.bench.coldstart import section as coldstart_section
+
 #: Which option set of bench/baseline.json (recorded before the speed work) each is compared with. Then the
 #: defaults made a FLIP map of every scene, so the defaults then are `full` there, as is `flip` now.
 BASELINE_LABELS = {"default": "full", "scoring": "scoring", "flip": "full"}
@@ -295,4 +297,6 @@ def _floors_text(data: dict) -> str:
               "stored reference and student PNGs when the student or instructor first opens it ("
               + (f"{od['median_ms']:.0f} ms a scene, median of {od['scenes']}, worst {od['max_ms']:.0f} ms; "
                  if od else "") + "kept afterwards), and `grader batch --flip` makes all of them."]
+    if data.get("coldstart"):
+        lines += coldstart_section(data["coldstart"])
     return "\n".join(lines)

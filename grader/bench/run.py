@@ -11,7 +11,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from grader.bench.corpus import FULL_CORPUS, QUICK_CORPUS, cases_of, load_sources
+from grader.bench.coldstart import COLDSTART_CORPUS, QUICK_COLDSTART_CORPUS, coldstart
+from grader.bench.corpus import FULL_CORPUS, QUICK_CORPUS, cases_of, check_corpus, load_sources
 from grader.bench.extras import flip_on_demand, oracle_vs_gpu, specialised_vs_all_effects, stage_shares
 from grader.bench.floors import check_floor_corpus, floors, option_sets
 from grader.bench.plot import plot
@@ -33,6 +34,7 @@ def run(*, corpus: Path, quick: bool = False, out: Path | None = None,
 
     started = time.perf_counter()
     check_floor_corpus(corpus, QUICK_CORPUS if quick else FULL_CORPUS)  # before anything is measured
+    check_corpus(corpus, QUICK_COLDSTART_CORPUS if quick else COLDSTART_CORPUS)
     engine = worker_cache()  # the in-process engine cache: its context is the one GL context of this process
     return _run(engine, corpus, quick=quick, out=out, progress=progress, started=started)
 
@@ -96,6 +98,9 @@ def _run(engine, corpus: Path, *, quick: bool, out: Path | None, progress: Calla
     progress("speed floors")
     floor_data = floors(ctx, corpus, quick=quick)
     section("floors")
+    progress("fresh-process grades (render cache off, cold, warm)")
+    cold_data = coldstart(corpus, quick=quick, progress=progress)
+    section("fresh-process grades")
 
     data = {
         "mode": "quick" if quick else "full", "date": time.strftime("%Y-%m-%d %H:%M"),
@@ -111,7 +116,7 @@ def _run(engine, corpus: Path, *, quick: bool, out: Path | None, progress: Calla
         "scores": {"ground_truth": truth.scores, "ground_truth_mesh": truth_mesh.scores,
                    **{f"{r.axis} {r.settings.value(r.axis) if r.axis != 'default' else ''}".strip(): r.scores
                       for r in results}},
-        "stages": shares, "flip_on_demand": on_demand, "floors": floor_data,
+        "stages": shares, "flip_on_demand": on_demand, "floors": floor_data, "coldstart": cold_data,
         "baseline": json.loads(BASELINE.read_text()) if BASELINE.exists() else None,
         "seconds": time.perf_counter() - started, "sections_s": sections,
     }

@@ -10,6 +10,11 @@ RUN apt-get update \
 WORKDIR /app
 COPY . /app
 RUN ./scripts/setup --runtime
+# The render cache, filled at build time: every reference and mistake-variant image of the built-in assignments,
+# so the first submissions after a start compile no reference program (README "Render cache"). Outside the
+# data volume, so that it always matches this image's grader and driver; set GRADER_CACHE_DIR to move it.
+ENV GRADER_CACHE_DIR=/app/render-cache
+RUN .venv/bin/grader warm --all
 VOLUME /app/data
 EXPOSE 8000
 CMD [".venv/bin/grader", "serve", "--host", "0.0.0.0", "--port", "8000"]

@@ -253,3 +253,43 @@ def test_errors_count_score_verdict_and_diagnosis_changes():
     other = PointResult("p", DEFAULT, 0.0, [1.0], {"a/x": {"s1": (97.5, "m"), "s2": (40.0, "m")}})
     e = errors(other, truth)
     assert (e.max_error, e.mean_error, e.verdicts_changed, e.diagnoses_changed, e.pairs) == (2.5, 1.25, 1, 1, 2)
+
+
+def test_fresh_process_ratios_and_floors_are_computed_from_the_rows():
+    from grader.bench.coldstart import floors, ratios, section
+
+    def row(case, condition, worker):
+        return {"case": case, "assignment": case.split("/")[0], "condition": condition, "worker_s": worker,
+                "wall_s": worker + 1, "student_s": None, "status": "graded", "score": 100.0}
+
+    rows = [row("multiple-lights/correct-pv227", "off", 2.0), row("multiple-lights/correct-pv227", "cold", 2.2),
+            row("multiple-lights/directional-as-point", "off", 8.0),
+            row("multiple-lights/directional-as-point", "cold", 7.0),
+            row("multiple-lights/correct-pv227", "warm", 1.0), row("multiple-lights/directional-as-point", "warm", 1.6)]
+    data = {"rows": rows, "ratios": ratios(rows), "warm": {}, "warm_source": "grader warm",
+            "student_time_field": "student_duration_s", "reps": 2}
+    assert [(r["condition"], r["ratio"]) for r in data["ratios"]] == [("off", 4.0), ("cold", 7.0 / 2.2),
+                                                                      ("warm", 1.6)]
+    f = floors(data)
+    assert f["warm_wrong_over_correct"] == (1.6, False)
+    assert f["cold_over_off"] == (9.2 / 10.0, True) and f["cold_over_off_worst"] == 1.1
+    markdown = "\n".join(section(data))
+    assert ("| multiple-lights/directional-as-point | 8.00 / 9.00 | 7.00 / 8.00 | 1.60 / 2.60 | 4.00 / 3.18 / 1.60 "
+            "| n/a |") in markdown
+    assert "| 1.60 | <= 1.5 | **missed** |" in markdown and "| 0.92 | <= 1 | met |" in markdown
+
+
+@pytest.mark.slow
+def test_the_quick_run_grades_fresh_processes_with_the_cache_off_cold_and_warm(quick_run):
+    from grader.bench.coldstart import CONDITIONS, QUICK_COLDSTART_CORPUS, ratios, section
+
+    out, data = quick_run
+    cold = data["coldstart"]
+    cases = [f"{a}/{c}" for a, names in QUICK_COLDSTART_CORPUS.items() for c in names]
+    assert [(r["case"], r["condition"]) for r in cold["rows"]] == [
+        (case, condition) for case in cases for condition in ("off", "cold")] + [(case, "warm") for case in cases]
+    assert all(r["status"] == "graded" and r["wall_s"] > r["worker_s"] > 0 for r in cold["rows"])
+    scores = {(r["case"], r["condition"]): r["score"] for r in cold["rows"]}
+    assert all(scores[(case, c)] == scores[(case, "off")] for case in cases for c in CONDITIONS)
+    assert cold["ratios"] == ratios(cold["rows"])
+    assert "\n".join(section(cold)) in (out / "bench.md").read_text()

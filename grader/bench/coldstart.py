@@ -92,10 +92,16 @@ def _warm(assignment: str, cache: Path) -> dict:
             "bytes": sum(p.stat().st_size for p in entries)}
 
 
-def coldstart(corpus: Path, *, quick: bool = False, progress: Callable[[str], None] = lambda m: None) -> dict:
-    """Fresh-process grades of the corpus's coldstart cases under each cache condition (module docstring); each
-    the fastest of 2 (quick: 1)."""
+def coldstart(corpus: Path, *, quick: bool = False, progress: Callable[[str], None] = lambda m: None,
+              assignments: list[str] | None = None) -> dict:
+    """Fresh-process grades of the corpus's coldstart cases under each cache condition (module docstring), of
+    `assignments` only when given; each the fastest of 2 (quick: 1)."""
     spec = QUICK_COLDSTART_CORPUS if quick else COLDSTART_CORPUS
+    if assignments:
+        unknown = [a for a in assignments if a not in COLDSTART_CORPUS]
+        if unknown:
+            raise ValueError(f"no coldstart cases for {', '.join(unknown)} (known: {', '.join(COLDSTART_CORPUS)})")
+        spec = {a: COLDSTART_CORPUS[a] for a in assignments}
     reps = 1 if quick else 2
     check_corpus(corpus, spec)
     sources = load_sources(cases_of(corpus, spec))
@@ -199,16 +205,18 @@ def section(data: dict) -> list[str]:
 
 
 def main(argv: list[str] | None = None) -> None:  # pragma: no cover - `python -m grader.bench.coldstart`
-    """`python -m grader.bench.coldstart [--quick] [--corpus DIR] OUT.json`: this section alone (bench.md's
-    section is printed)."""
+    """`python -m grader.bench.coldstart [--quick] [--corpus DIR] [--assignment NAME ...] OUT.json`: this section
+    alone (bench.md's section is printed)."""
     import argparse
 
     parser = argparse.ArgumentParser(prog="python -m grader.bench.coldstart", description=main.__doc__)
     parser.add_argument("out", type=Path)
     parser.add_argument("--quick", action="store_true")
     parser.add_argument("--corpus", type=Path, default=Path("tests/students"))
+    parser.add_argument("--assignment", action="append", help="only these assignments (repeatable)")
     args = parser.parse_args(argv)
-    data = coldstart(args.corpus, quick=args.quick, progress=lambda m: print(f"coldstart: {m}", file=sys.stderr))
+    data = coldstart(args.corpus, quick=args.quick, assignments=args.assignment,
+                     progress=lambda m: print(f"coldstart: {m}", file=sys.stderr))
     data["load"] = os.getloadavg()
     args.out.write_text(json.dumps(data, indent=1))
     print("\n".join(section(data)))

@@ -313,3 +313,18 @@ def test_open_store_follows_the_setting(monkeypatch, tmp_path, renderer):
     monkeypatch.delenv("GRADER_CACHE_DIR")
     store = open_store(renderer.ctx, default=tmp_path / "service")
     assert store is not None and store.directory == tmp_path / "service"
+
+
+def test_the_service_puts_its_cache_in_its_data_folder_unless_told(tmp_path, monkeypatch):
+    from grader.service.config import Settings
+
+    monkeypatch.delenv("GRADER_CACHE_DIR", raising=False)
+    settings = Settings(data_dir=tmp_path / "data")
+    assert settings.render_cache_dir == tmp_path / "data" / "render-cache"
+    assert settings.render_cache_env() == {"GRADER_CACHE_DIR": str(tmp_path / "data" / "render-cache"),
+                                           "GRADER_CACHE_MAX_MB": "2048"}
+    assert Settings(data_dir=tmp_path, cache_dir="off").render_cache_env()["GRADER_CACHE_DIR"] == "off"
+    monkeypatch.setenv("GRADER_CACHE_DIR", str(tmp_path / "elsewhere"))
+    monkeypatch.setenv("GRADER_CACHE_MAX_MB", "64")
+    from_env = Settings(data_dir=tmp_path)
+    assert from_env.render_cache_dir == tmp_path / "elsewhere" and from_env.cache_max_mb == 64

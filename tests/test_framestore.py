@@ -45,13 +45,17 @@ def test_a_frame_read_back_is_bit_identical_in_both_encodings(tmp_path):
     sparse = _frame()
     dense = _frame(seed=1)
     dense.colour[~dense.coverage] = np.arange(np.count_nonzero(~dense.coverage) * 4, dtype=np.float32).reshape(-1, 4)
-    for i, frame in enumerate([sparse, dense]):
+    signed_zero = _frame(seed=2)  # -0.0 and 0.0 compare equal but are different bits: not one background value
+    signed_zero.colour[np.flatnonzero(~signed_zero.coverage.ravel())[0] // 9, :, :] *= -1.0
+    covered = Frame(np.random.default_rng(3).random((4, 5, 4), dtype=np.float32), np.ones((4, 5), bool))
+    frames = [sparse, dense, signed_zero, covered]
+    for i, frame in enumerate(frames):
         store.put(("k", i), frame)
         back = store.get(("k", i))
         assert back is not None and _same(back, frame) and back.colour.flags.writeable
-    assert store.get(("k", 2)) is None
-    assert (store.stats.hits, store.stats.misses, store.stats.writes) == (2, 1, 2)
-    assert sorted(p.suffix for p in tmp_path.iterdir()) == [".frame", ".frame"]  # no temporary file left
+    assert store.get(("k", len(frames))) is None
+    assert (store.stats.hits, store.stats.misses, store.stats.writes) == (4, 1, 4)
+    assert sorted(p.suffix for p in tmp_path.iterdir()) == [".frame"] * 4  # no temporary file left
 
 
 def test_changing_any_part_of_a_render_key_is_a_miss(tmp_path, monkeypatch, renderer):

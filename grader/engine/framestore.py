@@ -278,10 +278,13 @@ def _pack(frame: Frame) -> tuple[str, bytes]:
     pixels = colour.reshape(-1).view(_PIXEL)  # a pixel's 16 bytes as one element: copied bit for bit, fast
     flat = coverage.ravel()
     mask = np.packbits(flat).tobytes()
-    background = pixels[~flat]
-    if background.size == 0 or bool((background == background[0]).all()):
-        first = background[0].tobytes() if background.size else bytes(16)
-        return "sparse", mask + first + pixels[flat].tobytes()
+    uncovered = np.flatnonzero(~flat)
+    if uncovered.size == 0:
+        return "sparse", mask + bytes(16) + pixels.tobytes()
+    halves = colour.reshape(-1).view("<u8").reshape(-1, 2)  # bitwise comparison, 8 bytes at a time
+    first = halves[uncovered[0]]
+    if bool(np.all((halves[:, 0] == first[0]) | flat)) and bool(np.all((halves[:, 1] == first[1]) | flat)):
+        return "sparse", mask + pixels[uncovered[0]].tobytes() + pixels[flat].tobytes()
     return "dense", mask + pixels.tobytes()
 
 

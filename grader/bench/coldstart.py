@@ -172,8 +172,8 @@ def section(data: dict) -> list[str]:
     filled_by = "the cold grades (quick run)" if data["warm_source"] == "cold grades" else \
         "`grader warm --assignment A`"
     lines = ["", "## Fresh-process grades: cold and warm render cache", "",
-             "Each grade a new `python -m grader grade CASE --assignment A --json` process (`grader/bench/coldstart.py`"
-             " says how): `off` = `GRADER_CACHE_DIR=off` (every reference and mistake variant rendered in the "
+             "Each grade a new `grader grade CASE --assignment A --json` process (`grader/bench/coldstart.py` says "
+             "how): `off` = `GRADER_CACHE_DIR=off` (every reference and mistake variant rendered in the "
              "process, as before the persistent cache), `cold` = an empty cache folder, `warm` = a folder filled by "
              f"{filled_by}. Worker = the result's `duration_s` (the sandboxed worker's grade); wall = the whole "
              "process (interpreter, imports, GL context, worker start). Seconds; ratio = the worker time over the "
@@ -204,6 +204,17 @@ def section(data: dict) -> list[str]:
     return lines
 
 
+def run_coldstart_only(out: Path, *, corpus: Path, quick: bool = False, assignments: list[str] | None = None,
+                       progress: Callable[[str], None] = lambda m: None) -> dict:
+    """Just this section, written to the JSON file `out` (`grader bench --coldstart-only FILE`)."""
+    data = coldstart(corpus, quick=quick, assignments=assignments, progress=progress)
+    data["load"] = os.getloadavg()
+    data["date"] = time.strftime("%Y-%m-%d %H:%M")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(data, indent=1))
+    return data
+
+
 def main(argv: list[str] | None = None) -> None:  # pragma: no cover - `python -m grader.bench.coldstart`
     """`python -m grader.bench.coldstart [--quick] [--corpus DIR] [--assignment NAME ...] OUT.json`: this section
     alone (bench.md's section is printed)."""
@@ -215,10 +226,8 @@ def main(argv: list[str] | None = None) -> None:  # pragma: no cover - `python -
     parser.add_argument("--corpus", type=Path, default=Path("tests/students"))
     parser.add_argument("--assignment", action="append", help="only these assignments (repeatable)")
     args = parser.parse_args(argv)
-    data = coldstart(args.corpus, quick=args.quick, assignments=args.assignment,
-                     progress=lambda m: print(f"coldstart: {m}", file=sys.stderr))
-    data["load"] = os.getloadavg()
-    args.out.write_text(json.dumps(data, indent=1))
+    data = run_coldstart_only(args.out, corpus=args.corpus, quick=args.quick, assignments=args.assignment,
+                              progress=lambda m: print(f"coldstart: {m}", file=sys.stderr))
     print("\n".join(section(data)))
 
 

@@ -263,11 +263,20 @@ def bench(
     floors_only: Annotated[Path | None, typer.Option(
         "--floors-only", metavar="FILE", help="measure only the speed floors and write them to this JSON file (how "
                                               "the package's bench/baseline.json was recorded)")] = None,
+    coldstart_only: Annotated[Path | None, typer.Option(
+        "--coldstart-only", metavar="FILE", help="measure only the fresh-process grades (render cache off, cold, "
+                                                 "warm) into this JSON file and print their table")] = None,
 ) -> None:
     """Accuracy vs time: sweep the grading settings over a fixed corpus, time it, check the speed floors."""
     from grader.bench.run import run as run_bench
     from grader.bench.run import run_floors_only
 
+    if coldstart_only is not None:
+        from grader.bench.coldstart import run_coldstart_only, section
+        cold = run_coldstart_only(coldstart_only, corpus=corpus, quick=quick,
+                                  progress=lambda m: err_console.print(f"bench: {m}", highlight=False))
+        typer.echo("\n".join(section(cold)))
+        return
     if floors_only is not None:
         run_floors_only(floors_only, corpus=corpus, quick=quick)
         console.print(str(floors_only), highlight=False)

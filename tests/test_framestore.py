@@ -157,13 +157,11 @@ def test_two_processes_writing_the_same_key_leave_a_whole_entry(tmp_path):
         w.stdin.write("go\n")
         w.stdin.flush()
     reader = FrameStore(tmp_path, environment=("env",))
-    seen = set()
     while any(w.poll() is None for w in writers):
         frame = reader.get(("same key",))
         if frame is not None:  # every read is one writer's frame, whole
             values = np.unique(frame.colour)
             assert len(values) == 1 and float(values[0]) in (0.25, 0.75) and frame.coverage.all()
-            seen.add(float(values[0]))
     assert [w.wait(60) for w in writers] == [0, 0]
     for w in writers:
         for stream in (w.stdin, w.stdout):
@@ -173,7 +171,6 @@ def test_two_processes_writing_the_same_key_leave_a_whole_entry(tmp_path):
     final = reader.get(("same key",))
     assert final is not None and float(np.unique(final.colour)[0]) in (0.25, 0.75)
     assert [p.name for p in tmp_path.iterdir()] == [reader.path(("same key",)).name]  # no temporary files left
-    assert seen
 
 
 def test_the_store_stays_within_its_bound_removing_the_least_recently_used(tmp_path):

@@ -55,7 +55,7 @@ ENV_DIR = "GRADER_CACHE_DIR"
 ENV_MAX_MB = "GRADER_CACHE_MAX_MB"
 OFF = "off"
 DEFAULT_MAX_MB = 2048
-"""The default bound, MiB: `grader warm --all` fills about a third of it (docs/bench.md)."""
+"""The default bound, MiB: `grader warm --all` fills a quarter of it (523 MiB, docs/bench.md)."""
 SUFFIX = ".frame"
 MAGIC = b"grader-frame 1\n"
 RECOUNT_EVERY = 64

@@ -8,6 +8,8 @@ import json
 import time
 from pathlib import Path
 
+import pytest
+
 from grader.grading.pipeline import GradeOptions, GradeResult, grade, result_of
 from grader.grading.submissions import load_submission
 from grader.interface.profiles import load_profile
@@ -18,6 +20,13 @@ STUDENTS = Path(__file__).resolve().parent / "students"
 RECORDED = json.loads((Path(__file__).resolve().parent / "recorded" / "corpus_grades.json").read_text())["cases"]
 WRONG = ("diffuse", "light-direction-reversed", "uniforms")  # every scene diagnosed; ~40 variant renders cold
 KILL_SLACK_S = 3.0  # noticing a deadline and replacing the worker on a loaded machine
+
+
+@pytest.fixture(autouse=True)
+def no_render_cache(monkeypatch):
+    """These tests need the grader's own work to be real work: no persistent render cache (the sandbox workers
+    read the setting when they start)."""
+    monkeypatch.setenv("GRADER_CACHE_DIR", "off")
 
 
 def _grade(pool, assignment: str, case: str, profile: str, **kw) -> GradeResult:

@@ -11,6 +11,7 @@ from rich.markup import escape
 from rich.table import Column, Table
 
 from grader.cli.errors import err_console, reports_errors
+from grader.cli.warm import NO_CACHE_HELP, cache_setting, warm
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="Grade GPU-lighting shader coursework against reference lighting models.")
@@ -141,6 +142,7 @@ def grade(
         "--gradescope", metavar="FILE", help="also write Gradescope's results.json (docs/batch.md)")] = None,
     prairielearn: Annotated[Optional[Path], typer.Option(
         "--prairielearn", metavar="FILE", help="also write PrairieLearn's results.json (docs/batch.md)")] = None,
+    no_cache: Annotated[bool, typer.Option("--no-cache", help=NO_CACHE_HELP)] = False,
 ) -> None:
     """Grade one submission against an assignment (sandboxed), print a table or the JSON result.
 
@@ -169,7 +171,7 @@ def grade(
         write_exports(invalid_result(err, a, prof.name), a, gradescope=gradescope, prairielearn=prairielearn)
         err_console.print(f"[bold red]invalid:[/] {escape(str(err))}", highlight=False, soft_wrap=True)
         raise typer.Exit(1) from None
-    with WorkerPool(1, timeout_s=timeout, trusted_timeout_s=grader_timeout) as pool:
+    with cache_setting(no_cache=no_cache), WorkerPool(1, timeout_s=timeout, trusted_timeout_s=grader_timeout) as pool:
         result = grade_submission(submission, a, prof, pool=pool,
                                   options=GradeOptions(images=out is not None or exporting, flip=flip))
     if exporting:
@@ -202,13 +204,16 @@ def batch(
     timeout: Annotated[float, typer.Option(min=0.1, help=TIMEOUT_HELP)] = 60.0,
     grader_timeout: Annotated[float, typer.Option(min=1.0, help=GRADER_TIMEOUT_HELP)] = 300.0,
     flip: Annotated[bool, typer.Option("--flip", help=FLIP_HELP)] = False,
+    no_cache: Annotated[bool, typer.Option("--no-cache", help=NO_CACHE_HELP)] = False,
 ) -> None:
     """Grade a class (resumable), write per-student results, exports and an HTML report (docs/batch.md)."""
     from grader.classroom.batch import run_batch
     from grader.cli.batch_ui import RichProgress, print_summary
 
-    summary = run_batch(source, assignment, out, profile_ref=profile, workers=workers, timeout_s=timeout,
-                        grader_timeout_s=grader_timeout, force=force, flip=flip, progress=RichProgress(err_console))
+    with cache_setting(no_cache=no_cache):
+        summary = run_batch(source, assignment, out, profile_ref=profile, workers=workers, timeout_s=timeout,
+                            grader_timeout_s=grader_timeout, force=force, flip=flip,
+                            progress=RichProgress(err_console))
     print_summary(summary, console)
 
 
@@ -291,11 +296,20 @@ def bench(
                                                "classes; write them to this JSON file (and FILE's .md)")] = None,
     class_sizes: Annotated[str, typer.Option(help="sizes of the generated classes, comma-separated "
                                                   "(default 25,100,400; --quick 2,4)")] = "",
+    coldstart_only: Annotated[Path | None, typer.Option(
+        "--coldstart-only", metavar="FILE", help="measure only the fresh-process grades (render cache off, cold, "
+                                                 "warm) into this JSON file and print their table")] = None,
 ) -> None:
     """Accuracy vs time: sweep the grading settings over a fixed corpus, time it, check the speed floors."""
     from grader.bench.run import run as run_bench
     from grader.bench.run import run_floors_only
 
+    if coldstart_only is not None:
+        from grader.bench.coldstart import run_coldstart_only, section
+        cold = run_coldstart_only(coldstart_only, corpus=corpus, quick=quick,
+                                  progress=lambda m: err_console.print(f"bench: {m}", highlight=False))
+        typer.echo("\n".join(section(cold)))
+        return
     sizes = _class_sizes(class_sizes)
     if scaling_only is not None:
         from grader.bench.run import run_scaling_only
@@ -323,6 +337,7 @@ app.command(help=worker.__doc__)(worker)
 from grader.cli.profile import profile_app  # noqa: E402 - light, like students_app
 
 app.add_typer(profile_app, name="profile")
+app.command()(warm)
 
 
 def main() -> None:  # pragma: no cover - console entry point

@@ -54,6 +54,7 @@ def worker(
         catalog.assignment(assignment)
     # The worker reads and writes rows only: the schema is the API's `grader serve` to upgrade.
     db = open_database(settings, upgrade_existing=False, pool_size=settings.workers + 3, max_overflow=2)
+    os.environ.update(settings.render_cache_env())  # the sandbox workers' render cache, as the API's
     sys.setswitchinterval(0.001)
     try:
         code = run_worker(settings, db, ImageStore(data_dir, settings.image_store), hostname=name)

@@ -125,6 +125,7 @@ def start_services(settings: Settings) -> Services:
         queue = ScaleOutQueue(settings, grading_db, store)
     else:
         queue = GradingQueue(settings, grading_db, store)
+        os.environ.update(settings.render_cache_env())  # the workers' render cache (inherited when they start)
     queue.start()
     if settings.scale_out:
         log.info("scale-out mode: submissions go to the broker, `grader worker` processes grade; database %s; "
@@ -133,6 +134,7 @@ def start_services(settings: Settings) -> Services:
     else:
         log.info("grading with %d sandboxed worker(s); database %s; data in %s", settings.workers,
                  db.url.render_as_string(hide_password=True), data_dir)
+    log.info("render cache: %s", settings.render_cache_dir or "off")
     return Services(settings, db, store, queue, RateLimiter(settings.submissions_per_minute), token.value,
                     ServiceMetrics(queue))
 

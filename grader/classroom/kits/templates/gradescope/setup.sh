@@ -41,4 +41,4 @@ ln -sf "$VENV/bin/grader" /usr/local/bin/grader
 
 # render the assignment's reference images once, now, so each submission only renders the student's program
 export GRADER_CACHE_DIR="$VENV/cache"
-grader warm --assignment "$ASSIGNMENT" --profile "$PROFILE"
+grader warm --assignment "$ASSIGNMENT"  # the references do not depend on the profile

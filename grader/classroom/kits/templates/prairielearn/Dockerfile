@@ -19,4 +19,4 @@ RUN chmod 755 /usr/local/bin/grade-shaders
 
 # the reference renders of the question's assignment, made once here instead of in every grading job
 ENV GRADER_CACHE_DIR=/opt/shader-grader/cache
-RUN cd /opt/shader-grader/kit && . ./kit.env && grader warm --assignment "$ASSIGNMENT" --profile "$PROFILE"
+RUN cd /opt/shader-grader/kit && . ./kit.env && grader warm --assignment "$ASSIGNMENT"  # the references do not depend on the profile

@@ -355,7 +355,6 @@ class Binder:
         """Where `scene` gives different values to the quantities one of the program's names receives (an
         instructor's error: the scene does not fit the profile); empty if it fits. Only names the program uses
         count: a profile may map more than a program declares."""
-        from grader.engine.geometry import object_geometry
 
         m = scene_matrices(scene)
         frame = FrameContext(scene, m["view"], m["projection"], active_light_count(scene))
@@ -372,19 +371,7 @@ class Binder:
                         suffix = f"[{k}]" if bl.leaf.array > 1 else ""
                         shared.append((f"{spec.name}.{bl.leaf.path.removesuffix('[0]')}{suffix}", leaf_refs,
                                        bl.leaf.type))
-        objects: list[tuple[int | None, ObjectContext | None]] = [
-            (j, ObjectContext(g.model, g.model_it, o.material)) for j, o in enumerate(scene.objects)
-            for g in [object_geometry(o)]]
-        problems = []
-        for name, refs, glsl_type in shared:
-            per_object = any(r.quantity.scope == "object" for r in refs)
-            targets: list[tuple[int | None, ObjectContext | None]] = objects if per_object else [(None, None)]
-            for object_index, obj in targets:
-                problem = shared_value_problem(name, refs, frame, obj, glsl_type, object_index=object_index)
-                if problem:
-                    problems.append(problem)
-                    break
-        return problems
+        return shared_problems(scene, frame, shared)
 
     def _value(self, refs: tuple[Ref, ...], obj: ObjectContext | None, glsl_type: str, name: str) -> Any:
         if self._frame is None:
@@ -427,7 +414,6 @@ def scene_problems(profile: Profile, scene: Scene) -> list[str]:
     """Every name of `profile` that receives several quantities (`lightColor = ["light[0].diffuse",
     "light[0].specular"]`) to which `scene` gives different values: what grading this scene through the profile
     would get wrong. Needs no GL."""
-    from grader.engine.geometry import object_geometry
     from grader.interface.vocabulary import MAX_LIGHTS
 
     m = scene_matrices(scene)
@@ -449,10 +435,18 @@ def scene_problems(profile: Profile, scene: Scene) -> list[str]:
                 if refs is not None and len(refs) > 1:
                     suffix = f"[{k}]" if bl.leaf.array > 1 else ""
                     shared.append((f"{block.name}.{bl.leaf.path.removesuffix('[0]')}{suffix}", refs, bl.leaf.type))
-    problems: list[str] = []
+    return shared_problems(scene, frame, shared)
+
+
+def shared_problems(scene: Scene, frame: FrameContext, shared: list[tuple[str, tuple[Ref, ...], str]]) -> list[str]:
+    """For each uniform that feeds several quantities (name, its refs, its GLSL type): the first place (the
+    frame, or an object for per-object quantities) where `scene` gives them different values."""
+    from grader.engine.geometry import object_geometry
+
     objects: list[tuple[int | None, ObjectContext | None]] = [
         (j, ObjectContext(g.model, g.model_it, o.material)) for j, o in enumerate(scene.objects)
         for g in [object_geometry(o)]]
+    problems: list[str] = []
     for name, refs, glsl_type in shared:
         per_object = any(r.quantity.scope == "object" for r in refs)
         targets: list[tuple[int | None, ObjectContext | None]] = objects if per_object else [(None, None)]

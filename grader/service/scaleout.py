@@ -131,25 +131,39 @@ class Publisher:
             return None
 
 
-class Sweeper:
-    """Every GRADER_SWEEP_S: expired leases back to the queue, never-published submissions published, tokens
-    lost with the broker replaced. Every step is a compare-and-set, so sweepers in many processes agree."""
+class _Background:
+    """A daemon thread that runs `_run` until `stop()` (which sets `_stopping` and waits for it)."""
 
-    def __init__(self, settings: Settings, db: Database, publisher: Publisher) -> None:
-        self.settings = settings
-        self.db = db
-        self.publisher = publisher
+    thread_name = "grader-background"
+
+    def __init__(self) -> None:
         self._stopping = threading.Event()
         self._thread: threading.Thread | None = None
 
     def start(self) -> None:
-        self._thread = threading.Thread(target=self._run, name="grader-sweeper", daemon=True)
+        self._thread = threading.Thread(target=self._run, name=self.thread_name, daemon=True)
         self._thread.start()
 
     def stop(self) -> None:
         self._stopping.set()
         if self._thread is not None:
             self._thread.join(10)
+
+    def _run(self) -> None:
+        raise NotImplementedError
+
+
+class Sweeper(_Background):
+    """Every GRADER_SWEEP_S: expired leases back to the queue, never-published submissions published, tokens
+    lost with the broker replaced. Every step is a compare-and-set, so sweepers in many processes agree."""
+
+    thread_name = "grader-sweeper"
+
+    def __init__(self, settings: Settings, db: Database, publisher: Publisher) -> None:
+        self.settings = settings
+        self.db = db
+        self.publisher = publisher
+        super().__init__()
 
     def _run(self) -> None:
         while not self._stopping.wait(self.settings.sweep_s):
@@ -232,26 +246,18 @@ class Sweeper:
         return published
 
 
-class BrokerMonitor:
+class BrokerMonitor(_Background):
     """What /healthz and /metrics say of the broker and the workers, refreshed every `period_s` in a thread of
     its own (a request never waits for the broker)."""
+
+    thread_name = "grader-broker-monitor"
 
     def __init__(self, app: Celery, publisher: Publisher, period_s: float = MONITOR_S) -> None:
         self.app = app
         self.publisher = publisher
         self.period_s = period_s
         self.state: dict[str, Any] = {"broker": "unknown", "worker_nodes": 0, "workers": 0, "broker_queue": None}
-        self._stopping = threading.Event()
-        self._thread: threading.Thread | None = None
-
-    def start(self) -> None:
-        self._thread = threading.Thread(target=self._run, name="grader-broker-monitor", daemon=True)
-        self._thread.start()
-
-    def stop(self) -> None:
-        self._stopping.set()
-        if self._thread is not None:
-            self._thread.join(10)
+        super().__init__()
 
     def _run(self) -> None:
         while True:

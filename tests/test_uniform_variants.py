@@ -74,3 +74,5 @@ def test_variants_that_need_their_own_program_are_not_shared():
     model = scene.default_model
     assert uniform_variant_scene(scene, model, MISTAKES_BY_ID["directional-as-point"]) is None
     assert uniform_variant_scene(scene, model, MISTAKES_BY_ID["light-direction-reversed"]) is None  # a hook only
+    textured = resolve_scene("textured-checker")  # the hook colours the highlight by the diffuse map
+    assert uniform_variant_scene(textured, textured.default_model, MISTAKES_BY_ID["specular-diffuse-colour"]) is None

@@ -6,7 +6,8 @@ programs) -- most of what a worker's first wrong submission costs. Some hooks, t
 reference computes with other scene data:
 
 - ``global-ambient-missing``: the global ambient is (0, 0, 0) (0 + x = x);
-- ``specular-diffuse-colour``: each material's specular colour is its diffuse colour (the hook's one line);
+- ``specular-diffuse-colour``: each material's specular colour is its diffuse colour (the hook's one line;
+  not where a material has a diffuse or specular map: the hook then uses the diffuse map);
 - ``no-attenuation``: every light's attenuation is (1, 0, 0) (1 + 0 d + 0 d d = 1, 1 / 1 = 1);
 - ``first-light-only``: every light after the first has black ambient, diffuse and specular (each adds 0);
 - ``directional-as-point``: each directional light is a point at its ``to_light`` with attenuation (1, 0, 0)
@@ -40,6 +41,8 @@ def _no_global_ambient(scene: Scene, defines: frozenset[str]) -> Scene | None:
 def _specular_is_diffuse(scene: Scene, defines: frozenset[str]) -> Scene | None:
     if not {"HAS_SPECULAR", "HAS_DIFFUSE"} <= defines:
         return None  # the hook changes nothing then; nor must the data
+    if any(o.material.diffuse_map or o.material.specular_map for o in scene.objects):
+        return None  # lighting maps: the hook multiplies by the diffuse map, the data would sample the specular one
     objects = [o.model_copy(update={"material": o.material.model_copy(update={"specular": o.material.diffuse})})
                for o in scene.objects]
     return scene.model_copy(update={"objects": objects})

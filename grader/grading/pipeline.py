@@ -582,7 +582,7 @@ def _grade_job(job: GradeJob, phases: _Phases) -> GradeResult:
                         add_model_errors(models if visible else matcher, cache, d.scene, d.stu, d.ref, d.cmp, tol,
                                          mistake, conventions=model.conventions)
                 wants_terms = job.options.terms == "all" or (job.options.terms == "failing" and d.score < 100)
-                terms_png = _scene_terms(graded[d.index], renderer, d.scene, model, d.stu, d.ref, tol.threshold,
+                terms_png = _scene_terms(graded[d.index], cache, d.scene, model, d.stu, d.ref, tol.threshold,
                                          job.options) if wants_terms and not phases.grader_over() else None
                 if job.options.images:
                     result.images[d.scene.name] = _scene_images(d.ref, d.stu, d.cmp, tol.threshold,
@@ -629,7 +629,7 @@ def _diagnose(cache, renderer: Renderer, d: _Drawn, model, tol, phases: _Phases)
     return found.to_dict() if found else None
 
 
-def _scene_terms(scene_result: dict, renderer: Renderer, scene: Scene, model, stu: Frame, ref: Frame,
+def _scene_terms(scene_result: dict, cache, scene: Scene, model, stu: Frame, ref: Frame,
                  threshold: float, options: GradeOptions) -> bytes | None:
     """The term decomposition of one graded scene into `scene_result["terms"]`; its residual PNG (None: not
     asked for, or a scene without lighting terms)."""
@@ -637,7 +637,7 @@ def _scene_terms(scene_result: dict, renderer: Renderer, scene: Scene, model, st
 
     if not scene_terms(scene):
         return None
-    report = decompose(renderer, scene, model, stu, ref, threshold=threshold)
+    report = decompose(cache.renderer, scene, model, stu, ref, threshold=threshold, frames=cache.terms)
     scene_result["terms"] = report.to_dict()
     if not options.images:
         return None

@@ -107,6 +107,7 @@ class WorkerCache:
         self.store = store
         self.frames = FrameMap(store, "reference")
         self.variants = FrameMap(store, "variant")  # grader.grading.diagnosis's cache, keyed by mistakes.variant_key
+        self.terms = FrameMap(store, "term")  # grader.grading.terms's term images, keyed by render_terms
         self.reference_pngs: weakref.WeakKeyDictionary[Frame, bytes] = weakref.WeakKeyDictionary()
         self.distinct: dict[tuple, bool] = {}  # grader.grading.matching's tells-apart answers
 

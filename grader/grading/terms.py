@@ -31,7 +31,7 @@ of fitted pixels where it exceeds the assignment's threshold, reported over UNEX
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, MutableMapping
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -153,14 +153,20 @@ _CACHE: dict[tuple, TermImages] = {}
 _CACHE_LIMIT = 64
 
 
-def render_terms(renderer: Renderer, scene: Scene, model: LightingModel, size: tuple[int, int]) -> TermImages:
+def render_terms(renderer: Renderer, scene: Scene, model: LightingModel, size: tuple[int, int],
+                 frames: MutableMapping[tuple, Frame] | None = None) -> TermImages:
     """Every term of `scene` (scene_terms) as an (H, W, 3) float32 image, unclamped, drawn like the reference
     (same meshes, camera, samples), always into float32. Reference code: memoised per process by (scene digest,
-    model, size, renderer settings, reference version)."""
+    model, size, renderer settings, reference version), and per term in `frames` when given (a worker cache's
+    `terms`: the persistent render cache, so that a new process does not draw them again)."""
     key = (scene_digest(scene), str(model), tuple(size), renderer.settings, reference_version())
     cached = _CACHE.get(key)
     if cached is not None:
         return cached
+    stored = {} if frames is None else {t.id: frames.get((*key, t.id)) for t in scene_terms(scene)}
+    if stored and all(frame is not None for frame in stored.values()):
+        return _remember(key, TermImages.of({k: f.colour[..., :3] for k, f in stored.items() if f is not None},
+                                            scene_terms(scene)))
     images: dict[str, np.ndarray] = {}
     # one program draws every term (chosen by two uniforms): one compile per scene, one draw per term
     program = renderer.programs.get(REFERENCE_DIR / "reference.vert", REFERENCE_DIR / "reference.frag",
@@ -172,13 +178,18 @@ def render_terms(renderer: Renderer, scene: Scene, model: LightingModel, size: t
         set_uniform(program, "u_term_light", light)
         with renderer.target(size, samples=renderer.samples, dtype="f4") as read:
             renderer.draw_objects(scene, program, renderer.reference_binder(scene))
-            (colour,), _coverage = read()
+            (colour,), coverage = read()
         images[term.id] = colour[..., :3]
-    stacked = TermImages.of(images, scene_terms(scene))
+        if frames is not None:
+            frames[(*key, term.id)] = Frame(colour, coverage)
+    return _remember(key, TermImages.of(images, scene_terms(scene)))
+
+
+def _remember(key: tuple, images: TermImages) -> TermImages:
     if len(_CACHE) >= _CACHE_LIMIT:
         _CACHE.pop(next(iter(_CACHE)))
-    _CACHE[key] = stacked
-    return stacked
+    _CACHE[key] = images
+    return images
 
 
 # --- the fit -----------------------------------------------------------------------------------------------
@@ -540,11 +551,12 @@ def _verdict_sentence(term: Term, verdict: str, share: float | None, channels: l
 
 
 def decompose(renderer: Renderer, scene: Scene, model: LightingModel, student: Frame, reference: Frame, *,
-              threshold: float) -> TermsReport:
-    """Render (or reuse) the scene's term images at the student image's size and explain the student's image."""
+              threshold: float, frames: MutableMapping[tuple, Frame] | None = None) -> TermsReport:
+    """Render (or reuse: `frames`, see render_terms) the scene's term images at the student image's size and
+    explain the student's image."""
     h, w = student.colour.shape[:2]
     with stage("terms"):
-        images = render_terms(renderer, scene, model, (w, h))
+        images = render_terms(renderer, scene, model, (w, h), frames)
     return explain(student, reference, images, threshold=threshold)
 
 

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from grader.grading.diagnosis import variant_frame
 from grader.grading.mistakes import MISTAKES, scene_digest
 from grader.grading.references import CLAMP_AFTER_INTERPOLATION, WorkerCache, worker_cache
+from grader.grading.terms import render_terms, scene_terms
 from grader.sandbox.pool import Outcome, WorkerPool
 from grader.spec.assignments import Assignment
 from grader.spec.scene import LightingModel, Scene, Shading, all_models
@@ -48,6 +49,8 @@ def warm_scene(cache: WorkerCache, scene: Scene, assignment: Assignment, part: L
     for m in models if part is None else [part]:
         cache.reference(scene, m)
         if m == model:
+            if scene_terms(scene):  # the lighting-term decomposition of a failing scene
+                render_terms(cache.renderer, scene, model, size, cache.terms)
             if model.shading is Shading.GOURAUD:
                 cache.reference(scene, model, CLAMP_AFTER_INTERPOLATION)
             for mistake in applicable:
@@ -72,6 +75,7 @@ def warm_job(job: tuple[Assignment, int, str]) -> tuple[int, int, int]:
     finally:  # a long warm holds one job's frames at a time
         cache.frames.clear()
         cache.variants.clear()
+        cache.terms.clear()
     return stats.hits - before[0], stats.writes - before[1], stats.bytes_written - before[2]
 
 

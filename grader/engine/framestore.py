@@ -73,14 +73,19 @@ def user_cache_dir() -> Path:
     return Path(base).expanduser() / "grader"
 
 
-def cache_dir_setting(default: Path | None) -> Path | None:
-    """The store's folder: ``GRADER_CACHE_DIR`` when set (None for ``off``), else `default` (None: no store)."""
-    value = os.environ.get(ENV_DIR, "").strip()
+def parse_cache_dir(value: str | None, default: Path | None) -> Path | None:
+    """A cache-folder setting: `default` when unset or blank, None for ``off``, else the folder."""
+    value = (value or "").strip()
     if not value:
         return default
     if value.lower() == OFF:
         return None
     return Path(value).expanduser().resolve()
+
+
+def cache_dir_setting(default: Path | None) -> Path | None:
+    """The store's folder: ``GRADER_CACHE_DIR`` when set (None for ``off``), else `default` (None: no store)."""
+    return parse_cache_dir(os.environ.get(ENV_DIR), default)
 
 
 def max_bytes_setting() -> int:

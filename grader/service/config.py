@@ -107,18 +107,17 @@ class Settings(BaseSettings):
     @property
     def render_cache_dir(self) -> Path | None:
         """The render cache's folder (None: `off`)."""
-        if self.cache_dir is None or not self.cache_dir.strip():
-            return self.resolved_data_dir / "render-cache"
-        if self.cache_dir.strip().lower() == "off":
-            return None
-        return Path(self.cache_dir.strip()).expanduser().resolve()
+        from grader.engine.framestore import parse_cache_dir
+
+        return parse_cache_dir(self.cache_dir, self.resolved_data_dir / "render-cache")
 
     def render_cache_env(self) -> dict[str, str]:
         """The environment that gives sandboxed workers this render cache (grader.engine.framestore reads it when
         a worker starts): set it before the worker pool starts."""
+        from grader.engine.framestore import ENV_DIR, ENV_MAX_MB, OFF
+
         folder = self.render_cache_dir
-        return {"GRADER_CACHE_DIR": "off" if folder is None else str(folder),
-                "GRADER_CACHE_MAX_MB": str(self.cache_max_mb)}
+        return {ENV_DIR: OFF if folder is None else str(folder), ENV_MAX_MB: str(self.cache_max_mb)}
 
 
 def load_settings(**overrides: Any) -> Settings:

@@ -629,3 +629,30 @@ def test_flip_is_computed_on_the_lit_block_and_equals_the_full_image_flip():
                                          computeMeanError=True, parameters={})
     got = compare(big_ref, big_cov, big_stu, big_stu_cov).flip_map
     np.testing.assert_array_equal(got, np.asarray(full, np.float32).reshape(128, 160))
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_variation_is_the_largest_neighbour_difference_whole_and_in_windows(seed: int):
+    """variation() (separable 3x3 max and min) equals its definition, max over the 8 neighbours of the max-channel
+    |X[p] - X[q]| on the matching-ready image with its edge padding, bit for bit; a window is exactly the whole
+    map's block, whichever is asked first."""
+    from grader.imaging.compare import prepare, variation
+
+    rng = np.random.default_rng(seed)
+    h, w = (int(v) for v in rng.integers(3, 40, size=2))
+    rgb = (rng.random((h, w, 3)) * rng.choice([1e-3, 1.0, 3.0])).astype(np.float32)
+    rgb[rng.random((h, w)) < 0.05] = np.nan
+    coverage = rng.random((h, w)) < 0.8
+    shown = np.nan_to_num(np.clip(rgb, 0, 1)) * coverage[..., None]
+    padded = np.pad(shown, ((1, 1), (1, 1), (0, 0)), mode="edge")
+    expected = np.zeros((h, w), np.float32)
+    for dy in (-1, 0, 1):
+        for dx in (-1, 0, 1):
+            neighbour = padded[1 + dy:1 + dy + h, 1 + dx:1 + dx + w]
+            expected = np.maximum(expected, np.abs(shown - neighbour).max(axis=2))
+    y0, x0 = int(rng.integers(0, h)), int(rng.integers(0, w))
+    window = (y0, int(rng.integers(y0 + 1, h + 1)), x0, int(rng.integers(x0 + 1, w + 1)))
+    first = prepare(rgb, coverage)
+    assert np.array_equal(variation(first, window), expected[window[0]:window[1], window[2]:window[3]])
+    assert np.array_equal(variation(first), expected)
+    assert np.array_equal(variation(first, window), expected[window[0]:window[1], window[2]:window[3]])

@@ -337,15 +337,15 @@ def tolerant_lower_bound(reference: PreparedImage, student: PreparedImage,
 
     For every pixel q of the neighbourhood, err(S[p], R[q]) >= err(S[p], R[p]) - err(R[p], R[q]) (err is a
     max-norm), so the tolerant error is at least the plain error minus the reference's own variation over
-    the 3x3 (:func:`variation`, computed once per reference), lowered by ROUNDING_MARGIN.
+    the 3x3 (:func:`variation`, computed once per reference and window), lowered by ROUNDING_MARGIN.
     """
     if reference.shape != student.shape:
         raise ValueError(f"images differ in size: {reference.shape} and {student.shape}")
     with stage("compare"):
-        ref, stu, var = reference.screen.shown, student.screen.shown, variation(reference)
+        ref, stu, var = reference.screen.shown, student.screen.shown, variation(reference, window)
         if window is not None:
             y0, y1, x0, x1 = window
-            ref, stu, var = ref[:, y0:y1, x0:x1], stu[:, y0:y1, x0:x1], var[y0:y1, x0:x1]
+            ref, stu = ref[:, y0:y1, x0:x1], stu[:, y0:y1, x0:x1]
         d = np.subtract(ref, stu)
         np.abs(d, out=d)
         plain = np.maximum(d[0], d[1])
@@ -367,7 +367,7 @@ def difference_floor(a: PreparedImage, b: PreparedImage, window: tuple[int, int,
             y0, y1, x0, x1 = window
             d = np.abs(a.screen.shown[:, y0:y1, x0:x1] - b.screen.shown[:, y0:y1, x0:x1])
             floor = np.maximum(np.maximum(d[0], d[1]), d[2])
-            floor -= variation(a)[y0:y1, x0:x1] + np.float32(ROUNDING_MARGIN)
+            floor -= variation(a, window) + np.float32(ROUNDING_MARGIN)
             floor.flags.writeable = False
             memo[window] = floor
     return floor
@@ -384,28 +384,52 @@ def tolerant_mean_bounds(reference: PreparedImage, student: PreparedImage) -> tu
         return max(_mean(low, union) - ROUNDING_MARGIN, 0.0), _mean(plain, union) + ROUNDING_MARGIN
 
 
-_VARIATIONS: weakref.WeakKeyDictionary[PreparedImage, np.ndarray] = weakref.WeakKeyDictionary()
+_VARIATIONS: weakref.WeakKeyDictionary[PreparedImage, dict] = weakref.WeakKeyDictionary()
 
 
-def variation(image: PreparedImage) -> np.ndarray:
-    """(H, W) float32: max over the 3x3 neighbourhood q of err(X[p], X[q]) on the matching-ready image.
-    Memoised per prepared image."""
-    v = _VARIATIONS.get(image)
+def variation(image: PreparedImage, window: tuple[int, int, int, int] | None = None) -> np.ndarray:
+    """(H, W) float32: max over the 3x3 neighbourhood q of err(X[p], X[q]) on the matching-ready image (or its
+    `window` (y0, y1, x0, x1): exactly the full map's values there). Memoised per prepared image and window;
+    read-only.
+
+    Computed as ``max(max_q X[q] - X[p], X[p] - min_q X[q])`` per channel, the 3x3 max and min separable: the
+    same float32 values as the maximum of ``|X[p] - X[q]|`` over the neighbours (rounding is monotone, so the
+    largest rounded difference is the rounded difference of the extreme neighbour), in a third of the work."""
+    memo = _VARIATIONS.setdefault(image, {})
+    full = memo.get(None)
+    if full is not None:
+        if window is None:
+            return full
+        y0, y1, x0, x1 = window
+        return full[y0:y1, x0:x1]
+    height, width = image.shape
+    key = None if window is None or window == (0, height, 0, width) else window
+    v = memo.get(key)
     if v is None:
         with stage("compare"):
-            padded, centre = image.screen.padded, image.screen.shown
-            height, width = image.shape
-            v = np.zeros((height, width), dtype=np.float32)
-            d = np.empty_like(centre)
-            for dy, dx in _OFFSETS:
-                if (dy, dx) == (0, 0):
-                    continue
-                np.subtract(centre, padded[:, _PAD + dy:_PAD + dy + height, _PAD + dx:_PAD + dx + width], out=d)
-                np.abs(d, out=d)
-                np.maximum(v, d[0], out=v)
-                np.maximum(v, d[1], out=v)
-                np.maximum(v, d[2], out=v)
-            _VARIATIONS[image] = v
+            v = _variation(image.screen.padded, (0, height, 0, width) if key is None else key)
+        v.flags.writeable = False
+        memo[key] = v
+    return v
+
+
+def _variation(padded: np.ndarray, window: tuple[int, int, int, int]) -> np.ndarray:
+    y0, y1, x0, x1 = window
+    block = padded[:, _PAD + y0 - 1:_PAD + y1 + 1, _PAD + x0 - 1:_PAD + x1 + 1]  # the window and its 1-px ring
+    centre = block[:, 1:-1, 1:-1]
+    rows = np.maximum(block[:, :, :-2], block[:, :, 1:-1])
+    np.maximum(rows, block[:, :, 2:], out=rows)
+    high = np.maximum(rows[:, :-2], rows[:, 1:-1])
+    np.maximum(high, rows[:, 2:], out=high)
+    np.minimum(block[:, :, :-2], block[:, :, 1:-1], out=rows)
+    np.minimum(rows, block[:, :, 2:], out=rows)
+    low = np.minimum(rows[:, :-2], rows[:, 1:-1])
+    np.minimum(low, rows[:, 2:], out=low)
+    np.subtract(high, centre, out=high)
+    np.subtract(centre, low, out=low)
+    np.maximum(high, low, out=high)
+    v = np.maximum(high[0], high[1])
+    np.maximum(v, high[2], out=v)
     return v
 
 

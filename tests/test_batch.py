@@ -133,6 +133,11 @@ def _result(out: Path, student: str) -> dict:
     return json.loads((out / "instructor" / student / "result.json").read_text())
 
 
+def unexplained(scene: dict) -> bool:
+    """A scene the lighting terms explain (GradeOptions.terms "unexplained"): under 100, no known mistake named."""
+    return scene["score"] < 100 and not scene["diagnosis"]
+
+
 def _view(out: Path, student: str) -> dict:
     """The student view in the student's folder."""
     return json.loads((out / "students" / student / "result.json").read_text())
@@ -194,7 +199,7 @@ def test_per_student_files_follow_the_grade_json_schema(graded):
         r = _result(out, student)
         assert set(r) == keys
         for scene in r["scenes"]:
-            residual = {"residual"} if scene["score"] < 100 else set()  # the lighting terms' fit (docs/terms.md)
+            residual = {"residual"} if unexplained(scene) else set()  # the lighting terms' fit (docs/terms.md)
             assert set(scene["images"]) == {"reference", "student", "diff"} | residual  # flip with --flip
             assert scene["metrics"]["flip_mean"] is None
             for rel in scene["images"].values():
@@ -318,8 +323,8 @@ def test_report_html_is_one_offline_page_with_every_student(graded):
     visible = [s for s in specs if s.visibility == "visible"]
     hidden = [s for s in specs if s.visibility == "hidden"]
     renorm = (out / "students" / "renorm-0" / "report.html").read_text()
-    scores = {s["name"]: s["score"] for s in _result(out, "renorm-0")["scenes"]}
-    failing = [s for s in specs if scores[s.name] < 100]  # those have the lighting terms' residual too
+    unexplained_scenes = {s["name"] for s in _result(out, "renorm-0")["scenes"] if unexplained(s)}
+    failing = [s for s in specs if s.name in unexplained_scenes]  # those have the lighting terms' residual too
     # reference, student, difference (and residual)
     assert renorm.count("data:image/png;base64,") == 3 * len(visible) + len([s for s in failing if s in visible])
     assert "normalize the normal" in renorm  # the diagnosis sentence
@@ -408,7 +413,7 @@ def test_flip_option_adds_flip_maps_and_regrades_a_class_graded_without(tmp_path
     means = {}
     for student in ("correct", "renorm"):
         for scene in _result(out, student)["scenes"]:
-            residual = {"residual"} if scene["score"] < 100 else set()  # the lighting terms' fit (docs/terms.md)
+            residual = {"residual"} if unexplained(scene) else set()  # the lighting terms' fit (docs/terms.md)
             assert set(scene["images"]) == {"reference", "student", "diff", "flip"} | residual
             with Image.open(out / "instructor" / student / scene["images"]["flip"]) as png:
                 assert float(png.text["FLIP mean"]) == pytest.approx(scene["metrics"]["flip_mean"], rel=1e-5)

@@ -355,7 +355,7 @@ def test_flip_made_afterwards_from_the_pngs_matches_the_in_grade_flip(case):
 def default_options_leave_flip_out(scene: str, case) -> bool:
     result = _grade(*case, options=GradeOptions())
     s = next(s for s in result.scenes if s["name"] == scene)
-    residual = {"residual"} if s["score"] < 100 else set()  # the lighting terms' fit (docs/terms.md)
+    residual = {"residual"} if s["score"] < 100 and not s["diagnosis"] else set()  # the terms' fit (docs/terms.md)
     return s["metrics"]["flip_mean"] is None and set(result.images[scene]) == {"reference", "student", "diff"} | residual
 
 

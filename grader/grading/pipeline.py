@@ -48,7 +48,7 @@ INTERFACE = "interface"
 PROFILE_SCENES = "profile"
 """The `errors` stage of an assignment whose scenes give one uniform's quantities different values."""
 """The `compile.errors` stage of a program that compiles but does not match its profile (names, types, layout)."""
-TERMS_CHOICES = ("failing", "all", "off")
+TERMS_CHOICES = ("unexplained", "failing", "all", "off")
 """GradeOptions.terms: which graded scenes the lighting-term decomposition explains."""
 FLIP_MEAN_KEY = "FLIP mean"
 """The PNG text chunk of a flip image that holds the map's mean (FLIP's own score of the scene)."""
@@ -79,9 +79,11 @@ class GradeOptions:
     # reference and student PNGs when asked (flip_image).
     flip: bool = False
     # decompose graded scenes into the reference's lighting terms (grader.grading.terms, docs/terms.md): the
-    # scene's `terms` and, with `images`, its residual PNG. "failing": the scenes scoring under 100 (a scene that
-    # passes has nothing to explain, and the fit's cost stays off correct submissions); "all"; "off".
-    terms: str = "failing"
+    # scene's `terms` and, with `images`, its residual PNG. "unexplained": the scenes scoring under 100 that no
+    # known mistake explains (a scene that passes has nothing to explain, and one the diagnosis names has its
+    # mistake's hint: the fit's cost stays off correct submissions and off the library's mistakes); "failing":
+    # every scene under 100; "all"; "off".
+    terms: str = "unexplained"
 
     def __post_init__(self) -> None:
         if self.terms not in TERMS_CHOICES:
@@ -581,7 +583,8 @@ def _grade_job(job: GradeJob, phases: _Phases) -> GradeResult:
                         mistake = MISTAKES_BY_ID[diagnosis["mistake_id"]] if diagnosis else None
                         add_model_errors(models if visible else matcher, cache, d.scene, d.stu, d.ref, d.cmp, tol,
                                          mistake, conventions=model.conventions)
-                wants_terms = job.options.terms == "all" or (job.options.terms == "failing" and d.score < 100)
+                wants_terms = job.options.terms == "all" or (d.score < 100 and (
+                    job.options.terms == "failing" or (job.options.terms == "unexplained" and diagnosis is None)))
                 terms_png = _scene_terms(graded[d.index], cache, d.scene, model, d.stu, d.ref, tol.threshold,
                                          job.options) if wants_terms and not phases.grader_over() else None
                 if job.options.images:

@@ -15,6 +15,7 @@ import httpx
 
 REPO = Path(__file__).resolve().parents[2]
 STUDENTS = REPO / "tests" / "students"
+TERMS_CASES = REPO / "tests" / "terms_cases"
 GRADER = Path(sys.executable).parent / "grader"
 INSTRUCTOR_TOKEN = "instructor-secret-for-tests"
 FINAL = {"graded", "compile_error", "timeout", "crashed", "invalid"}

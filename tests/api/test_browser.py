@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 from playwright.sync_api import Browser, Page, expect, sync_playwright
 
-from ._server import INSTRUCTOR_TOKEN, STUDENTS, new_student
+from ._server import INSTRUCTOR_TOKEN, STUDENTS, TERMS_CASES, new_student
 
 CHROMIUM = Path("/usr/bin/chromium")
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
@@ -197,17 +197,18 @@ def test_a_student_reads_the_lighting_terms_and_probes_a_pixel(server, unique, p
     sign_in(page, token, f"Signed in as {name}")
     page.get_by_label("Assignment", exact=True).select_option("diffuse")
     page.get_by_label("Interface profile").select_option("uniforms")
-    reversed_light = STUDENTS / "diffuse" / "light-direction-reversed"
-    page.get_by_label("Vertex shader", exact=True).fill((reversed_light / "vertex.glsl").read_text())
-    page.get_by_label("Fragment shader", exact=True).fill((reversed_light / "fragment.glsl").read_text())
+    # abs(N.L): a mistake no library variant explains, so the page explains it by the lighting terms
+    two_sided = TERMS_CASES / "diffuse-abs-n-dot-l"
+    page.get_by_label("Vertex shader", exact=True).fill((two_sided / "vertex.glsl").read_text())
+    page.get_by_label("Fragment shader", exact=True).fill((two_sided / "fragment.glsl").read_text())
     page.get_by_role("button", name="Submit for grading").click()
     expect(page.locator("#detail-status .badge")).to_have_text("graded", timeout=GRADING_TIMEOUT_MS)
     card = page.locator("article.scene", has=page.locator("h4", has_text="diffuse-spheres"))
 
-    # the terms: the diffuse term is missing and the far side is lit instead; the residual map is shown
+    # the terms: the diffuse term is the reference's and the far side is lit too; the residual map is shown
     terms = card.locator("details.terms-view")
     expect(terms).to_have_attribute("open", "")
-    expect(terms.locator("tr[data-term='diffuse-0'] .verdict")).to_have_text("missing")
+    expect(terms.locator("tr[data-term='diffuse-0'] .verdict")).to_have_text("as reference")
     expect(terms.locator("tr[data-term='diffuse-back-0'] .verdict")).to_have_text("extra")
     expect(terms.locator("tr[data-term='diffuse-back-0']")).to_contain_text("lights the side facing away from light 0")
     images_loaded(page, "article.scene[data-scene='diffuse-spheres'] .terms-view")

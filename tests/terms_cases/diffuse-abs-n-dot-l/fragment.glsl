@@ -1,0 +1,9 @@
+#version 330 core
+
+in vec3 v_color;
+out vec4 frag_color;
+
+void main()
+{
+    frag_color = vec4(min(v_color, vec3(1.0)), 1.0);
+}

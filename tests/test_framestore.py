@@ -17,7 +17,7 @@ from grader.engine import framestore
 from grader.engine.framestore import FrameStore, cache_dir_setting, max_bytes_setting, user_cache_dir
 from grader.engine.render import Frame, Renderer
 from grader.grading import references
-from grader.grading.mistakes import get_mistake, variant_key
+from grader.grading.mistakes import MISTAKES, get_mistake, variant_key
 from grader.grading.references import CLAMP_AFTER_INTERPOLATION, WorkerCache, open_store, render_environment
 from grader.spec.scene import LightingModel, resolve_scene
 
@@ -330,3 +330,61 @@ def test_the_service_puts_its_cache_in_its_data_folder_unless_told(tmp_path, mon
     monkeypatch.setenv("GRADER_CACHE_MAX_MB", "64")
     from_env = Settings(data_dir=tmp_path)
     assert from_env.render_cache_dir == tmp_path / "elsewhere" and from_env.cache_max_mb == 64
+
+
+def test_named_arrays_read_back_bit_identical_and_a_damaged_or_other_kind_of_entry_is_a_miss(tmp_path):
+    store = FrameStore(tmp_path, environment=("env",))
+    rng = np.random.default_rng(4)
+    arrays = {"box": np.array([1, 5, 2, 9], np.int64), "floor": rng.random((4, 7), dtype=np.float32) - 0.5,
+              "coverage": rng.random((4, 7)) < 0.5, "empty": np.zeros(0, np.int64)}
+    arrays["floor"][0, 0] = -0.0
+    store.put_arrays(("a", 1), arrays)
+    back = store.get_arrays(("a", 1))
+    assert back is not None and list(back) == list(arrays)
+    for name, a in arrays.items():
+        assert back[name].dtype == a.dtype and back[name].shape == a.shape and back[name].tobytes() == a.tobytes()
+    store.put(("f", 1), _frame())
+    assert store.get(("a", 1)) is None and store.get_arrays(("f", 1)) is None  # never read as the other kind
+    with pytest.raises(ValueError, match="object"):
+        store.put_arrays(("a", 2), {"bad": np.array([object()])})
+    path = store.path(("a", 1))
+    data = bytearray(path.read_bytes())
+    data[-3] ^= 0xFF
+    path.write_bytes(bytes(data))
+    assert store.get_arrays(("a", 1)) is None and not path.exists()  # the CRC catches it; the entry is removed
+
+
+def test_a_fresh_process_diagnoses_from_stored_differences_reading_only_the_variants_not_ruled_out(
+        tmp_path, renderer):
+    """diagnose keeps where each variant differs from the reference (and the bound that rules most out) next to
+    the frames: a new cache over the same folder gives the same diagnosis while reading fewer variant frames,
+    and a different reference is a miss, never a wrong bound."""
+    from grader.grading.diagnosis import _applicable, diagnose
+    from grader.grading.mistakes import render_mistake
+    from grader.grading.references import ArraysMap, FrameMap
+
+    scene = resolve_scene("multiple-lights")
+    model = scene.default_model
+    environment = render_environment(renderer.ctx)
+    ref = renderer.render_reference(scene, model)
+    student = render_mistake(renderer, scene, model, get_mistake("global-ambient-missing"))
+
+    def run(reference: Frame) -> tuple[dict | None, FrameMap, ArraysMap]:
+        store = FrameStore(tmp_path, environment=environment)
+        frames, differences = FrameMap(store, "variant"), ArraysMap(store, "variant-difference")
+        found = diagnose(renderer, scene, model, student, threshold=0.02, reference_frame=reference, cache=frames,
+                         differences=differences)
+        return (found.to_dict() if found else None), frames, differences
+
+    first, frames, differences = run(ref)
+    applicable = len(_applicable(scene, model, MISTAKES))
+    assert first is not None and first["mistake_id"] == "global-ambient-missing"
+    assert len(frames) == len(differences) == applicable
+    second, frames, differences = run(ref)
+    assert second == first
+    assert len(differences) == applicable and 0 < len(frames) < applicable / 2  # frames only where not ruled out
+    moved = Frame(ref.colour.copy(), ref.coverage)
+    moved.colour[ref.coverage.nonzero()[0][0], ref.coverage.nonzero()[1][0], 0] += 0.5
+    third, frames, differences = run(moved)
+    assert len(frames) == applicable  # another reference: every difference found again from the frames
+    assert third is not None and third["mistake_id"] == "global-ambient-missing"

@@ -13,7 +13,10 @@ packed to bits and the float32 RGBA values exactly as rendered, bit for bit (flo
 approximate reference would change scores) -- of the covered pixels only, when every uncovered pixel holds
 the same value (the clear colour; always, for the reference shaders), else of every pixel. Measured on this
 machine (320x240, 56 % covered): 1.2 MB raw, 0.69 MB stored, ~1 ms to decode; zlib (level 1, bytes shuffled)
-would save another ~40 % for ~2-5 ms a read, and a wrong submission reads dozens of frames.
+would save another ~40 % for ~2-5 ms a read, and a wrong submission reads dozens of frames. An entry may instead
+hold named arrays (`put_arrays`, encoding ``arrays``: each array's dtype, shape and bytes, little-endian), data
+derived from renders, such as where a mistake's variant differs from its reference (grader.grading.diagnosis);
+an entry of one kind read as the other is a miss.
 
 Guarantees:
 - never a wrong image: a file whose magic, header, key, length or CRC do not match is a miss, and is removed;
@@ -41,6 +44,7 @@ import os
 import tempfile
 import time
 import zlib
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -58,11 +62,15 @@ DEFAULT_MAX_MB = 2048
 """The default bound, MiB: `grader warm --all` fills a quarter of it (523 MiB, docs/bench.md)."""
 SUFFIX = ".frame"
 MAGIC = b"grader-frame 1\n"
+ARRAYS = "arrays"
+"""The encoding of an entry of named arrays (FrameStore.put_arrays) instead of a frame."""
 RECOUNT_EVERY = 64
 """Writes after which a process re-counts the folder (other processes write to it too)."""
 STALE_TMP_S = 600.0
 """Temporary files older than this (a writer that died mid-write) are removed when the folder is counted."""
 _LOW_WATER = 0.8
+_OTHER_KIND = object()
+"""FrameStore._decode of an entry that holds arrays where a frame was asked for, or the other way round."""
 _PIXEL = np.dtype((np.void, 16))
 """One RGBA float32 pixel as an opaque 16-byte element."""
 
@@ -150,14 +158,26 @@ class FrameStore:
 
     def get(self, key: tuple) -> Frame | None:
         """The frame stored under `key`, or None (no entry, or one that is unreadable: it is removed)."""
+        found = self._read(key, arrays=False)
+        return found if isinstance(found, Frame) else None
+
+    def get_arrays(self, key: tuple) -> dict[str, np.ndarray] | None:
+        """The arrays stored under `key` by put_arrays (read-only, by name), or None (as :meth:`get`)."""
+        found = self._read(key, arrays=True)
+        return found if isinstance(found, dict) else None
+
+    def _read(self, key: tuple, *, arrays: bool) -> Frame | dict[str, np.ndarray] | object | None:
         path = self.path(key)
         try:
             data = path.read_bytes()
         except OSError:
             self.stats.misses += 1
             return None
-        frame = self._decode(data, self._text(key))
-        if frame is None:
+        decoded = self._decode(data, self._text(key), arrays)
+        if decoded is _OTHER_KIND:
+            self.stats.misses += 1
+            return None
+        if decoded is None:
             self.stats.misses += 1
             self.stats.removed_corrupt += 1
             log.warning("render cache: removed an unreadable entry %s", path)
@@ -168,10 +188,10 @@ class FrameStore:
             os.utime(path)  # least recently used goes first
         except OSError:
             pass
-        return frame
+        return decoded
 
     @staticmethod
-    def _decode(data: bytes, text: str) -> Frame | None:
+    def _decode(data: bytes, text: str, arrays: bool = False) -> Frame | dict[str, np.ndarray] | object | None:
         try:
             if not data.startswith(MAGIC):
                 return None
@@ -179,10 +199,14 @@ class FrameStore:
             header = json.loads(data[len(MAGIC):end])
             if header.get("key") != text:
                 return None
-            h, w = (int(v) for v in header["shape"])
             payload = memoryview(data)[end + 1:]
             if len(payload) != header["length"] or zlib.crc32(payload) != header["crc32"]:
                 return None
+            if arrays != (header["encoding"] == ARRAYS):  # an entry of the other kind: a miss, not damage
+                return _OTHER_KIND
+            if arrays:
+                return _unpack_arrays(payload, header)
+            h, w = (int(v) for v in header["shape"])
             return _unpack(payload, h, w, header["encoding"])
         except (ValueError, KeyError, TypeError, json.JSONDecodeError):
             return None
@@ -194,8 +218,25 @@ class FrameStore:
         if not self._writable:
             return
         encoding, payload = _pack(frame)
-        header = {"key": self._text(key), "shape": list(frame.coverage.shape), "encoding": encoding,
-                  "length": len(payload), "crc32": zlib.crc32(payload)}
+        self._write(key, {"shape": list(frame.coverage.shape), "encoding": encoding}, payload)
+
+    def put_arrays(self, key: tuple, arrays: Mapping[str, np.ndarray]) -> None:
+        """Store named numpy arrays (numeric or bool, any shape) under `key`, bit for bit, as :meth:`put` does a
+        frame: data derived from renders (grader.grading.diagnosis's variant differences)."""
+        if not self._writable:
+            return
+        layout, parts = [], []
+        for name, array in arrays.items():
+            a = np.ascontiguousarray(array)
+            if a.dtype.kind not in "biuf":
+                raise ValueError(f"array {name!r}: dtype {a.dtype} cannot be stored")
+            a = a.astype(a.dtype.newbyteorder("<"), copy=False)
+            layout.append({"name": name, "dtype": a.dtype.str, "shape": list(a.shape), "bytes": a.nbytes})
+            parts.append(a.tobytes())
+        self._write(key, {"shape": [], "encoding": ARRAYS, "arrays": layout}, b"".join(parts))
+
+    def _write(self, key: tuple, fields: dict, payload: bytes) -> None:
+        header = {"key": self._text(key), **fields, "length": len(payload), "crc32": zlib.crc32(payload)}
         data = MAGIC + json.dumps(header).encode() + b"\n" + payload
         path = self.path(key)
         try:
@@ -315,6 +356,20 @@ def _unpack(payload: memoryview, h: int, w: int, encoding: str) -> Frame | None:
     else:
         return None
     return Frame(pixels.reshape(h, w, 4), flat.reshape(h, w))
+
+
+def _unpack_arrays(payload: memoryview, header: dict) -> dict[str, np.ndarray] | None:
+    """The arrays put_arrays stored (read-only views of `payload`), or None if the layout does not fit it."""
+    out: dict[str, np.ndarray] = {}
+    offset = 0
+    for item in header["arrays"]:
+        dtype, shape, size = np.dtype(item["dtype"]), tuple(int(v) for v in item["shape"]), int(item["bytes"])
+        if dtype.kind not in "biuf" or size != dtype.itemsize * int(np.prod(shape, dtype=np.int64)) or \
+                offset + size > len(payload):
+            return None
+        out[str(item["name"])] = np.frombuffer(payload[offset:offset + size], dtype=dtype).reshape(shape)
+        offset += size
+    return out if offset == len(payload) else None
 
 
 def _unlink(path: Path) -> None:

@@ -27,29 +27,38 @@ Variant frames are reference code (trusted, deterministic), so callers may cache
 mapping as ``cache``; keys are :func:`grader.grading.mistakes.variant_key` (scene digest, model, mistake id or
 "reference", size, the renderer's settings, the reference version).
 
-Speed (the numbers are exactly the rule's, only cheaper to get): a variant usually differs from the reference
+Speed (the numbers are exactly the rule's, only cheaper to get; tests/test_diagnoses_recorded.py holds them to
+grades recorded before each change): a variant usually differs from the reference
 in part of the image only (a spot's cone, the highlights). Outside that block the student's tolerant error
 against the variant *is* the error against the reference (a tolerant error reads a 3x3 neighbourhood, and
 there both images agree), so only the block is compared; and when the student's failing pixels outside the
 block -- plus those a cheap lower bound proves failing inside it (first err(V, S) >= err(V, R) - err(R, S),
 which needs nothing new, then grader.imaging.compare.tolerant_lower_bound) -- already exceed what the rule allows the
 variant (or that bound already makes its mean error too large), it cannot explain the image and is not
-compared at all.
+compared at all. Where the variant differs from the reference and that first bound depend on the two images
+alone, so they are kept with the variant frames (`differences`: in the persistent render store too, next to the
+frames): a fresh process then reads a variant's frame only for the variants that bound does not rule out.
 """
 
 from __future__ import annotations
 
+import hashlib
+import weakref
 from collections.abc import Callable, Iterable, MutableMapping, Sequence
 from dataclasses import asdict, dataclass
+from pathlib import Path
 
 import numpy as np
 
 from grader.core.timing import stage
+from grader.engine.framestore import source_digest
 from grader.engine.render import Frame, Renderer
 from grader.grading.mistakes import MISTAKES, Mistake, render_mistake, scene_digest, variant_key
 from grader.grading.uniform_variants import render_uniform_variant
+from grader.imaging import compare as _compare
 from grader.imaging.compare import (
     DEFAULT_THRESHOLD,
+    PreparedImage,
     difference_box,
     difference_floor,
     error_maps,
@@ -69,6 +78,8 @@ ALTERNATIVE_SLACK = 1.10
 """Mistakes whose variant error is within this factor of the best one's are reported as alternatives."""
 
 FrameCache = MutableMapping[tuple, Frame]
+DifferenceCache = MutableMapping[tuple, dict[str, np.ndarray]]
+"""Where variants differ from their reference (`_difference`), by (variant key, reference digest, code digest)."""
 
 _SUM_MARGIN = 1e-9
 """Slack on the lower bound of a mean error assembled from partial float64 sums (their rounding)."""
@@ -158,6 +169,86 @@ def _render_variant(renderer: Renderer, scene: Scene, model: LightingModel, mist
     return shared if shared is not None else render_mistake(renderer, scene, model, mistake, size=size)
 
 
+_DIFFERENCE_CODE = source_digest(Path(_compare.__file__), Path(__file__))
+"""The code a stored difference comes from (the comparison's and this module's): another version never reads it."""
+_REFERENCE_DIGESTS: weakref.WeakKeyDictionary[Frame, str] = weakref.WeakKeyDictionary()
+
+
+def _reference_digest(frame: Frame) -> str:
+    """A digest of a reference frame's pixels and coverage (the reference a variant's difference is taken to)."""
+    digest = _REFERENCE_DIGESTS.get(frame)
+    if digest is None:
+        h = hashlib.blake2b(digest_size=16)
+        h.update(np.ascontiguousarray(frame.colour).tobytes())
+        h.update(np.packbits(frame.coverage).tobytes())
+        digest = _REFERENCE_DIGESTS[frame] = h.hexdigest()
+    return digest
+
+
+@dataclass(frozen=True)
+class _Difference:
+    """Where a variant differs from the reference (`box`: difference_box; None: nowhere), and there its coverage
+    and its floor (difference_floor: err(V, R) - variation(V)); `variant` when it was prepared to find them."""
+
+    box: tuple[int, int, int, int] | None
+    coverage: np.ndarray | None
+    floor: np.ndarray | None
+    variant: PreparedImage | None = None
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        if self.box is None:
+            return {"box": np.zeros(0, np.int64)}
+        assert self.coverage is not None and self.floor is not None
+        return {"box": np.array(self.box, np.int64), "coverage": self.coverage, "floor": self.floor}
+
+    @classmethod
+    def of_arrays(cls, arrays: dict[str, np.ndarray], shape: tuple[int, int]) -> _Difference | None:
+        """The stored difference, or None when it does not fit an image of `shape` (H, W)."""
+        box = arrays.get("box")
+        if box is None or box.size not in (0, 4):
+            return None
+        if box.size == 0:
+            return cls(None, None, None)
+        y0, y1, x0, x1 = (int(v) for v in box)
+        coverage, floor = arrays.get("coverage"), arrays.get("floor")
+        if not (0 <= y0 < y1 <= shape[0] and 0 <= x0 < x1 <= shape[1]) or coverage is None or floor is None \
+                or coverage.shape != (y1 - y0, x1 - x0) or floor.shape != coverage.shape \
+                or coverage.dtype != bool or floor.dtype != np.float32:
+            return None
+        return cls((y0, y1, x0, x1), coverage, floor)
+
+
+def _difference(renderer: Renderer, scene: Scene, model: LightingModel, mistake: Mistake, size: tuple[int, int],
+                ref: PreparedImage, ref_digest: str, cache: FrameCache | None,
+                differences: DifferenceCache | None) -> _Difference:
+    key = (variant_key(scene, model, mistake, size, renderer.settings), ref_digest, _DIFFERENCE_CODE)
+    stored = differences.get(key) if differences is not None else None
+    if stored is not None:
+        found = _Difference.of_arrays(stored, ref.shape)
+        if found is not None:
+            return found
+    variant = variant_frame(renderer, scene, model, mistake, size, cache).prepared()
+    box = difference_box(variant, ref)
+    if box is None:
+        found = _Difference(None, None, None, variant)
+    else:
+        y0, y1, x0, x1 = box
+        found = _Difference(box, np.ascontiguousarray(variant.coverage[y0:y1, x0:x1]),
+                            difference_floor(variant, ref, box), variant)
+    if differences is not None:
+        differences[key] = found.arrays()
+    return found
+
+
+def variant_difference(renderer: Renderer, scene: Scene, model: LightingModel, mistake: Mistake,
+                       reference: Frame, cache: FrameCache | None = None,
+                       differences: DifferenceCache | None = None) -> None:
+    """Render (or read from `cache`) a mistake's variant at the reference's size and keep in `differences` where
+    it differs from `reference` (what `grader warm` stores for diagnose)."""
+    _difference(renderer, scene, model, mistake, _size(reference), reference.prepared(),
+                _reference_digest(reference), cache, differences)
+
+
 class DiagnosisStopped(Exception):
     """`diagnose`'s `stop` said to stop before the diagnosis was complete (there is no partial answer: the best
     explanation is the best over every applicable mistake)."""
@@ -165,12 +256,14 @@ class DiagnosisStopped(Exception):
 
 def diagnose(renderer: Renderer, scene: Scene, model: LightingModel | None, student_frame: Frame, *,
              threshold: float, reference_frame: Frame | None = None, cache: FrameCache | None = None,
-             mistakes: Iterable[Mistake] = MISTAKES, stop: Callable[[], bool] | None = None) -> Diagnosis | None:
+             mistakes: Iterable[Mistake] = MISTAKES, stop: Callable[[], bool] | None = None,
+             differences: DifferenceCache | None = None) -> Diagnosis | None:
     """The known mistake that explains `student_frame` clearly better than the reference, or None.
 
     Renders every mistake of `mistakes` that applies to (scene, model) at the student image's size and
     applies the rule of this module's docstring. `reference_frame` (same size) saves a render. `stop` is asked
     before each variant; when it answers True, DiagnosisStopped is raised (a time bound: grader.grading.pipeline).
+    `cache` keeps the variant frames, `differences` where they differ from the reference (module docstring).
     """
     model = model or scene.default_model
     size = _size(student_frame)
@@ -189,18 +282,20 @@ def diagnose(renderer: Renderer, scene: Scene, model: LightingModel | None, stud
         allowed = min(ERROR_RATIO * ref_fit.fraction_over_threshold, MAX_VARIANT_FRACTION)
         allowed_error = ERROR_RATIO * ref_fit.tolerant_mean_error
         explaining: list[tuple[Mistake, _Fit]] = []
+        ref_digest = _reference_digest(reference)
         for mistake in _applicable(scene, model, mistakes):
             if stop is not None and stop():
                 raise DiagnosisStopped(f"stopped before the variant of {mistake.id}")
-            variant = variant_frame(renderer, scene, model, mistake, size, cache).prepared()
-            box = difference_box(variant, ref)
+            difference = _difference(renderer, scene, model, mistake, size, ref, ref_digest, cache, differences)
+            box = difference.box
             if box is None:  # the variant looks exactly like the reference
                 fit_ = _Fit(ref_fit.tolerant_mean_error, ref_fit.fraction_over_threshold)
             else:
+                assert difference.coverage is not None and difference.floor is not None
                 y0, y1, x0, x1 = box
                 # Outside the box the student fails against the variant where it fails against the reference:
                 # a lower bound on the variant's failing fraction, exact enough to reject it (see the rule).
-                union_box = (variant.coverage | student.coverage)[y0:y1, x0:x1]
+                union_box = difference.coverage | student.coverage[y0:y1, x0:x1]
                 compared = ref_fit.pixels_compared - int(np.count_nonzero(ref_union[y0:y1, x0:x1])) \
                     + int(np.count_nonzero(union_box))
                 over_outside = ref_fit.pixels_over_threshold - int(np.count_nonzero(ref_over[y0:y1, x0:x1]))
@@ -221,8 +316,10 @@ def diagnose(renderer: Renderer, scene: Scene, model: LightingModel | None, stud
                 # Inside it, two lower bounds of the tolerant error: the cheaper one uses only what is known
                 # already (err(V, S) >= err(V, R) - err(R, S)); the other compares the student once
                 # (grader.imaging.compare.tolerant_lower_bound).
-                if ruled_out(difference_floor(variant, ref, box) - ref_plain[y0:y1, x0:x1]):
+                if ruled_out(difference.floor - ref_plain[y0:y1, x0:x1]):
                     continue
+                variant = difference.variant or variant_frame(renderer, scene, model, mistake, size,
+                                                              cache).prepared()
                 if ruled_out(tolerant_lower_bound(variant, student, box)[0]):
                     continue
                 tolerant = ref_tolerant.copy()
@@ -268,5 +365,6 @@ def match_model(renderer: Renderer, scene: Scene, student_frame: Frame,
     return best, errors
 
 
-__all__ = ["Diagnosis", "DiagnosisStopped", "diagnose", "match_model", "variant_frame", "PASS_FRACTION", "ERROR_RATIO",
+__all__ = ["Diagnosis", "DiagnosisStopped", "diagnose", "match_model", "variant_frame", "variant_difference",
+           "PASS_FRACTION", "ERROR_RATIO",
            "MAX_VARIANT_FRACTION", "ALTERNATIVE_SLACK"]

@@ -7,6 +7,7 @@ from __future__ import annotations
 import weakref
 from collections.abc import Iterator, MutableMapping
 from pathlib import Path
+from typing import TypeVar
 
 import moderngl
 import numpy as np
@@ -29,6 +30,8 @@ from grader.imaging.compare import (
 )
 from grader.imaging.images import png_bytes, to_uint8
 from grader.spec.scene import LightingModel, Scene, Shading
+
+V = TypeVar("V")
 
 # --- worker side -----------------------------------------------------------------------------------------
 
@@ -58,31 +61,37 @@ def open_store(ctx: moderngl.Context, default: Path | None = None) -> FrameStore
     return FrameStore(directory, environment=render_environment(ctx))
 
 
-class FrameMap(MutableMapping[tuple, Frame]):
-    """Frames by key in memory, read through from and written through to a persistent `FrameStore` (if any)
+class _StoreMap(MutableMapping[tuple, V]):
+    """Values by key in memory, read through from and written through to a persistent `FrameStore` (if any)
     under `namespace`. ``clear()`` and ``del`` drop the memory copies only: the stored entries stay right (the
     store has its own bound). ``len`` and iteration are over the memory copies."""
 
     def __init__(self, store: FrameStore | None, namespace: str) -> None:
         self.store, self.namespace = store, namespace
-        self._memory: dict[tuple, Frame] = {}
+        self._memory: dict[tuple, V] = {}
 
-    def __getitem__(self, key: tuple) -> Frame:
-        frame = self._memory.get(key)
-        if frame is None and self.store is not None:
+    def _load(self, store: FrameStore, key: tuple) -> V | None:
+        raise NotImplementedError
+
+    def _save(self, store: FrameStore, key: tuple, value: V) -> None:
+        raise NotImplementedError
+
+    def __getitem__(self, key: tuple) -> V:
+        value = self._memory.get(key)
+        if value is None and self.store is not None:
             with stage("render_cache"):
-                frame = self.store.get((self.namespace, key))
-            if frame is not None:
-                self._memory[key] = frame
-        if frame is None:
+                value = self._load(self.store, (self.namespace, key))
+            if value is not None:
+                self._memory[key] = value
+        if value is None:
             raise KeyError(key)
-        return frame
+        return value
 
-    def __setitem__(self, key: tuple, frame: Frame) -> None:
-        self._memory[key] = frame
+    def __setitem__(self, key: tuple, value: V) -> None:
+        self._memory[key] = value
         if self.store is not None:
             with stage("render_cache"):
-                self.store.put((self.namespace, key), frame)
+                self._save(self.store, (self.namespace, key), value)
 
     def __delitem__(self, key: tuple) -> None:
         del self._memory[key]
@@ -97,6 +106,26 @@ class FrameMap(MutableMapping[tuple, Frame]):
         self._memory.clear()
 
 
+class FrameMap(_StoreMap[Frame]):
+    """Frames by key, in memory over the persistent store (see _StoreMap)."""
+
+    def _load(self, store: FrameStore, key: tuple) -> Frame | None:
+        return store.get(key)
+
+    def _save(self, store: FrameStore, key: tuple, value: Frame) -> None:
+        store.put(key, value)
+
+
+class ArraysMap(_StoreMap[dict[str, np.ndarray]]):
+    """Named arrays by key (data derived from renders), in memory over the persistent store (see _StoreMap)."""
+
+    def _load(self, store: FrameStore, key: tuple) -> dict[str, np.ndarray] | None:
+        return store.get_arrays(key)
+
+    def _save(self, store: FrameStore, key: tuple, value: dict[str, np.ndarray]) -> None:
+        store.put_arrays(key, value)
+
+
 class WorkerCache:
     """Per-process warm state: the renderer and reference / mistake renders keyed by what determines them
     (scene contents, lighting model, extra defines, the renderer's settings, the reference version), in memory
@@ -108,6 +137,9 @@ class WorkerCache:
         self.frames = FrameMap(store, "reference")
         self.variants = FrameMap(store, "variant")  # grader.grading.diagnosis's cache, keyed by mistakes.variant_key
         self.terms = FrameMap(store, "term")  # grader.grading.terms's term images, keyed by render_terms
+        # grader.grading.diagnosis's variant differences (where a variant differs from the reference it is judged
+        # against, and by how much at least): keyed by the variant's key and the reference's digest
+        self.differences = ArraysMap(store, "variant-difference")
         self.reference_pngs: weakref.WeakKeyDictionary[Frame, bytes] = weakref.WeakKeyDictionary()
         self.distinct: dict[tuple, bool] = {}  # grader.grading.matching's tells-apart answers
 

@@ -7,7 +7,9 @@ What a grade of a scene may render (grader.grading.pipeline, diagnosis, matching
   (grader.grading.references.closest_reference);
 - the reference of every lighting model that makes a difference for the scene (the model report);
 - the variant of every known mistake that applies to the scene under the assignment's model, at the scene's
-  size (the diagnosis), and of every model such a mistake applies to (the model report of a diagnosed scene).
+  size (the diagnosis), with where it differs from the reference (each reading, for Gouraud shading), and of
+  every model such a mistake applies to (the model report of a diagnosed scene);
+- the scene's lighting-term images (the decomposition of a failing scene).
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
-from grader.grading.diagnosis import variant_frame
+from grader.grading.diagnosis import variant_difference, variant_frame
 from grader.grading.mistakes import MISTAKES, scene_digest
 from grader.grading.references import CLAMP_AFTER_INTERPOLATION, WorkerCache, worker_cache
 from grader.grading.terms import render_terms, scene_terms
@@ -51,10 +53,13 @@ def warm_scene(cache: WorkerCache, scene: Scene, assignment: Assignment, part: L
         if m == model:
             if scene_terms(scene):  # the lighting-term decomposition of a failing scene
                 render_terms(cache.renderer, scene, model, size, cache.terms)
+            references = [cache.reference(scene, model)]
             if model.shading is Shading.GOURAUD:
-                cache.reference(scene, model, CLAMP_AFTER_INTERPOLATION)
-            for mistake in applicable:
-                variant_frame(cache.renderer, scene, model, mistake, size, cache.variants)
+                references.append(cache.reference(scene, model, CLAMP_AFTER_INTERPOLATION))
+            for mistake in applicable:  # the variants, and where they differ from either reference
+                for reference in references:
+                    variant_difference(cache.renderer, scene, model, mistake, reference, cache.variants,
+                                       cache.differences)
         else:  # grader.grading.matching.add_model_errors of a scene one of these mistakes explains
             for mistake in applicable:
                 if mistake.defines and mistake.applies(scene, m):
@@ -75,6 +80,7 @@ def warm_job(job: tuple[Assignment, int, str]) -> tuple[int, int, int]:
     finally:  # a long warm holds one job's frames at a time
         cache.frames.clear()
         cache.variants.clear()
+        cache.differences.clear()
         cache.terms.clear()
     return stats.hits - before[0], stats.writes - before[1], stats.bytes_written - before[2]
 

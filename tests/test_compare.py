@@ -656,3 +656,42 @@ def test_variation_is_the_largest_neighbour_difference_whole_and_in_windows(seed
     assert np.array_equal(variation(first, window), expected[window[0]:window[1], window[2]:window[3]])
     assert np.array_equal(variation(first), expected)
     assert np.array_equal(variation(first, window), expected[window[0]:window[1], window[2]:window[3]])
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_a_block_gives_what_the_whole_image_gives_in_its_window(seed: int):
+    """Block (the stored part of a mistake variant: grader.grading.diagnosis) against the whole prepared image:
+    the floor, the lower bound and the tolerant map in the window, bit for bit; its arrays read back as the same
+    block and are refused for another image size."""
+    from grader.imaging.compare import (
+        STUDENT,
+        Block,
+        block_floor,
+        block_lower_bound,
+        block_tolerant_map,
+        difference_floor,
+        prepare,
+        tolerant_lower_bound,
+        tolerant_map,
+    )
+
+    rng = np.random.default_rng(seed)
+    h, w = (int(v) for v in rng.integers(4, 40, size=2))
+
+    def image(mode="reference"):
+        rgb = (rng.random((h, w, 3)) * 1.2).astype(np.float32)
+        return prepare(rgb, rng.random((h, w)) < 0.8, mode)
+
+    variant, reference, student = image(), image(), image(STUDENT)
+    y0, x0 = int(rng.integers(0, h)), int(rng.integers(0, w))
+    window = (y0, int(rng.integers(y0 + 1, h + 1)), x0, int(rng.integers(x0 + 1, w + 1)))
+    block = Block.of(variant, window)
+    again = Block.of_arrays(block.arrays(), (h, w))
+    assert again is not None
+    assert Block.of_arrays(block.arrays(), (window[1] - 1, w)) is None  # the window does not fit that image
+    for b in (block, again):
+        assert np.array_equal(block_floor(b, reference), difference_floor(variant, reference, window))
+        assert np.array_equal(block_lower_bound(b, student), tolerant_lower_bound(variant, student, window)[0])
+        assert np.array_equal(block_tolerant_map(b, student), tolerant_map(variant, student, window))
+    with pytest.raises(ValueError, match="reference role"):
+        Block.of(student, window)

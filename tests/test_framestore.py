@@ -354,11 +354,11 @@ def test_named_arrays_read_back_bit_identical_and_a_damaged_or_other_kind_of_ent
     assert store.get_arrays(("a", 1)) is None and not path.exists()  # the CRC catches it; the entry is removed
 
 
-def test_a_fresh_process_diagnoses_from_stored_differences_reading_only_the_variants_not_ruled_out(
+def test_a_fresh_process_diagnoses_from_stored_variant_blocks_without_reading_a_variant_frame(
         tmp_path, renderer):
-    """diagnose keeps where each variant differs from the reference (and the bound that rules most out) next to
-    the frames: a new cache over the same folder gives the same diagnosis while reading fewer variant frames,
-    and a different reference is a miss, never a wrong bound."""
+    """diagnose keeps where each variant differs from the reference (the variant's block there) next to the
+    frames: a new cache over the same folder gives the same diagnosis without reading a variant frame, and a
+    different reference is a miss, never a wrong bound."""
     from grader.grading.diagnosis import _applicable, diagnose
     from grader.grading.mistakes import render_mistake
     from grader.grading.references import ArraysMap, FrameMap
@@ -382,7 +382,7 @@ def test_a_fresh_process_diagnoses_from_stored_differences_reading_only_the_vari
     assert len(frames) == len(differences) == applicable
     second, frames, differences = run(ref)
     assert second == first
-    assert len(differences) == applicable and 0 < len(frames) < applicable / 2  # frames only where not ruled out
+    assert len(differences) == applicable and len(frames) == 0  # the variants' blocks, no variant frame
     moved = Frame(ref.colour.copy(), ref.coverage)
     moved.colour[ref.coverage.nonzero()[0][0], ref.coverage.nonzero()[1][0], 0] += 0.5
     third, frames, differences = run(moved)

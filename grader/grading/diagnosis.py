@@ -36,8 +36,10 @@ block -- plus those a cheap lower bound proves failing inside it (first err(V, S
 which needs nothing new, then grader.imaging.compare.tolerant_lower_bound) -- already exceed what the rule allows the
 variant (or that bound already makes its mean error too large), it cannot explain the image and is not
 compared at all. Where the variant differs from the reference and that first bound depend on the two images
-alone, so they are kept with the variant frames (`differences`: in the persistent render store too, next to the
-frames): a fresh process then reads a variant's frame only for the variants that bound does not rule out.
+alone, and the rest of the rule reads the variant inside the box only: so the variant's block (its colours,
+coverage and 3x3 variation there; grader.imaging.compare.Block) is kept with the variant frames (`differences`:
+in the persistent render store too, next to the frames), and a fresh process diagnoses without reading a
+variant frame at all.
 """
 
 from __future__ import annotations
@@ -58,13 +60,15 @@ from grader.grading.uniform_variants import render_uniform_variant
 from grader.imaging import compare as _compare
 from grader.imaging.compare import (
     DEFAULT_THRESHOLD,
+    Block,
     PreparedImage,
+    block_floor,
+    block_lower_bound,
+    block_tolerant_map,
     difference_box,
-    difference_floor,
     error_maps,
     fit,
-    tolerant_lower_bound,
-    tolerant_map,
+    fit_map,
 )
 from grader.spec.scene import LightingModel, Scene, all_models
 
@@ -187,35 +191,22 @@ def _reference_digest(frame: Frame) -> str:
 
 @dataclass(frozen=True)
 class _Difference:
-    """Where a variant differs from the reference (`box`: difference_box; None: nowhere), and there its coverage
-    and its floor (difference_floor: err(V, R) - variation(V)); `variant` when it was prepared to find them."""
+    """Where a variant differs from the reference: None (nowhere), or the variant's Block of that window
+    (difference_box: outside it the two are the same on screen and in coverage)."""
 
-    box: tuple[int, int, int, int] | None
-    coverage: np.ndarray | None
-    floor: np.ndarray | None
-    variant: PreparedImage | None = None
+    block: Block | None
 
     def arrays(self) -> dict[str, np.ndarray]:
-        if self.box is None:
-            return {"box": np.zeros(0, np.int64)}
-        assert self.coverage is not None and self.floor is not None
-        return {"box": np.array(self.box, np.int64), "coverage": self.coverage, "floor": self.floor}
+        return {"window": np.zeros(0, np.int64)} if self.block is None else self.block.arrays()
 
     @classmethod
     def of_arrays(cls, arrays: dict[str, np.ndarray], shape: tuple[int, int]) -> _Difference | None:
         """The stored difference, or None when it does not fit an image of `shape` (H, W)."""
-        box = arrays.get("box")
-        if box is None or box.size not in (0, 4):
-            return None
-        if box.size == 0:
-            return cls(None, None, None)
-        y0, y1, x0, x1 = (int(v) for v in box)
-        coverage, floor = arrays.get("coverage"), arrays.get("floor")
-        if not (0 <= y0 < y1 <= shape[0] and 0 <= x0 < x1 <= shape[1]) or coverage is None or floor is None \
-                or coverage.shape != (y1 - y0, x1 - x0) or floor.shape != coverage.shape \
-                or coverage.dtype != bool or floor.dtype != np.float32:
-            return None
-        return cls((y0, y1, x0, x1), coverage, floor)
+        window = arrays.get("window")
+        if window is not None and window.size == 0:
+            return cls(None)
+        block = Block.of_arrays(arrays, shape)
+        return None if block is None else cls(block)
 
 
 def _difference(renderer: Renderer, scene: Scene, model: LightingModel, mistake: Mistake, size: tuple[int, int],
@@ -229,12 +220,7 @@ def _difference(renderer: Renderer, scene: Scene, model: LightingModel, mistake:
             return found
     variant = variant_frame(renderer, scene, model, mistake, size, cache).prepared()
     box = difference_box(variant, ref)
-    if box is None:
-        found = _Difference(None, None, None, variant)
-    else:
-        y0, y1, x0, x1 = box
-        found = _Difference(box, np.ascontiguousarray(variant.coverage[y0:y1, x0:x1]),
-                            difference_floor(variant, ref, box), variant)
+    found = _Difference(None if box is None else Block.of(variant, box))
     if differences is not None:
         differences[key] = found.arrays()
     return found
@@ -287,15 +273,14 @@ def diagnose(renderer: Renderer, scene: Scene, model: LightingModel | None, stud
             if stop is not None and stop():
                 raise DiagnosisStopped(f"stopped before the variant of {mistake.id}")
             difference = _difference(renderer, scene, model, mistake, size, ref, ref_digest, cache, differences)
-            box = difference.box
-            if box is None:  # the variant looks exactly like the reference
+            block = difference.block
+            if block is None:  # the variant looks exactly like the reference
                 fit_ = _Fit(ref_fit.tolerant_mean_error, ref_fit.fraction_over_threshold)
             else:
-                assert difference.coverage is not None and difference.floor is not None
-                y0, y1, x0, x1 = box
+                y0, y1, x0, x1 = block.window
                 # Outside the box the student fails against the variant where it fails against the reference:
                 # a lower bound on the variant's failing fraction, exact enough to reject it (see the rule).
-                union_box = difference.coverage | student.coverage[y0:y1, x0:x1]
+                union_box = block.coverage | student.coverage[y0:y1, x0:x1]
                 compared = ref_fit.pixels_compared - int(np.count_nonzero(ref_union[y0:y1, x0:x1])) \
                     + int(np.count_nonzero(union_box))
                 over_outside = ref_fit.pixels_over_threshold - int(np.count_nonzero(ref_over[y0:y1, x0:x1]))
@@ -315,16 +300,17 @@ def diagnose(renderer: Renderer, scene: Scene, model: LightingModel | None, stud
 
                 # Inside it, two lower bounds of the tolerant error: the cheaper one uses only what is known
                 # already (err(V, S) >= err(V, R) - err(R, S)); the other compares the student once
-                # (grader.imaging.compare.tolerant_lower_bound).
-                if ruled_out(difference.floor - ref_plain[y0:y1, x0:x1]):
+                # (grader.imaging.compare.tolerant_lower_bound). Both, and the tolerant map, need only the
+                # variant's block.
+                if ruled_out(block_floor(block, ref) - ref_plain[y0:y1, x0:x1]):
                     continue
-                variant = difference.variant or variant_frame(renderer, scene, model, mistake, size,
-                                                              cache).prepared()
-                if ruled_out(tolerant_lower_bound(variant, student, box)[0]):
+                if ruled_out(block_lower_bound(block, student)):
                     continue
                 tolerant = ref_tolerant.copy()
-                tolerant[y0:y1, x0:x1] = tolerant_map(variant, student, box)
-                f = fit(variant, student, threshold=threshold, tolerant=tolerant)
+                tolerant[y0:y1, x0:x1] = block_tolerant_map(block, student)
+                union = ref_union.copy()
+                union[y0:y1, x0:x1] = union_box
+                f = fit_map(tolerant, union, threshold=threshold)
                 fit_ = _Fit(f.tolerant_mean_error, f.fraction_over_threshold)
             if (fit_.error <= ERROR_RATIO * ref_fit.tolerant_mean_error
                     and fit_.fraction <= ERROR_RATIO * ref_fit.fraction_over_threshold

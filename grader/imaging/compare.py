@@ -319,8 +319,13 @@ def fit(a: PreparedImage, b: PreparedImage, *, threshold: float = DEFAULT_THRESH
     threshold = _check_threshold(threshold)
     if tolerant is None:
         tolerant = tolerant_map(a, b)
+    return fit_map(tolerant, a.coverage | b.coverage, threshold=threshold)
+
+
+def fit_map(tolerant: np.ndarray, union: np.ndarray, *, threshold: float = DEFAULT_THRESHOLD) -> Fit:
+    """fit() from a tolerant map and the union of the two coverages (the pixels compared)."""
+    threshold = _check_threshold(threshold)
     with stage("compare"):
-        union = a.coverage | b.coverage
         compared = int(np.count_nonzero(union))
         over = int(np.count_nonzero((tolerant > threshold) & union))
         return Fit(_mean(tolerant, union), _fraction(over, compared), over, compared)
@@ -346,14 +351,18 @@ def tolerant_lower_bound(reference: PreparedImage, student: PreparedImage,
         if window is not None:
             y0, y1, x0, x1 = window
             ref, stu = ref[:, y0:y1, x0:x1], stu[:, y0:y1, x0:x1]
-        d = np.subtract(ref, stu)
-        np.abs(d, out=d)
-        plain = np.maximum(d[0], d[1])
-        np.maximum(plain, d[2], out=plain)
-        np.minimum(plain, 1.0, out=plain)
-        low = np.subtract(plain, var + np.float32(ROUNDING_MARGIN))
-        np.maximum(low, 0.0, out=low)
-        return low, plain
+        return _lower_bound(ref, stu, var)
+
+
+def _lower_bound(ref: np.ndarray, stu: np.ndarray, var: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    d = np.subtract(ref, stu)
+    np.abs(d, out=d)
+    plain = np.maximum(d[0], d[1])
+    np.maximum(plain, d[2], out=plain)
+    np.minimum(plain, 1.0, out=plain)
+    low = np.subtract(plain, var + np.float32(ROUNDING_MARGIN))
+    np.maximum(low, 0.0, out=low)
+    return low, plain
 
 
 def difference_floor(a: PreparedImage, b: PreparedImage, window: tuple[int, int, int, int]) -> np.ndarray:
@@ -365,12 +374,90 @@ def difference_floor(a: PreparedImage, b: PreparedImage, window: tuple[int, int,
     if floor is None:
         with stage("compare"):
             y0, y1, x0, x1 = window
-            d = np.abs(a.screen.shown[:, y0:y1, x0:x1] - b.screen.shown[:, y0:y1, x0:x1])
-            floor = np.maximum(np.maximum(d[0], d[1]), d[2])
-            floor -= variation(a, window) + np.float32(ROUNDING_MARGIN)
+            floor = _floor(a.screen.shown[:, y0:y1, x0:x1], b.screen.shown[:, y0:y1, x0:x1], variation(a, window))
             floor.flags.writeable = False
             memo[window] = floor
     return floor
+
+
+def _floor(a_shown: np.ndarray, b_shown: np.ndarray, a_variation: np.ndarray) -> np.ndarray:
+    d = np.abs(a_shown - b_shown)
+    floor = np.maximum(np.maximum(d[0], d[1]), d[2])
+    floor -= a_variation + np.float32(ROUNDING_MARGIN)
+    return floor
+
+
+@dataclass(frozen=True)
+class Block:
+    """What the comparisons of one block `window` (y0, y1, x0, x1) of a prepared image (reference role) read:
+    its padded planes there (the block and _PAD pixels of its real surroundings, as _window copies them), its
+    coverage and its variation. The block functions below give exactly what the whole image gives in the
+    window; a Block is plain arrays (`arrays()`), so it can be stored and read without the image."""
+
+    window: tuple[int, int, int, int]
+    padded: np.ndarray
+    """(3, h + 2 _PAD, w + 2 _PAD) float32."""
+    coverage: np.ndarray
+    """(h, w) bool."""
+    variation: np.ndarray
+    """(h, w) float32: variation() of the image in the window."""
+
+    @classmethod
+    def of(cls, image: PreparedImage, window: tuple[int, int, int, int]) -> Block:
+        if image.mode != REFERENCE:
+            raise ValueError("a Block is of an image prepared in the reference role")
+        y0, y1, x0, x1 = window
+        return cls(window, _window(image.screen.padded, window)[:, :-1], image.coverage[y0:y1, x0:x1].copy(),
+                   np.array(variation(image, window)))
+
+    @property
+    def shown(self) -> np.ndarray:
+        return self.padded[:, _PAD:-_PAD, _PAD:-_PAD]
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {"window": np.array(self.window, np.int64), "padded": self.padded, "coverage": self.coverage,
+                "variation": self.variation}
+
+    @classmethod
+    def of_arrays(cls, arrays: dict[str, np.ndarray], shape: tuple[int, int]) -> Block | None:
+        """The block `arrays()` gave, or None when they do not describe a block of an image of `shape`."""
+        try:
+            window, padded = arrays["window"], arrays["padded"]
+            coverage, var = arrays["coverage"], arrays["variation"]
+        except KeyError:
+            return None
+        if window.shape != (4,):
+            return None
+        y0, y1, x0, x1 = (int(v) for v in window)
+        h, w = y1 - y0, x1 - x0
+        if not (0 <= y0 < y1 <= shape[0] and 0 <= x0 < x1 <= shape[1]) or \
+                padded.shape != (3, h + 2 * _PAD, w + 2 * _PAD) or padded.dtype != np.float32 or \
+                coverage.shape != (h, w) or coverage.dtype != bool or var.shape != (h, w) or var.dtype != np.float32:
+            return None
+        return cls((y0, y1, x0, x1), padded, coverage, var)
+
+
+def block_floor(block: Block, other: PreparedImage) -> np.ndarray:
+    """difference_floor(image, other, block.window) from the block."""
+    y0, y1, x0, x1 = block.window
+    with stage("compare"):
+        return _floor(block.shown, other.screen.shown[:, y0:y1, x0:x1], block.variation)
+
+
+def block_lower_bound(block: Block, student: PreparedImage) -> np.ndarray:
+    """tolerant_lower_bound(image, student, block.window)[0] from the block."""
+    y0, y1, x0, x1 = block.window
+    with stage("compare"):
+        return _lower_bound(block.shown, student.screen.shown[:, y0:y1, x0:x1], block.variation)[0]
+
+
+def block_tolerant_map(block: Block, student: PreparedImage) -> np.ndarray:
+    """tolerant_map(image, student, block.window) from the block."""
+    y0, y1, x0, x1 = block.window
+    with stage("compare"):
+        padded = _padded_planes(y1 - y0, x1 - x0)
+        np.copyto(padded[:, :-1], block.padded)
+        return _pixel_errors(padded, _window(student.screen.padded, block.window))[1]
 
 
 _FLOORS: weakref.WeakKeyDictionary[PreparedImage, weakref.WeakKeyDictionary] = weakref.WeakKeyDictionary()

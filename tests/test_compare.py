@@ -691,7 +691,9 @@ def test_a_block_gives_what_the_whole_image_gives_in_its_window(seed: int):
     assert Block.of_arrays(block.arrays(), (window[1] - 1, w)) is None  # the window does not fit that image
     for b in (block, again):
         assert np.array_equal(block_floor(b, reference), difference_floor(variant, reference, window))
-        assert np.array_equal(block_lower_bound(b, student), tolerant_lower_bound(variant, student, window)[0])
+        for mine, whole in zip(block_lower_bound(b, student), tolerant_lower_bound(variant, student, window),
+                               strict=True):
+            assert np.array_equal(mine, whole)
         assert np.array_equal(block_tolerant_map(b, student), tolerant_map(variant, student, window))
     with pytest.raises(ValueError, match="reference role"):
         Block.of(student, window)

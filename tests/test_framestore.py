@@ -273,7 +273,7 @@ def test_a_grade_from_a_warm_cache_is_the_grade_from_a_cold_one_and_warm_fills_a
                           str(tmp_path / "warmed"), "--workers", "1"], capture_output=True, text=True, timeout=600)
     assert run.returncode == 0, run.stdout + run.stderr
     assert f"{len(list((tmp_path / 'warmed').glob('*.frame')))} entries written" in run.stdout
-    assert "0 already there" in run.stdout and "warm: 1/" in run.stderr
+    assert "warm: 1/" in run.stderr  # ("already there" may count what another job of the run wrote first)
     warmed = WorkerCache(renderer, FrameStore(tmp_path / "warmed", environment=environment))
     for case, expected in cold_results.items():
         assert _grade(warmed, assignment, case, monkeypatch) == expected, case

@@ -48,6 +48,7 @@ import hashlib
 import weakref
 from collections.abc import Callable, Iterable, MutableMapping, Sequence
 from dataclasses import asdict, dataclass
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -83,7 +84,7 @@ ALTERNATIVE_SLACK = 1.10
 
 FrameCache = MutableMapping[tuple, Frame]
 DifferenceCache = MutableMapping[tuple, dict[str, np.ndarray]]
-"""Where variants differ from their reference (`_difference`), by (variant key, reference digest, code digest)."""
+"""Where images differ from a reference (`_difference`), by (image key, reference digest, code digest)."""
 
 _SUM_MARGIN = 1e-9
 """Slack on the lower bound of a mean error assembled from partial float64 sums (their rounding)."""
@@ -209,21 +210,30 @@ class _Difference:
         return None if block is None else cls(block)
 
 
-def _difference(renderer: Renderer, scene: Scene, model: LightingModel, mistake: Mistake, size: tuple[int, int],
-                ref: PreparedImage, ref_digest: str, cache: FrameCache | None,
+def _difference(key: tuple, ref: PreparedImage, ref_digest: str, frame: Callable[[], Frame],
                 differences: DifferenceCache | None) -> _Difference:
-    key = (variant_key(scene, model, mistake, size, renderer.settings), ref_digest, _DIFFERENCE_CODE)
-    stored = differences.get(key) if differences is not None else None
+    """Where the image `frame()` renders (`key`: what determines it) differs from the prepared reference `ref`:
+    read from `differences`, else found from the frame (and kept there)."""
+    full_key = (key, ref_digest, _DIFFERENCE_CODE)
+    stored = differences.get(full_key) if differences is not None else None
     if stored is not None:
         found = _Difference.of_arrays(stored, ref.shape)
         if found is not None:
             return found
-    variant = variant_frame(renderer, scene, model, mistake, size, cache).prepared()
-    box = difference_box(variant, ref)
-    found = _Difference(None if box is None else Block.of(variant, box))
+    image = frame().prepared()
+    box = difference_box(image, ref)
+    found = _Difference(None if box is None else Block.of(image, box))
     if differences is not None:
-        differences[key] = found.arrays()
+        differences[full_key] = found.arrays()
     return found
+
+
+def block_against(key: tuple, frame: Callable[[], Frame], reference: Frame,
+                  differences: DifferenceCache | None) -> Block | None:
+    """Where the image that `frame()` renders differs from `reference`, through `differences` (module docstring):
+    its Block there, or None where it does not differ at all. `key` names what determines the image (a variant
+    or reference key); the frame is asked for only when `differences` does not know it."""
+    return _difference(key, reference.prepared(), _reference_digest(reference), frame, differences).block
 
 
 def variant_difference(renderer: Renderer, scene: Scene, model: LightingModel, mistake: Mistake,
@@ -231,8 +241,9 @@ def variant_difference(renderer: Renderer, scene: Scene, model: LightingModel, m
                        differences: DifferenceCache | None = None) -> None:
     """Render (or read from `cache`) a mistake's variant at the reference's size and keep in `differences` where
     it differs from `reference` (what `grader warm` stores for diagnose)."""
-    _difference(renderer, scene, model, mistake, _size(reference), reference.prepared(),
-                _reference_digest(reference), cache, differences)
+    size = _size(reference)
+    block_against(variant_key(scene, model, mistake, size, renderer.settings),
+                  lambda: variant_frame(renderer, scene, model, mistake, size, cache), reference, differences)
 
 
 class DiagnosisStopped(Exception):
@@ -272,7 +283,9 @@ def diagnose(renderer: Renderer, scene: Scene, model: LightingModel | None, stud
         for mistake in _applicable(scene, model, mistakes):
             if stop is not None and stop():
                 raise DiagnosisStopped(f"stopped before the variant of {mistake.id}")
-            difference = _difference(renderer, scene, model, mistake, size, ref, ref_digest, cache, differences)
+            difference = _difference(variant_key(scene, model, mistake, size, renderer.settings), ref, ref_digest,
+                                     partial(variant_frame, renderer, scene, model, mistake, size, cache),
+                                     differences)
             block = difference.block
             if block is None:  # the variant looks exactly like the reference
                 fit_ = _Fit(ref_fit.tolerant_mean_error, ref_fit.fraction_over_threshold)
@@ -304,7 +317,7 @@ def diagnose(renderer: Renderer, scene: Scene, model: LightingModel | None, stud
                 # variant's block.
                 if ruled_out(block_floor(block, ref) - ref_plain[y0:y1, x0:x1]):
                     continue
-                if ruled_out(block_lower_bound(block, student)):
+                if ruled_out(block_lower_bound(block, student)[0]):
                     continue
                 tolerant = ref_tolerant.copy()
                 tolerant[y0:y1, x0:x1] = block_tolerant_map(block, student)
@@ -352,5 +365,6 @@ def match_model(renderer: Renderer, scene: Scene, student_frame: Frame,
 
 
 __all__ = ["Diagnosis", "DiagnosisStopped", "diagnose", "match_model", "variant_frame", "variant_difference",
+           "block_against",
            "PASS_FRACTION", "ERROR_RATIO",
            "MAX_VARIANT_FRACTION", "ALTERNATIVE_SLACK"]

@@ -3,19 +3,26 @@ match, over the scenes that can tell the models apart and the models a diagnosed
 
 from __future__ import annotations
 
+from functools import partial
+
 import numpy as np
 
 from grader.engine.render import Frame
-from grader.grading.mistakes import MISTAKES_BY_ID, Mistake
+from grader.grading.mistakes import MISTAKES_BY_ID, Mistake, variant_key
 from grader.grading.references import WorkerCache
 from grader.imaging.compare import (
     REFERENCE,
     STUDENT,
+    Block,
     Comparison,
+    block_lower_bound,
+    block_tolerant_map,
     difference_box,
     fit,
+    fit_map,
+    mean_bounds,
+    tolerant_lower_bound,
     tolerant_map,
-    tolerant_mean_bounds,
 )
 from grader.spec.conventions import LECTURE, Conventions
 from grader.spec.scene import Effect, LightingModel, Scene, Shading, SpecularModel, all_models
@@ -112,45 +119,65 @@ def add_model_errors(matcher: ModelMatch | ModelTee, cache: WorkerCache, scene: 
     interpolated normal is matched by a Blinn-Phong variant without the renormalisation, not by whichever
     correct reference their darkened highlights happen to resemble.
 
-    Another model's reference mostly looks like the graded one (Phong and Blinn-Phong differ in the
+    Another model's reference (or variant) mostly looks like the graded one (Phong and Blinn-Phong differ in the
     highlights): outside the window where the two differ (grader.imaging.compare.difference_box) the student's
-    tolerant map against it is the one against the graded reference, so only the window is compared."""
+    tolerant map against it is the one against the graded reference, so only the window is compared, from the
+    image's Block there (kept with the diagnosis's in `cache.differences`: a fresh process reads no frame)."""
+    from grader.grading.diagnosis import block_against, variant_frame
+
     student = stu.prepared(STUDENT)
     graded = ref.prepared(REFERENCE)
+    union = graded.coverage | student.coverage
+    size = (scene.image.width, scene.image.height)
     base: np.ndarray | None = None  # the student's tolerant map against the graded reference, when first needed
+    bound: tuple[np.ndarray, np.ndarray] | None = None  # its lower bound and plain maps, when first needed
 
-    def windowed(p, box) -> float:
+    def windowed(block: Block) -> float:
+        """The error against the image whose block (where it differs from the graded reference) is `block`."""
         nonlocal base
         if base is None:
             base = tolerant_map(graded, student)
-        tolerant = base.copy()
-        y0, y1, x0, x1 = box
-        tolerant[y0:y1, x0:x1] = tolerant_map(p, student, box)
-        return fit(p, student, threshold=tol.threshold, tolerant=tolerant).tolerant_mean_error
+        tolerant, covered = base.copy(), union.copy()
+        y0, y1, x0, x1 = block.window
+        tolerant[y0:y1, x0:x1] = block_tolerant_map(block, student)
+        covered[y0:y1, x0:x1] = block.coverage | student.coverage[y0:y1, x0:x1]
+        return fit_map(tolerant, covered, threshold=tol.threshold).tolerant_mean_error
+
+    def bounds(block: Block) -> tuple[float, float]:
+        """tolerant_mean_bounds of that image: outside the block it is the graded reference, 3x3 included."""
+        nonlocal bound
+        if bound is None:
+            bound = tolerant_lower_bound(graded, student)
+        low, plain = bound[0].copy(), bound[1].copy()
+        covered = union.copy()
+        y0, y1, x0, x1 = block.window
+        low[y0:y1, x0:x1], plain[y0:y1, x0:x1] = block_lower_bound(block, student)
+        covered[y0:y1, x0:x1] = block.coverage | student.coverage[y0:y1, x0:x1]
+        return mean_bounds(low, plain, covered)
 
     height, width = graded.shape
     for m in all_models(scene.effects, conventions):
         if mistake is not None and mistake.defines and mistake.applies(scene, m):
-            from grader.grading.diagnosis import variant_frame
-            variant = variant_frame(cache.renderer, scene, m, mistake, (scene.image.width, scene.image.height),
-                                    cache.variants)
-            entry = matcher.add(str(m), exact=fit(variant.prepared(REFERENCE), student,
-                                                  threshold=tol.threshold).tolerant_mean_error)
+            key = variant_key(scene, m, mistake, size, cache.renderer.settings)
+            block = block_against(key, partial(variant_frame, cache.renderer, scene, m, mistake, size,
+                                               cache.variants), ref, cache.differences)
+            entry = matcher.add(str(m), exact=windowed(block) if block is not None else
+                                fit(graded, student, threshold=tol.threshold).tolerant_mean_error)
             _share_specular(matcher, scene, m, entry)
             continue
-        frame = cache.reference(scene, m)
-        if frame is ref and not tol.penalise_out_of_range:
+        if cache.frames.peek(cache.reference_key(scene, m)) is ref and not tol.penalise_out_of_range:
             entry = matcher.add(str(m), exact=cmp.metrics.tolerant_mean_error)  # this very comparison gave the score
         else:
-            prepared = frame.prepared(REFERENCE)
-            box = difference_box(prepared, graded)
-            if box is None:  # looks exactly like the graded reference
+            block = block_against(("reference", cache.reference_key(scene, m)), partial(cache.reference, scene, m),
+                                  ref, cache.differences)
+            if block is None:  # looks exactly like the graded reference
                 entry = matcher.add(str(m), exact=fit(graded, student, threshold=tol.threshold).tolerant_mean_error)
-            elif (box[1] - box[0]) * (box[3] - box[2]) <= EXACT_WINDOW_SHARE * height * width:
-                entry = matcher.add(str(m), exact=windowed(prepared, box))
             else:
-                entry = matcher.add(str(m), bounds=tolerant_mean_bounds(prepared, student),
-                                    compute=lambda p=prepared, b=box: windowed(p, b))
+                y0, y1, x0, x1 = block.window
+                if (y1 - y0) * (x1 - x0) <= EXACT_WINDOW_SHARE * height * width:
+                    entry = matcher.add(str(m), exact=windowed(block))
+                else:
+                    entry = matcher.add(str(m), bounds=bounds(block), compute=partial(windowed, block))
         _share_specular(matcher, scene, m, entry)
 
 

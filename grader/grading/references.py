@@ -96,6 +96,10 @@ class _StoreMap(MutableMapping[tuple, V]):
     def __delitem__(self, key: tuple) -> None:
         del self._memory[key]
 
+    def peek(self, key: tuple) -> V | None:
+        """The memory copy of `key`'s value, or None (the store is not read)."""
+        return self._memory.get(key)
+
     def __iter__(self) -> Iterator[tuple]:
         return iter(self._memory)
 

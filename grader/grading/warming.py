@@ -18,8 +18,9 @@ import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from functools import partial
 
-from grader.grading.diagnosis import variant_difference, variant_frame
+from grader.grading.diagnosis import block_against, variant_difference
 from grader.grading.mistakes import MISTAKES, scene_digest
 from grader.grading.references import CLAMP_AFTER_INTERPOLATION, WorkerCache, worker_cache
 from grader.grading.terms import render_terms, scene_terms
@@ -30,7 +31,8 @@ from grader.spec.scene import LightingModel, Scene, Shading, all_models
 
 @dataclass
 class WarmReport:
-    """What warming did: frames already stored, entries written and their bytes, the time it took."""
+    """What warming did: entries read rather than made (stored before, or by another job of the same run: jobs
+    share the graded references), entries written and their bytes, the time it took."""
 
     present: int = 0
     written: int = 0
@@ -48,22 +50,28 @@ def warm_scene(cache: WorkerCache, scene: Scene, assignment: Assignment, part: L
     if model not in models:
         models.insert(0, model)
     applicable = [mistake for mistake in MISTAKES if mistake.applies(scene, model)]
+    graded = [cache.reference(scene, model)]  # the references a student may be graded against
+    if model.shading is Shading.GOURAUD:
+        graded.append(cache.reference(scene, model, CLAMP_AFTER_INTERPOLATION))
     for m in models if part is None else [part]:
-        cache.reference(scene, m)
+        own = cache.reference(scene, m)
+        for reference in graded:  # the model report: where this model's reference differs from the graded one
+            if own is not reference:
+                block_against(("reference", cache.reference_key(scene, m)), partial(cache.reference, scene, m),
+                              reference, cache.differences)
         if m == model:
             if scene_terms(scene):  # the lighting-term decomposition of a failing scene
                 render_terms(cache.renderer, scene, model, size, cache.terms)
-            references = [cache.reference(scene, model)]
-            if model.shading is Shading.GOURAUD:
-                references.append(cache.reference(scene, model, CLAMP_AFTER_INTERPOLATION))
             for mistake in applicable:  # the variants, and where they differ from either reference
-                for reference in references:
+                for reference in graded:
                     variant_difference(cache.renderer, scene, model, mistake, reference, cache.variants,
                                        cache.differences)
         else:  # grader.grading.matching.add_model_errors of a scene one of these mistakes explains
             for mistake in applicable:
                 if mistake.defines and mistake.applies(scene, m):
-                    variant_frame(cache.renderer, scene, m, mistake, size, cache.variants)
+                    for reference in graded:
+                        variant_difference(cache.renderer, scene, m, mistake, reference, cache.variants,
+                                           cache.differences)
 
 
 def warm_job(job: tuple[Assignment, int, str]) -> tuple[int, int, int]:

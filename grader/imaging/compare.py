@@ -444,11 +444,11 @@ def block_floor(block: Block, other: PreparedImage) -> np.ndarray:
         return _floor(block.shown, other.screen.shown[:, y0:y1, x0:x1], block.variation)
 
 
-def block_lower_bound(block: Block, student: PreparedImage) -> np.ndarray:
-    """tolerant_lower_bound(image, student, block.window)[0] from the block."""
+def block_lower_bound(block: Block, student: PreparedImage) -> tuple[np.ndarray, np.ndarray]:
+    """tolerant_lower_bound(image, student, block.window) from the block: (lower bound, plain error)."""
     y0, y1, x0, x1 = block.window
     with stage("compare"):
-        return _lower_bound(block.shown, student.screen.shown[:, y0:y1, x0:x1], block.variation)[0]
+        return _lower_bound(block.shown, student.screen.shown[:, y0:y1, x0:x1], block.variation)
 
 
 def block_tolerant_map(block: Block, student: PreparedImage) -> np.ndarray:
@@ -466,8 +466,12 @@ _FLOORS: weakref.WeakKeyDictionary[PreparedImage, weakref.WeakKeyDictionary] = w
 def tolerant_mean_bounds(reference: PreparedImage, student: PreparedImage) -> tuple[float, float]:
     """Cheap (low, high) bounds on fit(reference, student).tolerant_mean_error (see tolerant_lower_bound)."""
     low, plain = tolerant_lower_bound(reference, student)
+    return mean_bounds(low, plain, reference.coverage | student.coverage)
+
+
+def mean_bounds(low: np.ndarray, plain: np.ndarray, union: np.ndarray) -> tuple[float, float]:
+    """tolerant_mean_bounds from the lower-bound and plain maps and the union of the coverages."""
     with stage("compare"):
-        union = reference.coverage | student.coverage
         return max(_mean(low, union) - ROUNDING_MARGIN, 0.0), _mean(plain, union) + ROUNDING_MARGIN
 
 

@@ -49,6 +49,10 @@ ONE_TERM = {
     "global-ambient-missing": ("ambient-spheres", "ambient"),
     "spot-on-ambient": ("spot-light-pawns", "ambient"),
     "first-light-only": ("multiple-lights", "diffuse"),
+    # changes of the highlight's shape, not of its share: the specular term's shape columns, the undefined pow()
+    "shininess-ignored": ("specular-spheres", "specular"),
+    "half-vector-not-normalized": ("per-pixel-pawns", "specular"),
+    "no-clamp-specular": ("specular-spheres", "specular"),
 }
 
 #: Mistakes the library does not know (tests/terms_cases/, each the multiple-lights corpus solution with one
@@ -165,6 +169,12 @@ def test_a_library_mistake_that_changes_one_term_is_blamed_on_it(mistake_id: str
         assert first.verdict == "negative" and first.share is not None and first.share < -0.5
     if mistake_id == "light-direction-reversed":
         assert report.blamed == ["diffuse-0", "diffuse-back-0"] and first.verdict == "missing"
+    if mistake_id in ("shininess-ignored", "half-vector-not-normalized"):
+        assert first.verdict == "reshaped" and "broader" in first.sentence, first.sentence
+    if mistake_id == "shininess-ignored":  # the lobe of exponent 1, as bright at its peak: nothing else changed
+        assert set(report.blamed) <= {"specular-0", "residual"} and first.share == pytest.approx(1.0, abs=0.05)
+    if mistake_id == "no-clamp-specular":  # black where R.V < 0 (llvmpipe: pow(x < 0, s) is NaN, clamped to 0)
+        assert first.verdict == "undefined" and report.blamed == ["specular-0"], report.summary()
     if mistake_id == "first-light-only":
         assert {"diffuse-1", "diffuse-2", "specular-1", "specular-2"} <= set(report.blamed)
         assert not {"diffuse-0", "specular-0"} & set(report.blamed)

@@ -60,6 +60,8 @@ MIN_SUPPORT = 20
 OUTLIER_FLOOR = 0.02
 """Residuals below this never make a pixel an outlier of the robust refit."""
 GAIN = 0.10
+CENSORED_ROUNDS = 4
+"""Active-set rounds of the censored fit (the saturated pixels the fit leaves under 1)."""
 """A term is freed when fitting it removes more than this fraction of the squared error left."""
 MAX_FREED = 6
 """At most this many terms are freed (an image that needs more is not a change of a few terms)."""
@@ -70,12 +72,27 @@ _SATURATED = 1.0 - 0.5 / 255.0
 _SEEN = 2.0 / 255.0
 _BACK_BOUND = 1.5
 
+UNDEFINED_HIT = 0.5
+"""A light's specular is `undefined` when the student is black (or NaN) on more than this fraction of the pixels
+where its cosine is negative under the gate (pow() of a negative base) ..."""
+UNDEFINED_INSIDE = 0.5
+"""... and more than this fraction of the student's black pixels (where the reference is not) lie there (within
+UNDEFINED_REACH pixels: per-vertex shading spreads a vertex's NaN over its triangles)."""
+UNDEFINED_REACH = 3
+_BLACK = 0.5 / 255.0
+
 REFERENCE_KINDS = ("ambient", "diffuse", "specular")
 COUNTERPART_KINDS = ("diffuse-back", "specular-ungated")
-_KIND_CODES = {"ambient": 0, "diffuse": 1, "specular": 2, "diffuse-back": 3, "specular-ungated": 4}
+SHAPE_KINDS = ("specular-broad", "specular-narrow")
+"""Shape columns of a light's specular: its lobe at exponent 1 and at 4 x the shininess. Never freed alone: the
+fit frees them with the light's specular (a *reshape*), which is then judged `reshaped`."""
+SHAPE_EXPONENTS = {"specular-broad": "1", "specular-narrow": "4 x the shininess"}
+_KIND_CODES = {"ambient": 0, "diffuse": 1, "specular": 2, "diffuse-back": 3, "specular-ungated": 4,
+               "specular-broad": 5, "specular-narrow": 6}
 """u_term_kind of the reference program with TERMS_ONLY (reference_shaders/lighting.glsl)."""
 _TITLES = {"ambient": "ambient", "diffuse": "diffuse", "specular": "specular",
-           "diffuse-back": "diffuse on the far side", "specular-ungated": "specular on the far side"}
+           "diffuse-back": "diffuse on the far side", "specular-ungated": "specular on the far side",
+           "specular-broad": "specular of exponent 1", "specular-narrow": "specular of exponent 4 x the shininess"}
 
 
 @dataclass(frozen=True)
@@ -94,6 +111,16 @@ class Term:
         return self.kind in COUNTERPART_KINDS
 
     @property
+    def shape(self) -> bool:
+        """A shape column of the light's specular (SHAPE_KINDS): part of the fit, not a term of the report."""
+        return self.kind in SHAPE_KINDS
+
+    @property
+    def reference(self) -> bool:
+        """A term of the reference's sum (its share starts at 1; counterparts and shapes start at 0)."""
+        return self.kind in REFERENCE_KINDS
+
+    @property
     def title(self) -> str:
         return _TITLES[self.kind] + ("" if self.light is None else f" of light {self.light}")
 
@@ -104,8 +131,8 @@ class Term:
 
 
 def scene_terms(scene: Scene) -> list[Term]:
-    """The terms of `scene`'s lighting: ambient, then per active light diffuse, specular and their counterparts
-    (only the effects the scene calls for)."""
+    """The terms of `scene`'s lighting: ambient, then per active light diffuse, specular, their counterparts and
+    the specular's shape columns (only the effects the scene calls for)."""
     effects = scene.effects
     terms = [Term("ambient")] if Effect.AMBIENT in effects else []
     for i in range(active_light_count(scene)):
@@ -117,6 +144,7 @@ def scene_terms(scene: Scene) -> list[Term]:
             terms.append(Term("diffuse-back", i))
         if Effect.SPECULAR in effects:
             terms.append(Term("specular-ungated", i))
+            terms.extend(Term(kind, i) for kind in SHAPE_KINDS)
     return terms
 
 
@@ -126,12 +154,15 @@ def scene_terms(scene: Scene) -> list[Term]:
 class TermImages:
     """A scene's term images stacked for the fit: `stack` (K, H, W, 3) float32 in the order of `terms` (non-finite
     values zeroed), `finite` (H, W) where every term is finite, `total` (H, W, 3) the clamped sum of the reference
-    terms (what the reference is, where the linear model holds)."""
+    terms (what the reference is, where the linear model holds), `undefined` per light with specular the (H, W)
+    pixels where its cosine is negative under the gate (its broad shape rendered signed: there an unclamped
+    pow() is undefined); the shape columns in `stack` are clamped at 0."""
 
     terms: tuple[Term, ...]
     stack: np.ndarray
     finite: np.ndarray
     total: np.ndarray
+    undefined: dict[int, np.ndarray] = field(default_factory=dict)
 
     @classmethod
     def of(cls, images: Mapping[str, np.ndarray], terms: list[Term] | tuple[Term, ...]) -> TermImages:
@@ -141,9 +172,14 @@ class TermImages:
         stack = np.stack([np.asarray(images[t.id], np.float32)[..., :3] for t in terms], axis=0)
         finite = np.asarray(np.isfinite(stack).all(axis=(0, 3)))
         stack = np.where(np.isfinite(stack), stack, np.float32(0.0))
-        start = np.array([0.0 if t.counterpart else 1.0 for t in terms], np.float32)
+        undefined = {}
+        for k, t in enumerate(terms):
+            if t.kind == "specular-broad" and t.light is not None:
+                undefined[t.light] = np.asarray((stack[k] < 0.0).any(axis=2))
+                stack[k] = np.maximum(stack[k], 0.0)
+        start = np.array([1.0 if t.reference else 0.0 for t in terms], np.float32)
         total = np.clip(np.tensordot(start, stack, axes=1), 0.0, 1.0)
-        return cls(terms, stack, finite, total)
+        return cls(terms, stack, finite, total, undefined)
 
     def image(self, term_id: str) -> np.ndarray:
         return self.stack[[t.id for t in self.terms].index(term_id)]
@@ -321,17 +357,51 @@ class _Normal:
     rhs: np.ndarray
     yy: float
     pixels: int
+    saturated: np.ndarray | None = None
+    """(N_sat, K) the term values of the pixels where the student saturates this channel: each says "at least
+    1", a squared hinge max(0, 1 - fit)^2 of the fit (censored least squares)."""
 
     @classmethod
-    def of(cls, A: np.ndarray, y: np.ndarray) -> _Normal:
-        return cls(A.T @ A, A.T @ y, float(y @ y), y.size)
+    def of(cls, A: np.ndarray, y: np.ndarray, saturated: np.ndarray | None = None) -> _Normal:
+        return cls(A.T @ A, A.T @ y, float(y @ y), y.size, saturated)
 
     def sse(self, a: np.ndarray) -> float:
         return max(self.yy - 2.0 * float(a @ self.rhs) + float(a @ self.gram @ a), 0.0)
 
+    def hinge(self, a: np.ndarray) -> float:
+        if self.saturated is None or not self.saturated.shape[0]:
+            return 0.0
+        return float(np.sum(np.maximum(1.0 - self.saturated @ a, 0.0) ** 2))
+
+    def with_rows(self, A: np.ndarray) -> _Normal:
+        """The problem with rows A of target 1 added (the saturated pixels the fit leaves below 1)."""
+        return _Normal(self.gram + A.T @ A, self.rhs + A.sum(axis=0), self.yy + A.shape[0], self.pixels)
+
 
 def _fit_subset(problems: list[_Normal], grey: list[int], colour: list[int], start: np.ndarray,
                 lower: np.ndarray, upper: np.ndarray) -> tuple[np.ndarray, float]:
+    """_fit_linear with the saturated pixels as lower bounds: the squared error of the unsaturated pixels plus
+    max(0, 1 - fit)^2 of the saturated ones, minimised by active sets (the saturated pixels the fit leaves under
+    1 are fitted to 1, the others not at all; a few rounds until the set is stable). The error is exact for the
+    shares returned."""
+    if all(p.saturated is None or not p.saturated.shape[0] for p in problems):
+        return _fit_linear(problems, grey, colour, start, lower, upper)
+    shares = np.repeat(start[:, None], 3, axis=1)
+    previous: list[np.ndarray] | None = None
+    for _ in range(CENSORED_ROUNDS):
+        active = [np.zeros(0, bool) if p.saturated is None else p.saturated @ shares[:, c] < 1.0
+                  for c, p in enumerate(problems)]
+        if previous is not None and all(np.array_equal(a, b) for a, b in zip(previous, active, strict=True)):
+            break
+        previous = active
+        augmented = [p.with_rows(p.saturated[a]) if p.saturated is not None and a.any() else p
+                     for p, a in zip(problems, active, strict=True)]
+        shares, _ = _fit_linear(augmented, grey, colour, start, lower, upper)
+    return shares, sum(p.sse(shares[:, c]) + p.hinge(shares[:, c]) for c, p in enumerate(problems))
+
+
+def _fit_linear(problems: list[_Normal], grey: list[int], colour: list[int], start: np.ndarray,
+               lower: np.ndarray, upper: np.ndarray) -> tuple[np.ndarray, float]:
     """Shares (K, 3) and the total SSE: the terms in `grey` fitted with one share for all channels, those in
     `colour` with one per channel, the others held at `start`."""
     K = start.size
@@ -360,38 +430,69 @@ def _fit_subset(problems: list[_Normal], grey: list[int], colour: list[int], sta
     return shares, total
 
 
+@dataclass
+class _Selection:
+    """What the selection freed: `shares` (K, 3); `order` the freed terms in the order they were freed (a reshape
+    counts as its specular term); `reshaped` the specular terms freed with their shape columns."""
+
+    shares: np.ndarray
+    order: list[int]
+    reshaped: list[int]
+
+
 def _select(problems: list[_Normal], start: np.ndarray, lower: np.ndarray, upper: np.ndarray,
-            noise: float) -> tuple[np.ndarray, list[int]]:
+            noise: float, groups: Mapping[int, list[int]]) -> _Selection:
     """Greedy forward selection: free, one at a time, the term whose fit (one share for all channels) lowers the
     error most, while that lowers it by more than GAIN of what is left and what is left is above the noise; then
     give each freed term a share per channel where that again lowers the error by more than GAIN (module
-    docstring). Returns the shares and the freed terms in the order they were freed."""
+    docstring). `groups` maps a specular term to its shape columns: a *reshape* frees them together (one step),
+    and is taken over the best single term only when it leaves less than 1 - GAIN of that one's error."""
     pixels = sum(p.pixels for p in problems) or 1
     floor = pixels * noise * noise
-    grey: list[int] = []
-    shares, sse = _fit_subset(problems, grey, [], start, lower, upper)
-    while len(grey) < MAX_FREED and sse > floor:
-        best = None
+    shape_columns = {j for js in groups.values() for j in js}
+    free: list[int] = []
+    order: list[int] = []
+    reshaped: list[int] = []
+    shares, sse = _fit_subset(problems, free, [], start, lower, upper)
+    while len(order) < MAX_FREED and sse > floor:
+        plain: tuple[list[int], int, np.ndarray, float] | None = None
         for k in range(start.size):
-            if k in grey:
+            if k in free or k in shape_columns:
                 continue
-            cand = _fit_subset(problems, [*grey, k], [], start, lower, upper)
-            if best is None or cand[1] < best[2]:
-                best = (k, cand[0], cand[1])
-        if best is None or sse - best[2] <= max(GAIN * sse, floor):
+            cand = _fit_subset(problems, [*free, k], [], start, lower, upper)
+            if plain is None or cand[1] < plain[3]:
+                plain = ([k], k, cand[0], cand[1])
+        reshape: tuple[list[int], int, np.ndarray, float] | None = None
+        for spec, shapes in groups.items():
+            if spec in reshaped:
+                continue
+            columns = [c for c in (spec, *shapes) if c not in free]
+            cand = _fit_subset(problems, [*free, *columns], [], start, lower, upper)
+            if reshape is None or cand[1] < reshape[3]:
+                reshape = (columns, spec, cand[0], cand[1])
+        best = plain
+        if reshape is not None and (plain is None or reshape[3] < (1.0 - GAIN) * plain[3]):
+            best = reshape
+        if best is None or sse - best[3] <= max(GAIN * sse, floor):
             break
-        grey.append(best[0])
-        shares, sse = best[1], best[2]
+        free.extend(best[0])
+        if best is reshape:
+            reshaped.append(best[1])
+        if best[1] not in order:
+            order.append(best[1])
+        shares, sse = best[2], best[3]
     colour: list[int] = []
-    for k in list(grey):
+    for k in list(order):
         if sse <= floor:
             break
-        rest = [j for j in grey if j != k and j not in colour]
+        if k in reshaped:  # a reshaped highlight keeps one share per column
+            continue
+        rest = [j for j in free if j != k and j not in colour]
         cand_shares, cand_sse = _fit_subset(problems, rest, [*colour, k], start, lower, upper)
         if sse - cand_sse > max(GAIN * sse, floor):
             colour.append(k)
             shares, sse = cand_shares, cand_sse
-    return shares, grey
+    return _Selection(shares, order, reshaped)
 
 
 def explain(student: Frame, reference: Frame, images: TermImages, *, threshold: float) -> TermsReport:
@@ -409,36 +510,45 @@ def _explain(student: Frame, reference: Frame, images: TermImages, threshold: fl
     # linear model does not hold: such pixels are left out
     consistent = np.abs(images.total - reference.rgb).max(axis=2) <= CONSISTENT
     s_finite = np.isfinite(s_rgb).all(axis=2)
-    valid = erode(covered) & s_finite & images.finite & consistent
+    base = erode(covered) & images.finite & consistent
+    # an unclamped pow() of a negative cosine: black (or NaN) where a light's cosine is negative under the gate
+    hole, undefined = _undefined_area(s_rgb, s_finite, reference.rgb, base, images.undefined, threshold)
+    valid = base & s_finite & ~hole
     lower = np.array([-_BACK_BOUND if t.kind == "diffuse-back" else 0.0 for t in terms])
     upper = np.array([_BACK_BOUND if t.kind == "diffuse-back" else _SHARE_BOUND for t in terms])
-    start = np.array([0.0 if t.counterpart else 1.0 for t in terms])
+    start = np.array([1.0 if t.reference else 0.0 for t in terms])
     noise = threshold / 4.0
+    index = {t.id: k for k, t in enumerate(terms)}
+    groups = {index[f"specular-{t.light}"]: [index[f"{kind}-{t.light}"] for kind in SHAPE_KINDS]
+              for t in terms if t.kind == "specular" and all(f"{kind}-{t.light}" in index for kind in SHAPE_KINDS)}
 
     t_cov = images.stack[:, covered, :]  # (K, N_covered, 3) float32, gathered once
     in_valid = valid[covered]
     y_valid = np.clip(s_rgb[valid].astype(np.float64), 0.0, 1.0)  # (N, 3)
     t_valid = t_cov[:, in_valid, :].astype(np.float64)  # (K, N, 3)
-    # a saturated pixel only says "at least 1": it is left out of its channel's fit
+    # a saturated pixel only says "at least 1": in its channel's fit it is a lower bound (censored least squares)
     masks = [y_valid[:, c] < _SATURATED for c in range(3)]
     columns = [np.ascontiguousarray(t_valid[:, masks[c], c].T) for c in range(3)]  # (N_c, K), for BLAS
     targets = [y_valid[masks[c], c] for c in range(3)]
-    problems = [_Normal.of(columns[c], targets[c]) for c in range(3)]
-    shares, free = _select(problems, start, lower, upper, noise)
+    saturated = [np.ascontiguousarray(t_valid[:, ~masks[c], c].T) for c in range(3)]
+    problems = [_Normal.of(columns[c], targets[c], saturated[c]) for c in range(3)]
+    selection = _select(problems, start, lower, upper, noise, groups)
     # once more without the outliers of that fit (a misplaced highlight must not bend the other terms' shares)
     trimmed = []
     for c in range(3):
-        r = targets[c] - columns[c] @ shares[:, c]
+        r = targets[c] - columns[c] @ selection.shares[:, c]
         mad = float(np.median(np.abs(r - np.median(r)))) if r.size else 0.0
         out = np.abs(r) > max(OUTLIER_FLOOR, 4 * 1.4826 * mad)
         if out.any():  # the Gram form without the outliers' rows: subtract what they added
             A, y = columns[c][out], targets[c][out]
             p = problems[c]
-            trimmed.append(_Normal(p.gram - A.T @ A, p.rhs - A.T @ y, p.yy - float(y @ y), p.pixels - int(out.sum())))
+            trimmed.append(_Normal(p.gram - A.T @ A, p.rhs - A.T @ y, p.yy - float(y @ y), p.pixels - int(out.sum()),
+                                   p.saturated))
         else:
             trimmed.append(problems[c])
     if any(p is not q for p, q in zip(problems, trimmed, strict=True)):
-        shares, free = _select(trimmed, start, lower, upper, noise)
+        selection = _select(trimmed, start, lower, upper, noise, groups)
+    shares, free = selection.shares, selection.order
 
     # the residual over every covered pixel (NaN / Inf of the student: shown as 0 / 1, as on screen)
     y_cov = np.clip(np.nan_to_num(s_rgb[covered].astype(np.float64), nan=0.0, posinf=1.0, neginf=0.0), 0.0, 1.0)
@@ -457,7 +567,17 @@ def _explain(student: Frame, reference: Frame, images: TermImages, threshold: fl
     energy = np.stack([columns[c].sum(axis=0) for c in range(3)], axis=1).reshape(K, 3)
     fits: list[TermFit] = []
     for k, term in enumerate(terms):
+        if term.shape:  # part of its specular's fit (a reshape), not a term of its own
+            continue
         carries = [bool(support[k, c] >= MIN_SUPPORT) for c in range(3)]
+        if term.light in undefined and term.kind == "specular":
+            channels = [1.0 if carries[c] else None for c in range(3)]
+            fits.append(TermFit(term, 1.0, channels, "undefined", _undefined_sentence(term, undefined[term.light]),
+                                rank=-1))
+            continue
+        if k in selection.reshaped:
+            fits.append(_reshaped(term, k, groups[k], shares, energy, carries, free.index(k)))
+            continue
         channels = [float(shares[k, c]) if carries[c] else None for c in range(3)]
         if not any(carries):
             verdict = "absent" if term.counterpart else "not seen"
@@ -471,7 +591,7 @@ def _explain(student: Frame, reference: Frame, images: TermImages, threshold: fl
             outside = images.stack[k][valid].max(axis=1) <= _SEEN
             elsewhere = float(np.count_nonzero(over & (r_valid > 0) & outside)) / n
         verdict = _verdict(term, share, [c for c in channels if c is not None], elsewhere) if k in free else \
-            ("absent" if term.counterpart else "as reference")
+            ("as reference" if term.reference else "absent")
         fits.append(TermFit(term, share, channels, verdict, _sentence(term, verdict, share, channels, twin),
                             twin.id if twin else None, free.index(k) if k in free else None))
     return TermsReport(fits, n, unexplained, brighter, darker, signed, threshold)
@@ -481,12 +601,81 @@ def _twin(problems: list[_Normal], terms: list[Term], k: int) -> Term | None:
     """Another reference term whose image is (nearly) a multiple of term k's on the fitted pixels."""
     gram = np.sum([p.gram for p in problems], axis=0)
     for j, other in enumerate(terms):
-        if j == k or other.counterpart or terms[k].counterpart:
+        if j == k or not other.reference or not terms[k].reference:
             continue
         denom = float(np.sqrt(gram[k, k] * gram[j, j]))
         if denom > 0 and gram[k, j] / denom > COLLINEAR:
             return other
     return None
+
+
+def _undefined_area(s_rgb: np.ndarray, s_finite: np.ndarray, ref_rgb: np.ndarray, base: np.ndarray,
+                    negative: Mapping[int, np.ndarray], threshold: float) -> tuple[np.ndarray, dict[int, float]]:
+    """The student's black (or NaN) pixels that an unclamped pow() of a negative cosine explains, and per light
+    whose negative-cosine area (`negative`) they fill the fraction of it that is black. A light's area is judged
+    when it has MIN_SUPPORT fitted pixels: black on over UNDEFINED_HIT of them, and over UNDEFINED_INSIDE of the
+    student's black pixels (where the reference is not black) within UNDEFINED_REACH pixels of it."""
+    hole = np.zeros(base.shape, bool)
+    if not negative:
+        return hole, {}
+    dark = (~s_finite | (np.nan_to_num(s_rgb, nan=0.0).max(axis=2) < _BLACK)) & base
+    dark &= ref_rgb.max(axis=2) > threshold
+    n_dark = int(np.count_nonzero(dark))
+    found: dict[int, float] = {}
+    if n_dark < MIN_SUPPORT:
+        return hole, found
+    for light, area in negative.items():
+        inside = area & base
+        n_inside = int(np.count_nonzero(inside))
+        if n_inside < MIN_SUPPORT:
+            continue
+        hit = float(np.count_nonzero(inside & dark)) / n_inside
+        reach = ~area
+        for _ in range(UNDEFINED_REACH):
+            reach = erode(reach)
+        near = dark & ~reach
+        if hit > UNDEFINED_HIT and np.count_nonzero(near) > UNDEFINED_INSIDE * n_dark:
+            found[light] = hit
+            hole |= ~reach  # the whole area, not only its black pixels: per-vertex shading blends it out
+    return hole, found
+
+
+def _reshaped(term: Term, k: int, shapes: list[int], shares: np.ndarray, energy: np.ndarray, carries: list[bool],
+              rank: int) -> TermFit:
+    """The verdict of a specular term freed with its shape columns. Every lobe is the light's specular colour at
+    its peak (cos = 1), so the sum of the lobes' shares is the highlight's peak against the reference's (the
+    share); which lobe carries most of the fitted highlight's light says broader or narrower."""
+    columns = [k, *shapes]
+    peak = shares[columns].sum(axis=0)  # (3,)
+    channels = [float(peak[c]) if carries[c] else None for c in range(3)]
+    weights = np.array([energy[k, c] if carries[c] else 0.0 for c in range(3)])
+    share = float(np.sum(weights * peak) / np.sum(weights)) if weights.sum() > 0 else float(peak.mean())
+    light = [float(np.sum(shares[j] * energy[j])) for j in columns]
+    total = sum(light) or 1.0
+    broad, narrow = light[1] / total, light[2] / total
+    if share < MISSING_BELOW or broad + narrow <= 0.0:
+        verdict = "missing" if share < MISSING_BELOW else "scaled" if abs(share - 1.0) > SCALE_TOLERANCE else \
+            "as reference"
+        return TermFit(term, share, channels, verdict, _verdict_sentence(term, verdict, share, channels), rank=rank)
+    what = term.title[0].upper() + term.title[1:]
+    if broad >= narrow:
+        shape = (f"your highlight is broader than the reference's, as if the shininess were lower or ignored "
+                 f"({100 * broad:.0f} % of its light fits a lobe of exponent {SHAPE_EXPONENTS['specular-broad']})")
+    else:
+        shape = (f"your highlight is narrower than the reference's, as if the shininess were higher "
+                 f"({100 * narrow:.0f} % of its light fits a lobe of exponent "
+                 f"{SHAPE_EXPONENTS['specular-narrow']})")
+    bright = "" if abs(share - 1.0) <= SCALE_TOLERANCE else f", {share:.2f} times as bright at its peak"
+    return TermFit(term, share, channels, "reshaped",
+                   f"{what}: {shape}{bright}: check the exponent of pow() and the vectors whose cosine it raises.",
+                   rank=rank)
+
+
+def _undefined_sentence(term: Term, hit: float) -> str:
+    what = term.title[0].upper() + term.title[1:]
+    return (f"{what}: your image is black (or NaN) on {100 * hit:.0f} % of the lit pixels where its cosine "
+            f"(R.V or N.H) is negative: pow() of a negative number is undefined, clamp with max(cos, 0.0) before "
+            f"pow().")
 
 
 def _verdict(term: Term, share: float, channels: list[float], elsewhere: float) -> str:

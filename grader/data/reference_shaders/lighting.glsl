@@ -51,6 +51,9 @@
 //   2 (TERM_SPECULAR)           Ms * light i's specular term
 //   3 (TERM_DIFFUSE_BACK)       Md * light i's diffuse from the other side: factor * Ld * max(-N.L, 0)
 //   4 (TERM_SPECULAR_UNGATED)   Ms * light i's specular term where the reference gates it off (N.L <= 0)
+//   5 (TERM_SPECULAR_BROAD)     light i's specular of exponent 1, signed: Ms * factor * Ls * cos_beta where gated
+//                               (the fit clamps it at 0; negative marks where pow(cos_beta, s) is undefined)
+//   6 (TERM_SPECULAR_NARROW)    light i's specular of exponent 4 x shininess
 
 // Only the members an effect needs are declared, so a program compiles (and binds) nothing it does not use.
 struct Light {
@@ -143,7 +146,8 @@ float safe_pow(float x, float s) {
 }
 
 #ifdef TERMS_ONLY
-uniform int u_term_kind;   // see the header: 0 ambient, 1 diffuse, 2 specular, 3 diffuse-back, 4 specular-ungated
+uniform int u_term_kind;   // see the header: 0 ambient, 1 diffuse, 2 specular, 3 diffuse-back, 4 specular-ungated,
+                           // 5 specular-broad, 6 specular-narrow
 uniform int u_term_light;  // the light of a diffuse or specular term
 #endif
 
@@ -271,14 +275,21 @@ vec3 shade(vec3 P, vec3 N) {
 #else
             specular += factor * u_lights[i].specular * safe_pow(max(cos_beta, 0.0), u_material.shininess);
 #endif
-#if defined(TERMS_ONLY) && defined(SPECULAR_UNGATED)
-            if (i == u_term_light && u_term_kind == 2)  // ungated: the reference's own specular everywhere
-#elif defined(TERMS_ONLY)
-            if (i == u_term_light && ((u_term_kind == 2 && NdotL > 0.0) || (u_term_kind == 4 && !(NdotL > 0.0))))
-#endif
 #ifdef TERMS_ONLY
-                term += u_material.specular * MAP_SPECULAR * factor * u_lights[i].specular *
-                        safe_pow(max(cos_beta, 0.0), u_material.shininess);
+#ifdef SPECULAR_UNGATED
+            bool gate = true;  // ungated: the reference's own specular everywhere
+#else
+            bool gate = NdotL > 0.0;
+#endif
+            if (i == u_term_light) {
+                vec3 k = u_material.specular * MAP_SPECULAR * factor * u_lights[i].specular;
+                if ((u_term_kind == 2 && gate) || (u_term_kind == 4 && !gate))
+                    term += k * safe_pow(max(cos_beta, 0.0), u_material.shininess);
+                if (u_term_kind == 5 && gate)  // signed: negative where an unclamped pow() is undefined
+                    term += k * cos_beta;
+                if (u_term_kind == 6 && gate)
+                    term += k * safe_pow(max(cos_beta, 0.0), 4.0 * u_material.shininess);
+            }
 #endif
         }
 #endif

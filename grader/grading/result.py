@@ -97,8 +97,10 @@ class TermShare(_Lenient):
     channels: list[float | None] = Field([], description="the share per channel (r, g, b); null where the term has "
                                                          "no light in that channel")
     verdict: str = Field("", description="`as reference` · `missing` · `scaled` · `coloured` · `misplaced` · "
-                                         "`not seen` (reference terms); `absent` · `extra` · `negative` "
-                                         "(counterparts)")
+                                         "`not seen` (reference terms); `reshaped` (a specular term whose "
+                                         "highlight is broader or narrower: share = its peak) · `undefined` (black "
+                                         "or NaN where its cosine is negative: an unclamped pow()) (specular "
+                                         "terms); `absent` · `extra` · `negative` (counterparts)")
     sentence: str = Field("", description="one sentence for the student")
 
 

@@ -538,14 +538,18 @@ def _explain(student: Frame, reference: Frame, images: TermImages, threshold: fl
     for c in range(3):
         r = targets[c] - columns[c] @ selection.shares[:, c]
         mad = float(np.median(np.abs(r - np.median(r)))) if r.size else 0.0
-        out = np.abs(r) > max(OUTLIER_FLOOR, 4 * 1.4826 * mad)
-        if out.any():  # the Gram form without the outliers' rows: subtract what they added
+        cutoff = max(OUTLIER_FLOOR, 4 * 1.4826 * mad)
+        out = np.abs(r) > cutoff
+        p = problems[c]
+        sat = p.saturated
+        sat_out = None if sat is None else 1.0 - sat @ selection.shares[:, c] > cutoff  # far below its bound
+        if out.any() or (sat_out is not None and sat_out.any()):
+            # the Gram form without the outliers' rows: subtract what they added
             A, y = columns[c][out], targets[c][out]
-            p = problems[c]
             trimmed.append(_Normal(p.gram - A.T @ A, p.rhs - A.T @ y, p.yy - float(y @ y), p.pixels - int(out.sum()),
-                                   p.saturated))
+                                   None if sat is None or sat_out is None else sat[~sat_out]))
         else:
-            trimmed.append(problems[c])
+            trimmed.append(p)
     if any(p is not q for p, q in zip(problems, trimmed, strict=True)):
         selection = _select(trimmed, start, lower, upper, noise, groups)
     shares, free = selection.shares, selection.order

@@ -522,17 +522,35 @@ def _explain(student: Frame, reference: Frame, images: TermImages, threshold: fl
     groups = {index[f"specular-{t.light}"]: [index[f"{kind}-{t.light}"] for kind in SHAPE_KINDS]
               for t in terms if t.kind == "specular" and all(f"{kind}-{t.light}" in index for kind in SHAPE_KINDS)}
 
-    t_cov = images.stack[:, covered, :]  # (K, N_covered, 3) float32, gathered once
-    in_valid = valid[covered]
+    ys, xs = np.nonzero(covered)
+    rows = np.flatnonzero(valid[covered])  # the fitted pixels among the covered ones
     y_valid = np.clip(s_rgb[valid].astype(np.float64), 0.0, 1.0)  # (N, 3)
-    t_valid = t_cov[:, in_valid, :].astype(np.float64)  # (K, N, 3)
     # a saturated pixel only says "at least 1": in its channel's fit it is a lower bound (censored least squares)
     masks = [y_valid[:, c] < _SATURATED for c in range(3)]
-    columns = [np.ascontiguousarray(t_valid[:, masks[c], c].T) for c in range(3)]  # (N_c, K), for BLAS
     targets = [y_valid[masks[c], c] for c in range(3)]
-    saturated = [np.ascontiguousarray(t_valid[:, ~masks[c], c].T) for c in range(3)]
-    problems = [_Normal.of(columns[c], targets[c], saturated[c]) for c in range(3)]
-    selection = _select(problems, start, lower, upper, noise, groups)
+
+    def gather(idx: list[int]) -> np.ndarray:  # (k, N_covered, 3) float32: the terms idx at the covered pixels
+        return images.stack[np.asarray(idx, np.intp)[:, None], ys[None, :], xs[None, :]]
+
+    def normals(t: np.ndarray) -> tuple[list[np.ndarray], list[_Normal]]:
+        cols = [np.ascontiguousarray(t[:, rows[masks[c]], c].T, dtype=np.float64) for c in range(3)]  # (N_c, k)
+        sat = [np.ascontiguousarray(t[:, rows[~masks[c]], c].T, dtype=np.float64) for c in range(3)]
+        return cols, [_Normal.of(cols[c], targets[c], sat[c]) for c in range(3)]
+
+    # the shape columns only take part when the reference's terms as they are leave an error over the noise
+    idx = [k for k in range(K) if not terms[k].shape]
+    t_cov = gather(idx)
+    columns, problems = normals(t_cov)
+    floor = sum(p.pixels for p in problems) * noise * noise
+    if groups and _fit_subset(problems, [], [], start[idx], lower[idx], upper[idx])[1] > floor:
+        shapes = [k for k in range(K) if terms[k].shape]
+        idx += shapes
+        t_cov = np.concatenate([t_cov, gather(shapes)], axis=0)
+        columns, problems = normals(t_cov)
+    local = {k: i for i, k in enumerate(idx)}
+    l_start, l_lower, l_upper = start[idx], lower[idx], upper[idx]
+    l_groups = {local[k]: [local[j] for j in js] for k, js in groups.items() if all(j in local for j in js)}
+    selection = _select(problems, l_start, l_lower, l_upper, noise, l_groups)
     # once more without the outliers of that fit (a misplaced highlight must not bend the other terms' shares)
     trimmed = []
     for c in range(3):
@@ -551,12 +569,16 @@ def _explain(student: Frame, reference: Frame, images: TermImages, threshold: fl
         else:
             trimmed.append(p)
     if any(p is not q for p, q in zip(problems, trimmed, strict=True)):
-        selection = _select(trimmed, start, lower, upper, noise, groups)
-    shares, free = selection.shares, selection.order
+        selection = _select(trimmed, l_start, l_lower, l_upper, noise, l_groups)
+    # back to the indices of `terms` (terms left out of the fit: held at their start)
+    shares = np.repeat(start[:, None], 3, axis=1)
+    shares[idx] = selection.shares
+    free = [idx[i] for i in selection.order]
+    reshaped = [idx[i] for i in selection.reshaped]
 
     # the residual over every covered pixel (NaN / Inf of the student: shown as 0 / 1, as on screen)
     y_cov = np.clip(np.nan_to_num(s_rgb[covered].astype(np.float64), nan=0.0, posinf=1.0, neginf=0.0), 0.0, 1.0)
-    fitted = np.clip(np.einsum("knc,kc->nc", t_cov, shares.astype(np.float32)), 0.0, 1.0)
+    fitted = np.clip(np.einsum("knc,kc->nc", t_cov, selection.shares.astype(np.float32)), 0.0, 1.0)
     r_cov = y_cov - fitted
     signed = np.zeros(covered.shape, np.float32)
     signed[covered] = np.take_along_axis(r_cov, np.abs(r_cov).argmax(axis=1)[:, None], axis=1)[:, 0]
@@ -567,8 +589,10 @@ def _explain(student: Frame, reference: Frame, images: TermImages, threshold: fl
     brighter = float(np.count_nonzero(over & (r_valid > 0))) / n if n else 0.0
     darker = float(np.count_nonzero(over & (r_valid < 0))) / n if n else 0.0
 
-    support = np.stack([np.count_nonzero(columns[c] > _SEEN, axis=0) for c in range(3)], axis=1).reshape(K, 3)
-    energy = np.stack([columns[c].sum(axis=0) for c in range(3)], axis=1).reshape(K, 3)
+    support = np.zeros((K, 3), np.int64)
+    energy = np.zeros((K, 3))
+    support[idx] = np.stack([np.count_nonzero(columns[c] > _SEEN, axis=0) for c in range(3)], axis=1)
+    energy[idx] = np.stack([columns[c].sum(axis=0) for c in range(3)], axis=1)
     fits: list[TermFit] = []
     for k, term in enumerate(terms):
         if term.shape:  # part of its specular's fit (a reshape), not a term of its own
@@ -579,7 +603,7 @@ def _explain(student: Frame, reference: Frame, images: TermImages, threshold: fl
             fits.append(TermFit(term, 1.0, channels, "undefined", _undefined_sentence(term, undefined[term.light]),
                                 rank=-1))
             continue
-        if k in selection.reshaped:
+        if k in reshaped:
             fits.append(_reshaped(term, k, groups[k], shares, energy, carries, free.index(k)))
             continue
         channels = [float(shares[k, c]) if carries[c] else None for c in range(3)]
@@ -589,7 +613,7 @@ def _explain(student: Frame, reference: Frame, images: TermImages, threshold: fl
             continue
         weights = np.array([energy[k, c] if carries[c] else 0.0 for c in range(3)])
         share = float(np.sum(weights * shares[k]) / np.sum(weights)) if weights.sum() > 0 else float(start[k])
-        twin = _twin(problems, terms, k) if k in free else None
+        twin = _twin(problems, [terms[i] for i in idx], local[k]) if k in free else None
         elsewhere = 0.0  # brighter than the fit where this term has nothing: its light seems to be elsewhere
         if n and k in free:
             outside = images.stack[k][valid].max(axis=1) <= _SEEN

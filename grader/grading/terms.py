@@ -359,11 +359,23 @@ class _Normal:
     pixels: int
     saturated: np.ndarray | None = None
     """(N_sat, K) the term values of the pixels where the student saturates this channel: each says "at least
-    1", a squared hinge max(0, 1 - fit)^2 of the fit (censored least squares)."""
+    1 - 0.5/255", a squared hinge max(0, 1 - 0.5/255 - fit)^2 of the fit (censored least squares)."""
+
+    sat_gram: np.ndarray | None = field(default=None, repr=False)
+    """saturated^T saturated, for adding most of the saturated rows at once (with_rows)."""
 
     @classmethod
     def of(cls, A: np.ndarray, y: np.ndarray, saturated: np.ndarray | None = None) -> _Normal:
         return cls(A.T @ A, A.T @ y, float(y @ y), y.size, saturated)
+
+    def extended(self, A: np.ndarray, B: np.ndarray, y: np.ndarray, saturated: np.ndarray | None) -> _Normal:
+        """The problem of the columns [A, B] from this one's of A (its rows and target y): only the blocks of B
+        are computed. `saturated`: the saturated rows of B's columns."""
+        AB = A.T @ B
+        gram = np.block([[self.gram, AB], [AB.T, B.T @ B]])
+        rhs = np.concatenate([self.rhs, B.T @ y])
+        sat = self.saturated if saturated is None or self.saturated is None else np.hstack([self.saturated, saturated])
+        return _Normal(gram, rhs, self.yy, self.pixels, sat)
 
     def sse(self, a: np.ndarray) -> float:
         return max(self.yy - 2.0 * float(a @ self.rhs) + float(a @ self.gram @ a), 0.0)
@@ -371,11 +383,23 @@ class _Normal:
     def hinge(self, a: np.ndarray) -> float:
         if self.saturated is None or not self.saturated.shape[0]:
             return 0.0
-        return float(np.sum(np.maximum(1.0 - self.saturated @ a, 0.0) ** 2))
+        return float(np.sum(np.maximum(_SATURATED - self.saturated @ a, 0.0) ** 2))
 
-    def with_rows(self, A: np.ndarray) -> _Normal:
-        """The problem with rows A of target 1 added (the saturated pixels the fit leaves below 1)."""
-        return _Normal(self.gram + A.T @ A, self.rhs + A.sum(axis=0), self.yy + A.shape[0], self.pixels)
+    def with_saturated(self, active: np.ndarray) -> _Normal:
+        """The problem with the saturated rows `active` added, target 1 - 0.5/255 (the saturated pixels the fit leaves
+        below 1); when they are most of them, as all of them less the others (fewer rows to multiply)."""
+        S = self.saturated
+        assert S is not None
+        n = int(np.count_nonzero(active))
+        if 2 * n > S.shape[0]:
+            if self.sat_gram is None:
+                self.sat_gram = S.T @ S
+            rest = S[~active]
+            gram, rhs = self.sat_gram - rest.T @ rest, S.sum(axis=0) - rest.sum(axis=0)
+        else:
+            rows = S[active]
+            gram, rhs = rows.T @ rows, rows.sum(axis=0)
+        return _Normal(self.gram + gram, self.rhs + _SATURATED * rhs, self.yy + n * _SATURATED ** 2, self.pixels)
 
 
 def _fit_subset(problems: list[_Normal], grey: list[int], colour: list[int], start: np.ndarray,
@@ -389,12 +413,12 @@ def _fit_subset(problems: list[_Normal], grey: list[int], colour: list[int], sta
     shares = np.repeat(start[:, None], 3, axis=1)
     previous: list[np.ndarray] | None = None
     for _ in range(CENSORED_ROUNDS):
-        active = [np.zeros(0, bool) if p.saturated is None else p.saturated @ shares[:, c] < 1.0
+        active = [np.zeros(0, bool) if p.saturated is None else p.saturated @ shares[:, c] < _SATURATED
                   for c, p in enumerate(problems)]
         if previous is not None and all(np.array_equal(a, b) for a, b in zip(previous, active, strict=True)):
             break
         previous = active
-        augmented = [p.with_rows(p.saturated[a]) if p.saturated is not None and a.any() else p
+        augmented = [p.with_saturated(a) if p.saturated is not None and a.any() else p
                      for p, a in zip(problems, active, strict=True)]
         shares, _ = _fit_linear(augmented, grey, colour, start, lower, upper)
     return shares, sum(p.sse(shares[:, c]) + p.hinge(shares[:, c]) for c, p in enumerate(problems))
@@ -508,11 +532,11 @@ def _explain(student: Frame, reference: Frame, images: TermImages, threshold: fl
     covered = student.coverage & reference.coverage
     # where the reference is not the clamped sum of its terms (per-vertex clamping under Gouraud shading) the
     # linear model does not hold: such pixels are left out
-    consistent = np.abs(images.total - reference.rgb).max(axis=2) <= CONSISTENT
+    consistent = _channel_max(np.abs(images.total - reference.rgb)) <= CONSISTENT
     s_finite = np.isfinite(s_rgb).all(axis=2)
     base = erode(covered) & images.finite & consistent
     # an unclamped pow() of a negative cosine: black (or NaN) where a light's cosine is negative under the gate
-    hole, undefined = _undefined_area(s_rgb, s_finite, reference.rgb, base, images.undefined, threshold)
+    hole, undefined = _undefined_area(s_rgb, reference.rgb, base, images.undefined, threshold)
     valid = base & s_finite & ~hole
     lower = np.array([-_BACK_BOUND if t.kind == "diffuse-back" else 0.0 for t in terms])
     upper = np.array([_BACK_BOUND if t.kind == "diffuse-back" else _SHARE_BOUND for t in terms])
@@ -522,7 +546,6 @@ def _explain(student: Frame, reference: Frame, images: TermImages, threshold: fl
     groups = {index[f"specular-{t.light}"]: [index[f"{kind}-{t.light}"] for kind in SHAPE_KINDS]
               for t in terms if t.kind == "specular" and all(f"{kind}-{t.light}" in index for kind in SHAPE_KINDS)}
 
-    ys, xs = np.nonzero(covered)
     rows = np.flatnonzero(valid[covered])  # the fitted pixels among the covered ones
     y_valid = np.clip(s_rgb[valid].astype(np.float64), 0.0, 1.0)  # (N, 3)
     # a saturated pixel only says "at least 1": in its channel's fit it is a lower bound (censored least squares)
@@ -530,7 +553,9 @@ def _explain(student: Frame, reference: Frame, images: TermImages, threshold: fl
     targets = [y_valid[masks[c], c] for c in range(3)]
 
     def gather(idx: list[int]) -> np.ndarray:  # (k, N_covered, 3) float32: the terms idx at the covered pixels
-        return images.stack[np.asarray(idx, np.intp)[:, None], ys[None, :], xs[None, :]]
+        if len(idx) == K:
+            return images.stack[:, covered, :]
+        return np.stack([images.stack[k][covered] for k in idx])
 
     def normals(t: np.ndarray) -> tuple[list[np.ndarray], list[_Normal]]:
         cols = [np.ascontiguousarray(t[:, rows[masks[c]], c].T, dtype=np.float64) for c in range(3)]  # (N_c, k)
@@ -545,8 +570,22 @@ def _explain(student: Frame, reference: Frame, images: TermImages, threshold: fl
     if groups and _fit_subset(problems, [], [], start[idx], lower[idx], upper[idx])[1] > floor:
         shapes = [k for k in range(K) if terms[k].shape]
         idx += shapes
-        t_cov = np.concatenate([t_cov, gather(shapes)], axis=0)
-        columns, problems = normals(t_cov)
+        t_shapes = gather(shapes)
+        t_cov = np.concatenate([t_cov, t_shapes], axis=0)
+        more = [np.ascontiguousarray(t_shapes[:, rows[masks[c]], c].T, dtype=np.float64) for c in range(3)]
+        more_sat = [np.ascontiguousarray(t_shapes[:, rows[~masks[c]], c].T, dtype=np.float64) for c in range(3)]
+        problems = [problems[c].extended(columns[c], more[c], targets[c], more_sat[c]) for c in range(3)]
+        blocks = [[columns[c], more[c]] for c in range(3)]
+    else:
+        blocks = [[columns[c]] for c in range(3)]
+
+    def times(c: int, a: np.ndarray) -> np.ndarray:  # the fit of channel c's unsaturated pixels by shares a
+        out, at = 0.0, 0
+        for b in blocks[c]:
+            out = out + b @ a[at:at + b.shape[1]]
+            at += b.shape[1]
+        return np.asarray(out)
+
     local = {k: i for i, k in enumerate(idx)}
     l_start, l_lower, l_upper = start[idx], lower[idx], upper[idx]
     l_groups = {local[k]: [local[j] for j in js] for k, js in groups.items() if all(j in local for j in js)}
@@ -554,16 +593,16 @@ def _explain(student: Frame, reference: Frame, images: TermImages, threshold: fl
     # once more without the outliers of that fit (a misplaced highlight must not bend the other terms' shares)
     trimmed = []
     for c in range(3):
-        r = targets[c] - columns[c] @ selection.shares[:, c]
+        r = targets[c] - times(c, selection.shares[:, c])
         mad = float(np.median(np.abs(r - np.median(r)))) if r.size else 0.0
         cutoff = max(OUTLIER_FLOOR, 4 * 1.4826 * mad)
         out = np.abs(r) > cutoff
         p = problems[c]
         sat = p.saturated
-        sat_out = None if sat is None else 1.0 - sat @ selection.shares[:, c] > cutoff  # far below its bound
+        sat_out = None if sat is None else _SATURATED - sat @ selection.shares[:, c] > cutoff  # far below its bound
         if out.any() or (sat_out is not None and sat_out.any()):
             # the Gram form without the outliers' rows: subtract what they added
-            A, y = columns[c][out], targets[c][out]
+            A, y = np.hstack([b[out] for b in blocks[c]]), targets[c][out]
             trimmed.append(_Normal(p.gram - A.T @ A, p.rhs - A.T @ y, p.yy - float(y @ y), p.pixels - int(out.sum()),
                                    None if sat is None or sat_out is None else sat[~sat_out]))
         else:
@@ -591,8 +630,9 @@ def _explain(student: Frame, reference: Frame, images: TermImages, threshold: fl
 
     support = np.zeros((K, 3), np.int64)
     energy = np.zeros((K, 3))
-    support[idx] = np.stack([np.count_nonzero(columns[c] > _SEEN, axis=0) for c in range(3)], axis=1)
-    energy[idx] = np.stack([columns[c].sum(axis=0) for c in range(3)], axis=1)
+    support[idx] = np.stack([np.concatenate([np.count_nonzero(b > _SEEN, axis=0) for b in blocks[c]])
+                             for c in range(3)], axis=1)
+    energy[idx] = np.stack([np.concatenate([b.sum(axis=0) for b in blocks[c]]) for c in range(3)], axis=1)
     fits: list[TermFit] = []
     for k, term in enumerate(terms):
         if term.shape:  # part of its specular's fit (a reshape), not a term of its own
@@ -637,7 +677,13 @@ def _twin(problems: list[_Normal], terms: list[Term], k: int) -> Term | None:
     return None
 
 
-def _undefined_area(s_rgb: np.ndarray, s_finite: np.ndarray, ref_rgb: np.ndarray, base: np.ndarray,
+def _channel_max(rgb: np.ndarray) -> np.ndarray:
+    """(H, W) the largest of the three channels (as .max(axis=2), several times faster on a short last axis;
+    NaN propagates)."""
+    return np.maximum(np.maximum(rgb[..., 0], rgb[..., 1]), rgb[..., 2])
+
+
+def _undefined_area(s_rgb: np.ndarray, ref_rgb: np.ndarray, base: np.ndarray,
                     negative: Mapping[int, np.ndarray], threshold: float) -> tuple[np.ndarray, dict[int, float]]:
     """The student's black (or NaN) pixels that an unclamped pow() of a negative cosine explains, and per light
     whose negative-cosine area (`negative`) they fill the fraction of it that is black. A light's area is judged
@@ -646,8 +692,8 @@ def _undefined_area(s_rgb: np.ndarray, s_finite: np.ndarray, ref_rgb: np.ndarray
     hole = np.zeros(base.shape, bool)
     if not negative:
         return hole, {}
-    dark = (~s_finite | (np.nan_to_num(s_rgb, nan=0.0).max(axis=2) < _BLACK)) & base
-    dark &= ref_rgb.max(axis=2) > threshold
+    # black or NaN (NaN compares false and propagates through the channels' max)
+    dark = ~(_channel_max(s_rgb) >= _BLACK) & base & (_channel_max(ref_rgb) > threshold)
     n_dark = int(np.count_nonzero(dark))
     found: dict[int, float] = {}
     if n_dark < MIN_SUPPORT:
@@ -780,8 +826,10 @@ def decompose(renderer: Renderer, scene: Scene, model: LightingModel, student: F
 def measure(scene_names: list[str] | None = None, repeats: int = 5) -> list[dict]:
     """What the decomposition costs per scene (docs/bench.md): the term renders (once per worker and scene: they
     are reference code, memoised: compiling their programs included), the fit (every graded scene, the median of
-    `repeats`), the reference render for scale (its program compiled). Seconds of CPU time of this process (all
-    its threads, llvmpipe's included), so that the other load of a shared machine does not count."""
+    `repeats`) of the reference itself and of a wrong image (the reference with its last reference term at half
+    its share: the selection runs, with the shape columns), the reference render for scale (its program
+    compiled). Seconds of CPU time of this process (all its threads, llvmpipe's included), so that the other
+    load of a shared machine does not count."""
     import time
 
     from grader.core.resources import data_dir
@@ -803,13 +851,20 @@ def measure(scene_names: list[str] | None = None, repeats: int = 5) -> list[dict
             _CACHE.clear()
             images = render_terms(renderer, scene, model, size)
             t2 = time.process_time()
-            fits = []
+            shares = np.array([1.0 if t.reference else 0.0 for t in images.terms], np.float32)
+            shares[max(k for k, t in enumerate(images.terms) if t.reference)] = 0.5
+            wrong_rgb = np.clip(np.tensordot(shares, images.stack, axes=1), 0.0, 1.0)
+            wrong = Frame(np.concatenate([wrong_rgb, np.ones((*wrong_rgb.shape[:2], 1), np.float32)], axis=2),
+                          ref.coverage)
+            fits: dict[str, list[float]] = {"fit_s": [], "fit_wrong_s": []}
             for _ in range(repeats):
-                start = time.process_time()
-                explain(ref, ref, images, threshold=0.02)
-                fits.append(time.process_time() - start)
+                for key, student in (("fit_s", ref), ("fit_wrong_s", wrong)):
+                    start = time.process_time()
+                    explain(student, ref, images, threshold=0.02)
+                    fits[key].append(time.process_time() - start)
             rows.append({"scene": name, "model": str(model), "pixels": size[0] * size[1], "terms": len(images.terms),
-                         "reference_s": t1 - t0, "term_renders_s": t2 - t1, "fit_s": sorted(fits)[len(fits) // 2]})
+                         "reference_s": t1 - t0, "term_renders_s": t2 - t1,
+                         **{key: sorted(v)[len(v) // 2] for key, v in fits.items()}})
     finally:
         renderer.release()
     return rows
@@ -824,12 +879,16 @@ if __name__ == "__main__":  # python -m grader.grading.terms [SCENE ...]: the co
     import sys
 
     table = measure(sys.argv[1:] or None)
-    print("| scene | model | terms | reference render ms | term renders ms (once per worker) | fit ms (per grade) |")
-    print("|---|---|---|---|---|---|")
+    print("| scene | model | terms | reference render ms | term renders ms (once per worker) | fit ms (per grade) | "
+          "fit ms, a wrong image |")
+    print("|---|---|---:|---:|---:|---:|---:|")
     for row in table:
         print(f"| {row['scene']} | {row['model']} | {row['terms']} | {1000 * row['reference_s']:.0f} | "
-              f"{1000 * row['term_renders_s']:.0f} | {1000 * row['fit_s']:.0f} |")
-    fits = sorted(r["fit_s"] for r in table)
-    renders = sorted(r["term_renders_s"] for r in table)
-    print(f"\nmedian over {len(table)} scenes: fit {1000 * fits[len(fits) // 2]:.0f} ms, "
-          f"term renders {1000 * renders[len(renders) // 2]:.0f} ms")
+              f"{1000 * row['term_renders_s']:.0f} | {1000 * row['fit_s']:.0f} | {1000 * row['fit_wrong_s']:.0f} |")
+
+    def median(key: str) -> float:
+        values = sorted(r[key] for r in table)
+        return 1000 * values[len(values) // 2]
+
+    print(f"\nmedian over {len(table)} scenes: fit {median('fit_s'):.0f} ms (a wrong image "
+          f"{median('fit_wrong_s'):.0f} ms), term renders {median('term_renders_s'):.0f} ms")

@@ -84,9 +84,8 @@ def library_rows() -> list[str]:
                 right = "yes (tested)" if ok else "**no**"
             else:
                 right = "several terms change: listed"
-            verdicts = f" ({first.verdict})" if first is not None and first.verdict in ("reshaped", "undefined") else ""
             rows.append(f"| `{mistake_id}` | {target} | {CHANGES.get(mistake_id, '')} | {report.summary()} | "
-                        f"{right}{verdicts} |")
+                        f"{right} |")
     finally:
         renderer.release()
     return rows

@@ -262,3 +262,46 @@ def test_docs_field_table_is_generated_from_the_model():
 
     text = (Path(__file__).resolve().parent.parent / "docs" / "terms.md").read_text(encoding="utf-8")
     assert terms_table() in text, "docs/terms.md's field table drifted: regenerate it (see the comment above it)"
+
+
+def test_nan_where_the_cosine_is_negative_is_an_undefined_pow_and_a_black_image_is_not():
+    """Per-pixel Phong: a student NaN exactly where light 0's R.V < 0 under the gate (what an unclamped pow()
+    leaves on a float target) is `undefined`, blamed on the specular alone; a student black everywhere is not
+    (its black pixels are not where the cosine is negative)."""
+    from grader.spec.scene import LightingModel
+
+    scene = resolve_scene("specular-spheres")
+    model = LightingModel.parse("phong/phong")
+    ref = renderer().render_reference(scene, model)
+    images = render_terms(renderer(), scene, model, (scene.image.width, scene.image.height))
+    area = images.undefined[0] & ref.coverage
+    assert area.sum() > 1000  # the lit half facing away from the mirror direction
+    colour = ref.colour.copy()
+    colour[area, :3] = np.nan
+    report = explain(Frame(colour, ref.coverage), ref, images, threshold=THRESHOLD)
+    first = next(f for f in report.terms if f.term.id == "specular-0")
+    assert report.blamed == ["specular-0"] and first.verdict == "undefined", report.summary()
+    assert "clamp" in first.sentence and "pow()" in first.sentence
+    black = ref.colour.copy()
+    black[..., :3] = 0.0
+    report = explain(Frame(black, ref.coverage), ref, images, threshold=THRESHOLD)
+    assert all(f.verdict != "undefined" for f in report.terms), report.summary()
+
+
+@pytest.mark.parametrize("lobe, verdict, word", [("specular-0", "scaled", None),
+                                                 ("specular-broad-0", "reshaped", "broader"),
+                                                 ("specular-narrow-0", "reshaped", "narrower")])
+def test_a_highlight_of_another_exponent_is_reshaped_and_a_scaled_one_is_not(lobe: str, verdict: str, word):
+    """The student's highlight is the reference's lobe at half its share, or the lobe of exponent 1 or 4 x the
+    shininess: only the last two are `reshaped` (share: the peak, 1 for a lobe as bright at its peak)."""
+    scene, ref, _ = _frames("per-pixel-pawns")
+    images = render_terms(renderer(), scene, scene.default_model, (scene.image.width, scene.image.height))
+    share = 0.5 if verdict == "scaled" else 1.0
+    rgb = np.clip(images.image("ambient") + images.image("diffuse-0") + share * images.image(lobe), 0.0, 1.0)
+    colour = np.concatenate([rgb, np.ones((*rgb.shape[:2], 1), np.float32)], axis=2)
+    report = explain(Frame(colour, ref.coverage), ref, images, threshold=THRESHOLD)
+    first = next(f for f in report.terms if f.term.id == "specular-0")
+    assert report.blamed[0] == "specular-0" and first.verdict == verdict, report.summary()
+    assert first.share == pytest.approx(share, abs=0.1)
+    if word:
+        assert word in first.sentence, first.sentence

@@ -72,7 +72,7 @@ _SATURATED = 1.0 - 0.5 / 255.0
 _SEEN = 2.0 / 255.0
 _BACK_BOUND = 1.5
 
-UNDEFINED_HIT = 0.5
+UNDEFINED_HIT = 0.25
 """A light's specular is `undefined` when the student is black (or NaN) on more than this fraction of the pixels
 where its cosine is negative under the gate (pow() of a negative base) ..."""
 UNDEFINED_INSIDE = 0.5

@@ -552,10 +552,14 @@ def _explain(student: Frame, reference: Frame, images: TermImages, threshold: fl
     masks = [y_valid[:, c] < _SATURATED for c in range(3)]
     targets = [y_valid[masks[c], c] for c in range(3)]
 
+    flat = np.flatnonzero(covered)
+    pixels_of = images.stack.reshape(K, -1, 3)
+
     def gather(idx: list[int]) -> np.ndarray:  # (k, N_covered, 3) float32: the terms idx at the covered pixels
-        if len(idx) == K:
-            return images.stack[:, covered, :]
-        return np.stack([images.stack[k][covered] for k in idx])
+        out = np.empty((len(idx), flat.size, 3), np.float32)
+        for i, k in enumerate(idx):
+            np.take(pixels_of[k], flat, axis=0, out=out[i])
+        return out
 
     def normals(t: np.ndarray) -> tuple[list[np.ndarray], list[_Normal]]:
         cols = [np.ascontiguousarray(t[:, rows[masks[c]], c].T, dtype=np.float64) for c in range(3)]  # (N_c, k)

@@ -403,14 +403,14 @@ class _Normal:
 
 
 def _fit_subset(problems: list[_Normal], grey: list[int], colour: list[int], start: np.ndarray,
-                lower: np.ndarray, upper: np.ndarray) -> tuple[np.ndarray, float]:
+                lower: np.ndarray, upper: np.ndarray, warm: np.ndarray | None = None) -> tuple[np.ndarray, float]:
     """_fit_linear with the saturated pixels as lower bounds: the squared error of the unsaturated pixels plus
     max(0, 1 - fit)^2 of the saturated ones, minimised by active sets (the saturated pixels the fit leaves under
     1 are fitted to 1, the others not at all; a few rounds until the set is stable). The error is exact for the
-    shares returned."""
+    shares returned. `warm`: (K, 3) shares whose active set to start from (the selection's fit so far)."""
     if all(p.saturated is None or not p.saturated.shape[0] for p in problems):
         return _fit_linear(problems, grey, colour, start, lower, upper)
-    shares = np.repeat(start[:, None], 3, axis=1)
+    shares = np.repeat(start[:, None], 3, axis=1) if warm is None else warm
     previous: list[np.ndarray] | None = None
     for _ in range(CENSORED_ROUNDS):
         active = [np.zeros(0, bool) if p.saturated is None else p.saturated @ shares[:, c] < _SATURATED
@@ -483,7 +483,7 @@ def _select(problems: list[_Normal], start: np.ndarray, lower: np.ndarray, upper
         for k in range(start.size):
             if k in free or k in shape_columns:
                 continue
-            cand = _fit_subset(problems, [*free, k], [], start, lower, upper)
+            cand = _fit_subset(problems, [*free, k], [], start, lower, upper, shares)
             if plain is None or cand[1] < plain[3]:
                 plain = ([k], k, cand[0], cand[1])
         reshape: tuple[list[int], int, np.ndarray, float] | None = None
@@ -491,7 +491,7 @@ def _select(problems: list[_Normal], start: np.ndarray, lower: np.ndarray, upper
             if spec in reshaped:
                 continue
             columns = [c for c in (spec, *shapes) if c not in free]
-            cand = _fit_subset(problems, [*free, *columns], [], start, lower, upper)
+            cand = _fit_subset(problems, [*free, *columns], [], start, lower, upper, shares)
             if reshape is None or cand[1] < reshape[3]:
                 reshape = (columns, spec, cand[0], cand[1])
         best = plain
@@ -512,7 +512,7 @@ def _select(problems: list[_Normal], start: np.ndarray, lower: np.ndarray, upper
         if k in reshaped:  # a reshaped highlight keeps one share per column
             continue
         rest = [j for j in free if j != k and j not in colour]
-        cand_shares, cand_sse = _fit_subset(problems, rest, [*colour, k], start, lower, upper)
+        cand_shares, cand_sse = _fit_subset(problems, rest, [*colour, k], start, lower, upper, shares)
         if sse - cand_sse > max(GAIN * sse, floor):
             colour.append(k)
             shares, sse = cand_shares, cand_sse

@@ -60,6 +60,8 @@ MIN_SUPPORT = 20
 OUTLIER_FLOOR = 0.02
 """Residuals below this never make a pixel an outlier of the robust refit."""
 GAIN = 0.10
+CENSORED_ROUNDS = 4
+"""Active-set rounds of the censored fit (the saturated pixels the fit leaves under 1)."""
 """A term is freed when fitting it removes more than this fraction of the squared error left."""
 MAX_FREED = 6
 """At most this many terms are freed (an image that needs more is not a change of a few terms)."""
@@ -70,12 +72,27 @@ _SATURATED = 1.0 - 0.5 / 255.0
 _SEEN = 2.0 / 255.0
 _BACK_BOUND = 1.5
 
+UNDEFINED_HIT = 0.25
+"""A light's specular is `undefined` when the student is black (or NaN) on more than this fraction of the pixels
+where its cosine is negative under the gate (pow() of a negative base) ..."""
+UNDEFINED_INSIDE = 0.5
+"""... and more than this fraction of the student's black pixels (where the reference is not) lie there (within
+UNDEFINED_REACH pixels: per-vertex shading spreads a vertex's NaN over its triangles)."""
+UNDEFINED_REACH = 3
+_BLACK = 0.5 / 255.0
+
 REFERENCE_KINDS = ("ambient", "diffuse", "specular")
 COUNTERPART_KINDS = ("diffuse-back", "specular-ungated")
-_KIND_CODES = {"ambient": 0, "diffuse": 1, "specular": 2, "diffuse-back": 3, "specular-ungated": 4}
+SHAPE_KINDS = ("specular-broad", "specular-narrow")
+"""Shape columns of a light's specular: its lobe at exponent 1 and at 4 x the shininess. Never freed alone: the
+fit frees them with the light's specular (a *reshape*), which is then judged `reshaped`."""
+SHAPE_EXPONENTS = {"specular-broad": "1", "specular-narrow": "4 x the shininess"}
+_KIND_CODES = {"ambient": 0, "diffuse": 1, "specular": 2, "diffuse-back": 3, "specular-ungated": 4,
+               "specular-broad": 5, "specular-narrow": 6}
 """u_term_kind of the reference program with TERMS_ONLY (reference_shaders/lighting.glsl)."""
 _TITLES = {"ambient": "ambient", "diffuse": "diffuse", "specular": "specular",
-           "diffuse-back": "diffuse on the far side", "specular-ungated": "specular on the far side"}
+           "diffuse-back": "diffuse on the far side", "specular-ungated": "specular on the far side",
+           "specular-broad": "specular of exponent 1", "specular-narrow": "specular of exponent 4 x the shininess"}
 
 
 @dataclass(frozen=True)
@@ -94,6 +111,16 @@ class Term:
         return self.kind in COUNTERPART_KINDS
 
     @property
+    def shape(self) -> bool:
+        """A shape column of the light's specular (SHAPE_KINDS): part of the fit, not a term of the report."""
+        return self.kind in SHAPE_KINDS
+
+    @property
+    def reference(self) -> bool:
+        """A term of the reference's sum (its share starts at 1; counterparts and shapes start at 0)."""
+        return self.kind in REFERENCE_KINDS
+
+    @property
     def title(self) -> str:
         return _TITLES[self.kind] + ("" if self.light is None else f" of light {self.light}")
 
@@ -104,8 +131,8 @@ class Term:
 
 
 def scene_terms(scene: Scene) -> list[Term]:
-    """The terms of `scene`'s lighting: ambient, then per active light diffuse, specular and their counterparts
-    (only the effects the scene calls for)."""
+    """The terms of `scene`'s lighting: ambient, then per active light diffuse, specular, their counterparts and
+    the specular's shape columns (only the effects the scene calls for)."""
     effects = scene.effects
     terms = [Term("ambient")] if Effect.AMBIENT in effects else []
     for i in range(active_light_count(scene)):
@@ -117,6 +144,7 @@ def scene_terms(scene: Scene) -> list[Term]:
             terms.append(Term("diffuse-back", i))
         if Effect.SPECULAR in effects:
             terms.append(Term("specular-ungated", i))
+            terms.extend(Term(kind, i) for kind in SHAPE_KINDS)
     return terms
 
 
@@ -126,12 +154,15 @@ def scene_terms(scene: Scene) -> list[Term]:
 class TermImages:
     """A scene's term images stacked for the fit: `stack` (K, H, W, 3) float32 in the order of `terms` (non-finite
     values zeroed), `finite` (H, W) where every term is finite, `total` (H, W, 3) the clamped sum of the reference
-    terms (what the reference is, where the linear model holds)."""
+    terms (what the reference is, where the linear model holds), `undefined` per light with specular the (H, W)
+    pixels where its cosine is negative under the gate (its broad shape rendered signed: there an unclamped
+    pow() is undefined); the shape columns in `stack` are clamped at 0."""
 
     terms: tuple[Term, ...]
     stack: np.ndarray
     finite: np.ndarray
     total: np.ndarray
+    undefined: dict[int, np.ndarray] = field(default_factory=dict)
 
     @classmethod
     def of(cls, images: Mapping[str, np.ndarray], terms: list[Term] | tuple[Term, ...]) -> TermImages:
@@ -141,9 +172,14 @@ class TermImages:
         stack = np.stack([np.asarray(images[t.id], np.float32)[..., :3] for t in terms], axis=0)
         finite = np.asarray(np.isfinite(stack).all(axis=(0, 3)))
         stack = np.where(np.isfinite(stack), stack, np.float32(0.0))
-        start = np.array([0.0 if t.counterpart else 1.0 for t in terms], np.float32)
+        undefined = {}
+        for k, t in enumerate(terms):
+            if t.kind == "specular-broad" and t.light is not None:
+                undefined[t.light] = np.asarray((stack[k] < 0.0).any(axis=2))
+                stack[k] = np.maximum(stack[k], 0.0)
+        start = np.array([1.0 if t.reference else 0.0 for t in terms], np.float32)
         total = np.clip(np.tensordot(start, stack, axes=1), 0.0, 1.0)
-        return cls(terms, stack, finite, total)
+        return cls(terms, stack, finite, total, undefined)
 
     def image(self, term_id: str) -> np.ndarray:
         return self.stack[[t.id for t in self.terms].index(term_id)]
@@ -321,17 +357,75 @@ class _Normal:
     rhs: np.ndarray
     yy: float
     pixels: int
+    saturated: np.ndarray | None = None
+    """(N_sat, K) the term values of the pixels where the student saturates this channel: each says "at least
+    1 - 0.5/255", a squared hinge max(0, 1 - 0.5/255 - fit)^2 of the fit (censored least squares)."""
+
+    sat_gram: np.ndarray | None = field(default=None, repr=False)
+    """saturated^T saturated, for adding most of the saturated rows at once (with_rows)."""
 
     @classmethod
-    def of(cls, A: np.ndarray, y: np.ndarray) -> _Normal:
-        return cls(A.T @ A, A.T @ y, float(y @ y), y.size)
+    def of(cls, A: np.ndarray, y: np.ndarray, saturated: np.ndarray | None = None) -> _Normal:
+        return cls(A.T @ A, A.T @ y, float(y @ y), y.size, saturated)
+
+    def extended(self, A: np.ndarray, B: np.ndarray, y: np.ndarray, saturated: np.ndarray | None) -> _Normal:
+        """The problem of the columns [A, B] from this one's of A (its rows and target y): only the blocks of B
+        are computed. `saturated`: the saturated rows of B's columns."""
+        AB = A.T @ B
+        gram = np.block([[self.gram, AB], [AB.T, B.T @ B]])
+        rhs = np.concatenate([self.rhs, B.T @ y])
+        sat = self.saturated if saturated is None or self.saturated is None else np.hstack([self.saturated, saturated])
+        return _Normal(gram, rhs, self.yy, self.pixels, sat)
 
     def sse(self, a: np.ndarray) -> float:
         return max(self.yy - 2.0 * float(a @ self.rhs) + float(a @ self.gram @ a), 0.0)
 
+    def hinge(self, a: np.ndarray) -> float:
+        if self.saturated is None or not self.saturated.shape[0]:
+            return 0.0
+        return float(np.sum(np.maximum(_SATURATED - self.saturated @ a, 0.0) ** 2))
+
+    def with_saturated(self, active: np.ndarray) -> _Normal:
+        """The problem with the saturated rows `active` added, target 1 - 0.5/255 (the saturated pixels the fit leaves
+        below 1); when they are most of them, as all of them less the others (fewer rows to multiply)."""
+        S = self.saturated
+        assert S is not None
+        n = int(np.count_nonzero(active))
+        if 2 * n > S.shape[0]:
+            if self.sat_gram is None:
+                self.sat_gram = S.T @ S
+            rest = S[~active]
+            gram, rhs = self.sat_gram - rest.T @ rest, S.sum(axis=0) - rest.sum(axis=0)
+        else:
+            rows = S[active]
+            gram, rhs = rows.T @ rows, rows.sum(axis=0)
+        return _Normal(self.gram + gram, self.rhs + _SATURATED * rhs, self.yy + n * _SATURATED ** 2, self.pixels)
+
 
 def _fit_subset(problems: list[_Normal], grey: list[int], colour: list[int], start: np.ndarray,
-                lower: np.ndarray, upper: np.ndarray) -> tuple[np.ndarray, float]:
+                lower: np.ndarray, upper: np.ndarray, warm: np.ndarray | None = None) -> tuple[np.ndarray, float]:
+    """_fit_linear with the saturated pixels as lower bounds: the squared error of the unsaturated pixels plus
+    max(0, 1 - fit)^2 of the saturated ones, minimised by active sets (the saturated pixels the fit leaves under
+    1 are fitted to 1, the others not at all; a few rounds until the set is stable). The error is exact for the
+    shares returned. `warm`: (K, 3) shares whose active set to start from (the selection's fit so far)."""
+    if all(p.saturated is None or not p.saturated.shape[0] for p in problems):
+        return _fit_linear(problems, grey, colour, start, lower, upper)
+    shares = np.repeat(start[:, None], 3, axis=1) if warm is None else warm
+    previous: list[np.ndarray] | None = None
+    for _ in range(CENSORED_ROUNDS):
+        active = [np.zeros(0, bool) if p.saturated is None else p.saturated @ shares[:, c] < _SATURATED
+                  for c, p in enumerate(problems)]
+        if previous is not None and all(np.array_equal(a, b) for a, b in zip(previous, active, strict=True)):
+            break
+        previous = active
+        augmented = [p.with_saturated(a) if p.saturated is not None and a.any() else p
+                     for p, a in zip(problems, active, strict=True)]
+        shares, _ = _fit_linear(augmented, grey, colour, start, lower, upper)
+    return shares, sum(p.sse(shares[:, c]) + p.hinge(shares[:, c]) for c, p in enumerate(problems))
+
+
+def _fit_linear(problems: list[_Normal], grey: list[int], colour: list[int], start: np.ndarray,
+               lower: np.ndarray, upper: np.ndarray) -> tuple[np.ndarray, float]:
     """Shares (K, 3) and the total SSE: the terms in `grey` fitted with one share for all channels, those in
     `colour` with one per channel, the others held at `start`."""
     K = start.size
@@ -360,38 +454,69 @@ def _fit_subset(problems: list[_Normal], grey: list[int], colour: list[int], sta
     return shares, total
 
 
+@dataclass
+class _Selection:
+    """What the selection freed: `shares` (K, 3); `order` the freed terms in the order they were freed (a reshape
+    counts as its specular term); `reshaped` the specular terms freed with their shape columns."""
+
+    shares: np.ndarray
+    order: list[int]
+    reshaped: list[int]
+
+
 def _select(problems: list[_Normal], start: np.ndarray, lower: np.ndarray, upper: np.ndarray,
-            noise: float) -> tuple[np.ndarray, list[int]]:
+            noise: float, groups: Mapping[int, list[int]]) -> _Selection:
     """Greedy forward selection: free, one at a time, the term whose fit (one share for all channels) lowers the
     error most, while that lowers it by more than GAIN of what is left and what is left is above the noise; then
     give each freed term a share per channel where that again lowers the error by more than GAIN (module
-    docstring). Returns the shares and the freed terms in the order they were freed."""
+    docstring). `groups` maps a specular term to its shape columns: a *reshape* frees them together (one step),
+    and is taken over the best single term only when it leaves less than 1 - GAIN of that one's error."""
     pixels = sum(p.pixels for p in problems) or 1
     floor = pixels * noise * noise
-    grey: list[int] = []
-    shares, sse = _fit_subset(problems, grey, [], start, lower, upper)
-    while len(grey) < MAX_FREED and sse > floor:
-        best = None
+    shape_columns = {j for js in groups.values() for j in js}
+    free: list[int] = []
+    order: list[int] = []
+    reshaped: list[int] = []
+    shares, sse = _fit_subset(problems, free, [], start, lower, upper)
+    while len(order) < MAX_FREED and sse > floor:
+        plain: tuple[list[int], int, np.ndarray, float] | None = None
         for k in range(start.size):
-            if k in grey:
+            if k in free or k in shape_columns:
                 continue
-            cand = _fit_subset(problems, [*grey, k], [], start, lower, upper)
-            if best is None or cand[1] < best[2]:
-                best = (k, cand[0], cand[1])
-        if best is None or sse - best[2] <= max(GAIN * sse, floor):
+            cand = _fit_subset(problems, [*free, k], [], start, lower, upper, shares)
+            if plain is None or cand[1] < plain[3]:
+                plain = ([k], k, cand[0], cand[1])
+        reshape: tuple[list[int], int, np.ndarray, float] | None = None
+        for spec, shapes in groups.items():
+            if spec in reshaped:
+                continue
+            columns = [c for c in (spec, *shapes) if c not in free]
+            cand = _fit_subset(problems, [*free, *columns], [], start, lower, upper, shares)
+            if reshape is None or cand[1] < reshape[3]:
+                reshape = (columns, spec, cand[0], cand[1])
+        best = plain
+        if reshape is not None and (plain is None or reshape[3] < (1.0 - GAIN) * plain[3]):
+            best = reshape
+        if best is None or sse - best[3] <= max(GAIN * sse, floor):
             break
-        grey.append(best[0])
-        shares, sse = best[1], best[2]
+        free.extend(best[0])
+        if best is reshape:
+            reshaped.append(best[1])
+        if best[1] not in order:
+            order.append(best[1])
+        shares, sse = best[2], best[3]
     colour: list[int] = []
-    for k in list(grey):
+    for k in list(order):
         if sse <= floor:
             break
-        rest = [j for j in grey if j != k and j not in colour]
-        cand_shares, cand_sse = _fit_subset(problems, rest, [*colour, k], start, lower, upper)
+        if k in reshaped:  # a reshaped highlight keeps one share per column
+            continue
+        rest = [j for j in free if j != k and j not in colour]
+        cand_shares, cand_sse = _fit_subset(problems, rest, [*colour, k], start, lower, upper, shares)
         if sse - cand_sse > max(GAIN * sse, floor):
             colour.append(k)
             shares, sse = cand_shares, cand_sse
-    return shares, grey
+    return _Selection(shares, order, reshaped)
 
 
 def explain(student: Frame, reference: Frame, images: TermImages, *, threshold: float) -> TermsReport:
@@ -407,42 +532,96 @@ def _explain(student: Frame, reference: Frame, images: TermImages, threshold: fl
     covered = student.coverage & reference.coverage
     # where the reference is not the clamped sum of its terms (per-vertex clamping under Gouraud shading) the
     # linear model does not hold: such pixels are left out
-    consistent = np.abs(images.total - reference.rgb).max(axis=2) <= CONSISTENT
+    consistent = _channel_max(np.abs(images.total - reference.rgb)) <= CONSISTENT
     s_finite = np.isfinite(s_rgb).all(axis=2)
-    valid = erode(covered) & s_finite & images.finite & consistent
+    base = erode(covered) & images.finite & consistent
+    # an unclamped pow() of a negative cosine: black (or NaN) where a light's cosine is negative under the gate
+    hole, undefined = _undefined_area(s_rgb, reference.rgb, base, images.undefined, threshold)
+    valid = base & s_finite & ~hole
     lower = np.array([-_BACK_BOUND if t.kind == "diffuse-back" else 0.0 for t in terms])
     upper = np.array([_BACK_BOUND if t.kind == "diffuse-back" else _SHARE_BOUND for t in terms])
-    start = np.array([0.0 if t.counterpart else 1.0 for t in terms])
+    start = np.array([1.0 if t.reference else 0.0 for t in terms])
     noise = threshold / 4.0
+    index = {t.id: k for k, t in enumerate(terms)}
+    groups = {index[f"specular-{t.light}"]: [index[f"{kind}-{t.light}"] for kind in SHAPE_KINDS]
+              for t in terms if t.kind == "specular" and all(f"{kind}-{t.light}" in index for kind in SHAPE_KINDS)}
 
-    t_cov = images.stack[:, covered, :]  # (K, N_covered, 3) float32, gathered once
-    in_valid = valid[covered]
+    rows = np.flatnonzero(valid[covered])  # the fitted pixels among the covered ones
     y_valid = np.clip(s_rgb[valid].astype(np.float64), 0.0, 1.0)  # (N, 3)
-    t_valid = t_cov[:, in_valid, :].astype(np.float64)  # (K, N, 3)
-    # a saturated pixel only says "at least 1": it is left out of its channel's fit
+    # a saturated pixel only says "at least 1": in its channel's fit it is a lower bound (censored least squares)
     masks = [y_valid[:, c] < _SATURATED for c in range(3)]
-    columns = [np.ascontiguousarray(t_valid[:, masks[c], c].T) for c in range(3)]  # (N_c, K), for BLAS
     targets = [y_valid[masks[c], c] for c in range(3)]
-    problems = [_Normal.of(columns[c], targets[c]) for c in range(3)]
-    shares, free = _select(problems, start, lower, upper, noise)
+
+    flat = np.flatnonzero(covered)
+    pixels_of = images.stack.reshape(K, -1, 3)
+
+    def gather(idx: list[int]) -> np.ndarray:  # (k, N_covered, 3) float32: the terms idx at the covered pixels
+        out = np.empty((len(idx), flat.size, 3), np.float32)
+        for i, k in enumerate(idx):
+            np.take(pixels_of[k], flat, axis=0, out=out[i])
+        return out
+
+    def normals(t: np.ndarray) -> tuple[list[np.ndarray], list[_Normal]]:
+        cols = [np.ascontiguousarray(t[:, rows[masks[c]], c].T, dtype=np.float64) for c in range(3)]  # (N_c, k)
+        sat = [np.ascontiguousarray(t[:, rows[~masks[c]], c].T, dtype=np.float64) for c in range(3)]
+        return cols, [_Normal.of(cols[c], targets[c], sat[c]) for c in range(3)]
+
+    # the shape columns only take part when the reference's terms as they are leave an error over the noise
+    idx = [k for k in range(K) if not terms[k].shape]
+    t_cov = gather(idx)
+    columns, problems = normals(t_cov)
+    floor = sum(p.pixels for p in problems) * noise * noise
+    if groups and _fit_subset(problems, [], [], start[idx], lower[idx], upper[idx])[1] > floor:
+        shapes = [k for k in range(K) if terms[k].shape]
+        idx += shapes
+        t_shapes = gather(shapes)
+        t_cov = np.concatenate([t_cov, t_shapes], axis=0)
+        more = [np.ascontiguousarray(t_shapes[:, rows[masks[c]], c].T, dtype=np.float64) for c in range(3)]
+        more_sat = [np.ascontiguousarray(t_shapes[:, rows[~masks[c]], c].T, dtype=np.float64) for c in range(3)]
+        problems = [problems[c].extended(columns[c], more[c], targets[c], more_sat[c]) for c in range(3)]
+        blocks = [[columns[c], more[c]] for c in range(3)]
+    else:
+        blocks = [[columns[c]] for c in range(3)]
+
+    def times(c: int, a: np.ndarray) -> np.ndarray:  # the fit of channel c's unsaturated pixels by shares a
+        out, at = 0.0, 0
+        for b in blocks[c]:
+            out = out + b @ a[at:at + b.shape[1]]
+            at += b.shape[1]
+        return np.asarray(out)
+
+    local = {k: i for i, k in enumerate(idx)}
+    l_start, l_lower, l_upper = start[idx], lower[idx], upper[idx]
+    l_groups = {local[k]: [local[j] for j in js] for k, js in groups.items() if all(j in local for j in js)}
+    selection = _select(problems, l_start, l_lower, l_upper, noise, l_groups)
     # once more without the outliers of that fit (a misplaced highlight must not bend the other terms' shares)
     trimmed = []
     for c in range(3):
-        r = targets[c] - columns[c] @ shares[:, c]
+        r = targets[c] - times(c, selection.shares[:, c])
         mad = float(np.median(np.abs(r - np.median(r)))) if r.size else 0.0
-        out = np.abs(r) > max(OUTLIER_FLOOR, 4 * 1.4826 * mad)
-        if out.any():  # the Gram form without the outliers' rows: subtract what they added
-            A, y = columns[c][out], targets[c][out]
-            p = problems[c]
-            trimmed.append(_Normal(p.gram - A.T @ A, p.rhs - A.T @ y, p.yy - float(y @ y), p.pixels - int(out.sum())))
+        cutoff = max(OUTLIER_FLOOR, 4 * 1.4826 * mad)
+        out = np.abs(r) > cutoff
+        p = problems[c]
+        sat = p.saturated
+        sat_out = None if sat is None else _SATURATED - sat @ selection.shares[:, c] > cutoff  # far below its bound
+        if out.any() or (sat_out is not None and sat_out.any()):
+            # the Gram form without the outliers' rows: subtract what they added
+            A, y = np.hstack([b[out] for b in blocks[c]]), targets[c][out]
+            trimmed.append(_Normal(p.gram - A.T @ A, p.rhs - A.T @ y, p.yy - float(y @ y), p.pixels - int(out.sum()),
+                                   None if sat is None or sat_out is None else sat[~sat_out]))
         else:
-            trimmed.append(problems[c])
+            trimmed.append(p)
     if any(p is not q for p, q in zip(problems, trimmed, strict=True)):
-        shares, free = _select(trimmed, start, lower, upper, noise)
+        selection = _select(trimmed, l_start, l_lower, l_upper, noise, l_groups)
+    # back to the indices of `terms` (terms left out of the fit: held at their start)
+    shares = np.repeat(start[:, None], 3, axis=1)
+    shares[idx] = selection.shares
+    free = [idx[i] for i in selection.order]
+    reshaped = [idx[i] for i in selection.reshaped]
 
     # the residual over every covered pixel (NaN / Inf of the student: shown as 0 / 1, as on screen)
     y_cov = np.clip(np.nan_to_num(s_rgb[covered].astype(np.float64), nan=0.0, posinf=1.0, neginf=0.0), 0.0, 1.0)
-    fitted = np.clip(np.einsum("knc,kc->nc", t_cov, shares.astype(np.float32)), 0.0, 1.0)
+    fitted = np.clip(np.einsum("knc,kc->nc", t_cov, selection.shares.astype(np.float32)), 0.0, 1.0)
     r_cov = y_cov - fitted
     signed = np.zeros(covered.shape, np.float32)
     signed[covered] = np.take_along_axis(r_cov, np.abs(r_cov).argmax(axis=1)[:, None], axis=1)[:, 0]
@@ -453,11 +632,24 @@ def _explain(student: Frame, reference: Frame, images: TermImages, threshold: fl
     brighter = float(np.count_nonzero(over & (r_valid > 0))) / n if n else 0.0
     darker = float(np.count_nonzero(over & (r_valid < 0))) / n if n else 0.0
 
-    support = np.stack([np.count_nonzero(columns[c] > _SEEN, axis=0) for c in range(3)], axis=1).reshape(K, 3)
-    energy = np.stack([columns[c].sum(axis=0) for c in range(3)], axis=1).reshape(K, 3)
+    support = np.zeros((K, 3), np.int64)
+    energy = np.zeros((K, 3))
+    support[idx] = np.stack([np.concatenate([np.count_nonzero(b > _SEEN, axis=0) for b in blocks[c]])
+                             for c in range(3)], axis=1)
+    energy[idx] = np.stack([np.concatenate([b.sum(axis=0) for b in blocks[c]]) for c in range(3)], axis=1)
     fits: list[TermFit] = []
     for k, term in enumerate(terms):
+        if term.shape:  # part of its specular's fit (a reshape), not a term of its own
+            continue
         carries = [bool(support[k, c] >= MIN_SUPPORT) for c in range(3)]
+        if term.light in undefined and term.kind == "specular":
+            channels = [1.0 if carries[c] else None for c in range(3)]
+            fits.append(TermFit(term, 1.0, channels, "undefined", _undefined_sentence(term, undefined[term.light]),
+                                rank=-1))
+            continue
+        if k in reshaped:
+            fits.append(_reshaped(term, k, groups[k], shares, energy, carries, free.index(k)))
+            continue
         channels = [float(shares[k, c]) if carries[c] else None for c in range(3)]
         if not any(carries):
             verdict = "absent" if term.counterpart else "not seen"
@@ -465,13 +657,13 @@ def _explain(student: Frame, reference: Frame, images: TermImages, threshold: fl
             continue
         weights = np.array([energy[k, c] if carries[c] else 0.0 for c in range(3)])
         share = float(np.sum(weights * shares[k]) / np.sum(weights)) if weights.sum() > 0 else float(start[k])
-        twin = _twin(problems, terms, k) if k in free else None
+        twin = _twin(problems, [terms[i] for i in idx], local[k]) if k in free else None
         elsewhere = 0.0  # brighter than the fit where this term has nothing: its light seems to be elsewhere
         if n and k in free:
             outside = images.stack[k][valid].max(axis=1) <= _SEEN
             elsewhere = float(np.count_nonzero(over & (r_valid > 0) & outside)) / n
         verdict = _verdict(term, share, [c for c in channels if c is not None], elsewhere) if k in free else \
-            ("absent" if term.counterpart else "as reference")
+            ("as reference" if term.reference else "absent")
         fits.append(TermFit(term, share, channels, verdict, _sentence(term, verdict, share, channels, twin),
                             twin.id if twin else None, free.index(k) if k in free else None))
     return TermsReport(fits, n, unexplained, brighter, darker, signed, threshold)
@@ -481,12 +673,87 @@ def _twin(problems: list[_Normal], terms: list[Term], k: int) -> Term | None:
     """Another reference term whose image is (nearly) a multiple of term k's on the fitted pixels."""
     gram = np.sum([p.gram for p in problems], axis=0)
     for j, other in enumerate(terms):
-        if j == k or other.counterpart or terms[k].counterpart:
+        if j == k or not other.reference or not terms[k].reference:
             continue
         denom = float(np.sqrt(gram[k, k] * gram[j, j]))
         if denom > 0 and gram[k, j] / denom > COLLINEAR:
             return other
     return None
+
+
+def _channel_max(rgb: np.ndarray) -> np.ndarray:
+    """(H, W) the largest of the three channels (as .max(axis=2), several times faster on a short last axis;
+    NaN propagates)."""
+    return np.maximum(np.maximum(rgb[..., 0], rgb[..., 1]), rgb[..., 2])
+
+
+def _undefined_area(s_rgb: np.ndarray, ref_rgb: np.ndarray, base: np.ndarray,
+                    negative: Mapping[int, np.ndarray], threshold: float) -> tuple[np.ndarray, dict[int, float]]:
+    """The student's black (or NaN) pixels that an unclamped pow() of a negative cosine explains, and per light
+    whose negative-cosine area (`negative`) they fill the fraction of it that is black. A light's area is judged
+    when it has MIN_SUPPORT fitted pixels: black on over UNDEFINED_HIT of them, and over UNDEFINED_INSIDE of the
+    student's black pixels (where the reference is not black) within UNDEFINED_REACH pixels of it."""
+    hole = np.zeros(base.shape, bool)
+    if not negative:
+        return hole, {}
+    # black or NaN (NaN compares false and propagates through the channels' max)
+    dark = ~(_channel_max(s_rgb) >= _BLACK) & base & (_channel_max(ref_rgb) > threshold)
+    n_dark = int(np.count_nonzero(dark))
+    found: dict[int, float] = {}
+    if n_dark < MIN_SUPPORT:
+        return hole, found
+    for light, area in negative.items():
+        inside = area & base
+        n_inside = int(np.count_nonzero(inside))
+        if n_inside < MIN_SUPPORT:
+            continue
+        hit = float(np.count_nonzero(inside & dark)) / n_inside
+        reach = ~area
+        for _ in range(UNDEFINED_REACH):
+            reach = erode(reach)
+        near = dark & ~reach
+        if hit > UNDEFINED_HIT and np.count_nonzero(near) > UNDEFINED_INSIDE * n_dark:
+            found[light] = hit
+            hole |= ~reach  # the whole area, not only its black pixels: per-vertex shading blends it out
+    return hole, found
+
+
+def _reshaped(term: Term, k: int, shapes: list[int], shares: np.ndarray, energy: np.ndarray, carries: list[bool],
+              rank: int) -> TermFit:
+    """The verdict of a specular term freed with its shape columns. Every lobe is the light's specular colour at
+    its peak (cos = 1), so the sum of the lobes' shares is the highlight's peak against the reference's (the
+    share); which lobe carries most of the fitted highlight's light says broader or narrower."""
+    columns = [k, *shapes]
+    peak = shares[columns].sum(axis=0)  # (3,)
+    channels = [float(peak[c]) if carries[c] else None for c in range(3)]
+    weights = np.array([energy[k, c] if carries[c] else 0.0 for c in range(3)])
+    share = float(np.sum(weights * peak) / np.sum(weights)) if weights.sum() > 0 else float(peak.mean())
+    light = [float(np.sum(shares[j] * energy[j])) for j in columns]
+    total = sum(light) or 1.0
+    broad, narrow = light[1] / total, light[2] / total
+    if share < MISSING_BELOW or broad + narrow <= 0.0:
+        verdict = "missing" if share < MISSING_BELOW else "scaled" if abs(share - 1.0) > SCALE_TOLERANCE else \
+            "as reference"
+        return TermFit(term, share, channels, verdict, _verdict_sentence(term, verdict, share, channels), rank=rank)
+    what = term.title[0].upper() + term.title[1:]
+    if broad >= narrow:
+        shape = (f"your highlight is broader than the reference's, as if the shininess were lower or ignored "
+                 f"({100 * broad:.0f} % of its light fits a lobe of exponent {SHAPE_EXPONENTS['specular-broad']})")
+    else:
+        shape = (f"your highlight is narrower than the reference's, as if the shininess were higher "
+                 f"({100 * narrow:.0f} % of its light fits a lobe of exponent "
+                 f"{SHAPE_EXPONENTS['specular-narrow']})")
+    bright = "" if abs(share - 1.0) <= SCALE_TOLERANCE else f", {share:.2f} times as bright at its peak"
+    return TermFit(term, share, channels, "reshaped",
+                   f"{what}: {shape}{bright}: check the exponent of pow() and the vectors whose cosine it raises.",
+                   rank=rank)
+
+
+def _undefined_sentence(term: Term, hit: float) -> str:
+    what = term.title[0].upper() + term.title[1:]
+    return (f"{what}: your image is black (or NaN) on {100 * hit:.0f} % of the lit pixels where its cosine "
+            f"(R.V or N.H) is negative: pow() of a negative number is undefined, clamp with max(cos, 0.0) before "
+            f"pow().")
 
 
 def _verdict(term: Term, share: float, channels: list[float], elsewhere: float) -> str:
@@ -563,8 +830,10 @@ def decompose(renderer: Renderer, scene: Scene, model: LightingModel, student: F
 def measure(scene_names: list[str] | None = None, repeats: int = 5) -> list[dict]:
     """What the decomposition costs per scene (docs/bench.md): the term renders (once per worker and scene: they
     are reference code, memoised: compiling their programs included), the fit (every graded scene, the median of
-    `repeats`), the reference render for scale (its program compiled). Seconds of CPU time of this process (all
-    its threads, llvmpipe's included), so that the other load of a shared machine does not count."""
+    `repeats`) of the reference itself and of a wrong image (the reference with its last reference term at half
+    its share: the selection runs, with the shape columns), the reference render for scale (its program
+    compiled). Seconds of CPU time of this process (all its threads, llvmpipe's included), so that the other
+    load of a shared machine does not count."""
     import time
 
     from grader.core.resources import data_dir
@@ -586,13 +855,20 @@ def measure(scene_names: list[str] | None = None, repeats: int = 5) -> list[dict
             _CACHE.clear()
             images = render_terms(renderer, scene, model, size)
             t2 = time.process_time()
-            fits = []
+            shares = np.array([1.0 if t.reference else 0.0 for t in images.terms], np.float32)
+            shares[max(k for k, t in enumerate(images.terms) if t.reference)] = 0.5
+            wrong_rgb = np.clip(np.tensordot(shares, images.stack, axes=1), 0.0, 1.0)
+            wrong = Frame(np.concatenate([wrong_rgb, np.ones((*wrong_rgb.shape[:2], 1), np.float32)], axis=2),
+                          ref.coverage)
+            fits: dict[str, list[float]] = {"fit_s": [], "fit_wrong_s": []}
             for _ in range(repeats):
-                start = time.process_time()
-                explain(ref, ref, images, threshold=0.02)
-                fits.append(time.process_time() - start)
+                for key, student in (("fit_s", ref), ("fit_wrong_s", wrong)):
+                    start = time.process_time()
+                    explain(student, ref, images, threshold=0.02)
+                    fits[key].append(time.process_time() - start)
             rows.append({"scene": name, "model": str(model), "pixels": size[0] * size[1], "terms": len(images.terms),
-                         "reference_s": t1 - t0, "term_renders_s": t2 - t1, "fit_s": sorted(fits)[len(fits) // 2]})
+                         "reference_s": t1 - t0, "term_renders_s": t2 - t1,
+                         **{key: sorted(v)[len(v) // 2] for key, v in fits.items()}})
     finally:
         renderer.release()
     return rows
@@ -607,12 +883,16 @@ if __name__ == "__main__":  # python -m grader.grading.terms [SCENE ...]: the co
     import sys
 
     table = measure(sys.argv[1:] or None)
-    print("| scene | model | terms | reference render ms | term renders ms (once per worker) | fit ms (per grade) |")
-    print("|---|---|---|---|---|---|")
+    print("| scene | model | terms | reference render ms | term renders ms (once per worker) | fit ms (per grade) | "
+          "fit ms, a wrong image |")
+    print("|---|---|---:|---:|---:|---:|---:|")
     for row in table:
         print(f"| {row['scene']} | {row['model']} | {row['terms']} | {1000 * row['reference_s']:.0f} | "
-              f"{1000 * row['term_renders_s']:.0f} | {1000 * row['fit_s']:.0f} |")
-    fits = sorted(r["fit_s"] for r in table)
-    renders = sorted(r["term_renders_s"] for r in table)
-    print(f"\nmedian over {len(table)} scenes: fit {1000 * fits[len(fits) // 2]:.0f} ms, "
-          f"term renders {1000 * renders[len(renders) // 2]:.0f} ms")
+              f"{1000 * row['term_renders_s']:.0f} | {1000 * row['fit_s']:.0f} | {1000 * row['fit_wrong_s']:.0f} |")
+
+    def median(key: str) -> float:
+        values = sorted(r[key] for r in table)
+        return 1000 * values[len(values) // 2]
+
+    print(f"\nmedian over {len(table)} scenes: fit {median('fit_s'):.0f} ms (a wrong image "
+          f"{median('fit_wrong_s'):.0f} ms), term renders {median('term_renders_s'):.0f} ms")

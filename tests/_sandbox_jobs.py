@@ -223,3 +223,12 @@ def tagged_state_facts(_=None) -> dict:
 
 def not_a_state() -> dict:
     return {}
+
+
+def grading_worker_facts(_=None) -> dict:
+    """What a grading worker had ready before its first job (grader.grading.worker)."""
+    import sys
+
+    state = gl_worker_state()
+    return {"type": type(state).__qualname__, "context_made": state._ctx is not None,
+            "imported": sorted(m for m in sys.modules if m.startswith("grader.grading."))}

@@ -16,6 +16,7 @@ from grader.bench.corpus import THROUGHPUT_CORPUS, Source, Spec, assignment_case
 from grader.bench.extras import median_time
 from grader.bench.jobs import raw_render_job, timed_grade_job
 from grader.core.resources import data_dir
+from grader.grading.worker import GRADING_STATE
 
 if TYPE_CHECKING:
     from grader.grading.pipeline import GradeOptions
@@ -37,7 +38,7 @@ def floor_single(sources: list[Source], assignment, options: dict[str, GradeOpti
     from grader.sandbox.pool import WorkerPool
 
     out = {}
-    with WorkerPool(1, timeout_s=120.0) as pool:
+    with WorkerPool(1, timeout_s=120.0, state=GRADING_STATE) as pool:
         for s in sources:  # warm the worker: references, variants, programs
             for opts in options.values():
                 grade(_submission(s, f"warm {time.time_ns()}"), assignment, s.profile, pool=pool, options=opts)
@@ -76,7 +77,8 @@ def floor_throughput(sources: list[Source], assignment, options: dict[str, Grade
 
     out = {}
     workers = 2
-    with WorkerPool(workers, timeout_s=120.0, lp_num_threads=max(1, (os.cpu_count() or 1) // workers)) as pool:
+    with WorkerPool(workers, timeout_s=120.0, lp_num_threads=max(1, (os.cpu_count() or 1) // workers),
+                    state=GRADING_STATE) as pool:
         for label, opts in options.items():
             def jobs(k, label=label, opts=opts):
                 return [prepare(_submission(s, f"{label} {k} {time.time_ns()}"), assignment, s.profile, opts)

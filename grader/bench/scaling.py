@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from grader.bench.corpus import Case, Source, assignment_cases, load_sources
+from grader.grading.worker import GRADING_STATE
 
 #: The ratio floor: a grade's worker time over the student's compile + draws, on a warm worker.
 RATIO_FLOOR = 3.0
@@ -66,7 +67,7 @@ def ratios(corpus: Path, assignments: Sequence[str], *, reps: int = 3,
 
     rows: list[dict[str, Any]] = []
     options = GradeOptions()  # as graded for real: diagnosis, model matching, images
-    with WorkerPool(1, timeout_s=120.0) as pool:
+    with WorkerPool(1, timeout_s=120.0, state=GRADING_STATE) as pool:
         for name in assignments:
             progress(f"ratio: {name}")
             assignment = resolve_assignment(name)

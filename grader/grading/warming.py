@@ -6,9 +6,10 @@ What a grade of a scene may render (grader.grading.pipeline, diagnosis, matching
 - the reference of the assignment's model, and for Gouraud shading its second reading of the clamp
   (grader.grading.references.closest_reference);
 - the reference of every lighting model that makes a difference for the scene (the model report);
-- the variant of every known mistake that applies to the scene under the assignment's model, at the scene's
-  size (the diagnosis), with where it differs from the reference (each reading, for Gouraud shading), and of
-  every model such a mistake applies to (the model report of a diagnosed scene);
+- where the variant of every known mistake that applies to the scene under the assignment's model differs from
+  the graded reference (each reading, for Gouraud shading), at the scene's size (the diagnosis), and the same
+  for every model such a mistake applies to and for every model's reference (the model report): the variants'
+  Blocks (grader.grading.diagnosis), not their frames, which no grade reads once those are stored;
 - the scene's lighting-term images (the decomposition of a failing scene).
 """
 
@@ -20,6 +21,7 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from functools import partial
 
+from grader.engine.render import Frame
 from grader.grading.diagnosis import block_against, variant_difference
 from grader.grading.mistakes import MISTAKES, scene_digest
 from grader.grading.references import CLAMP_AFTER_INTERPOLATION, WorkerCache, worker_cache
@@ -50,6 +52,9 @@ def warm_scene(cache: WorkerCache, scene: Scene, assignment: Assignment, part: L
     if model not in models:
         models.insert(0, model)
     applicable = [mistake for mistake in MISTAKES if mistake.applies(scene, model)]
+    # variant frames in memory only: a grade reads where each differs from a graded reference (its Block in
+    # cache.differences), never the frame, so storing frames too would double the folder for nothing
+    variants: dict[tuple, Frame] = {}
     graded = [cache.reference(scene, model)]  # the references a student may be graded against
     if model.shading is Shading.GOURAUD:
         graded.append(cache.reference(scene, model, CLAMP_AFTER_INTERPOLATION))
@@ -64,13 +69,13 @@ def warm_scene(cache: WorkerCache, scene: Scene, assignment: Assignment, part: L
                 render_terms(cache.renderer, scene, model, size, cache.terms)
             for mistake in applicable:  # the variants, and where they differ from either reference
                 for reference in graded:
-                    variant_difference(cache.renderer, scene, model, mistake, reference, cache.variants,
+                    variant_difference(cache.renderer, scene, model, mistake, reference, variants,
                                        cache.differences)
         else:  # grader.grading.matching.add_model_errors of a scene one of these mistakes explains
             for mistake in applicable:
                 if mistake.defines and mistake.applies(scene, m):
                     for reference in graded:
-                        variant_difference(cache.renderer, scene, m, mistake, reference, cache.variants,
+                        variant_difference(cache.renderer, scene, m, mistake, reference, variants,
                                            cache.differences)
 
 

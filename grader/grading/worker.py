@@ -1,0 +1,28 @@
+"""The grading worker: the state of the sandbox workers that grade (`grader grade`, `grader batch`, the service,
+`grader warm`, the bench). Its GL context and the grading code are made ready before the worker reports ready,
+so that a fresh worker's first grade pays for neither (~40 ms for the context, ~40 ms for the imports on an
+idle machine): they are the worker's start, not a submission's time."""
+
+from __future__ import annotations
+
+import importlib
+
+from grader.engine.worker import GLWorkerState
+
+GRADING_STATE = "grader.grading.worker:GradingWorkerState"
+"""The name `WorkerPool(state=...)` takes for this state (resolved in the spawned workers)."""
+_GRADING_MODULES = ("grader.grading.pipeline", "grader.grading.diagnosis", "grader.grading.matching",
+                    "grader.grading.terms", "grader.grading.uniform_variants", "grader.grading.warming")
+
+
+class GradingWorkerState(GLWorkerState):
+    """A GLWorkerState whose context exists and whose grading modules are imported at construction."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        for name in _GRADING_MODULES:
+            importlib.import_module(name)
+        _ = self.renderer  # the GL context and its renderer, made now
+
+
+__all__ = ["GRADING_STATE", "GradingWorkerState"]

@@ -599,9 +599,10 @@ def test_report_model_says_undetermined_where_no_scene_tells_models_apart_or_dia
 def test_a_grading_worker_has_its_context_and_the_grading_code_ready_before_its_first_job():
     """The grading pools' workers (grader.grading.worker) make the GL context and import the grading code before
     they report ready: a fresh worker's first grade does not pay for them."""
+    from _sandbox_jobs import grading_worker_facts
+
     from grader.grading.worker import GRADING_STATE
     from grader.sandbox.pool import WorkerPool
-    from _sandbox_jobs import grading_worker_facts
 
     with WorkerPool(1, timeout_s=60.0, state=GRADING_STATE) as pool:
         outcome = pool.run(grading_worker_facts, None)

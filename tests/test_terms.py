@@ -305,3 +305,30 @@ def test_a_highlight_of_another_exponent_is_reshaped_and_a_scaled_one_is_not(lob
     assert first.share == pytest.approx(share, abs=0.1)
     if word:
         assert word in first.sentence, first.sentence
+
+
+def test_the_active_set_minimum_is_coordinate_descents():
+    """box_least_squares solves well-conditioned problems by an active set (exact); it agrees with the coordinate
+    descent it falls back on, bounds met, on problems whose minimum sits on several bounds."""
+    from grader.grading import terms
+
+    rng = np.random.default_rng(7)
+    for _ in range(60):
+        k = int(rng.integers(1, 9))
+        A = rng.normal(size=(60, k))
+        y = rng.normal(size=60) * 3
+        lower = rng.choice([0.0, -1.5, -0.2], size=k)
+        upper = rng.choice([0.3, 1.5, 8.0], size=k)
+        gram, rhs = A.T @ A, A.T @ y
+        active = terms._active_set(gram, rhs, lower, upper)
+        assert active is not None
+        a = np.clip(np.zeros(k), lower, upper)
+        for _ in range(20000):  # coordinate descent to convergence
+            before = a.copy()
+            for j in range(k):
+                a[j] = min(max((rhs[j] - gram[j] @ a + gram[j, j] * a[j]) / gram[j, j], lower[j]), upper[j])
+            if np.abs(a - before).max() < 1e-13:
+                break
+        assert np.all(active >= lower) and np.all(active <= upper)
+        assert np.allclose(active, a, atol=1e-7), (active, a)
+        assert np.allclose(box_least_squares(gram, rhs, lower, upper), a, atol=1e-7)

@@ -170,8 +170,10 @@ class TermImages:
         if not terms:
             raise ValueError("a scene without lighting terms has nothing to decompose")
         stack = np.stack([np.asarray(images[t.id], np.float32)[..., :3] for t in terms], axis=0)
-        finite = np.asarray(np.isfinite(stack).all(axis=(0, 3)))
-        stack = np.where(np.isfinite(stack), stack, np.float32(0.0))
+        is_finite = np.isfinite(stack)
+        finite = np.asarray(is_finite.all(axis=(0, 3)))
+        if not finite.all():
+            stack[~is_finite] = np.float32(0.0)
         undefined = {}
         for k, t in enumerate(terms):
             if t.kind == "specular-broad" and t.light is not None:
@@ -234,8 +236,9 @@ def box_least_squares(gram: np.ndarray, rhs: np.ndarray, lower: np.ndarray, uppe
                       *, sweeps: int = 500, tol: float = 1e-10) -> np.ndarray:
     """argmin_a |A a - y|^2 subject to lower <= a <= upper, given gram = A^T A and rhs = A^T y.
 
-    Exact coordinate descent (the problem is convex; each step minimises over one unknown in its box); columns
-    with no energy keep the value nearest 0 in their box."""
+    The unconstrained minimum when it lies in the box; else, for a well-conditioned problem, the exact active-set
+    minimum (_active_set); else exact coordinate descent (the problem is convex; each step minimises over one
+    unknown in its box); columns with no energy keep the value nearest 0 in their box."""
     k = gram.shape[0]
     diag = np.diag(gram)
     if k and np.all(diag > 0):
@@ -246,6 +249,9 @@ def box_least_squares(gram: np.ndarray, rhs: np.ndarray, lower: np.ndarray, uppe
         else:
             if np.all(np.isfinite(a)) and np.all(a >= lower) and np.all(a <= upper):
                 return a  # the unconstrained minimum lies in the box: it is the answer
+        exact = _active_set(gram, rhs, lower, upper)
+        if exact is not None:
+            return exact
     a = np.clip(np.zeros(k), lower, upper)
     for _ in range(sweeps):
         change = 0.0
@@ -259,6 +265,51 @@ def box_least_squares(gram: np.ndarray, rhs: np.ndarray, lower: np.ndarray, uppe
         if change < tol:
             break
     return a
+
+
+_WELL_CONDITIONED = 1e8
+"""Gram matrices up to this condition number have one minimiser, which _active_set finds exactly."""
+
+
+def _active_set(gram: np.ndarray, rhs: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray | None:
+    """The box-constrained minimum by a primal active-set method (exact in finitely many steps) where `gram` is
+    well conditioned, so that the minimum is unique and coordinate descent would converge to it too; None (use
+    coordinate descent) otherwise, or if it does not settle within its step bound."""
+    k = gram.shape[0]
+    if np.linalg.cond(gram) > _WELL_CONDITIONED:
+        return None
+    a = np.clip(np.zeros(k), lower, upper)
+    fixed = (a <= lower) | (a >= upper)
+    scale = float(np.max(np.abs(np.diag(gram)))) or 1.0
+    for _ in range(4 * k + 8):
+        free = ~fixed
+        if free.any():
+            target = np.linalg.solve(gram[np.ix_(free, free)], rhs[free] - gram[np.ix_(free, fixed)] @ a[fixed])
+            current = a[free]
+            low, high = lower[free], upper[free]
+            outside = (target < low) | (target > high)
+            if outside.any():  # step towards the target until the first free unknown meets its bound
+                delta = target - current
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    reach = np.where(delta < 0, (low - current) / delta, (high - current) / delta)
+                reach = np.where(outside, reach, np.inf)
+                first = int(np.argmin(reach))
+                alpha = min(max(float(reach[first]), 0.0), 1.0)
+                moved = np.clip(current + alpha * delta, low, high)
+                moved[first] = low[first] if delta[first] < 0 else high[first]  # exactly on its bound
+                a[free] = moved
+                fixed = fixed | (a <= lower) | (a >= upper)
+                continue
+            a[free] = target
+        gradient = gram @ a - rhs
+        # a bound unknown may move into the box where the gradient points inwards
+        violation = np.where(a <= lower, -gradient, np.where(a >= upper, gradient, 0.0))
+        violation[~fixed] = 0.0
+        j = int(np.argmax(violation))
+        if violation[j] <= 1e-12 * scale:
+            return a
+        fixed[j] = False
+    return None
 
 
 def erode(mask: np.ndarray) -> np.ndarray:

@@ -68,7 +68,8 @@ def test_changing_any_part_of_a_render_key_is_a_miss(tmp_path, monkeypatch, rend
     base = cache.reference_key(scene, model)
     base_variant = variant_key(scene, model, get_mistake("light-direction-reversed"), (360, 160), renderer.settings)
     cache.frames[base] = frame
-    cache.variants[base_variant] = frame
+    assert cache.store is not None
+    cache.store.put(("variant", base_variant), frame)  # how a variant key names an entry (a block's key holds it)
     brighter = scene.model_copy(update={"global_ambient": (0.3, 0.3, 0.3)})
     keys = {
         "scene data": cache.reference_key(brighter, model),
@@ -104,7 +105,8 @@ def test_changing_any_part_of_a_render_key_is_a_miss(tmp_path, monkeypatch, rend
         other = FrameStore(tmp_path, environment=environment)
         assert other.get(("reference", base)) is None and other.get(("variant", base_variant)) is None, part
     fresh = WorkerCache(renderer, FrameStore(tmp_path, environment=render_environment(renderer.ctx)))
-    assert _same(fresh.frames[base], frame) and _same(fresh.variants[base_variant], frame)  # unchanged: a hit
+    stored = fresh.store.get(("variant", base_variant)) if fresh.store is not None else None
+    assert _same(fresh.frames[base], frame) and stored is not None and _same(stored, frame)  # unchanged: a hit
 
 
 @pytest.mark.parametrize("damage", ["truncated", "flipped byte", "garbage", "empty", "other key"])

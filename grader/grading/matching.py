@@ -4,12 +4,15 @@ match, over the scenes that can tell the models apart and the models a diagnosed
 from __future__ import annotations
 
 from functools import partial
+from pathlib import Path
 
 import numpy as np
 
+from grader.engine.framestore import source_digest
 from grader.engine.render import Frame
 from grader.grading.mistakes import MISTAKES_BY_ID, Mistake, variant_key
 from grader.grading.references import WorkerCache
+from grader.imaging import compare as _compare
 from grader.imaging.compare import (
     REFERENCE,
     STUDENT,
@@ -26,6 +29,9 @@ from grader.imaging.compare import (
 )
 from grader.spec.conventions import LECTURE, Conventions
 from grader.spec.scene import Effect, LightingModel, Scene, Shading, SpecularModel, all_models
+
+_TELLS_APART_CODE = source_digest(Path(_compare.__file__), Path(__file__))
+"""The code a stored tells-apart answer comes from: another version never reads it."""
 
 UNDETERMINED = "undetermined"
 """matched_shading / matched_specular when the scenes cannot tell that part of the lighting model."""
@@ -189,25 +195,26 @@ def _share_specular(matcher: ModelMatch | ModelTee, scene: Scene, m: LightingMod
                 matcher.share(str(m.model_copy(update={"specular": sp})), entry)
 
 
-def _tells_apart(cache: WorkerCache, scene: Scene, a: LightingModel, b: LightingModel, tol) -> bool:
+def tells_apart(cache: WorkerCache, scene: Scene, a: LightingModel, b: LightingModel, tol) -> bool:
     """Whether `scene` tells lighting models `a` and `b` apart: a student drawing exactly a's reference would
     lose points against b's (more than the assignment's pass_fraction of pixels over its threshold).
-    Answers are cached per worker (they depend on reference images only)."""
+    Answers are cached per worker and in the render store (they depend on reference images only)."""
     if a == b or (a.shading == b.shading and Effect.SPECULAR not in scene.effects):
         return False
-    key = (cache.reference_key(scene, a), str(b), tol.threshold, tol.pass_fraction)
-    known = cache.distinct.get(key)
-    if known is None:
-        if len(cache.distinct) > 4096:
-            cache.distinct.clear()
-        fa, fb = cache.reference(scene, a), cache.reference(scene, b)
-        pa = fa.prepared(REFERENCE)
-        if difference_box(pa, fb.prepared(REFERENCE)) is None:
-            known = False
-        else:
-            known = fit(pa, fb.prepared(STUDENT), threshold=tol.threshold).fraction_over_threshold > \
-                tol.pass_fraction
-        cache.distinct[key] = known
+    key = (cache.reference_key(scene, a), cache.reference_key(scene, b), tol.threshold, tol.pass_fraction,
+           _TELLS_APART_CODE)
+    stored = cache.distinct.get(key)
+    if stored is not None and stored.get("known") is not None and stored["known"].shape == (1,):
+        return bool(stored["known"][0])
+    if len(cache.distinct) > 4096:
+        cache.distinct.clear()
+    fa, fb = cache.reference(scene, a), cache.reference(scene, b)
+    pa = fa.prepared(REFERENCE)
+    if difference_box(pa, fb.prepared(REFERENCE)) is None:
+        known = False
+    else:
+        known = fit(pa, fb.prepared(STUDENT), threshold=tol.threshold).fraction_over_threshold > tol.pass_fraction
+    cache.distinct[key] = {"known": np.array([known], bool)}
     return known
 
 
@@ -217,7 +224,7 @@ def report_model(matcher: ModelMatch, cache: WorkerCache, scenes: list[Scene], d
 
     Candidates are the models every diagnosed mistake allows (Mistake.possible_shading / possible_specular;
     a part the diagnoses disagree on is UNDETERMINED). The best candidate is ModelMatch's. A part is
-    reported only when the diagnoses fix it, or when the scenes tell the best model apart (_tells_apart, on
+    reported only when the diagnoses fix it, or when the scenes tell the best model apart (tells_apart, on
     at least one scene) from every other candidate that differs from it in that part alone: a diffuse-only
     assignment has no specular to tell, so its specular model is UNDETERMINED.
     """
@@ -237,7 +244,7 @@ def report_model(matcher: ModelMatch, cache: WorkerCache, scenes: list[Scene], d
 
     def told_apart(values: set, part: str) -> bool:
         others = [best.model_copy(update={part: v}) for v in values if v != getattr(best, part)]
-        return all(any(_tells_apart(cache, scene, best, other, tol) for scene in scenes) for other in others)
+        return all(any(tells_apart(cache, scene, best, other, tol) for scene in scenes) for other in others)
 
     shading = UNDETERMINED if shading_conflict or not told_apart(shadings, "shading") else best.shading.value
     specular = UNDETERMINED if specular_conflict or not told_apart(speculars, "specular") else best.specular.value

@@ -139,13 +139,17 @@ class WorkerCache:
         self.renderer = renderer
         self.store = store
         self.frames = FrameMap(store, "reference")
-        self.variants = FrameMap(store, "variant")  # grader.grading.diagnosis's cache, keyed by mistakes.variant_key
+        # mistake variants, keyed by mistakes.variant_key: in memory only, since a grade reads a variant's block
+        # (`differences`, stored) and never its frame once the block is known; a cold grade writes less
+        self.variants = FrameMap(None, "variant")
         self.terms = FrameMap(store, "term")  # grader.grading.terms's term images, keyed by render_terms
         # grader.grading.diagnosis's variant differences (where a variant differs from the reference it is judged
         # against, and by how much at least): keyed by the variant's key and the reference's digest
         self.differences = ArraysMap(store, "variant-difference")
         self.reference_pngs: weakref.WeakKeyDictionary[Frame, bytes] = weakref.WeakKeyDictionary()
-        self.distinct: dict[tuple, bool] = {}  # grader.grading.matching's tells-apart answers
+        # grader.grading.matching's tells-apart answers (whether a scene tells two models apart: from their
+        # references alone), stored too: a fresh process then reads no other model's reference to know them
+        self.distinct = ArraysMap(store, "tells-apart")
 
     def reference_key(self, scene: Scene, model: LightingModel, extra: tuple = ()) -> tuple:
         return (scene_digest(scene), str(model), extra, self.renderer.settings, reference_version())

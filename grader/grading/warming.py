@@ -10,6 +10,7 @@ What a grade of a scene may render (grader.grading.pipeline, diagnosis, matching
   the graded reference (each reading, for Gouraud shading), at the scene's size (the diagnosis), and the same
   for every model such a mistake applies to and for every model's reference (the model report): the variants'
   Blocks (grader.grading.diagnosis), not their frames, which no grade reads once those are stored;
+- whether the scene tells each model's reference from each other's (the model report);
 - the scene's lighting-term images (the decomposition of a failing scene).
 """
 
@@ -23,6 +24,7 @@ from functools import partial
 
 from grader.engine.render import Frame
 from grader.grading.diagnosis import block_against, variant_difference
+from grader.grading.matching import tells_apart
 from grader.grading.mistakes import MISTAKES, scene_digest
 from grader.grading.references import CLAMP_AFTER_INTERPOLATION, WorkerCache, worker_cache
 from grader.grading.terms import render_terms, scene_terms
@@ -64,6 +66,8 @@ def warm_scene(cache: WorkerCache, scene: Scene, assignment: Assignment, part: L
             if own is not reference:
                 block_against(("reference", cache.reference_key(scene, m)), partial(cache.reference, scene, m),
                               reference, cache.differences)
+        for other in models:  # the model report: whether the scene tells m's reference from the others'
+            tells_apart(cache, scene, m, other, assignment.tolerances)
         if m == model:
             if scene_terms(scene):  # the lighting-term decomposition of a failing scene
                 render_terms(cache.renderer, scene, model, size, cache.terms)

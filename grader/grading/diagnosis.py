@@ -62,14 +62,12 @@ from grader.imaging import compare as _compare
 from grader.imaging.compare import (
     DEFAULT_THRESHOLD,
     Block,
-    PreparedImage,
+    block_fit,
     block_floor,
     block_lower_bound,
-    block_tolerant_map,
     difference_box,
     error_maps,
     fit,
-    fit_map,
 )
 from grader.spec.scene import LightingModel, Scene, all_models
 
@@ -84,7 +82,7 @@ ALTERNATIVE_SLACK = 1.10
 
 FrameCache = MutableMapping[tuple, Frame]
 DifferenceCache = MutableMapping[tuple, dict[str, np.ndarray]]
-"""Where images differ from a reference (`_difference`), by (image key, reference digest, code digest)."""
+"""Where images differ from a reference (`block_against`), by (image key, reference digest, code digest)."""
 
 _SUM_MARGIN = 1e-9
 """Slack on the lower bound of a mean error assembled from partial float64 sums (their rounding)."""
@@ -210,30 +208,24 @@ class _Difference:
         return None if block is None else cls(block)
 
 
-def _difference(key: tuple, ref: PreparedImage, ref_digest: str, frame: Callable[[], Frame],
-                differences: DifferenceCache | None) -> _Difference:
-    """Where the image `frame()` renders (`key`: what determines it) differs from the prepared reference `ref`:
-    read from `differences`, else found from the frame (and kept there)."""
-    full_key = (key, ref_digest, _DIFFERENCE_CODE)
-    stored = differences.get(full_key) if differences is not None else None
-    if stored is not None:
-        found = _Difference.of_arrays(stored, ref.shape)
-        if found is not None:
-            return found
-    image = frame().prepared()
-    box = difference_box(image, ref)
-    found = _Difference(None if box is None else Block.of(image, box))
-    if differences is not None:
-        differences[full_key] = found.arrays()
-    return found
-
-
 def block_against(key: tuple, frame: Callable[[], Frame], reference: Frame,
                   differences: DifferenceCache | None) -> Block | None:
     """Where the image that `frame()` renders differs from `reference`, through `differences` (module docstring):
     its Block there, or None where it does not differ at all. `key` names what determines the image (a variant
     or reference key); the frame is asked for only when `differences` does not know it."""
-    return _difference(key, reference.prepared(), _reference_digest(reference), frame, differences).block
+    ref = reference.prepared()
+    full_key = (key, _reference_digest(reference), _DIFFERENCE_CODE)
+    stored = differences.get(full_key) if differences is not None else None
+    if stored is not None:
+        found = _Difference.of_arrays(stored, ref.shape)
+        if found is not None:
+            return found.block
+    image = frame().prepared()
+    box = difference_box(image, ref)
+    found = _Difference(None if box is None else Block.of(image, box))
+    if differences is not None:
+        differences[full_key] = found.arrays()
+    return found.block
 
 
 def variant_difference(renderer: Renderer, scene: Scene, model: LightingModel, mistake: Mistake,
@@ -279,14 +271,12 @@ def diagnose(renderer: Renderer, scene: Scene, model: LightingModel | None, stud
         allowed = min(ERROR_RATIO * ref_fit.fraction_over_threshold, MAX_VARIANT_FRACTION)
         allowed_error = ERROR_RATIO * ref_fit.tolerant_mean_error
         explaining: list[tuple[Mistake, _Fit]] = []
-        ref_digest = _reference_digest(reference)
         for mistake in _applicable(scene, model, mistakes):
             if stop is not None and stop():
                 raise DiagnosisStopped(f"stopped before the variant of {mistake.id}")
-            difference = _difference(variant_key(scene, model, mistake, size, renderer.settings), ref, ref_digest,
-                                     partial(variant_frame, renderer, scene, model, mistake, size, cache),
-                                     differences)
-            block = difference.block
+            block = block_against(variant_key(scene, model, mistake, size, renderer.settings),
+                                  partial(variant_frame, renderer, scene, model, mistake, size, cache), reference,
+                                  differences)
             if block is None:  # the variant looks exactly like the reference
                 fit_ = _Fit(ref_fit.tolerant_mean_error, ref_fit.fraction_over_threshold)
             else:
@@ -319,11 +309,7 @@ def diagnose(renderer: Renderer, scene: Scene, model: LightingModel | None, stud
                     continue
                 if ruled_out(block_lower_bound(block, student)[0]):
                     continue
-                tolerant = ref_tolerant.copy()
-                tolerant[y0:y1, x0:x1] = block_tolerant_map(block, student)
-                union = ref_union.copy()
-                union[y0:y1, x0:x1] = union_box
-                f = fit_map(tolerant, union, threshold=threshold)
+                f = block_fit(block, student, ref_tolerant, ref_union, threshold=threshold)
                 fit_ = _Fit(f.tolerant_mean_error, f.fraction_over_threshold)
             if (fit_.error <= ERROR_RATIO * ref_fit.tolerant_mean_error
                     and fit_.fraction <= ERROR_RATIO * ref_fit.fraction_over_threshold

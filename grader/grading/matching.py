@@ -18,11 +18,11 @@ from grader.imaging.compare import (
     STUDENT,
     Block,
     Comparison,
+    block_fit,
     block_lower_bound,
-    block_tolerant_map,
+    block_union,
     difference_box,
     fit,
-    fit_map,
     mean_bounds,
     tolerant_lower_bound,
     tolerant_map,
@@ -143,11 +143,7 @@ def add_model_errors(matcher: ModelMatch | ModelTee, cache: WorkerCache, scene: 
         nonlocal base
         if base is None:
             base = tolerant_map(graded, student)
-        tolerant, covered = base.copy(), union.copy()
-        y0, y1, x0, x1 = block.window
-        tolerant[y0:y1, x0:x1] = block_tolerant_map(block, student)
-        covered[y0:y1, x0:x1] = block.coverage | student.coverage[y0:y1, x0:x1]
-        return fit_map(tolerant, covered, threshold=tol.threshold).tolerant_mean_error
+        return block_fit(block, student, base, union, threshold=tol.threshold).tolerant_mean_error
 
     def bounds(block: Block) -> tuple[float, float]:
         """tolerant_mean_bounds of that image: outside the block it is the graded reference, 3x3 included."""
@@ -155,11 +151,9 @@ def add_model_errors(matcher: ModelMatch | ModelTee, cache: WorkerCache, scene: 
         if bound is None:
             bound = tolerant_lower_bound(graded, student)
         low, plain = bound[0].copy(), bound[1].copy()
-        covered = union.copy()
         y0, y1, x0, x1 = block.window
         low[y0:y1, x0:x1], plain[y0:y1, x0:x1] = block_lower_bound(block, student)
-        covered[y0:y1, x0:x1] = block.coverage | student.coverage[y0:y1, x0:x1]
-        return mean_bounds(low, plain, covered)
+        return mean_bounds(low, plain, block_union(block, student, union))
 
     height, width = graded.shape
     for m in all_models(scene.effects, conventions):

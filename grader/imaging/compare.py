@@ -451,6 +451,25 @@ def block_lower_bound(block: Block, student: PreparedImage) -> tuple[np.ndarray,
         return _lower_bound(block.shown, student.screen.shown[:, y0:y1, x0:x1], block.variation)
 
 
+def block_union(block: Block, student: PreparedImage, union: np.ndarray) -> np.ndarray:
+    """The coverage union of the image and `student`, from `union`, that of an image it equals outside the block."""
+    y0, y1, x0, x1 = block.window
+    out = union.copy()
+    out[y0:y1, x0:x1] = block.coverage | student.coverage[y0:y1, x0:x1]
+    return out
+
+
+def block_fit(block: Block, student: PreparedImage, tolerant: np.ndarray, union: np.ndarray, *,
+              threshold: float = DEFAULT_THRESHOLD) -> Fit:
+    """fit(image, student) from the block, given `tolerant` and `union`: the student's tolerant map against an
+    image the block's image equals outside the block (difference_box: its 3x3 neighbourhoods included), and
+    their coverage union."""
+    y0, y1, x0, x1 = block.window
+    full = tolerant.copy()
+    full[y0:y1, x0:x1] = block_tolerant_map(block, student)
+    return fit_map(full, block_union(block, student, union), threshold=threshold)
+
+
 def block_tolerant_map(block: Block, student: PreparedImage) -> np.ndarray:
     """tolerant_map(image, student, block.window) from the block."""
     y0, y1, x0, x1 = block.window

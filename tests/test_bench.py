@@ -18,6 +18,7 @@ from grader.bench.corpus import QUICK_CORPUS, THROUGHPUT_CORPUS, cases_of, load_
 from grader.bench.report import report
 from grader.bench.settings import DEFAULT, FULL_GRID, QUICK_GRID, Settings, scene_at
 from grader.bench.sweep import PointResult, errors, pareto_front
+from grader.bench.verdict import shown, verdict
 from grader.grading.submissions import find_shaders
 from grader.spec.assignments import resolve_assignment
 from grader.spec.scene import resolve_scene
@@ -133,6 +134,18 @@ def test_the_sweep_grades_like_the_engine_and_knows_a_mistake_from_a_correct_sub
     assert data["flip_threshold"] > 0.0
 
 
+@pytest.mark.parametrize(("value", "target", "at_most"), [
+    (4.97, 5.0, False), (5.0, 5.0, False), (5.04, 5.0, False), (2.004, 2.0, True), (2.0, 2.0, True),
+    (1.996, 2.0, True), (0.9999, 1.0, True), (3.0001, 3.0, True)])
+def test_a_floor_cell_never_contradicts_its_verdict(value, target, at_most):
+    """A rate of 4.97 against ">= 5" was shown "5.0" next to "missed" (stop 20's CI): the shown number is
+    rounded towards the verdict, so reading the number gives the verdict."""
+    for digits in (1, 2):
+        cell = float(shown(value, at_most=at_most, digits=digits))
+        assert abs(cell - value) < 10 ** -digits
+        assert verdict(value, target, at_most=at_most) == verdict(cell, target, at_most=at_most)
+
+
 @pytest.mark.slow
 def test_the_floors_and_their_verdicts_follow_from_their_runs(quick_run):
     out, data = quick_run
@@ -165,7 +178,7 @@ def test_the_floors_and_their_verdicts_follow_from_their_runs(quick_run):
         assert row[5] == ("met" if met else "**missed**"), row
     assert [row[1] for row in table] == ["default", "scoring", "flip"] * 2 + [""]
     assert [float(row[3]) for row in table[:3]] == pytest.approx(
-        [floors["single"][label]["max_ratio"] for label in ("default", "scoring", "flip")], abs=0.0051)
+        [floors["single"][label]["max_ratio"] for label in ("default", "scoring", "flip")], abs=0.0101)
 
 
 @pytest.mark.slow

@@ -29,6 +29,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from grader.bench.corpus import Spec, cases_of, check_corpus, load_sources
+from grader.bench.verdict import shown
 
 #: assignment -> (a correct submission, a wrong one) of the corpus; an assignment without a mistake case has the
 #: correct one only.
@@ -196,17 +197,21 @@ def section(data: dict) -> list[str]:
         lines += ["", "`grader warm --assignment A` (entries, MiB, wall seconds): " + "; ".join(
             f"{a} {w['entries']}, {w['bytes'] / 2**20:.0f}, {w['wall_s']:.0f}" for a, w in data["warm"].items()) + "."]
     ww, co = f["warm_wrong_over_correct"], f["cold_over_off"]
+
+    def cell(pair: tuple[float, bool], target: float) -> str:  # "| now | target | verdict |"
+        return f"{shown(pair[0], at_most=True, digits=2)} | <= {target:g} | {'met' if pair[1] else '**missed**'} |"
+
     lines += ["", "| floor | now | target | |", "|---|---:|---:|---|"]
     if ww is not None:
         lines.append(f"| warm cache: a wrong `{FLOOR_ASSIGNMENT}` submission's worker time / a correct one's (worst) | "
-                     f"{ww[0]:.2f} | <= {WRONG_OVER_CORRECT_FLOOR} | {'met' if ww[1] else '**missed**'} |")
+                     + cell(ww, WRONG_OVER_CORRECT_FLOOR))
     wo = f.get("warm_worker_over_student")
     if wo is not None:
-        lines.append(f"| warm cache: a submission's worker time / its own compile, link and draws (worst) | "
-                     f"{wo[0]:.2f} | <= {WORKER_OVER_STUDENT_FLOOR} | {'met' if wo[1] else '**missed**'} |")
+        lines.append("| warm cache: a submission's worker time / its own compile, link and draws (worst) | "
+                     + cell(wo, WORKER_OVER_STUDENT_FLOOR))
     if co is not None:
         lines.append(f"| cold cache / off: the worker times of all submissions together (worst submission "
-                     f"{f['cold_over_off_worst']:.2f}) | {co[0]:.2f} | <= 1 | {'met' if co[1] else '**missed**'} |")
+                     f"{f['cold_over_off_worst']:.2f}) | " + cell(co, 1.0))
     return lines
 
 

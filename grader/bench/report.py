@@ -5,14 +5,11 @@ from __future__ import annotations
 import statistics
 
 from grader.bench.coldstart import section as coldstart_section
+from grader.bench.verdict import shown, verdict
 
 #: Which option set of bench/baseline.json (recorded before the speed work) each is compared with. Then the
 #: defaults made a FLIP map of every scene, so the defaults then are `full` there, as is `flip` now.
 BASELINE_LABELS = {"default": "full", "scoring": "scoring", "flip": "full"}
-
-
-def _verdict(ok: bool) -> str:
-    return "met" if ok else "**missed**"
 
 
 def _point_name(r: dict) -> str:
@@ -278,7 +275,8 @@ def _floors_text(data: dict) -> str:
                      "raw render + readback of its scenes: worst submission (median submission "
                      f"{single[label]['median_ratio']:.2f};"
                      f" worst ratio of medians {single[label]['max_ratio_of_medians']:.2f}) | {label} | "
-                     f"{'' if before is None else f'{before:.2f}'} | {now:.2f} | <= 2 | {_verdict(now <= 2.0)} |")
+                     f"{'' if before is None else f'{before:.2f}'} | {shown(now, at_most=True, digits=2)} | <= 2 | "
+                     f"{verdict(now, 2.0, at_most=True)} |")
     for label in tp:
         b = bf.get("throughput", {}).get(BASELINE_LABELS.get(label, label), {})
         t = tp[label]
@@ -286,14 +284,14 @@ def _floors_text(data: dict) -> str:
         lines.append(f"| 2. submissions/s on 2 cores, `{f['throughput_assignment']}` (10 scenes), 2 workers: CPU time "
                      f"{t['cpu_per_submission_s'] * 1e3:.0f} ms per submission (wall rate in parentheses, load "
                      f"{t['load_before']:.1f}) | {label} | {before} | "
-                     f"{t['cpu_bound_per_s']:.1f} ({t['per_s']:.1f} wall) "
-                     f"| >= 5 | {_verdict(t['cpu_bound_per_s'] >= 5.0)} |")
+                     f"{shown(t['cpu_bound_per_s'], at_most=False, digits=1)} ({t['per_s']:.1f} wall) "
+                     f"| >= 5 | {verdict(t['cpu_bound_per_s'], 5.0, at_most=False)} |")
     before = bf.get("comparator", {}).get("ratio")
     lines.append(f"| 3. edge-tolerant comparator / plain numpy 8-shift minimum difference, 500x500 pairs "
                  f"({cmp['tolerant_ms']:.1f} vs {cmp['naive_ms']:.1f} ms; the whole compare() "
                  f"{cmp['compare_ms']:.1f} ms)"
-                 f" | | {'' if before is None else f'{before:.2f}'} | {cmp['ratio']:.2f} | <= 1 | "
-                 f"{_verdict(cmp['ratio'] <= 1.0)} |")
+                 f" | | {'' if before is None else f'{before:.2f}'} | {shown(cmp['ratio'], at_most=True, digits=2)} | "
+                 f"<= 1 | {verdict(cmp['ratio'], 1.0, at_most=True)} |")
     lines += ["", "Floor 2 is judged on CPU time: 2 cores divided by the CPU seconds a submission takes (the workers' "
               "processes, llvmpipe's threads included, plus the parent's dispatching) is the rate when nothing "
               "else runs; the wall rate of this run is shown next to it and drops with the machine's other load.",

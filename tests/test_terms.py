@@ -332,3 +332,85 @@ def test_the_active_set_minimum_is_coordinate_descents():
         assert np.all(active >= lower) and np.all(active <= upper)
         assert np.allclose(active, a, atol=1e-7), (active, a)
         assert np.allclose(box_least_squares(gram, rhs, lower, upper), a, atol=1e-7)
+
+
+@pytest.mark.parametrize("mistake_id", ["shininess-ignored", "first-light-only", "no-clamp-diffuse",
+                                        "specular-diffuse-colour"])
+def test_skipping_candidates_by_their_lower_bound_chooses_as_fitting_every_one(mistake_id: str, monkeypatch):
+    """The selection fits a candidate only when its lower bound (_lower_bound) does not rule it out: the report
+    is the one of fitting every candidate, share for share; and each bound is below the candidate's error."""
+    from grader.grading import terms
+
+    scene_name, _ = ONE_TERM[mistake_id]
+    scene, ref, stu = _frames(scene_name, mistake_id)
+    images = render_terms(renderer(), scene, scene.default_model, (scene.image.width, scene.image.height))
+    fitted: list[tuple[list[int], float]] = []
+    bounds: dict[tuple[int, ...], float] = {}
+    fit_subset, lower_bound = terms._fit_subset, terms._lower_bound
+
+    def counted_fit(problems, grey, colour, *args, **kwargs):
+        out = fit_subset(problems, grey, colour, *args, **kwargs)
+        if not colour:
+            fitted.append((list(grey), out[1]))
+        return out
+
+    def recorded_bound(problems, grey, start):
+        bounds[tuple(grey)] = value = lower_bound(problems, grey, start)
+        return value
+
+    monkeypatch.setattr(terms, "_fit_subset", counted_fit)
+    monkeypatch.setattr(terms, "_lower_bound", recorded_bound)
+    pruned = explain(stu, ref, images, threshold=THRESHOLD)
+    pruned_fits = len(fitted)
+    for grey, error in fitted:
+        if tuple(grey) in bounds:
+            assert bounds[tuple(grey)] <= error + 1e-9 * max(error, 1.0), (grey, bounds[tuple(grey)], error)
+    monkeypatch.setattr(terms, "_lower_bound", lambda problems, grey, start: -np.inf)  # rules nothing out
+    fitted.clear()
+    every = explain(stu, ref, images, threshold=THRESHOLD)
+    assert pruned_fits < len(fitted)  # the bounds did skip candidates
+    assert [(f.term.id, f.verdict, f.share, f.channels) for f in pruned.terms] == \
+        [(f.term.id, f.verdict, f.share, f.channels) for f in every.terms]
+    assert np.array_equal(pruned.residual_map, every.residual_map)
+
+
+def test_stored_term_images_are_the_rendered_ones_and_a_new_process_draws_none(tmp_path, monkeypatch):
+    """render_terms stores a scene's stacked term images in the render cache; a new process's cache over the
+    same folder reads them back bit for bit without drawing, and an entry that does not fit the scene's terms
+    is drawn again, never used."""
+    from grader.engine.framestore import FrameStore
+    from grader.grading import terms
+    from grader.grading.references import ArraysMap, render_environment
+
+    scene = resolve_scene("backlit-spheres")  # with an undefined-pow mask per light
+    model, size = scene.default_model, (scene.image.width, scene.image.height)
+    environment = render_environment(renderer().ctx)
+    monkeypatch.setattr(terms, "_CACHE", {})
+    first = render_terms(renderer(), scene, model, size, ArraysMap(FrameStore(tmp_path, environment=environment),
+                                                                   "term-images"))
+    assert first.undefined
+    monkeypatch.setattr(terms, "_CACHE", {})  # a new process: nothing in memory
+    store = FrameStore(tmp_path, environment=environment)
+
+    def no_drawing(*args, **kwargs):
+        raise AssertionError("drew a term image the cache holds")
+
+    with monkeypatch.context() as m:
+        m.setattr(renderer(), "draw_objects", no_drawing)
+        again = render_terms(renderer(), scene, model, size, ArraysMap(store, "term-images"))
+    assert store.stats.hits == 1 and store.stats.misses == 0
+    assert again.terms == first.terms and sorted(again.undefined) == sorted(first.undefined)
+    for name in ("stack", "finite", "total"):
+        assert np.array_equal(getattr(again, name), getattr(first, name)), name
+    assert all(np.array_equal(again.undefined[k], first.undefined[k]) for k in first.undefined)
+
+    stored = ArraysMap(FrameStore(tmp_path, environment=environment), "term-images")
+    wrong = {**first.arrays(), "stack": first.stack[:-1]}  # one term short: another scene's, or damaged
+    assert TermImages.of_arrays(wrong, first.terms) is None
+    monkeypatch.setattr(terms, "_CACHE", {})
+    full_key = ((terms.scene_digest(scene), str(model), tuple(size), renderer().settings,
+                 terms.reference_version()), terms._TERMS_CODE)
+    stored[full_key] = wrong
+    redrawn = render_terms(renderer(), scene, model, size, ArraysMap(FrameStore(tmp_path, environment=environment),
+                                                                     "term-images"))
+    assert np.array_equal(redrawn.stack, first.stack)

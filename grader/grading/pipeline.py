@@ -642,7 +642,7 @@ def _scene_terms(scene_result: dict, cache, scene: Scene, model, stu: Frame, ref
 
     if not scene_terms(scene):
         return None
-    report = decompose(cache.renderer, scene, model, stu, ref, threshold=threshold, frames=cache.terms)
+    report = decompose(cache.renderer, scene, model, stu, ref, threshold=threshold, stored=cache.terms)
     scene_result["terms"] = report.to_dict()
     if not options.images:
         return None

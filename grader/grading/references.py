@@ -142,7 +142,9 @@ class WorkerCache:
         # mistake variants, keyed by mistakes.variant_key: in memory only, since a grade reads a variant's block
         # (`differences`, stored) and never its frame once the block is known; a cold grade writes less
         self.variants = FrameMap(None, "variant")
-        self.terms = FrameMap(store, "term")  # grader.grading.terms's term images, keyed by render_terms
+        # grader.grading.terms's term images of a scene, stacked for the fit (TermImages.arrays), keyed by
+        # render_terms: one entry read per decomposed scene
+        self.terms = ArraysMap(store, "term-images")
         # grader.grading.diagnosis's variant differences (where a variant differs from the reference it is judged
         # against, and by how much at least): keyed by the variant's key and the reference's digest
         self.differences = ArraysMap(store, "variant-difference")

@@ -33,10 +33,12 @@ from __future__ import annotations
 
 from collections.abc import Mapping, MutableMapping
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
 from grader.core.timing import stage
+from grader.engine.framestore import source_digest
 from grader.engine.render import Frame, Renderer, bind_scene_uniforms, set_uniform
 from grader.engine.shaders import REFERENCE_DIR, reference_defines, reference_version
 from grader.grading.mistakes import scene_digest
@@ -69,6 +71,9 @@ CONSISTENT = 1e-3
 """Pixels where the reference differs from the clamped sum of its terms by more than this are not fitted."""
 _SHARE_BOUND = 8.0
 _SATURATED = 1.0 - 0.5 / 255.0
+#: A candidate is skipped only when its lower bound is above the best error by this much of |y|^2 (far more than
+#: the bound's rounding, far less than any gain the selection acts on).
+_BOUND_SLACK = 1e-7
 _SEEN = 2.0 / 255.0
 _BACK_BOUND = 1.5
 
@@ -186,41 +191,74 @@ class TermImages:
     def image(self, term_id: str) -> np.ndarray:
         return self.stack[[t.id for t in self.terms].index(term_id)]
 
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The named arrays of this (of_arrays inverts it): what the render cache stores, ready for the fit."""
+        lights = sorted(self.undefined)
+        out = {"stack": self.stack, "finite": self.finite, "total": self.total,
+               "undefined_lights": np.asarray(lights, np.int64)}
+        if lights:
+            out["undefined"] = np.stack([self.undefined[light] for light in lights])
+        return out
+
+    @classmethod
+    def of_arrays(cls, arrays: Mapping[str, np.ndarray], terms: list[Term] | tuple[Term, ...]) -> TermImages | None:
+        """The TermImages of `arrays()`, or None when they do not fit `terms` (another scene's, or damaged)."""
+        terms = tuple(terms)
+        stack, finite, total = arrays.get("stack"), arrays.get("finite"), arrays.get("total")
+        lights = arrays.get("undefined_lights")
+        if stack is None or finite is None or total is None or lights is None or stack.ndim != 4 \
+                or stack.shape[0] != len(terms) or stack.shape[3] != 3 or stack.dtype != np.float32:
+            return None
+        if finite.shape != stack.shape[1:3] or total.shape != stack.shape[1:]:
+            return None
+        masks = arrays.get("undefined")
+        if lights.size and (masks is None or masks.shape != (lights.size, *finite.shape)):
+            return None
+        return cls(terms, stack, finite.astype(bool), total,
+                   {int(light): masks[i].astype(bool) for i, light in enumerate(lights)} if masks is not None else {})
+
 
 _CACHE: dict[tuple, TermImages] = {}
+_TERMS_CODE = source_digest(Path(__file__))
+"""The code stored term images are stacked by (TermImages.of): another version never reads them."""
 _CACHE_LIMIT = 64
 
 
 def render_terms(renderer: Renderer, scene: Scene, model: LightingModel, size: tuple[int, int],
-                 frames: MutableMapping[tuple, Frame] | None = None) -> TermImages:
+                 stored: MutableMapping[tuple, dict[str, np.ndarray]] | None = None) -> TermImages:
     """Every term of `scene` (scene_terms) as an (H, W, 3) float32 image, unclamped, drawn like the reference
-    (same meshes, camera, samples), always into float32. Reference code: memoised per process by (scene digest,
-    model, size, renderer settings, reference version), and per term in `frames` when given (a worker cache's
-    `terms`: the persistent render cache, so that a new process does not draw them again)."""
+    (same meshes, camera, samples), always into float32, stacked for the fit (TermImages). Reference code:
+    memoised per process by (scene digest, model, size, renderer settings, reference version), and in `stored`
+    when given (a worker cache's `terms`: the persistent render cache, so that a new process neither draws nor
+    stacks them again)."""
     key = (scene_digest(scene), str(model), tuple(size), renderer.settings, reference_version())
     cached = _CACHE.get(key)
     if cached is not None:
         return cached
-    stored = {} if frames is None else {t.id: frames.get((*key, t.id)) for t in scene_terms(scene)}
-    if stored and all(frame is not None for frame in stored.values()):
-        return _remember(key, TermImages.of({k: f.colour[..., :3] for k, f in stored.items() if f is not None},
-                                            scene_terms(scene)))
+    terms = scene_terms(scene)
+    stored_key = (key, _TERMS_CODE)
+    found = None if stored is None else stored.get(stored_key)
+    if found is not None:
+        images_of = TermImages.of_arrays(found, terms)
+        if images_of is not None:
+            return _remember(key, images_of)
     images: dict[str, np.ndarray] = {}
     # one program draws every term (chosen by two uniforms): one compile per scene, one draw per term
     program = renderer.programs.get(REFERENCE_DIR / "reference.vert", REFERENCE_DIR / "reference.frag",
                                     {**dict(reference_defines(scene, model)), "TERMS_ONLY": ""})
     bind_scene_uniforms(program, scene, size)
-    for term in scene_terms(scene):
+    for term in terms:
         kind, light = term.code
         set_uniform(program, "u_term_kind", kind)
         set_uniform(program, "u_term_light", light)
         with renderer.target(size, samples=renderer.samples, dtype="f4") as read:
             renderer.draw_objects(scene, program, renderer.reference_binder(scene))
-            (colour,), coverage = read()
+            (colour,), _coverage = read()
         images[term.id] = colour[..., :3]
-        if frames is not None:
-            frames[(*key, term.id)] = Frame(colour, coverage)
-    return _remember(key, TermImages.of(images, scene_terms(scene)))
+    result = TermImages.of(images, terms)
+    if stored is not None:
+        stored[stored_key] = result.arrays()
+    return _remember(key, result)
 
 
 def _remember(key: tuple, images: TermImages) -> TermImages:
@@ -454,11 +492,13 @@ class _Normal:
 
 
 def _fit_subset(problems: list[_Normal], grey: list[int], colour: list[int], start: np.ndarray,
-                lower: np.ndarray, upper: np.ndarray, warm: np.ndarray | None = None) -> tuple[np.ndarray, float]:
+                lower: np.ndarray, upper: np.ndarray, warm: np.ndarray | None = None,
+                augmented: dict[tuple[int, bytes], _Normal] | None = None) -> tuple[np.ndarray, float]:
     """_fit_linear with the saturated pixels as lower bounds: the squared error of the unsaturated pixels plus
     max(0, 1 - fit)^2 of the saturated ones, minimised by active sets (the saturated pixels the fit leaves under
     1 are fitted to 1, the others not at all; a few rounds until the set is stable). The error is exact for the
-    shares returned. `warm`: (K, 3) shares whose active set to start from (the selection's fit so far)."""
+    shares returned. `warm`: (K, 3) shares whose active set to start from (the selection's fit so far);
+    `augmented`: a memo of the problems with their active saturated rows, for fits of the same `problems`."""
     if all(p.saturated is None or not p.saturated.shape[0] for p in problems):
         return _fit_linear(problems, grey, colour, start, lower, upper)
     shares = np.repeat(start[:, None], 3, axis=1) if warm is None else warm
@@ -469,10 +509,24 @@ def _fit_subset(problems: list[_Normal], grey: list[int], colour: list[int], sta
         if previous is not None and all(np.array_equal(a, b) for a, b in zip(previous, active, strict=True)):
             break
         previous = active
-        augmented = [p.with_saturated(a) if p.saturated is not None and a.any() else p
-                     for p, a in zip(problems, active, strict=True)]
-        shares, _ = _fit_linear(augmented, grey, colour, start, lower, upper)
+        with_rows = [_with_saturated(p, c, a, augmented) for c, (p, a) in enumerate(zip(problems, active, strict=True))]
+        shares, _ = _fit_linear(with_rows, grey, colour, start, lower, upper)
     return shares, sum(p.sse(shares[:, c]) + p.hinge(shares[:, c]) for c, p in enumerate(problems))
+
+
+def _with_saturated(p: _Normal, channel: int, active: np.ndarray,
+                    memo: dict[tuple[int, bytes], _Normal] | None) -> _Normal:
+    """p.with_saturated(active), memoised in `memo` by channel and active set (the candidates of one selection
+    step start from the same shares, hence the same active sets)."""
+    if p.saturated is None or not active.any():
+        return p
+    if memo is None:
+        return p.with_saturated(active)
+    key = (channel, np.packbits(active).tobytes())
+    found = memo.get(key)
+    if found is None:
+        found = memo[key] = p.with_saturated(active)
+    return found
 
 
 def _fit_linear(problems: list[_Normal], grey: list[int], colour: list[int], start: np.ndarray,
@@ -505,6 +559,24 @@ def _fit_linear(problems: list[_Normal], grey: list[int], colour: list[int], sta
     return shares, total
 
 
+def _lower_bound(problems: list[_Normal], grey: list[int], start: np.ndarray) -> float:
+    """A lower bound of _fit_subset's error with the terms `grey` freed (one share for all channels, the others
+    at `start`): the least-squares error of the unsaturated pixels alone, without the box (dropping the
+    saturated pixels' hinge and the bounds can only lower the minimum). -inf where that problem is singular."""
+    fixed = [k for k in range(start.size) if k not in grey]
+    gram = sum(p.gram[np.ix_(grey, grey)] for p in problems)
+    rhs = sum(p.rhs[grey] - p.gram[np.ix_(grey, fixed)] @ start[fixed] for p in problems)
+    held = start.copy()
+    held[grey] = 0.0
+    rest = sum(p.sse(held) for p in problems)
+    try:
+        x = np.linalg.solve(gram, rhs)
+    except np.linalg.LinAlgError:
+        return -np.inf
+    value = float(rest - rhs @ x)
+    return value if np.isfinite(value) else -np.inf
+
+
 @dataclass
 class _Selection:
     """What the selection freed: `shares` (K, 3); `order` the freed terms in the order they were freed (a reshape
@@ -524,25 +596,31 @@ def _select(problems: list[_Normal], start: np.ndarray, lower: np.ndarray, upper
     and is taken over the best single term only when it leaves less than 1 - GAIN of that one's error."""
     pixels = sum(p.pixels for p in problems) or 1
     floor = pixels * noise * noise
+    scale = sum(p.yy for p in problems) + 1.0  # the size of the errors' rounding: |y|^2
     shape_columns = {j for js in groups.values() for j in js}
     free: list[int] = []
     order: list[int] = []
     reshaped: list[int] = []
-    shares, sse = _fit_subset(problems, free, [], start, lower, upper)
+    memo: dict[tuple[int, bytes], _Normal] = {}
+    shares, sse = _fit_subset(problems, free, [], start, lower, upper, augmented=memo)
     while len(order) < MAX_FREED and sse > floor:
         plain: tuple[list[int], int, np.ndarray, float] | None = None
-        for k in range(start.size):
-            if k in free or k in shape_columns:
-                continue
-            cand = _fit_subset(problems, [*free, k], [], start, lower, upper, shares)
-            if plain is None or cand[1] < plain[3]:
+        # the candidates by a lower bound of their error, best first: one whose bound is above the best error
+        # found so far cannot be the best, and is not fitted (the choice is the same as fitting every one)
+        bounds = {k: _lower_bound(problems, [*free, k], start) for k in range(start.size)
+                  if k not in free and k not in shape_columns}
+        for k in sorted(bounds, key=lambda j: (bounds[j], j)):
+            if plain is not None and bounds[k] > plain[3] + _BOUND_SLACK * scale:
+                break
+            cand = _fit_subset(problems, [*free, k], [], start, lower, upper, shares, memo)
+            if plain is None or cand[1] < plain[3] or (cand[1] == plain[3] and k < plain[1]):
                 plain = ([k], k, cand[0], cand[1])
         reshape: tuple[list[int], int, np.ndarray, float] | None = None
         for spec, shapes in groups.items():
             if spec in reshaped:
                 continue
             columns = [c for c in (spec, *shapes) if c not in free]
-            cand = _fit_subset(problems, [*free, *columns], [], start, lower, upper, shares)
+            cand = _fit_subset(problems, [*free, *columns], [], start, lower, upper, shares, memo)
             if reshape is None or cand[1] < reshape[3]:
                 reshape = (columns, spec, cand[0], cand[1])
         best = plain
@@ -563,7 +641,7 @@ def _select(problems: list[_Normal], start: np.ndarray, lower: np.ndarray, upper
         if k in reshaped:  # a reshaped highlight keeps one share per column
             continue
         rest = [j for j in free if j != k and j not in colour]
-        cand_shares, cand_sse = _fit_subset(problems, rest, [*colour, k], start, lower, upper, shares)
+        cand_shares, cand_sse = _fit_subset(problems, rest, [*colour, k], start, lower, upper, shares, memo)
         if sse - cand_sse > max(GAIN * sse, floor):
             colour.append(k)
             shares, sse = cand_shares, cand_sse
@@ -869,12 +947,12 @@ def _verdict_sentence(term: Term, verdict: str, share: float | None, channels: l
 
 
 def decompose(renderer: Renderer, scene: Scene, model: LightingModel, student: Frame, reference: Frame, *,
-              threshold: float, frames: MutableMapping[tuple, Frame] | None = None) -> TermsReport:
-    """Render (or reuse: `frames`, see render_terms) the scene's term images at the student image's size and
+              threshold: float, stored: MutableMapping[tuple, dict[str, np.ndarray]] | None = None) -> TermsReport:
+    """Render (or reuse: `stored`, see render_terms) the scene's term images at the student image's size and
     explain the student's image."""
     h, w = student.colour.shape[:2]
     with stage("terms"):
-        images = render_terms(renderer, scene, model, (w, h), frames)
+        images = render_terms(renderer, scene, model, (w, h), stored)
     return explain(student, reference, images, threshold=threshold)
 
 

@@ -12,7 +12,8 @@ from grader.engine.worker import GLWorkerState
 GRADING_STATE = "grader.grading.worker:GradingWorkerState"
 """The name `WorkerPool(state=...)` takes for this state (resolved in the spawned workers)."""
 _GRADING_MODULES = ("grader.grading.pipeline", "grader.grading.diagnosis", "grader.grading.matching",
-                    "grader.grading.terms", "grader.grading.uniform_variants", "grader.grading.warming")
+                    "grader.grading.terms", "grader.grading.uniform_variants", "grader.grading.warming",
+                    "numpy.ma")  # numpy.median imports numpy.ma on its first call (~8 ms)
 
 
 class GradingWorkerState(GLWorkerState):

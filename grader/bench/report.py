@@ -149,7 +149,9 @@ def terms_text(rows: list[dict]) -> str:
              "What the term decomposition of a graded scene costs (grader.grading.terms.measure, CPU seconds of "
              "the process, llvmpipe's threads included, so the machine's other load does not count): the term "
              "renders (one program per scene, compiled once, one draw per term; once per worker and scene: "
-             "reference code, memoised), and the fit, which runs for every graded scene that scores under 100. "
+             "reference code, memoised; a fresh process reads them from the render cache, one entry a scene), "
+             "and the fit, which runs on every graded scene that scores under 100 and that no known mistake "
+             "explains (`GradeOptions.terms`, default `unexplained`). "
              "The reference render (its first, with its program's compile) is there for scale. "
              "`grader.grading.terms.measure(scenes)` gives these numbers for any scenes.", "",
              "| scene | model | terms | reference render ms | term renders ms (once per worker) | fit ms (per grade) |",

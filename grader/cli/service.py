@@ -42,8 +42,7 @@ def _database(data: Path | None = None, *, create: bool = False):
     from sqlalchemy.engine import make_url
 
     from grader.core.errors import InputError
-    from grader.service.app import open_database
-    from grader.service.migrate import EmptyDatabaseError
+    from grader.service.migrate import EmptyDatabaseError, open_database
 
     settings = settings_with(data)
     url = make_url(settings.resolved_database_url)

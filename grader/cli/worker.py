@@ -28,8 +28,9 @@ def worker(
     from grader.cli.service import log_config
     from grader.core.errors import InputError
     from grader.service import catalog
-    from grader.service.app import open_database, prepare_catalog, prepare_data_dir
+    from grader.service.app import prepare_catalog, prepare_data_dir
     from grader.service.config import load_settings
+    from grader.service.migrate import open_database
     from grader.service.scaleout import run_worker
     from grader.service.storage import ImageStore
 

@@ -12,19 +12,18 @@ from typing import Any
 
 import anyio.to_thread
 from fastapi import FastAPI
-from sqlalchemy.exc import ArgumentError, NoSuchModuleError, OperationalError, SQLAlchemyError
 from starlette.concurrency import run_in_threadpool
 
 from grader import __version__
-from grader.core.errors import DatabaseSchemaError, InputError
+from grader.core.errors import InputError
 from grader.service import catalog
 from grader.service.config import Settings, instructor_token, load_settings
-from grader.service.db import POOL_OVERFLOW, POOL_SIZE, REQUEST_THREADS, Database
+from grader.service.db import REQUEST_THREADS
 from grader.service.deps import Services
 from grader.service.errors import install_handlers
 from grader.service.limits import BodySizeLimit, RateLimiter, ReadConcurrencyLimit
 from grader.service.metrics import ServiceMetrics
-from grader.service.migrate import prepare_database
+from grader.service.migrate import open_database
 from grader.service.queue import GradingQueue
 from grader.service.routes import assignments, gradebook, health, me, pages, probe, profiles, students, submissions
 from grader.service.storage import ImageStore
@@ -53,36 +52,6 @@ def prepare_data_dir(settings: Settings) -> Path:
         raise InputError(f"cannot use the data folder {data_dir}: {err.strerror or err}",
                          field="GRADER_DATA_DIR") from None
     return data_dir
-
-
-def open_database(settings: Settings, *, upgrade_existing: bool = True, create_empty: bool = True,
-                  pool_size: int = POOL_SIZE, max_overflow: int = POOL_OVERFLOW) -> Database:
-    """The database at this release's schema revision (grader.service.migrate: an empty one gets the tables unless
-    `create_empty` is false, an older one is upgraded unless `upgrade_existing` is false); an InputError naming
-    GRADER_DATABASE_URL (with the password hidden) if the URL is malformed, its driver unknown or the database
-    unreachable, a DatabaseSchemaError if its schema is not one this release can use."""
-    try:
-        db = Database(settings.resolved_database_url, pool_size=pool_size, max_overflow=max_overflow)
-    except (ArgumentError, NoSuchModuleError, ImportError, ValueError, OSError) as err:
-        raise InputError(f"not a usable database URL: {err}", field="GRADER_DATABASE_URL") from None
-    try:
-        state = prepare_database(db, upgrade_existing=upgrade_existing, create_empty=create_empty)
-    except (SQLAlchemyError, OSError) as err:
-        db.dispose()
-        reason = str(getattr(err, "orig", None) or err).strip().splitlines()[0]
-        raise InputError(f"cannot open the database {db.url.render_as_string(hide_password=True)}: {reason}",
-                         field="GRADER_DATABASE_URL") from None
-    except DatabaseSchemaError as err:
-        db.dispose()
-        if isinstance(err.__cause__, OperationalError):  # unreachable: the variable is what to look at
-            raise InputError(str(err), field="GRADER_DATABASE_URL") from None
-        raise
-    except BaseException:
-        db.dispose()
-        raise
-    if state.action != "current":
-        log.info("%s", state.describe())
-    return db
 
 
 def prepare_catalog(settings: Settings) -> None:

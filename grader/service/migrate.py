@@ -14,11 +14,12 @@ find the head. DDL is transactional on both, so a failed migration leaves the da
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from alembic import command
 from alembic.config import Config
@@ -26,12 +27,17 @@ from alembic.runtime.migration import MigrationContext
 from alembic.script import ScriptDirectory
 from sqlalchemy import create_engine, event, inspect, text
 from sqlalchemy.engine import Connection
-from sqlalchemy.exc import OperationalError
+from sqlalchemy.exc import ArgumentError, NoSuchModuleError, OperationalError, SQLAlchemyError
 from sqlalchemy.pool import NullPool
 
 from grader import __version__
-from grader.core.errors import DatabaseSchemaError
-from grader.service.db import SQLITE_BUSY_TIMEOUT_MS, Database
+from grader.core.errors import DatabaseSchemaError, InputError
+from grader.service.db import POOL_OVERFLOW, POOL_SIZE, SQLITE_BUSY_TIMEOUT_MS, Database
+
+if TYPE_CHECKING:
+    from grader.service.config import Settings
+
+log = logging.getLogger("grader.service")
 
 MIGRATIONS = Path(__file__).with_name("migrations")
 #: The first revision: the schema release 0.1.0 made with create_all (versions/0001_baseline.py).
@@ -215,3 +221,33 @@ def _needs_serve(where: str, state: str, head: str) -> DatabaseSchemaError:
     return DatabaseSchemaError(
         f"the database {where} is {state}, older than this release's revision {head}: start `grader serve` "
         "once (it upgrades the database at start), then run this command again")
+
+
+def open_database(settings: Settings, *, upgrade_existing: bool = True, create_empty: bool = True,
+                  pool_size: int = POOL_SIZE, max_overflow: int = POOL_OVERFLOW) -> Database:
+    """The database at this release's schema revision (prepare_database: an empty one gets the tables unless
+    `create_empty` is false, an older one is upgraded unless `upgrade_existing` is false); an InputError naming
+    GRADER_DATABASE_URL (with the password hidden) if the URL is malformed, its driver unknown or the database
+    unreachable, a DatabaseSchemaError if its schema is not one this release can use."""
+    try:
+        db = Database(settings.resolved_database_url, pool_size=pool_size, max_overflow=max_overflow)
+    except (ArgumentError, NoSuchModuleError, ImportError, ValueError, OSError) as err:
+        raise InputError(f"not a usable database URL: {err}", field="GRADER_DATABASE_URL") from None
+    try:
+        state = prepare_database(db, upgrade_existing=upgrade_existing, create_empty=create_empty)
+    except (SQLAlchemyError, OSError) as err:
+        db.dispose()
+        reason = str(getattr(err, "orig", None) or err).strip().splitlines()[0]
+        raise InputError(f"cannot open the database {db.url.render_as_string(hide_password=True)}: {reason}",
+                         field="GRADER_DATABASE_URL") from None
+    except DatabaseSchemaError as err:
+        db.dispose()
+        if isinstance(err.__cause__, OperationalError):  # unreachable: the variable is what to look at
+            raise InputError(str(err), field="GRADER_DATABASE_URL") from None
+        raise
+    except BaseException:
+        db.dispose()
+        raise
+    if state.action != "current":
+        log.info("%s", state.describe())
+    return db

@@ -232,19 +232,25 @@ class FrameStore:
                 raise ValueError(f"array {name!r}: dtype {a.dtype} cannot be stored")
             a = a.astype(a.dtype.newbyteorder("<"), copy=False)
             layout.append({"name": name, "dtype": a.dtype.str, "shape": list(a.shape), "bytes": a.nbytes})
-            parts.append(a.tobytes())
-        self._write(key, {"shape": [], "encoding": ARRAYS, "arrays": layout}, b"".join(parts))
+            parts.append(_bytes_of(a))
+        self._write(key, {"shape": [], "encoding": ARRAYS, "arrays": layout}, parts)
 
-    def _write(self, key: tuple, fields: dict, payload: bytes) -> None:
-        header = {"key": self._text(key), **fields, "length": len(payload), "crc32": zlib.crc32(payload)}
-        data = MAGIC + json.dumps(header).encode() + b"\n" + payload
+    def _write(self, key: tuple, fields: dict, parts: list[memoryview]) -> None:
+        """Write the entry: the header, then the payload's parts in order (written as they are, not joined)."""
+        length, crc = 0, 0
+        for part in parts:
+            length += len(part)
+            crc = zlib.crc32(part, crc)
+        head = MAGIC + json.dumps({"key": self._text(key), **fields, "length": length, "crc32": crc}).encode() + b"\n"
         path = self.path(key)
         try:
             self.directory.mkdir(parents=True, exist_ok=True)
             fd, tmp = tempfile.mkstemp(dir=self.directory, prefix=".", suffix=".tmp")
             try:
                 with os.fdopen(fd, "wb") as f:
-                    f.write(data)
+                    f.write(head)
+                    for part in parts:
+                        f.write(part)
                 os.replace(tmp, path)
             except BaseException:
                 _unlink(Path(tmp))
@@ -255,13 +261,13 @@ class FrameStore:
                         exc)
             return
         self.stats.writes += 1
-        self.stats.bytes_written += len(data)
+        self.stats.bytes_written += len(head) + length
         self._writes_since_count += 1
         if self._counted is None or self._writes_since_count >= RECOUNT_EVERY:
             self._counted = self.size_bytes()
             self._writes_since_count = 0
         else:
-            self._counted += len(data)
+            self._counted += len(head) + length
         if self._counted > self.max_bytes:
             self.evict()
 
@@ -312,10 +318,10 @@ class FrameStore:
         return removed
 
 
-def _pack(frame: Frame) -> tuple[str, bytes]:
-    """(encoding, payload) of a frame: the coverage mask packed to bits, then either ``sparse`` -- one RGBA value
-    every uncovered pixel has (bitwise) and the covered pixels' RGBA in row order -- or, when the uncovered
-    pixels differ, ``dense``: every pixel's RGBA. float32 little-endian throughout, bit-exact."""
+def _pack(frame: Frame) -> tuple[str, list[memoryview]]:
+    """(encoding, payload parts in order) of a frame: the coverage mask packed to bits, then either ``sparse`` --
+    one RGBA value every uncovered pixel has (bitwise) and the covered pixels' RGBA in row order -- or, when the
+    uncovered pixels differ, ``dense``: every pixel's RGBA. float32 little-endian throughout, bit-exact."""
     colour = np.ascontiguousarray(frame.colour, dtype="<f4")
     coverage = np.asarray(frame.coverage, dtype=bool)
     if colour.ndim != 3 or colour.shape[2] != 4 or coverage.shape != colour.shape[:2]:
@@ -323,15 +329,20 @@ def _pack(frame: Frame) -> tuple[str, bytes]:
                          f"{coverage.shape}")
     pixels = colour.reshape(-1).view(_PIXEL)  # a pixel's 16 bytes as one element: copied bit for bit, fast
     flat = coverage.ravel()
-    mask = np.packbits(flat).tobytes()
+    mask = memoryview(np.packbits(flat).tobytes())
     uncovered = np.flatnonzero(~flat)
     if uncovered.size == 0:
-        return "sparse", mask + bytes(16) + pixels.tobytes()
+        return "sparse", [mask, memoryview(bytes(16)), _bytes_of(pixels)]
     halves = colour.reshape(-1).view("<u8").reshape(-1, 2)  # bitwise comparison, 8 bytes at a time
     first = halves[uncovered[0]]
     if bool(np.all((halves[:, 0] == first[0]) | flat)) and bool(np.all((halves[:, 1] == first[1]) | flat)):
-        return "sparse", mask + pixels[uncovered[0]].tobytes() + pixels[flat].tobytes()
-    return "dense", mask + pixels.tobytes()
+        return "sparse", [mask, _bytes_of(pixels[uncovered[0]:uncovered[0] + 1]), _bytes_of(pixels[flat])]
+    return "dense", [mask, _bytes_of(pixels)]
+
+
+def _bytes_of(a: np.ndarray) -> memoryview:
+    """The bytes of a contiguous array, not copied."""
+    return np.ascontiguousarray(a).reshape(-1).view(np.uint8).data
 
 
 def _unpack(payload: memoryview, h: int, w: int, encoding: str) -> Frame | None:

@@ -66,6 +66,16 @@ def _grade(folder: Path, assignment: str, profile: str, cache: str, reps: int = 
     return min(runs, key=lambda r: r["worker_s"])
 
 
+def _off_and_cold(folder: Path, assignment: str, profile: str, cold: str, reps: int) -> tuple[dict, dict]:
+    """The fastest of `reps` grades with the cache off and of `reps` with an emptied `cold` folder, the two
+    alternating (off, cold, cold, off, ...) so that a drift of the machine's speed favours neither."""
+    runs: dict[str, list[dict]] = {"off": [], "cold": []}
+    for rep in range(reps):
+        for condition in (("off", "cold") if rep % 2 == 0 else ("cold", "off")):
+            runs[condition].append(_grade(folder, assignment, profile, "off" if condition == "off" else cold))
+    return min(runs["off"], key=lambda r: r["worker_s"]), min(runs["cold"], key=lambda r: r["worker_s"])
+
+
 def _grade_once(folder: Path, assignment: str, profile: str, cache: str) -> dict:
     env = {**os.environ, "GRADER_CACHE_DIR": cache}
     started = time.perf_counter()
@@ -115,11 +125,10 @@ def coldstart(corpus: Path, *, quick: bool = False, progress: Callable[[str], No
             filled = root / f"{assignment}-filled"
             for s in mine:
                 progress(f"fresh-process grades: {s.case.label} off, cold")
-                rows.append({"case": s.case.label, "assignment": assignment, "condition": "off",
-                             **_grade(s.case.folder, assignment, s.profile.name, "off", reps)})
                 empty = root / f"{assignment}-{s.case.case}-cold"
-                rows.append({"case": s.case.label, "assignment": assignment, "condition": "cold",
-                             **_grade(s.case.folder, assignment, s.profile.name, str(empty), reps)})
+                off, cold = _off_and_cold(s.case.folder, assignment, s.profile.name, str(empty), reps)
+                rows.append({"case": s.case.label, "assignment": assignment, "condition": "off", **off})
+                rows.append({"case": s.case.label, "assignment": assignment, "condition": "cold", **cold})
                 if quick:  # the cold grades' folders together: what they render, stored
                     for entry in empty.glob("*.frame"):
                         filled.mkdir(exist_ok=True)
@@ -180,7 +189,8 @@ def section(data: dict) -> list[str]:
              "process, as before the persistent cache), `cold` = an empty cache folder, `warm` = a folder filled by "
              f"{filled_by}. Worker = the result's `duration_s` (the sandboxed worker's grade); wall = the whole "
              "process (interpreter, imports, GL context, worker start). Seconds; ratio = the worker time over the "
-             f"correct submission's in the same condition; each grade the fastest of {data.get('reps', 1)}.", "",
+             f"correct submission's in the same condition; each grade the fastest of {data.get('reps', 1)} (off and "
+             "cold alternating).", "",
              "| submission | off: worker / wall | cold: worker / wall | warm: worker / wall | ratio off / cold / warm "
              f"| student program (warm; `{data['student_time_field']}`) |", "|---|---:|---:|---:|---:|---:|"]
     for case in cases:

@@ -29,7 +29,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from grader.bench.corpus import Spec, cases_of, check_corpus, load_sources
-from grader.bench.verdict import shown
+from grader.bench.verdict import shown, word
 
 #: assignment -> (a correct submission, a wrong one) of the corpus; an assignment without a mistake case has the
 #: correct one only.
@@ -209,7 +209,7 @@ def section(data: dict) -> list[str]:
     ww, co = f["warm_wrong_over_correct"], f["cold_over_off"]
 
     def cell(pair: tuple[float, bool], target: float) -> str:  # "| now | target | verdict |"
-        return f"{shown(pair[0], at_most=True, digits=2)} | <= {target:g} | {'met' if pair[1] else '**missed**'} |"
+        return f"{shown(pair[0], at_most=True, digits=2)} | <= {target:g} | {word(pair[1])} |"
 
     lines += ["", "| floor | now | target | |", "|---|---:|---:|---|"]
     if ww is not None:

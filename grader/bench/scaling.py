@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from grader.bench.corpus import Case, Source, assignment_cases, load_sources
-from grader.bench.verdict import shown
+from grader.bench.verdict import shown, word
 from grader.grading.worker import GRADING_STATE
 
 #: The ratio floor: a grade's worker time over the student's compile + draws, on a warm worker.
@@ -158,7 +158,6 @@ def measure(corpus: Path, *, assignments: Sequence[str], sizes: Sequence[int], r
 def report_lines(scaling: dict) -> list[str]:
     """bench.md's section on the ratio and the classes."""
     r, c = scaling["ratio"], scaling["classes"]
-    verdict = {True: "met", False: "**missed**"}
     largest, growth = shown(r["max_ratio"], at_most=True, digits=2), shown(c["growth"], at_most=True, digits=2)
     lines = ["## What a grade costs next to the student's program, and classes of growing size", "",
              "A warm worker (references and variants already rendered, as in a running service) grades each "
@@ -171,7 +170,7 @@ def report_lines(scaling: dict) -> list[str]:
               f"{row['first_grade_s']:.2f} | {row['worker_s'] * 1e3:.0f} | {row['student_s'] * 1e3:.0f} | "
               f"{row['ratio']:.2f} | {row['ratio_median']:.2f} |" for row in r["rows"]]
     lines += ["", f"Floor: every submission's worker time <= {r['floor']:g}x its own compile + draws: "
-              f"{verdict[r['ok']]} (largest {largest}, {r['worst']}). \"first grade\" is the submission's "
+              f"{word(r['ok'])} (largest {largest}, {r['worst']}). \"first grade\" is the submission's "
               "first grade on that worker, which renders the assignment's references and the variants it needs.", "",
               f"Classes of generated students: `{c['assignment']}` submissions cycled from the corpus "
               f"({', '.join(c['members'])}), each made unique, graded by `grader batch` with {c['workers']} workers "
@@ -181,7 +180,7 @@ def report_lines(scaling: dict) -> list[str]:
               f"{', '.join(f'{k} {v}' for k, v in row['statuses'].items())} |" for row in c["rows"]]
     sizes = [row["size"] for row in c["rows"]]
     lines += ["", f"Floor: per-submission cost at {sizes[-1]} students within {c['floor'] - 1:.0%} of the cost at "
-              f"{sizes[0]}: {verdict[c['ok']]} ({growth}x). Measured in {scaling['seconds']:.0f} s, load "
+              f"{sizes[0]}: {word(c['ok'])} ({growth}x). Measured in {scaling['seconds']:.0f} s, load "
               f"average {scaling['load_start']} at the start, {scaling['load_end']} at the end (2 CPUs). Reproduce: "
               "`grader bench --scaling-only FILE [--class-sizes 25,100,400]` from a source checkout."]
     return lines

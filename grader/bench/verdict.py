@@ -13,5 +13,10 @@ def shown(value: float, *, at_most: bool, digits: int) -> str:
     return f"{rounded:.{digits}f}"
 
 
+def word(met: bool) -> str:
+    """A floor's verdict as bench.md writes it."""
+    return "met" if met else "**missed**"
+
+
 def verdict(value: float, target: float, *, at_most: bool) -> str:
-    return "met" if (value <= target if at_most else value >= target) else "**missed**"
+    return word(value <= target if at_most else value >= target)

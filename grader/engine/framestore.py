@@ -59,7 +59,7 @@ ENV_DIR = "GRADER_CACHE_DIR"
 ENV_MAX_MB = "GRADER_CACHE_MAX_MB"
 OFF = "off"
 DEFAULT_MAX_MB = 2048
-"""The default bound, MiB: `grader warm --all` fills 60 % of it (1.2 GiB: README, "Render cache")."""
+"""The default bound, MiB: `grader warm --all` fills about 65 % of it (1.3 GiB: README, "Render cache")."""
 SUFFIX = ".frame"
 MAGIC = b"grader-frame 1\n"
 ARRAYS = "arrays"

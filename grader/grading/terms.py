@@ -214,8 +214,9 @@ class TermImages:
         masks = arrays.get("undefined")
         if lights.size and (masks is None or masks.shape != (lights.size, *finite.shape)):
             return None
-        return cls(terms, stack, finite.astype(bool), total,
-                   {int(light): masks[i].astype(bool) for i, light in enumerate(lights)} if masks is not None else {})
+        return cls(terms, stack, finite.astype(bool, copy=False), total,
+                   {int(light): masks[i].astype(bool, copy=False) for i, light in enumerate(lights)}
+                   if masks is not None else {})
 
 
 _CACHE: dict[tuple, TermImages] = {}
@@ -529,13 +530,11 @@ def _with_saturated(p: _Normal, channel: int, active: np.ndarray,
     return found
 
 
-def _fit_linear(problems: list[_Normal], grey: list[int], colour: list[int], start: np.ndarray,
-               lower: np.ndarray, upper: np.ndarray) -> tuple[np.ndarray, float]:
-    """Shares (K, 3) and the total SSE: the terms in `grey` fitted with one share for all channels, those in
-    `colour` with one per channel, the others held at `start`."""
-    K = start.size
-    fixed = [k for k in range(K) if k not in grey and k not in colour]
-    # unknowns: one per grey term, then three (r, g, b) per colour term
+def _reduced(problems: list[_Normal], grey: list[int], colour: list[int],
+             start: np.ndarray) -> tuple[list[tuple[int, int | None]], np.ndarray, np.ndarray]:
+    """The normal equations of the unknowns (`names`: one (k, None) per term in `grey`, shared by the channels,
+    then (k, c) per channel of each term in `colour`) with every other term held at `start`: (names, gram, rhs)."""
+    fixed = [k for k in range(start.size) if k not in grey and k not in colour]
     names: list[tuple[int, int | None]] = [(k, None) for k in grey] + [(k, c) for k in colour for c in range(3)]
     m = len(names)
     gram = np.zeros((m, m))
@@ -546,9 +545,17 @@ def _fit_linear(problems: list[_Normal], grey: list[int], colour: list[int], sta
         ks = [names[i][0] for i in rows]
         gram[np.ix_(rows, rows)] += p.gram[np.ix_(ks, ks)]
         rhs[rows] += base[ks]
+    return names, gram, rhs
+
+
+def _fit_linear(problems: list[_Normal], grey: list[int], colour: list[int], start: np.ndarray,
+               lower: np.ndarray, upper: np.ndarray) -> tuple[np.ndarray, float]:
+    """Shares (K, 3) and the total SSE: the terms in `grey` fitted with one share for all channels, those in
+    `colour` with one per channel, the others held at `start`."""
+    names, gram, rhs = _reduced(problems, grey, colour, start)
     lo = np.array([lower[k] for k, _ in names])
     hi = np.array([upper[k] for k, _ in names])
-    x = box_least_squares(gram, rhs, lo, hi) if m else np.zeros(0)
+    x = box_least_squares(gram, rhs, lo, hi) if names else np.zeros(0)
     shares = np.repeat(start[:, None], 3, axis=1)
     for value, (k, cc) in zip(x, names, strict=True):
         if cc is None:
@@ -563,9 +570,7 @@ def _lower_bound(problems: list[_Normal], grey: list[int], start: np.ndarray) ->
     """A lower bound of _fit_subset's error with the terms `grey` freed (one share for all channels, the others
     at `start`): the least-squares error of the unsaturated pixels alone, without the box (dropping the
     saturated pixels' hinge and the bounds can only lower the minimum). -inf where that problem is singular."""
-    fixed = [k for k in range(start.size) if k not in grey]
-    gram = sum(p.gram[np.ix_(grey, grey)] for p in problems)
-    rhs = sum(p.rhs[grey] - p.gram[np.ix_(grey, fixed)] @ start[fixed] for p in problems)
+    _, gram, rhs = _reduced(problems, grey, [], start)
     held = start.copy()
     held[grey] = 0.0
     rest = sum(p.sse(held) for p in problems)

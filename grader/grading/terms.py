@@ -168,6 +168,8 @@ class TermImages:
     finite: np.ndarray
     total: np.ndarray
     undefined: dict[int, np.ndarray] = field(default_factory=dict)
+    layouts: dict[int, _Layout] = field(default_factory=dict, compare=False, repr=False)
+    """The fit's layout of these images against a reference frame (_layout), by the frame's id."""
 
     @classmethod
     def of(cls, images: Mapping[str, np.ndarray], terms: list[Term] | tuple[Term, ...]) -> TermImages:
@@ -315,7 +317,8 @@ def _active_set(gram: np.ndarray, rhs: np.ndarray, lower: np.ndarray, upper: np.
     well conditioned, so that the minimum is unique and coordinate descent would converge to it too; None (use
     coordinate descent) otherwise, or if it does not settle within its step bound."""
     k = gram.shape[0]
-    if np.linalg.cond(gram) > _WELL_CONDITIONED:
+    singular = np.linalg.svd(gram, compute_uv=False)  # the condition number, as np.linalg.cond (without its checks)
+    if not singular[-1] > 0 or singular[0] / singular[-1] > _WELL_CONDITIONED:
         return None
     a = np.clip(np.zeros(k), lower, upper)
     fixed = (a <= lower) | (a >= upper)
@@ -323,7 +326,8 @@ def _active_set(gram: np.ndarray, rhs: np.ndarray, lower: np.ndarray, upper: np.
     for _ in range(4 * k + 8):
         free = ~fixed
         if free.any():
-            target = np.linalg.solve(gram[np.ix_(free, free)], rhs[free] - gram[np.ix_(free, fixed)] @ a[fixed])
+            rows = gram[free]
+            target = np.linalg.solve(rows[:, free], rhs[free] - rows[:, fixed] @ a[fixed])
             current = a[free]
             low, high = lower[free], upper[free]
             outside = (target < low) | (target > high)
@@ -431,12 +435,12 @@ class TermsReport:
         """The residual as an image: red where the student is brighter than the fit, blue where darker, black
         where it is explained (full colour at 4 x the threshold, or 0.25)."""
         scale = max(4 * self.threshold, 0.05) if self.threshold else 0.25
-        t = np.clip(self.residual_map / scale, -1.0, 1.0)
-        rgb = np.zeros((*t.shape, 3), np.float64)
-        rgb[..., 0] = np.maximum(t, 0.0)
-        rgb[..., 2] = np.maximum(-t, 0.0)
-        rgb[..., 1] = 0.35 * np.abs(t) ** 2  # brighter towards the large end, still red / blue
-        return png_bytes(np.rint(rgb * 255).astype(np.uint8))
+        t = np.clip(self.residual_map.astype(np.float64) / scale, -1.0, 1.0)
+        rgb = np.empty((*t.shape, 3), np.uint8)  # channel by channel: (H, W) arrays, not strided (H, W, 3) ones
+        rgb[..., 0] = np.rint(np.maximum(t, 0.0) * 255)
+        rgb[..., 2] = np.rint(np.maximum(-t, 0.0) * 255)
+        rgb[..., 1] = np.rint(0.35 * (t * t) * 255)  # brighter towards the large end, still red / blue
+        return png_bytes(rgb)
 
 
 @dataclass
@@ -458,14 +462,10 @@ class _Normal:
     def of(cls, A: np.ndarray, y: np.ndarray, saturated: np.ndarray | None = None) -> _Normal:
         return cls(A.T @ A, A.T @ y, float(y @ y), y.size, saturated)
 
-    def extended(self, A: np.ndarray, B: np.ndarray, y: np.ndarray, saturated: np.ndarray | None) -> _Normal:
-        """The problem of the columns [A, B] from this one's of A (its rows and target y): only the blocks of B
-        are computed. `saturated`: the saturated rows of B's columns."""
-        AB = A.T @ B
-        gram = np.block([[self.gram, AB], [AB.T, B.T @ B]])
-        rhs = np.concatenate([self.rhs, B.T @ y])
-        sat = self.saturated if saturated is None or self.saturated is None else np.hstack([self.saturated, saturated])
-        return _Normal(gram, rhs, self.yy, self.pixels, sat)
+    def first(self, m: int) -> _Normal:
+        """The problem of the first m columns alone."""
+        return _Normal(self.gram[:m, :m], self.rhs[:m], self.yy, self.pixels,
+                       None if self.saturated is None else self.saturated[:, :m])
 
     def sse(self, a: np.ndarray) -> float:
         return max(self.yy - 2.0 * float(a @ self.rhs) + float(a @ self.gram @ a), 0.0)
@@ -492,6 +492,15 @@ class _Normal:
         return _Normal(self.gram + gram, self.rhs + _SATURATED * rhs, self.yy + n * _SATURATED ** 2, self.pixels)
 
 
+def _summed(problems: list[_Normal]) -> _Normal:
+    """The channels' problems as one, for shares the same in every channel: the sums of their Gram forms."""
+    first, *rest = problems
+    gram, rhs, yy, pixels = first.gram, first.rhs, first.yy, first.pixels
+    for p in rest:
+        gram, rhs, yy, pixels = gram + p.gram, rhs + p.rhs, yy + p.yy, pixels + p.pixels
+    return _Normal(gram, rhs, yy, pixels)
+
+
 def _fit_subset(problems: list[_Normal], grey: list[int], colour: list[int], start: np.ndarray,
                 lower: np.ndarray, upper: np.ndarray, warm: np.ndarray | None = None,
                 augmented: dict[tuple[int, bytes], _Normal] | None = None) -> tuple[np.ndarray, float]:
@@ -512,7 +521,10 @@ def _fit_subset(problems: list[_Normal], grey: list[int], colour: list[int], sta
         previous = active
         with_rows = [_with_saturated(p, c, a, augmented) for c, (p, a) in enumerate(zip(problems, active, strict=True))]
         shares, _ = _fit_linear(with_rows, grey, colour, start, lower, upper)
-    return shares, sum(p.sse(shares[:, c]) + p.hinge(shares[:, c]) for c, p in enumerate(problems))
+    hinge = sum(p.hinge(shares[:, c]) for c, p in enumerate(problems))
+    if not colour:  # the same shares in every channel
+        return shares, _summed(problems).sse(shares[:, 0]) + hinge
+    return shares, sum(p.sse(shares[:, c]) for c, p in enumerate(problems)) + hinge
 
 
 def _with_saturated(p: _Normal, channel: int, active: np.ndarray,
@@ -552,6 +564,15 @@ def _fit_linear(problems: list[_Normal], grey: list[int], colour: list[int], sta
                lower: np.ndarray, upper: np.ndarray) -> tuple[np.ndarray, float]:
     """Shares (K, 3) and the total SSE: the terms in `grey` fitted with one share for all channels, those in
     `colour` with one per channel, the others held at `start`."""
+    if not colour:  # the same shares in every channel: one problem, the channels' sum
+        total = _summed(problems)
+        a = start.copy()
+        if grey:
+            fixed = [k for k in range(start.size) if k not in grey]
+            rhs = total.rhs - total.gram[:, fixed] @ start[fixed] if fixed else total.rhs
+            a[grey] = box_least_squares(total.gram.take(grey, 0).take(grey, 1), rhs.take(grey), lower.take(grey),
+                                        upper.take(grey))
+        return np.repeat(a[:, None], 3, axis=1), total.sse(a)
     names, gram, rhs = _reduced(problems, grey, colour, start)
     lo = np.array([lower[k] for k, _ in names])
     hi = np.array([upper[k] for k, _ in names])
@@ -570,10 +591,13 @@ def _lower_bound(problems: list[_Normal], grey: list[int], start: np.ndarray) ->
     """A lower bound of _fit_subset's error with the terms `grey` freed (one share for all channels, the others
     at `start`): the least-squares error of the unsaturated pixels alone, without the box (dropping the
     saturated pixels' hinge and the bounds can only lower the minimum). -inf where that problem is singular."""
-    _, gram, rhs = _reduced(problems, grey, [], start)
+    total = _summed(problems)
+    fixed = [k for k in range(start.size) if k not in grey]
+    rhs = (total.rhs - total.gram[:, fixed] @ start[fixed] if fixed else total.rhs).take(grey)
+    gram = total.gram.take(grey, 0).take(grey, 1)
     held = start.copy()
     held[grey] = 0.0
-    rest = sum(p.sse(held) for p in problems)
+    rest = total.sse(held)
     try:
         x = np.linalg.solve(gram, rhs)
     except np.linalg.LinAlgError:
@@ -629,7 +653,10 @@ def _select(problems: list[_Normal], start: np.ndarray, lower: np.ndarray, upper
             if reshape is None or cand[1] < reshape[3]:
                 reshape = (columns, spec, cand[0], cand[1])
         best = plain
-        if reshape is not None and (plain is None or reshape[3] < (1.0 - GAIN) * plain[3]):
+        # a reshape must leave less than 1 - GAIN of the single term's error, by more than the errors' rounding
+        # (between the rounding noise of two exact fits the simpler change is the answer)
+        if reshape is not None and (plain is None or plain[3] - reshape[3] > max(GAIN * plain[3],
+                                                                                 _BOUND_SLACK * scale)):
             best = reshape
         if best is None or sse - best[3] <= max(GAIN * sse, floor):
             break
@@ -653,6 +680,41 @@ def _select(problems: list[_Normal], start: np.ndarray, lower: np.ndarray, upper
     return _Selection(shares, order, reshaped)
 
 
+@dataclass
+class _Layout:
+    """A scene's term images laid out for the fit against one reference frame, made once per reference: at the
+    reference's covered pixels (raster order), per channel an (N, K) float32 matrix, a pixel's terms in a row, the
+    columns in `order` (the terms without shape, then the `shapes` shape columns); `usable` (H, W) where every term
+    is finite and the reference is the clamped sum of its terms (elsewhere, per-vertex clamping under Gouraud
+    shading, the linear model does not hold: such pixels are left out)."""
+
+    reference: Frame
+    order: list[int]
+    shapes: int
+    channels: list[np.ndarray]
+    usable: np.ndarray
+
+
+def _layout(images: TermImages, reference: Frame) -> _Layout:
+    """images' _Layout for `reference`, memoised on `images` (for the last two references it was made for)."""
+    found = images.layouts.get(id(reference))
+    if found is not None and found.reference is reference:
+        return found
+    terms = images.terms
+    plain = [k for k, t in enumerate(terms) if not t.shape]
+    shapes = [k for k, t in enumerate(terms) if t.shape]
+    order = plain + shapes
+    at = np.flatnonzero(reference.coverage)
+    pixels = images.stack.reshape(len(terms), -1, 3)[order][:, at]  # (K, N, 3)
+    channels = [np.ascontiguousarray(pixels[:, :, c].T) for c in range(3)]
+    consistent = _channel_max(np.abs(images.total - reference.rgb)) <= CONSISTENT
+    made = _Layout(reference, order, len(shapes), channels, images.finite & consistent)
+    if len(images.layouts) >= 2:  # a scene's reference, and the other one closest_reference may pick
+        images.layouts.pop(next(iter(images.layouts)))
+    images.layouts[id(reference)] = made
+    return made
+
+
 def explain(student: Frame, reference: Frame, images: TermImages, *, threshold: float) -> TermsReport:
     """Fit the student's image by the term images (module docstring) and judge every term."""
     with stage("terms"):
@@ -666,9 +728,9 @@ def _explain(student: Frame, reference: Frame, images: TermImages, threshold: fl
     covered = student.coverage & reference.coverage
     # where the reference is not the clamped sum of its terms (per-vertex clamping under Gouraud shading) the
     # linear model does not hold: such pixels are left out
-    consistent = _channel_max(np.abs(images.total - reference.rgb)) <= CONSISTENT
-    s_finite = np.isfinite(s_rgb).all(axis=2)
-    base = erode(covered) & images.finite & consistent
+    layout = _layout(images, reference)
+    s_finite = np.isfinite(s_rgb[..., 0]) & np.isfinite(s_rgb[..., 1]) & np.isfinite(s_rgb[..., 2])
+    base = erode(covered) & layout.usable
     # an unclamped pow() of a negative cosine: black (or NaN) where a light's cosine is negative under the gate
     hole, undefined = _undefined_area(s_rgb, reference.rgb, base, images.undefined, threshold)
     valid = base & s_finite & ~hole
@@ -686,43 +748,25 @@ def _explain(student: Frame, reference: Frame, images: TermImages, threshold: fl
     masks = [y_valid[:, c] < _SATURATED for c in range(3)]
     targets = [y_valid[masks[c], c] for c in range(3)]
 
-    flat = np.flatnonzero(covered)
-    pixels_of = images.stack.reshape(K, -1, 3)
-
-    def gather(idx: list[int]) -> np.ndarray:  # (k, N_covered, 3) float32: the terms idx at the covered pixels
-        out = np.empty((len(idx), flat.size, 3), np.float32)
-        for i, k in enumerate(idx):
-            np.take(pixels_of[k], flat, axis=0, out=out[i])
-        return out
-
-    def normals(t: np.ndarray) -> tuple[list[np.ndarray], list[_Normal]]:
-        cols = [np.ascontiguousarray(t[:, rows[masks[c]], c].T, dtype=np.float64) for c in range(3)]  # (N_c, k)
-        sat = [np.ascontiguousarray(t[:, rows[~masks[c]], c].T, dtype=np.float64) for c in range(3)]
-        return cols, [_Normal.of(cols[c], targets[c], sat[c]) for c in range(3)]
+    # the term images at the covered pixels, per channel (N_covered, K) float32, columns in `layout.order`
+    at = np.flatnonzero(covered[reference.coverage])  # the covered pixels among the reference's
+    everywhere = at.size == layout.channels[0].shape[0]
+    on_covered = [m if everywhere else np.take(m, at, axis=0) for m in layout.channels]
+    # the fitted pixels' rows, float64: each channel's unsaturated ones (the least squares) and saturated ones
+    # (np.take: several times faster than fancy indexing)
+    full = [np.take(on_covered[c], rows[masks[c]], axis=0).astype(np.float64) for c in range(3)]
+    full_sat = [np.take(on_covered[c], rows[~masks[c]], axis=0).astype(np.float64) for c in range(3)]
+    plain = len(layout.order) - layout.shapes
 
     # the shape columns only take part when the reference's terms as they are leave an error over the noise
-    idx = [k for k in range(K) if not terms[k].shape]
-    t_cov = gather(idx)
-    columns, problems = normals(t_cov)
+    with_shapes = [_Normal.of(full[c], targets[c], full_sat[c]) for c in range(3)]
+    idx = layout.order[:plain]
+    problems = [p.first(plain) for p in with_shapes]
     floor = sum(p.pixels for p in problems) * noise * noise
     if groups and _fit_subset(problems, [], [], start[idx], lower[idx], upper[idx])[1] > floor:
-        shapes = [k for k in range(K) if terms[k].shape]
-        idx += shapes
-        t_shapes = gather(shapes)
-        t_cov = np.concatenate([t_cov, t_shapes], axis=0)
-        more = [np.ascontiguousarray(t_shapes[:, rows[masks[c]], c].T, dtype=np.float64) for c in range(3)]
-        more_sat = [np.ascontiguousarray(t_shapes[:, rows[~masks[c]], c].T, dtype=np.float64) for c in range(3)]
-        problems = [problems[c].extended(columns[c], more[c], targets[c], more_sat[c]) for c in range(3)]
-        blocks = [[columns[c], more[c]] for c in range(3)]
-    else:
-        blocks = [[columns[c]] for c in range(3)]
-
-    def times(c: int, a: np.ndarray) -> np.ndarray:  # the fit of channel c's unsaturated pixels by shares a
-        out, at = 0.0, 0
-        for b in blocks[c]:
-            out = out + b @ a[at:at + b.shape[1]]
-            at += b.shape[1]
-        return np.asarray(out)
+        idx, problems = layout.order, with_shapes
+    m = len(idx)
+    blocks = [full[c][:, :m] for c in range(3)]  # channel c's unsaturated fitted pixels, (N_c, m)
 
     local = {k: i for i, k in enumerate(idx)}
     l_start, l_lower, l_upper = start[idx], lower[idx], upper[idx]
@@ -731,7 +775,7 @@ def _explain(student: Frame, reference: Frame, images: TermImages, threshold: fl
     # once more without the outliers of that fit (a misplaced highlight must not bend the other terms' shares)
     trimmed = []
     for c in range(3):
-        r = targets[c] - times(c, selection.shares[:, c])
+        r = targets[c] - blocks[c] @ selection.shares[:, c]
         mad = float(np.median(np.abs(r - np.median(r)))) if r.size else 0.0
         cutoff = max(OUTLIER_FLOOR, 4 * 1.4826 * mad)
         out = np.abs(r) > cutoff
@@ -740,7 +784,7 @@ def _explain(student: Frame, reference: Frame, images: TermImages, threshold: fl
         sat_out = None if sat is None else _SATURATED - sat @ selection.shares[:, c] > cutoff  # far below its bound
         if out.any() or (sat_out is not None and sat_out.any()):
             # the Gram form without the outliers' rows: subtract what they added
-            A, y = np.hstack([b[out] for b in blocks[c]]), targets[c][out]
+            A, y = blocks[c][out], targets[c][out]
             trimmed.append(_Normal(p.gram - A.T @ A, p.rhs - A.T @ y, p.yy - float(y @ y), p.pixels - int(out.sum()),
                                    None if sat is None or sat_out is None else sat[~sat_out]))
         else:
@@ -755,10 +799,11 @@ def _explain(student: Frame, reference: Frame, images: TermImages, threshold: fl
 
     # the residual over every covered pixel (NaN / Inf of the student: shown as 0 / 1, as on screen)
     y_cov = np.clip(np.nan_to_num(s_rgb[covered].astype(np.float64), nan=0.0, posinf=1.0, neginf=0.0), 0.0, 1.0)
-    fitted = np.clip(np.einsum("knc,kc->nc", t_cov, selection.shares.astype(np.float32)), 0.0, 1.0)
+    fitted = np.clip(np.stack([on_covered[c][:, :m] @ selection.shares[:, c].astype(np.float32) for c in range(3)],
+                              axis=1), 0.0, 1.0)
     r_cov = y_cov - fitted
     signed = np.zeros(covered.shape, np.float32)
-    signed[covered] = np.take_along_axis(r_cov, np.abs(r_cov).argmax(axis=1)[:, None], axis=1)[:, 0]
+    signed[covered] = _largest_magnitude(r_cov)
     n = int(np.count_nonzero(valid))
     r_valid = signed[valid]
     over = np.abs(r_valid) > threshold
@@ -768,9 +813,9 @@ def _explain(student: Frame, reference: Frame, images: TermImages, threshold: fl
 
     support = np.zeros((K, 3), np.int64)
     energy = np.zeros((K, 3))
-    support[idx] = np.stack([np.concatenate([np.count_nonzero(b > _SEEN, axis=0) for b in blocks[c]])
-                             for c in range(3)], axis=1)
-    energy[idx] = np.stack([np.concatenate([b.sum(axis=0) for b in blocks[c]]) for c in range(3)], axis=1)
+    # column sums as products with ones (BLAS; exact counts): several times faster than sums over axis 0
+    support[idx] = np.stack([np.rint(np.ones(b.shape[0]) @ (b > _SEEN)) for b in blocks], axis=1).astype(np.int64)
+    energy[idx] = np.stack([np.ones(b.shape[0]) @ b for b in blocks], axis=1)
     fits: list[TermFit] = []
     for k, term in enumerate(terms):
         if term.shape:  # part of its specular's fit (a reshape), not a term of its own
@@ -794,7 +839,8 @@ def _explain(student: Frame, reference: Frame, images: TermImages, threshold: fl
         twin = _twin(problems, [terms[i] for i in idx], local[k]) if k in free else None
         elsewhere = 0.0  # brighter than the fit where this term has nothing: its light seems to be elsewhere
         if n and k in free:
-            outside = images.stack[k][valid].max(axis=1) <= _SEEN
+            column = [np.take(on_covered[c][:, local[k]], rows) for c in range(3)]
+            outside = np.maximum(np.maximum(column[0], column[1]), column[2]) <= _SEEN
             elsewhere = float(np.count_nonzero(over & (r_valid > 0) & outside)) / n
         verdict = _verdict(term, share, [c for c in channels if c is not None], elsewhere) if k in free else \
             ("as reference" if term.reference else "absent")
@@ -816,9 +862,18 @@ def _twin(problems: list[_Normal], terms: list[Term], k: int) -> Term | None:
 
 
 def _channel_max(rgb: np.ndarray) -> np.ndarray:
-    """(H, W) the largest of the three channels (as .max(axis=2), several times faster on a short last axis;
-    NaN propagates)."""
+    """(...) the largest of the three channels of (..., 3) (as .max(axis=-1), several times faster on a short last
+    axis; NaN propagates)."""
     return np.maximum(np.maximum(rgb[..., 0], rgb[..., 1]), rgb[..., 2])
+
+
+def _largest_magnitude(rgb: np.ndarray) -> np.ndarray:
+    """(...) the channel of (..., 3) with the largest magnitude, the first of equal ones (as a take_along_axis of
+    argmax(abs) over the last axis, without its slow short-axis reduction)."""
+    a = np.abs(rgb)
+    first = a[..., 1] > a[..., 0]
+    out = np.where(first, rgb[..., 1], rgb[..., 0])
+    return np.where(a[..., 2] > np.maximum(a[..., 0], a[..., 1]), rgb[..., 2], out)
 
 
 def _undefined_area(s_rgb: np.ndarray, ref_rgb: np.ndarray, base: np.ndarray,

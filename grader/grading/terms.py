@@ -583,8 +583,7 @@ def _fit_linear(problems: list[_Normal], grey: list[int], colour: list[int], sta
             shares[k, :] = value
         else:
             shares[k, cc] = value
-    total = sum(p.sse(shares[:, c]) for c, p in enumerate(problems))
-    return shares, total
+    return shares, sum(p.sse(shares[:, c]) for c, p in enumerate(problems))
 
 
 def _lower_bound(problems: list[_Normal], grey: list[int], start: np.ndarray) -> float:

@@ -465,7 +465,7 @@ class _Normal:
     def first(self, m: int) -> _Normal:
         """The problem of the first m columns alone."""
         return _Normal(self.gram[:m, :m], self.rhs[:m], self.yy, self.pixels,
-                       None if self.saturated is None else self.saturated[:, :m])
+                       None if self.saturated is None else np.ascontiguousarray(self.saturated[:, :m]))
 
     def sse(self, a: np.ndarray) -> float:
         return max(self.yy - 2.0 * float(a @ self.rhs) + float(a @ self.gram @ a), 0.0)
@@ -513,15 +513,20 @@ def _fit_subset(problems: list[_Normal], grey: list[int], colour: list[int], sta
         return _fit_linear(problems, grey, colour, start, lower, upper)
     shares = np.repeat(start[:, None], 3, axis=1) if warm is None else warm
     previous: list[np.ndarray] | None = None
+    fits: list[np.ndarray] | None = None  # the saturated rows' fit by `shares`, when known
     for _ in range(CENSORED_ROUNDS):
-        active = [np.zeros(0, bool) if p.saturated is None else p.saturated @ shares[:, c] < _SATURATED
-                  for c, p in enumerate(problems)]
+        fits = [np.zeros(0) if p.saturated is None else p.saturated @ shares[:, c] for c, p in enumerate(problems)]
+        active = [f < _SATURATED for f in fits]
         if previous is not None and all(np.array_equal(a, b) for a, b in zip(previous, active, strict=True)):
             break
         previous = active
         with_rows = [_with_saturated(p, c, a, augmented) for c, (p, a) in enumerate(zip(problems, active, strict=True))]
         shares, _ = _fit_linear(with_rows, grey, colour, start, lower, upper)
-    hinge = sum(p.hinge(shares[:, c]) for c, p in enumerate(problems))
+        fits = None
+    if fits is None:
+        hinge = sum(p.hinge(shares[:, c]) for c, p in enumerate(problems))
+    else:
+        hinge = sum(float(np.sum(np.maximum(_SATURATED - f, 0.0) ** 2)) for f in fits)
     if not colour:  # the same shares in every channel
         return shares, _summed(problems).sse(shares[:, 0]) + hinge
     return shares, sum(p.sse(shares[:, c]) for c, p in enumerate(problems)) + hinge
@@ -589,14 +594,18 @@ def _fit_linear(problems: list[_Normal], grey: list[int], colour: list[int], sta
 def _lower_bound(problems: list[_Normal], grey: list[int], start: np.ndarray) -> float:
     """A lower bound of _fit_subset's error with the terms `grey` freed (one share for all channels, the others
     at `start`): the least-squares error of the unsaturated pixels alone, without the box (dropping the
-    saturated pixels' hinge and the bounds can only lower the minimum). -inf where that problem is singular."""
+    saturated pixels' hinge and the bounds can only lower the minimum). A term with nothing on those pixels does
+    not change that error, and is left out of it; -inf where the problem is singular otherwise."""
     total = _summed(problems)
     fixed = [k for k in range(start.size) if k not in grey]
-    rhs = (total.rhs - total.gram[:, fixed] @ start[fixed] if fixed else total.rhs).take(grey)
-    gram = total.gram.take(grey, 0).take(grey, 1)
     held = start.copy()
     held[grey] = 0.0
     rest = total.sse(held)
+    grey = [k for k in grey if total.gram[k, k] > 0.0]  # an all-zero column: its row of the Gram form is 0
+    if not grey:
+        return rest
+    rhs = (total.rhs - total.gram[:, fixed] @ start[fixed] if fixed else total.rhs).take(grey)
+    gram = total.gram.take(grey, 0).take(grey, 1)
     try:
         x = np.linalg.solve(gram, rhs)
     except np.linalg.LinAlgError:

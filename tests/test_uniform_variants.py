@@ -12,6 +12,7 @@ from grader.spec.assignments import builtin_assignments, resolve_assignment
 from grader.spec.scene import builtin_scene_paths, resolve_scene
 
 QUICK = "multiple-lights"
+TEXTURED = [name for name in builtin_scene_paths() if resolve_scene(name).textured]
 
 
 def _cases(quick: bool) -> list[tuple[str, str, str]]:
@@ -43,6 +44,8 @@ def _same(renderer, scene_name: str, model_text: str, mistake_id: str) -> tuple[
     model = type(scene.default_model).parse(model_text)
     mistake = MISTAKES_BY_ID[mistake_id]
     size = (scene.image.width // 2, scene.image.height // 2)  # the size does not matter to the program
+    if scene.textured:  # another scene's lighting maps left bound: the variant must bind its own
+        renderer.render_reference(resolve_scene(next(n for n in TEXTURED if n != scene_name)), size=(8, 8))
     shared = render_uniform_variant(renderer, scene, model, mistake, size)
     hooked = render_mistake(renderer, scene, model, mistake, size=size)
     assert shared is not None

@@ -66,7 +66,7 @@ def specialised_vs_all_effects(ctx, assignments: dict, reps: int, large_px: int 
     """Per scene: the effect-specialised reference program against the all-effects one (same light count):
     compile + link + the first draw (llvmpipe JIT-compiles at the first draw) on a fresh program cache, and
     render + readback on the warm program at the scene's size and at `large_px`."""
-    from grader.engine.render import Frame, Renderer, bind_reference_object, bind_scene_uniforms
+    from grader.engine.render import Frame, Renderer, bind_scene_uniforms
     from grader.engine.shaders import REFERENCE_DIR, ProgramCache, all_effects_defines, reference_defines
     from grader.spec.scene import active_light_count
 
@@ -92,7 +92,7 @@ def specialised_vs_all_effects(ctx, assignments: dict, reps: int, large_px: int 
                                                defines)
                         bind_scene_uniforms(program, s, size)
                         with renderer.target(size) as read:
-                            renderer.draw_objects(s, program, bind_reference_object)
+                            renderer.draw_objects(s, program, renderer.reference_binder(s))
                             (colour,), coverage = read()
                         return Frame(colour, coverage)
 

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from grader.engine.render import Frame, Renderer, bind_reference_object, bind_scene_uniforms
+from grader.engine.render import Frame, Renderer, bind_scene_uniforms
 from grader.engine.shaders import reference_defines
 from grader.grading.mistakes import Mistake
 from grader.spec.scene import LightingModel, Scene, active_light_count
@@ -101,7 +101,7 @@ def render_uniform_variant(renderer: Renderer, scene: Scene, model: LightingMode
     program = renderer.programs.reference(scene, model)
     bind_scene_uniforms(program, changed, size)
     with renderer.target(size, samples=renderer.samples, dtype=renderer.colour_dtype) as read:
-        renderer.draw_objects(changed, program, bind_reference_object)
+        renderer.draw_objects(changed, program, renderer.reference_binder(changed))  # its lighting maps too
         (colour,), coverage = read()
     return Frame(colour, coverage)
 

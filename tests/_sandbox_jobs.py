@@ -231,4 +231,5 @@ def grading_worker_facts(_=None) -> dict:
 
     state = gl_worker_state()
     return {"type": type(state).__qualname__, "context_made": state._ctx is not None,
-            "imported": sorted(m for m in sys.modules if m.startswith("grader.grading."))}
+            "imported": sorted(m for m in sys.modules if m.startswith("grader.grading.")),
+            "lp_num_threads": os.environ.get("LP_NUM_THREADS")}

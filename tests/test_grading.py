@@ -597,16 +597,18 @@ def test_report_model_says_undetermined_where_no_scene_tells_models_apart_or_dia
 
 
 def test_a_grading_worker_has_its_context_and_the_grading_code_ready_before_its_first_job():
-    """The grading pools' workers (grader.grading.worker) make the GL context and import the grading code before
-    they report ready: a fresh worker's first grade does not pay for them."""
+    """The grading pools' workers (grader.grading.worker.grading_pool) make the GL context and import the grading
+    code before they report ready: a fresh worker's first grade does not pay for them. Two workers split
+    llvmpipe's threads between them."""
     from _sandbox_jobs import grading_worker_facts
 
-    from grader.grading.worker import GRADING_STATE
-    from grader.sandbox.pool import WorkerPool
+    from grader.grading.worker import grading_pool
 
-    with WorkerPool(1, timeout_s=60.0, state=GRADING_STATE) as pool:
-        outcome = pool.run(grading_worker_facts, None)
-    assert outcome.ok, outcome.message
-    assert outcome.value["type"] == "GradingWorkerState" and outcome.value["context_made"]
-    assert {"grader.grading.pipeline", "grader.grading.diagnosis", "grader.grading.terms"} <= \
-        set(outcome.value["imported"])
+    with grading_pool(2, timeout_s=60.0) as pool:
+        outcomes = pool.map(grading_worker_facts, [None, None])
+    for outcome in outcomes:
+        assert outcome.ok, outcome.message
+        assert outcome.value["type"] == "GradingWorkerState" and outcome.value["context_made"]
+        assert {"grader.grading.pipeline", "grader.grading.diagnosis", "grader.grading.terms"} <= \
+            set(outcome.value["imported"])
+        assert outcome.value["lp_num_threads"] == str(max(1, (os.cpu_count() or 1) // 2))

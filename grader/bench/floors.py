@@ -16,7 +16,7 @@ from grader.bench.corpus import THROUGHPUT_CORPUS, Source, Spec, assignment_case
 from grader.bench.extras import median_time
 from grader.bench.jobs import raw_render_job, timed_grade_job
 from grader.core.resources import data_dir
-from grader.grading.worker import GRADING_STATE
+from grader.grading.worker import grading_pool
 
 if TYPE_CHECKING:
     from grader.grading.pipeline import GradeOptions
@@ -35,10 +35,9 @@ def _submission(source: Source, tag: str):
 def floor_single(sources: list[Source], assignment, options: dict[str, GradeOptions], reps: int) -> dict:
     """Floor 1: one submission of `assignment` on a warm worker <= 2x the raw render + readback of its scenes."""
     from grader.grading.pipeline import grade
-    from grader.sandbox.pool import WorkerPool
 
     out = {}
-    with WorkerPool(1, timeout_s=120.0, state=GRADING_STATE) as pool:
+    with grading_pool(1, timeout_s=120.0) as pool:
         for s in sources:  # warm the worker: references, variants, programs
             for opts in options.values():
                 grade(_submission(s, f"warm {time.time_ns()}"), assignment, s.profile, pool=pool, options=opts)
@@ -73,12 +72,10 @@ def floor_single(sources: list[Source], assignment, options: dict[str, GradeOpti
 def floor_throughput(sources: list[Source], assignment, options: dict[str, GradeOptions], batches: int) -> dict:
     """Floor 2: submissions per second through a 2-worker pool (1 llvmpipe thread each, as grader batch sets it)."""
     from grader.grading.pipeline import prepare
-    from grader.sandbox.pool import WorkerPool
 
     out = {}
     workers = 2
-    with WorkerPool(workers, timeout_s=120.0, lp_num_threads=max(1, (os.cpu_count() or 1) // workers),
-                    state=GRADING_STATE) as pool:
+    with grading_pool(workers, timeout_s=120.0) as pool:
         for label, opts in options.items():
             def jobs(k, label=label, opts=opts):
                 return [prepare(_submission(s, f"{label} {k} {time.time_ns()}"), assignment, s.profile, opts)

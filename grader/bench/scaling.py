@@ -28,7 +28,7 @@ from typing import Any
 
 from grader.bench.corpus import Case, Source, assignment_cases, load_sources
 from grader.bench.verdict import shown, word
-from grader.grading.worker import GRADING_STATE
+from grader.grading.worker import grading_pool
 
 #: The ratio floor: a grade's worker time over the student's compile + draws, on a warm worker.
 RATIO_FLOOR = 3.0
@@ -63,12 +63,11 @@ def ratios(corpus: Path, assignments: Sequence[str], *, reps: int = 3,
            progress: Callable[[str], None] = lambda m: None) -> dict:
     """The ratio rows (one per assignment and submission) and the floor's verdict."""
     from grader.grading.pipeline import GradeOptions, grade
-    from grader.sandbox.pool import WorkerPool
     from grader.spec.assignments import resolve_assignment
 
     rows: list[dict[str, Any]] = []
     options = GradeOptions()  # as graded for real: diagnosis, model matching, images
-    with WorkerPool(1, timeout_s=120.0, state=GRADING_STATE) as pool:
+    with grading_pool(1, timeout_s=120.0) as pool:
         for name in assignments:
             progress(f"ratio: {name}")
             assignment = resolve_assignment(name)

@@ -89,8 +89,7 @@ def run_batch(source: str | Path, assignment_ref: str | Path, out: str | Path, *
               workers: int | None = None, timeout_s: float = 60.0, force: bool = False, flip: bool = False,
               progress: Progress | None = None, grader_timeout_s: float = 300.0) -> BatchReport:
     """Grade every student of `source` (folder or zip) into `out`; see the module docstring."""
-    from grader.grading.worker import GRADING_STATE
-    from grader.sandbox.pool import WorkerPool
+    from grader.grading.worker import grading_pool
 
     started = time.perf_counter()
     progress = progress or NoProgress()
@@ -138,9 +137,7 @@ def run_batch(source: str | Path, assignment_ref: str | Path, out: str | Path, *
             gradable = [(st, st.submission, key) for st, key in todo if st.submission is not None]
             if gradable:
                 n = min(workers, len(gradable))
-                threads = max(1, (os.cpu_count() or 1) // n)
-                with WorkerPool(n, timeout_s=timeout_s, lp_num_threads=threads,
-                                trusted_timeout_s=grader_timeout_s, state=GRADING_STATE) as pool, \
+                with grading_pool(n, timeout_s=timeout_s, trusted_timeout_s=grader_timeout_s) as pool, \
                         concurrent.futures.ThreadPoolExecutor(n, thread_name_prefix="grader-batch") as executor:
                     futures = {executor.submit(grade, sub, assignment, profile, pool=pool,
                                                options=GradeOptions(flip=flip), timeout_s=timeout_s): (st, key)

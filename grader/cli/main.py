@@ -156,9 +156,8 @@ def grade(
     from grader.grading.pipeline import GradeOptions
     from grader.grading.pipeline import grade as grade_submission
     from grader.grading.submissions import load_submission
-    from grader.grading.worker import GRADING_STATE
+    from grader.grading.worker import grading_pool
     from grader.interface.profiles import load_profile
-    from grader.sandbox.pool import WorkerPool
     from grader.spec.assignments import resolve_assignment
 
     a = resolve_assignment(assignment)
@@ -172,8 +171,8 @@ def grade(
         write_exports(invalid_result(err, a, prof.name), a, gradescope=gradescope, prairielearn=prairielearn)
         err_console.print(f"[bold red]invalid:[/] {escape(str(err))}", highlight=False, soft_wrap=True)
         raise typer.Exit(1) from None
-    with cache_setting(no_cache=no_cache), WorkerPool(1, timeout_s=timeout, trusted_timeout_s=grader_timeout,
-                                                                state=GRADING_STATE) as pool:
+    with cache_setting(no_cache=no_cache), grading_pool(1, timeout_s=timeout,
+                                                                  trusted_timeout_s=grader_timeout) as pool:
         result = grade_submission(submission, a, prof, pool=pool,
                                   options=GradeOptions(images=out is not None or exporting, flip=flip))
     if exporting:

@@ -64,8 +64,7 @@ def warm(
     from grader.core.errors import InputError
     from grader.engine.framestore import FrameStore, cache_dir_setting, max_bytes_setting, user_cache_dir
     from grader.grading.warming import warm as warm_assignments
-    from grader.grading.worker import GRADING_STATE
-    from grader.sandbox.pool import WorkerPool
+    from grader.grading.worker import grading_pool
     from grader.spec.assignments import builtin_assignments, resolve_assignment
 
     if bool(assignment) == all_:
@@ -76,8 +75,7 @@ def warm(
         if directory is None:
             raise InputError("the render cache is off: there is nothing to warm", field="GRADER_CACHE_DIR")
         n = workers or _os.cpu_count() or 1
-        with WorkerPool(n, timeout_s=3600.0, lp_num_threads=max(1, (_os.cpu_count() or 1) // n),
-                        state=GRADING_STATE) as pool:
+        with grading_pool(n, timeout_s=3600.0) as pool:
             report = warm_assignments(pool, chosen, progress=lambda m: err_console.print(f"warm: {m}",
                                                                                        highlight=False))
     folder = FrameStore(directory, environment=(), max_bytes=max_bytes_setting())

@@ -6,8 +6,11 @@ idle machine): they are the worker's start, not a submission's time."""
 from __future__ import annotations
 
 import importlib
+import os
+from typing import Any
 
 from grader.engine.worker import GLWorkerState
+from grader.sandbox.pool import WorkerPool
 
 GRADING_STATE = "grader.grading.worker:GradingWorkerState"
 """The name `WorkerPool(state=...)` takes for this state (resolved in the spawned workers)."""
@@ -26,4 +29,13 @@ class GradingWorkerState(GLWorkerState):
         _ = self.renderer  # the GL context and its renderer, made now
 
 
-__all__ = ["GRADING_STATE", "GradingWorkerState"]
+def grading_pool(workers: int = 1, **options: Any) -> WorkerPool:
+    """A sandbox pool of `workers` grading workers (GradingWorkerState); with several, llvmpipe's threads are
+    split between them (LP_NUM_THREADS: the CPUs // workers), so that they do not oversubscribe the machine.
+    `options`: WorkerPool's (timeout_s, trusted_timeout_s, memory_limit_bytes, ...)."""
+    if workers > 1:
+        options.setdefault("lp_num_threads", max(1, (os.cpu_count() or 1) // workers))
+    return WorkerPool(workers, state=GRADING_STATE, **options)
+
+
+__all__ = ["GRADING_STATE", "GradingWorkerState", "grading_pool"]

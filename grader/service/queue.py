@@ -46,7 +46,7 @@ from sqlalchemy.exc import IntegrityError
 
 from grader.grading.pipeline import GradeOptions, GradeResult, grade
 from grader.grading.pipeline import Submission as EngineSubmission
-from grader.grading.worker import GRADING_STATE
+from grader.grading.worker import grading_pool
 from grader.sandbox.pool import WorkerPool, WorkerStartError
 from grader.service import catalog
 from grader.service.config import Settings
@@ -155,10 +155,9 @@ class GradingQueue:
         """Start the sandboxed worker processes and the lease heartbeat (what grading needs, without threads
         that take from the queue on their own: a Celery worker's tasks call `grade_next`)."""
         workers = self.settings.workers
-        self.pool = WorkerPool(workers, timeout_s=self.settings.timeout_s,
-                               trusted_timeout_s=self.settings.grader_timeout_s,
-                               memory_limit_bytes=self.settings.worker_memory_mb * 2**20,
-                               lp_num_threads=max(1, (os.cpu_count() or 1) // workers), state=GRADING_STATE)
+        self.pool = grading_pool(workers, timeout_s=self.settings.timeout_s,
+                                 trusted_timeout_s=self.settings.grader_timeout_s,
+                                 memory_limit_bytes=self.settings.worker_memory_mb * 2**20)
         thread = threading.Thread(target=self._heartbeat, name="grader-lease-heartbeat", daemon=True)
         thread.start()
         self._threads.append(thread)

@@ -492,6 +492,14 @@ class _Normal:
         return _Normal(self.gram + gram, self.rhs + _SATURATED * rhs, self.yy + n * _SATURATED ** 2, self.pixels)
 
 
+def _grey_reduced(total: _Normal, grey: list[int], start: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The normal equations (gram, rhs) of the terms `grey` of the one problem `total` (_summed), every other term
+    held at `start`."""
+    fixed = [k for k in range(start.size) if k not in grey]
+    rhs = total.rhs - total.gram[:, fixed] @ start[fixed] if fixed else total.rhs
+    return total.gram.take(grey, 0).take(grey, 1), rhs.take(grey)
+
+
 def _summed(problems: list[_Normal]) -> _Normal:
     """The channels' problems as one, for shares the same in every channel: the sums of their Gram forms."""
     first, *rest = problems
@@ -573,10 +581,7 @@ def _fit_linear(problems: list[_Normal], grey: list[int], colour: list[int], sta
         total = _summed(problems)
         a = start.copy()
         if grey:
-            fixed = [k for k in range(start.size) if k not in grey]
-            rhs = total.rhs - total.gram[:, fixed] @ start[fixed] if fixed else total.rhs
-            a[grey] = box_least_squares(total.gram.take(grey, 0).take(grey, 1), rhs.take(grey), lower.take(grey),
-                                        upper.take(grey))
+            a[grey] = box_least_squares(*_grey_reduced(total, grey, start), lower.take(grey), upper.take(grey))
         return np.repeat(a[:, None], 3, axis=1), total.sse(a)
     names, gram, rhs = _reduced(problems, grey, colour, start)
     lo = np.array([lower[k] for k, _ in names])
@@ -597,15 +602,13 @@ def _lower_bound(problems: list[_Normal], grey: list[int], start: np.ndarray) ->
     saturated pixels' hinge and the bounds can only lower the minimum). A term with nothing on those pixels does
     not change that error, and is left out of it; -inf where the problem is singular otherwise."""
     total = _summed(problems)
-    fixed = [k for k in range(start.size) if k not in grey]
     held = start.copy()
     held[grey] = 0.0
     rest = total.sse(held)
     grey = [k for k in grey if total.gram[k, k] > 0.0]  # an all-zero column: its row of the Gram form is 0
     if not grey:
         return rest
-    rhs = (total.rhs - total.gram[:, fixed] @ start[fixed] if fixed else total.rhs).take(grey)
-    gram = total.gram.take(grey, 0).take(grey, 1)
+    gram, rhs = _grey_reduced(total, grey, held)
     try:
         x = np.linalg.solve(gram, rhs)
     except np.linalg.LinAlgError:
@@ -734,9 +737,7 @@ def _explain(student: Frame, reference: Frame, images: TermImages, threshold: fl
     K = len(terms)
     s_rgb = student.rgb
     covered = student.coverage & reference.coverage
-    # where the reference is not the clamped sum of its terms (per-vertex clamping under Gouraud shading) the
-    # linear model does not hold: such pixels are left out
-    layout = _layout(images, reference)
+    layout = _layout(images, reference)  # the term images as the fit reads them, and the pixels it may use
     s_finite = np.isfinite(s_rgb[..., 0]) & np.isfinite(s_rgb[..., 1]) & np.isfinite(s_rgb[..., 2])
     base = erode(covered) & layout.usable
     # an unclamped pow() of a negative cosine: black (or NaN) where a light's cosine is negative under the gate

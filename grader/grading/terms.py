@@ -473,7 +473,7 @@ class _Normal:
     def hinge(self, a: np.ndarray) -> float:
         if self.saturated is None or not self.saturated.shape[0]:
             return 0.0
-        return float(np.sum(np.maximum(_SATURATED - self.saturated @ a, 0.0) ** 2))
+        return _hinge(self.saturated @ a)
 
     def with_saturated(self, active: np.ndarray) -> _Normal:
         """The problem with the saturated rows `active` added, target 1 - 0.5/255 (the saturated pixels the fit leaves
@@ -490,6 +490,12 @@ class _Normal:
             rows = S[active]
             gram, rhs = rows.T @ rows, rows.sum(axis=0)
         return _Normal(self.gram + gram, self.rhs + _SATURATED * rhs, self.yy + n * _SATURATED ** 2, self.pixels)
+
+
+def _hinge(fit: np.ndarray) -> float:
+    """The saturated pixels' error of their fit: the squared shortfall below 1 - 0.5/255 (censored least
+    squares)."""
+    return float(np.sum(np.maximum(_SATURATED - fit, 0.0) ** 2))
 
 
 def _grey_reduced(total: _Normal, grey: list[int], start: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -534,7 +540,7 @@ def _fit_subset(problems: list[_Normal], grey: list[int], colour: list[int], sta
     if fits is None:
         hinge = sum(p.hinge(shares[:, c]) for c, p in enumerate(problems))
     else:
-        hinge = sum(float(np.sum(np.maximum(_SATURATED - f, 0.0) ** 2)) for f in fits)
+        hinge = sum(_hinge(f) for f in fits)
     if not colour:  # the same shares in every channel
         return shares, _summed(problems).sse(shares[:, 0]) + hinge
     return shares, sum(p.sse(shares[:, c]) for c, p in enumerate(problems)) + hinge
@@ -860,7 +866,7 @@ def _explain(student: Frame, reference: Frame, images: TermImages, threshold: fl
 
 def _twin(problems: list[_Normal], terms: list[Term], k: int) -> Term | None:
     """Another reference term whose image is (nearly) a multiple of term k's on the fitted pixels."""
-    gram = np.sum([p.gram for p in problems], axis=0)
+    gram = _summed(problems).gram
     for j, other in enumerate(terms):
         if j == k or not other.reference or not terms[k].reference:
             continue

@@ -604,6 +604,58 @@ def test_difference_box_bounds_where_a_third_image_can_tell_two_apart():
     assert difference_box(pa, pb) is difference_box(pa, pb)  # memoised
 
 
+def test_error_maps_like_another_image_are_its_own_maps_and_are_kept():
+    """error_maps_like (the second Gouraud reading's maps from the first's: grader.grading.references) gives the
+    pair's own maps bit for bit, and error_maps of that pair then returns them without computing again."""
+    from grader.imaging.compare import STUDENT, difference_box, error_maps, error_maps_like, prepare
+
+    ref, cov = shaded_disk()
+    moved = ref.copy()
+    moved[20:24, 28:35] *= 1.3
+    for stu, stu_cov in (disk(centre_x=31.0), shaded_disk()):
+        like, s = prepare(ref, cov), prepare(stu, stu_cov, STUDENT)
+        a = prepare(moved, cov)
+        box = difference_box(a, like)
+        assert box is not None
+        got = error_maps_like(a, s, like, box)
+        for mine, own in zip(got, error_maps(prepare(moved, cov), s), strict=True):  # a fresh copy: computed
+            np.testing.assert_array_equal(mine, own)
+        assert error_maps(a, s) is got
+
+
+def test_block_mean_bounds_bracket_the_exact_error_as_the_whole_maps_do():
+    """block_mean_bounds (model matching's bounds, from a block's window and the pair's sums) against
+    tolerant_mean_bounds of the whole image: within float64 rounding of them, and around the exact mean."""
+    from grader.imaging.compare import (
+        STUDENT,
+        Block,
+        BoundSums,
+        block_mean_bounds,
+        difference_box,
+        fit,
+        prepare,
+        tolerant_mean_bounds,
+    )
+
+    rng = np.random.default_rng(3)
+    ref, cov = shaded_disk()
+    for trial in range(8):
+        other, other_cov = ref.copy(), cov.copy()
+        y0, x0 = (int(v) for v in rng.integers(0, SIZE - 8, size=2))
+        y1, x1 = y0 + int(rng.integers(1, 8)), x0 + int(rng.integers(1, 8))
+        other[y0:y1, x0:x1] = rng.random((y1 - y0, x1 - x0, 3)) * 1.2
+        other_cov[y0:y1, x0:x1] = rng.random((y1 - y0, x1 - x0)) < 0.5
+        for stu, stu_cov in (disk(centre_x=31.0), shaded_disk(), (other, other_cov)):
+            graded, image, s = prepare(ref, cov), prepare(other, other_cov), prepare(stu, stu_cov, STUDENT)
+            box = difference_box(image, graded)
+            if box is None:
+                continue
+            low, high = block_mean_bounds(Block.of(image, box), s, BoundSums.of(graded, s))
+            whole = tolerant_mean_bounds(image, s)
+            assert low == pytest.approx(whole[0], abs=1e-12) and high == pytest.approx(whole[1], abs=1e-12), trial
+            assert low <= fit(image, s).tolerant_mean_error <= high
+
+
 def test_tolerant_lower_bound_brackets_the_tolerant_error():
     from grader.imaging.compare import STUDENT, fit, prepare, tolerant_lower_bound, tolerant_map, tolerant_mean_bounds
 

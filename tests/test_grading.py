@@ -419,17 +419,28 @@ def test_model_match_decides_like_the_exact_sums_and_computes_little():
         for scene in range(3):
             for m in models:
                 e = exact[m][scene]
-                if rng.random() < 0.2:
+                lo, hi = e - rng.uniform(0, 0.3), e + rng.uniform(0, 0.3)
+                draw = rng.random()
+                if draw < 0.2:
                     matcher.add(m, exact=e)
-                else:
-                    lo, hi = e - rng.uniform(0, 0.3), e + rng.uniform(0, 0.3)
+                elif draw < 0.6:
                     matcher.add(m, bounds=(lo, hi), compute=lambda e=e: computed.append(e) or e)
+                else:  # the bounds too only when asked for
+                    matcher.add(m, bound=lambda lo=lo, hi=hi: (lo, hi), compute=lambda e=e: computed.append(e) or e)
         sums = {m: sum(exact[m]) for m in models}
         assert matcher.best() == min(sums, key=sums.get), trial
     matcher = ModelMatch()
     matcher.add("a", bounds=(0.0, 0.1), compute=lambda: pytest.fail("no need to compute"))
     matcher.add("b", bounds=(0.5, 0.9), compute=lambda: pytest.fail("no need to compute"))
     assert matcher.best() == "a" and ModelMatch().best() is None
+    matcher = ModelMatch()  # "b"'s first scene alone rules it out: its second scene's bounds are never asked for
+    matcher.add("a", exact=0.1)
+    matcher.add("a", exact=0.1)
+    matcher.add("b", bound=lambda: (0.5, 0.9), compute=lambda: pytest.fail("no need to compute"))
+    matcher.add("b", bound=lambda: pytest.fail("no need to bound"), compute=lambda: pytest.fail("no need to compute"))
+    assert matcher.best() == "a"
+    with pytest.raises(ValueError, match="compute"):
+        matcher.add("c", bound=lambda: (0.0, 1.0))
 
 
 def test_matched_model_equals_the_brute_force_argmin():

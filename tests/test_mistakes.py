@@ -457,6 +457,28 @@ def test_diagnosis_shortcuts_give_the_rule_exactly(gl, renderer, scene_name, mis
         assert got == want
 
 
+def test_a_variants_kept_floor_is_the_floor_against_the_reference_asked_about(gl, renderer):
+    """The diagnosis keeps a variant's floor (block_floor: it needs no student) per variant and reference: asked
+    against another reference frame, it is that frame's floor, not the first one's."""
+    from grader.grading.diagnosis import _variant_floor
+    from grader.grading.mistakes import variant_key
+    from grader.imaging.compare import Block, block_floor, difference_box
+
+    scene = scene_named("specular-spheres")
+    ref, variant = frames(renderer, "specular-spheres", "reflect-wrong-sign")
+    other = ref.colour.copy()
+    other[..., :3] *= 0.8
+    other_ref = Frame(other, ref.coverage)
+    box = difference_box(variant.prepared(), ref.prepared())
+    block = Block.of(variant.prepared(), box)
+    key = variant_key(scene, scene.default_model, get_mistake("reflect-wrong-sign"), (ref.colour.shape[1],
+                                                                                   ref.colour.shape[0]),
+                      renderer.settings)
+    for reference in (ref, other_ref, ref):
+        np.testing.assert_array_equal(_variant_floor(key, block, reference), block_floor(block, reference.prepared()))
+    assert _variant_floor(key, block, ref) is _variant_floor(key, block, ref)
+
+
 def test_identical_variants_are_reported_as_alternatives(gl, renderer):
     """In Phong specular reflect(L, N) and V reversed both give -R.V: the first is named, the other listed."""
     ref, variant = frames(renderer, "specular-spheres", "reflect-wrong-sign")

@@ -33,13 +33,13 @@ in part of the image only (a spot's cone, the highlights). Outside that block th
 against the variant *is* the error against the reference (a tolerant error reads a 3x3 neighbourhood, and
 there both images agree), so only the block is compared; and when the student's failing pixels outside the
 block -- plus those a cheap lower bound proves failing inside it (first err(V, S) >= err(V, R) - err(R, S),
-which needs nothing new, then grader.imaging.compare.tolerant_lower_bound) -- already exceed what the rule allows the
-variant (or that bound already makes its mean error too large), it cannot explain the image and is not
-compared at all. Where the variant differs from the reference and that first bound depend on the two images
-alone, and the rest of the rule reads the variant inside the box only: so the variant's block (its colours,
-coverage and 3x3 variation there; grader.imaging.compare.Block) is kept with the variant frames (`differences`:
-in the persistent render store too, next to the frames), and a fresh process diagnoses without reading a
-variant frame at all.
+whose err(V, R) part is kept per variant and reference, then grader.imaging.compare.tolerant_lower_bound) --
+already exceed what the rule allows the variant (or that bound already makes its mean error too large), it
+cannot explain the image and is not compared at all. Where the variant differs from the reference and that
+first bound depend on the two images alone, and the rest of the rule reads the variant inside the box only: so
+the variant's block (its colours, coverage and 3x3 variation there; grader.imaging.compare.Block) is kept with
+the variant frames (`differences`: in the persistent render store too, next to the frames), and a fresh process
+diagnoses without reading a variant frame at all.
 """
 
 from __future__ import annotations
@@ -238,6 +238,24 @@ def variant_difference(renderer: Renderer, scene: Scene, model: LightingModel, m
                   lambda: variant_frame(renderer, scene, model, mistake, size, cache), reference, differences)
 
 
+_FLOORS: dict[tuple, np.ndarray] = {}
+"""block_floor of a variant's block against its reference, by (variant key, reference digest): it needs no student."""
+_FLOORS_BYTES = 64 << 20
+"""What _FLOORS may hold before it is emptied (a floor is at most a frame's area of float32)."""
+
+
+def _variant_floor(key: tuple, block: Block, reference: Frame) -> np.ndarray:
+    """block_floor(block, reference.prepared()) for the variant `key` names, memoised (read-only)."""
+    memo_key = (key, _reference_digest(reference))
+    floor = _FLOORS.get(memo_key)
+    if floor is None:
+        if sum(f.nbytes for f in _FLOORS.values()) > _FLOORS_BYTES:
+            _FLOORS.clear()
+        floor = _FLOORS[memo_key] = block_floor(block, reference.prepared())
+        floor.flags.writeable = False
+    return floor
+
+
 class DiagnosisStopped(Exception):
     """`diagnose`'s `stop` said to stop before the diagnosis was complete (there is no partial answer: the best
     explanation is the best over every applicable mistake)."""
@@ -274,8 +292,8 @@ def diagnose(renderer: Renderer, scene: Scene, model: LightingModel | None, stud
         for mistake in _applicable(scene, model, mistakes):
             if stop is not None and stop():
                 raise DiagnosisStopped(f"stopped before the variant of {mistake.id}")
-            block = block_against(variant_key(scene, model, mistake, size, renderer.settings),
-                                  partial(variant_frame, renderer, scene, model, mistake, size, cache), reference,
+            key = variant_key(scene, model, mistake, size, renderer.settings)
+            block = block_against(key, partial(variant_frame, renderer, scene, model, mistake, size, cache), reference,
                                   differences)
             if block is None:  # the variant looks exactly like the reference
                 fit_ = _Fit(ref_fit.tolerant_mean_error, ref_fit.fraction_over_threshold)
@@ -305,7 +323,7 @@ def diagnose(renderer: Renderer, scene: Scene, model: LightingModel | None, stud
                 # already (err(V, S) >= err(V, R) - err(R, S)); the other compares the student once
                 # (grader.imaging.compare.tolerant_lower_bound). Both, and the tolerant map, need only the
                 # variant's block.
-                if ruled_out(block_floor(block, ref) - ref_plain[y0:y1, x0:x1]):
+                if ruled_out(_variant_floor(key, block, reference) - ref_plain[y0:y1, x0:x1]):
                     continue
                 if ruled_out(block_lower_bound(block, student)[0]):
                     continue

@@ -3,6 +3,7 @@ match, over the scenes that can tell the models apart and the models a diagnosed
 
 from __future__ import annotations
 
+import math
 from functools import partial
 from pathlib import Path
 
@@ -17,14 +18,12 @@ from grader.imaging.compare import (
     REFERENCE,
     STUDENT,
     Block,
+    BoundSums,
     Comparison,
     block_fit,
-    block_lower_bound,
-    block_union,
+    block_mean_bounds,
     difference_box,
     fit,
-    mean_bounds,
-    tolerant_lower_bound,
     tolerant_map,
 )
 from grader.spec.conventions import LECTURE, Conventions
@@ -45,17 +44,23 @@ class ModelMatch:
     one the exact sums give."""
 
     def __init__(self) -> None:
-        self._entries: dict[str, list[list]] = {}  # model -> per scene [low, high, compute or None]
+        # model -> per scene [low, high, refine or None]; refine() gives the next (low, high, refine or None)
+        self._entries: dict[str, list[list]] = {}
 
     def add(self, model: str, *, exact: float | None = None, bounds: tuple[float, float] | None = None,
-            compute=None) -> list:
-        """Add a scene's error of `model`; returns its entry (for :meth:`share`)."""
+            compute=None, bound=None) -> list:
+        """Add a scene's error of `model`: `exact`, or `compute()` it (when needed) within `bounds` -- or within
+        what `bound()` gives, itself asked only when needed (until then the error is known to be >= 0). Returns
+        its entry (for :meth:`share`)."""
+        entry: list
         if exact is not None:
             entry = [exact, exact, None]
+        elif compute is None or (bounds is None) == (bound is None):
+            raise ValueError("add() needs an exact error, or compute with bounds or bound")
         elif bounds is not None:
-            entry = [bounds[0], bounds[1], compute]
+            entry = [bounds[0], bounds[1], partial(_exactly, compute)]
         else:
-            raise ValueError("add() needs an exact error or bounds")
+            entry = [0.0, math.inf, partial(_bounded, bound, compute)]
         self._entries.setdefault(model, []).append(entry)
         return entry
 
@@ -78,8 +83,7 @@ class ModelMatch:
             if not open_:
                 break
             _, widest = max(open_, key=lambda item: item[0])
-            widest[0] = widest[1] = widest[2]()
-            widest[2] = None
+            widest[0], widest[1], widest[2] = widest[2]()
         totals: dict[str, float] = {}
         for m in running:  # all exact: summed in scene order, as the plain sum would be
             total = 0.0
@@ -87,6 +91,16 @@ class ModelMatch:
                 total += e[0]
             totals[m] = total
         return min(totals, key=lambda m: totals[m])
+
+
+def _exactly(compute) -> tuple[float, float, None]:
+    value = compute()
+    return value, value, None
+
+
+def _bounded(bound, compute) -> tuple[float, float, partial]:
+    low, high = bound()
+    return low, high, partial(_exactly, compute)
 
 
 class ModelTee:
@@ -97,8 +111,8 @@ class ModelTee:
         self.matchers = list(dict.fromkeys(matchers))  # the same matcher once
 
     def add(self, model: str, *, exact: float | None = None, bounds: tuple[float, float] | None = None,
-            compute=None) -> list:
-        entry = self.matchers[0].add(model, exact=exact, bounds=bounds, compute=compute)
+            compute=None, bound=None) -> list:
+        entry = self.matchers[0].add(model, exact=exact, bounds=bounds, compute=compute, bound=bound)
         for m in self.matchers[1:]:
             m.share(model, entry)
         return entry
@@ -106,11 +120,6 @@ class ModelTee:
     def share(self, model: str, entry: list) -> None:
         for m in self.matchers:
             m.share(model, entry)
-
-
-#: A model's reference that differs from the graded one over at most this share of the image has its error
-#: computed at once (in that window); over more, it gets cheap bounds first (ModelMatch).
-EXACT_WINDOW_SHARE = 0.25
 
 
 def add_model_errors(matcher: ModelMatch | ModelTee, cache: WorkerCache, scene: Scene, stu: Frame, ref: Frame,
@@ -128,7 +137,8 @@ def add_model_errors(matcher: ModelMatch | ModelTee, cache: WorkerCache, scene: 
     Another model's reference (or variant) mostly looks like the graded one (Phong and Blinn-Phong differ in the
     highlights): outside the window where the two differ (grader.imaging.compare.difference_box) the student's
     tolerant map against it is the one against the graded reference, so only the window is compared, from the
-    image's Block there (kept with the diagnosis's in `cache.differences`: a fresh process reads no frame)."""
+    image's Block there (kept with the diagnosis's in `cache.differences`: a fresh process reads no frame). Such
+    an error is bounded from the window (block_mean_bounds), and computed, only as far as ModelMatch needs."""
     from grader.grading.diagnosis import block_against, variant_frame
 
     student = stu.prepared(STUDENT)
@@ -136,7 +146,7 @@ def add_model_errors(matcher: ModelMatch | ModelTee, cache: WorkerCache, scene: 
     union = graded.coverage | student.coverage
     size = (scene.image.width, scene.image.height)
     base: np.ndarray | None = None  # the student's tolerant map against the graded reference, when first needed
-    bound: tuple[np.ndarray, np.ndarray] | None = None  # its lower bound and plain maps, when first needed
+    sums: BoundSums | None = None  # its lower bound and plain maps and their sums, when first needed
 
     def windowed(block: Block) -> float:
         """The error against the image whose block (where it differs from the graded reference) is `block`."""
@@ -146,38 +156,29 @@ def add_model_errors(matcher: ModelMatch | ModelTee, cache: WorkerCache, scene: 
         return block_fit(block, student, base, union, threshold=tol.threshold).tolerant_mean_error
 
     def bounds(block: Block) -> tuple[float, float]:
-        """tolerant_mean_bounds of that image: outside the block it is the graded reference, 3x3 included."""
-        nonlocal bound
-        if bound is None:
-            bound = tolerant_lower_bound(graded, student)
-        low, plain = bound[0].copy(), bound[1].copy()
-        y0, y1, x0, x1 = block.window
-        low[y0:y1, x0:x1], plain[y0:y1, x0:x1] = block_lower_bound(block, student)
-        return mean_bounds(low, plain, block_union(block, student, union))
+        """block_mean_bounds of that image, from the window alone."""
+        nonlocal sums
+        if sums is None:
+            sums = BoundSums.of(graded, student)
+        return block_mean_bounds(block, student, sums)
 
-    height, width = graded.shape
+    def add(m: LightingModel, block: Block | None) -> list:
+        """The error against the image whose block is `block` (None: the graded reference itself); its bounds,
+        then the error, computed only when ModelMatch needs them."""
+        if block is None:  # looks exactly like the graded reference
+            return matcher.add(str(m), exact=fit(graded, student, threshold=tol.threshold).tolerant_mean_error)
+        return matcher.add(str(m), bound=partial(bounds, block), compute=partial(windowed, block))
+
     for m in all_models(scene.effects, conventions):
         if mistake is not None and mistake.defines and mistake.applies(scene, m):
             key = variant_key(scene, m, mistake, size, cache.renderer.settings)
-            block = block_against(key, partial(variant_frame, cache.renderer, scene, m, mistake, size,
-                                               cache.variants), ref, cache.differences)
-            entry = matcher.add(str(m), exact=windowed(block) if block is not None else
-                                fit(graded, student, threshold=tol.threshold).tolerant_mean_error)
-            _share_specular(matcher, scene, m, entry)
-            continue
-        if cache.frames.peek(cache.reference_key(scene, m)) is ref and not tol.penalise_out_of_range:
+            entry = add(m, block_against(key, partial(variant_frame, cache.renderer, scene, m, mistake, size,
+                                                      cache.variants), ref, cache.differences))
+        elif cache.frames.peek(cache.reference_key(scene, m)) is ref and not tol.penalise_out_of_range:
             entry = matcher.add(str(m), exact=cmp.metrics.tolerant_mean_error)  # this very comparison gave the score
         else:
-            block = block_against(("reference", cache.reference_key(scene, m)), partial(cache.reference, scene, m),
-                                  ref, cache.differences)
-            if block is None:  # looks exactly like the graded reference
-                entry = matcher.add(str(m), exact=fit(graded, student, threshold=tol.threshold).tolerant_mean_error)
-            else:
-                y0, y1, x0, x1 = block.window
-                if (y1 - y0) * (x1 - x0) <= EXACT_WINDOW_SHARE * height * width:
-                    entry = matcher.add(str(m), exact=windowed(block))
-                else:
-                    entry = matcher.add(str(m), bounds=bounds(block), compute=partial(windowed, block))
+            entry = add(m, block_against(("reference", cache.reference_key(scene, m)),
+                                         partial(cache.reference, scene, m), ref, cache.differences))
         _share_specular(matcher, scene, m, entry)
 
 

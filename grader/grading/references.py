@@ -26,6 +26,7 @@ from grader.imaging.compare import (
     compare_prepared,
     difference_box,
     error_maps,
+    error_maps_like,
     fit,
 )
 from grader.imaging.images import png_bytes, to_uint8
@@ -213,9 +214,7 @@ def closest_reference(cache: WorkerCache, scene: Scene, model: LightingModel, st
         other_prepared = other.prepared()
         box = difference_box(other_prepared, prepared)
         if box is not None:
-            y0, y1, x0, x1 = box
-            other_plain, other_tolerant = plain.copy(), tolerant.copy()
-            other_plain[y0:y1, x0:x1], other_tolerant[y0:y1, x0:x1] = error_maps(other_prepared, student, box)
+            other_plain, other_tolerant = error_maps_like(other_prepared, student, prepared, box)
             first = fit(prepared, student, threshold=tol.threshold, tolerant=tolerant)
             second = fit(other_prepared, student, threshold=tol.threshold, tolerant=other_tolerant)
             if (second.fraction_over_threshold, second.tolerant_mean_error) < \

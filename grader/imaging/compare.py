@@ -280,6 +280,21 @@ def error_maps(a: PreparedImage, b: PreparedImage,
     return _error_maps(a, b, window)
 
 
+def error_maps_like(a: PreparedImage, b: PreparedImage, like: PreparedImage,
+                    box: tuple[int, int, int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """error_maps(a, b), the same values, from error_maps(like, b) where `a` and `like` differ only inside `box`
+    (difference_box(a, like)): only the box is computed, the rest copied; memoised as error_maps(a, b) is."""
+    pairs = _MAPS.setdefault(a.screen, weakref.WeakKeyDictionary())
+    maps = pairs.get(b.screen)
+    if maps is None:
+        y0, y1, x0, x1 = box
+        plain, tolerant = (m.copy() for m in error_maps(like, b))
+        plain[y0:y1, x0:x1], tolerant[y0:y1, x0:x1] = error_maps(a, b, box)
+        plain.flags.writeable = tolerant.flags.writeable = False
+        maps = pairs[b.screen] = (plain, tolerant)
+    return maps
+
+
 _MAPS: weakref.WeakKeyDictionary[_Screen, weakref.WeakKeyDictionary] = weakref.WeakKeyDictionary()
 """Full error maps per pair of prepared screens (memoised: the score's comparison, the diagnosis's reference
 fit and model matching all ask for the student against the same reference). Read-only arrays."""
@@ -492,6 +507,44 @@ def mean_bounds(low: np.ndarray, plain: np.ndarray, union: np.ndarray) -> tuple[
     """tolerant_mean_bounds from the lower-bound and plain maps and the union of the coverages."""
     with stage("compare"):
         return max(_mean(low, union) - ROUNDING_MARGIN, 0.0), _mean(plain, union) + ROUNDING_MARGIN
+
+
+@dataclass(frozen=True)
+class BoundSums:
+    """tolerant_lower_bound's maps of a (reference, student) pair and their sums over the pair's coverage union:
+    what block_mean_bounds starts from for images that equal the reference outside a block."""
+
+    low: np.ndarray
+    plain: np.ndarray
+    union: np.ndarray
+    low_sum: float
+    plain_sum: float
+    compared: int
+
+    @classmethod
+    def of(cls, reference: PreparedImage, student: PreparedImage) -> BoundSums:
+        low, plain = tolerant_lower_bound(reference, student)
+        union = reference.coverage | student.coverage
+        with stage("compare"):
+            return cls(low, plain, union, _sum(low, union), _sum(plain, union), int(np.count_nonzero(union)))
+
+
+def block_mean_bounds(block: Block, student: PreparedImage, sums: BoundSums) -> tuple[float, float]:
+    """tolerant_mean_bounds of the block's image against `student`, where that image equals `sums`' reference
+    outside the block (as in block_fit), from the window alone: the sums outside it are `sums`' less the window's.
+    Their float64 rounding (about 1e-16 of a sum of at most an image's pixels) is far inside ROUNDING_MARGIN, so
+    these are bounds of the exact mean as tolerant_mean_bounds' are."""
+    y0, y1, x0, x1 = block.window
+    low, plain = block_lower_bound(block, student)
+    with stage("compare"):
+        before = sums.union[y0:y1, x0:x1]
+        after = block.coverage | student.coverage[y0:y1, x0:x1]
+        compared = sums.compared - int(np.count_nonzero(before)) + int(np.count_nonzero(after))
+        if not compared:
+            return 0.0, ROUNDING_MARGIN
+        low_sum = sums.low_sum - _sum(sums.low[y0:y1, x0:x1], before) + _sum(low, after)
+        plain_sum = sums.plain_sum - _sum(sums.plain[y0:y1, x0:x1], before) + _sum(plain, after)
+        return max(low_sum / compared - ROUNDING_MARGIN, 0.0), plain_sum / compared + ROUNDING_MARGIN
 
 
 _VARIATIONS: weakref.WeakKeyDictionary[PreparedImage, dict] = weakref.WeakKeyDictionary()
@@ -887,6 +940,10 @@ def _metrics(ref: _Screen, stu: _Screen, error: np.ndarray, tolerant: np.ndarray
 def _mean(values: np.ndarray, mask: np.ndarray) -> float:
     selected = values[mask]
     return float(np.mean(selected, dtype=np.float64)) if selected.size else 0.0
+
+
+def _sum(values: np.ndarray, mask: np.ndarray) -> float:
+    return float(np.sum(values[mask], dtype=np.float64))
 
 
 def _max(values: np.ndarray, mask: np.ndarray) -> float:

@@ -525,6 +525,9 @@ def _fit_subset(problems: list[_Normal], grey: list[int], colour: list[int], sta
     `augmented`: a memo of the problems with their active saturated rows, for fits of the same `problems`."""
     if all(p.saturated is None or not p.saturated.shape[0] for p in problems):
         return _fit_linear(problems, grey, colour, start, lower, upper)
+    if not grey and not colour:  # nothing free: the shares are `start`, the error theirs
+        shares = np.repeat(start[:, None], 3, axis=1)
+        return shares, _summed(problems).sse(shares[:, 0]) + sum(p.hinge(shares[:, c]) for c, p in enumerate(problems))
     shares = np.repeat(start[:, None], 3, axis=1) if warm is None else warm
     previous: list[np.ndarray] | None = None
     fits: list[np.ndarray] | None = None  # the saturated rows' fit by `shares`, when known
@@ -661,17 +664,21 @@ def _select(problems: list[_Normal], start: np.ndarray, lower: np.ndarray, upper
             cand = _fit_subset(problems, [*free, k], [], start, lower, upper, shares, memo)
             if plain is None or cand[1] < plain[3] or (cand[1] == plain[3] and k < plain[1]):
                 plain = ([k], k, cand[0], cand[1])
+        # a reshape must leave less than 1 - GAIN of the single term's error, by more than the errors' rounding
+        # (between the rounding noise of two exact fits the simpler change is the answer); one whose lower bound
+        # leaves more than that cannot, and is not fitted (nor can it be the best reshape when one is taken)
+        needed = None if plain is None else plain[3] - max(GAIN * plain[3], _BOUND_SLACK * scale)
         reshape: tuple[list[int], int, np.ndarray, float] | None = None
         for spec, shapes in groups.items():
             if spec in reshaped:
                 continue
             columns = [c for c in (spec, *shapes) if c not in free]
+            if needed is not None and _lower_bound(problems, [*free, *columns], start) > needed + _BOUND_SLACK * scale:
+                continue
             cand = _fit_subset(problems, [*free, *columns], [], start, lower, upper, shares, memo)
             if reshape is None or cand[1] < reshape[3]:
                 reshape = (columns, spec, cand[0], cand[1])
         best = plain
-        # a reshape must leave less than 1 - GAIN of the single term's error, by more than the errors' rounding
-        # (between the rounding noise of two exact fits the simpler change is the answer)
         if reshape is not None and (plain is None or plain[3] - reshape[3] > max(GAIN * plain[3],
                                                                                  _BOUND_SLACK * scale)):
             best = reshape
@@ -828,8 +835,9 @@ def _explain(student: Frame, reference: Frame, images: TermImages, threshold: fl
 
     support = np.zeros((K, 3), np.int64)
     energy = np.zeros((K, 3))
-    # column sums as products with ones (BLAS; exact counts): several times faster than sums over axis 0
-    support[idx] = np.stack([np.rint(np.ones(b.shape[0]) @ (b > _SEEN)) for b in blocks], axis=1).astype(np.int64)
+    # column sums as products with ones (BLAS; counts exact in float32 below 2^24): faster than sums over axis 0
+    support[idx] = np.stack([np.ones(b.shape[0], np.float32) @ (b > _SEEN).astype(np.float32) for b in blocks],
+                            axis=1).astype(np.int64)
     energy[idx] = np.stack([np.ones(b.shape[0]) @ b for b in blocks], axis=1)
     fits: list[TermFit] = []
     for k, term in enumerate(terms):

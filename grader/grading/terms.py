@@ -283,14 +283,17 @@ def box_least_squares(gram: np.ndarray, rhs: np.ndarray, lower: np.ndarray, uppe
     k = gram.shape[0]
     diag = np.diag(gram)
     if k and np.all(diag > 0):
+        unconstrained = None
         try:
             a = np.linalg.solve(gram, rhs)
         except np.linalg.LinAlgError:
             pass
         else:
-            if np.all(np.isfinite(a)) and np.all(a >= lower) and np.all(a <= upper):
-                return a  # the unconstrained minimum lies in the box: it is the answer
-        exact = _active_set(gram, rhs, lower, upper)
+            if np.all(np.isfinite(a)):
+                if np.all(a >= lower) and np.all(a <= upper):
+                    return a  # the unconstrained minimum lies in the box: it is the answer
+                unconstrained = a
+        exact = _active_set(gram, rhs, lower, upper, unconstrained)
         if exact is not None:
             return exact
     a = np.clip(np.zeros(k), lower, upper)
@@ -312,15 +315,17 @@ _WELL_CONDITIONED = 1e8
 """Gram matrices up to this condition number have one minimiser, which _active_set finds exactly."""
 
 
-def _active_set(gram: np.ndarray, rhs: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray | None:
+def _active_set(gram: np.ndarray, rhs: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+                start: np.ndarray | None = None) -> np.ndarray | None:
     """The box-constrained minimum by a primal active-set method (exact in finitely many steps) where `gram` is
     well conditioned, so that the minimum is unique and coordinate descent would converge to it too; None (use
-    coordinate descent) otherwise, or if it does not settle within its step bound."""
+    coordinate descent) otherwise, or if it does not settle within its step bound. It starts from `start` clipped
+    to the box (the unconstrained minimum: the unknowns inside the box are free from the first step), or from 0."""
     k = gram.shape[0]
     singular = np.linalg.svd(gram, compute_uv=False)  # the condition number, as np.linalg.cond (without its checks)
     if not singular[-1] > 0 or singular[0] / singular[-1] > _WELL_CONDITIONED:
         return None
-    a = np.clip(np.zeros(k), lower, upper)
+    a = np.clip(np.zeros(k) if start is None else start, lower, upper)
     fixed = (a <= lower) | (a >= upper)
     scale = float(np.max(np.abs(np.diag(gram)))) or 1.0
     for _ in range(4 * k + 8):

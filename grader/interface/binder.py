@@ -356,8 +356,6 @@ class Binder:
         instructor's error: the scene does not fit the profile); empty if it fits. Only names the program uses
         count: a profile may map more than a program declares."""
 
-        m = scene_matrices(scene)
-        frame = FrameContext(scene, m["view"], m["projection"], active_light_count(scene))
         shared: list[tuple[str, tuple[Ref, ...], str]] = []
         for plan in self._uniforms:
             for k, refs in enumerate(plan.elements):
@@ -371,7 +369,7 @@ class Binder:
                         suffix = f"[{k}]" if bl.leaf.array > 1 else ""
                         shared.append((f"{spec.name}.{bl.leaf.path.removesuffix('[0]')}{suffix}", leaf_refs,
                                        bl.leaf.type))
-        return shared_problems(scene, frame, shared)
+        return shared_problems(scene, shared)
 
     def _value(self, refs: tuple[Ref, ...], obj: ObjectContext | None, glsl_type: str, name: str) -> Any:
         if self._frame is None:
@@ -416,8 +414,6 @@ def scene_problems(profile: Profile, scene: Scene) -> list[str]:
     would get wrong. Needs no GL."""
     from grader.interface.vocabulary import MAX_LIGHTS
 
-    m = scene_matrices(scene)
-    frame = FrameContext(scene, m["view"], m["projection"], active_light_count(scene))
     shared: list[tuple[str, tuple[Ref, ...], str]] = []
     for spec in profile.uniforms:
         if max([len(spec.quantities)] + [len(r) for _, r in spec.by_type]) < 2:
@@ -435,14 +431,18 @@ def scene_problems(profile: Profile, scene: Scene) -> list[str]:
                 if refs is not None and len(refs) > 1:
                     suffix = f"[{k}]" if bl.leaf.array > 1 else ""
                     shared.append((f"{block.name}.{bl.leaf.path.removesuffix('[0]')}{suffix}", refs, bl.leaf.type))
-    return shared_problems(scene, frame, shared)
+    return shared_problems(scene, shared)
 
 
-def shared_problems(scene: Scene, frame: FrameContext, shared: list[tuple[str, tuple[Ref, ...], str]]) -> list[str]:
+def shared_problems(scene: Scene, shared: list[tuple[str, tuple[Ref, ...], str]]) -> list[str]:
     """For each uniform that feeds several quantities (name, its refs, its GLSL type): the first place (the
     frame, or an object for per-object quantities) where `scene` gives them different values."""
     from grader.engine.geometry import object_geometry
 
+    if not shared:  # nothing to disagree
+        return []
+    m = scene_matrices(scene)
+    frame = FrameContext(scene, m["view"], m["projection"], active_light_count(scene))
     objects: list[tuple[int | None, ObjectContext | None]] = [
         (j, ObjectContext(g.model, g.model_it, o.material)) for j, o in enumerate(scene.objects)
         for g in [object_geometry(o)]]

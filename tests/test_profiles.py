@@ -4,6 +4,7 @@ every mismatch named."""
 
 from __future__ import annotations
 
+import dataclasses
 import re
 from pathlib import Path
 
@@ -919,6 +920,12 @@ def test_profiles_pickle_for_sandbox_workers():
         again = pickle.loads(pickle.dumps(profile))
         assert again == profile and again.path == profile.path
         assert again.resolve_uniform("u_lights[3].position") == profile.resolve_uniform("u_lights[3].position")
+        assert pickle.loads(pickle.dumps(profile)) is again  # parsed once per process: every job carries one
+    # another file's data (the same name) is parsed anew, never taken for the one before
+    pv227 = load_profile("pv227")
+    changed = dataclasses.replace(pv227, raw={**pv227.raw, "description": "another course's pv227"})
+    again = pickle.loads(pickle.dumps(changed))
+    assert again.description == "another course's pv227" and again is not pickle.loads(pickle.dumps(pv227))
 
 
 def test_every_direction_handed_over_is_a_unit_vector():

@@ -9,6 +9,7 @@ by index and name: `blocks[0] (Lights).members[1] (lamps).quantity`.
 from __future__ import annotations
 
 import difflib
+import json
 import re
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
@@ -649,7 +650,18 @@ def parse_profile(data: dict[str, Any], *, source: str = "<profile>", default_na
 
 
 def _unpickle_profile(raw: dict[str, Any], name: str, path: Path | None) -> Profile:
-    return replace(parse_profile(raw, source=str(path or name), default_name=name), path=path)
+    """The profile of that file data, parsed once per process (a sandbox worker receives one with every job;
+    parsing it takes longer than drawing a small scene). Profiles are immutable, so one object serves all."""
+    key = (json.dumps(raw, sort_keys=True, default=str), name, str(path))
+    found = _UNPICKLED.get(key)
+    if found is None:
+        if len(_UNPICKLED) >= 32:
+            _UNPICKLED.pop(next(iter(_UNPICKLED)))
+        found = _UNPICKLED[key] = replace(parse_profile(raw, source=str(path or name), default_name=name), path=path)
+    return found
+
+
+_UNPICKLED: dict[tuple[str, str, str], Profile] = {}
 
 
 def load_profile_file(path: str | Path) -> Profile:

@@ -307,17 +307,21 @@ def diagnose(renderer: Renderer, scene: Scene, model: LightingModel | None, stud
                 over_outside = ref_fit.pixels_over_threshold - int(np.count_nonzero(ref_over[y0:y1, x0:x1]))
                 if compared and over_outside / compared > allowed:
                     continue
-                sum_outside = ref_sum - float(np.sum(ref_tolerant[y0:y1, x0:x1][ref_union[y0:y1, x0:x1]],
-                                                     dtype=np.float64))
+                outside: list[float] = []  # the reference's error sum outside the box, once needed
 
                 def ruled_out(low: np.ndarray) -> bool:
                     """`low` <= the tolerant error inside the box proves the variant cannot explain the image."""
                     if not compared:
                         return False
                     over = over_outside + int(np.count_nonzero((low > threshold) & union_box))
-                    error = (sum_outside + float(np.sum(np.maximum(low, 0.0)[union_box], dtype=np.float64))) \
+                    if over / compared > allowed:
+                        return True
+                    if not outside:
+                        outside.append(ref_sum - float(np.sum(ref_tolerant[y0:y1, x0:x1][ref_union[y0:y1, x0:x1]],
+                                                              dtype=np.float64)))
+                    error = (outside[0] + float(np.sum(np.maximum(low, 0.0)[union_box], dtype=np.float64))) \
                         / compared
-                    return over / compared > allowed or error - _SUM_MARGIN > allowed_error
+                    return error - _SUM_MARGIN > allowed_error
 
                 # Inside it, two lower bounds of the tolerant error: the cheaper one uses only what is known
                 # already (err(V, S) >= err(V, R) - err(R, S)); the other compares the student once

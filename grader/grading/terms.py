@@ -170,6 +170,8 @@ class TermImages:
     undefined: dict[int, np.ndarray] = field(default_factory=dict)
     layouts: dict[int, _Layout] = field(default_factory=dict, compare=False, repr=False)
     """The fit's layout of these images against a reference frame (_layout), by the frame's id."""
+    beyond: dict[int, np.ndarray] = field(default_factory=dict, compare=False, repr=False)
+    """Per light of `undefined`: the pixels over UNDEFINED_REACH pixels from its area (_undefined_area), once asked."""
 
     @classmethod
     def of(cls, images: Mapping[str, np.ndarray], terms: list[Term] | tuple[Term, ...]) -> TermImages:
@@ -759,7 +761,7 @@ def _explain(student: Frame, reference: Frame, images: TermImages, threshold: fl
     s_finite = np.isfinite(s_rgb[..., 0]) & np.isfinite(s_rgb[..., 1]) & np.isfinite(s_rgb[..., 2])
     base = erode(covered) & layout.usable
     # an unclamped pow() of a negative cosine: black (or NaN) where a light's cosine is negative under the gate
-    hole, undefined = _undefined_area(s_rgb, reference.rgb, base, images.undefined, threshold)
+    hole, undefined = _undefined_area(s_rgb, reference.rgb, base, images, threshold)
     valid = base & s_finite & ~hole
     lower = np.array([-_BACK_BOUND if t.kind == "diffuse-back" else 0.0 for t in terms])
     upper = np.array([_BACK_BOUND if t.kind == "diffuse-back" else _SHARE_BOUND for t in terms])
@@ -770,7 +772,9 @@ def _explain(student: Frame, reference: Frame, images: TermImages, threshold: fl
               for t in terms if t.kind == "specular" and all(f"{kind}-{t.light}" in index for kind in SHAPE_KINDS)}
 
     rows = np.flatnonzero(valid[covered])  # the fitted pixels among the covered ones
-    y_valid = np.clip(s_rgb[valid].astype(np.float64), 0.0, 1.0)  # (N, 3)
+    # the student's covered pixels as on screen (NaN / Inf: 0 / 1), and the fitted ones among them (finite there)
+    y_cov = np.clip(np.nan_to_num(s_rgb[covered].astype(np.float64), nan=0.0, posinf=1.0, neginf=0.0), 0.0, 1.0)
+    y_valid = y_cov[rows]  # (N, 3)
     # a saturated pixel only says "at least 1": in its channel's fit it is a lower bound (censored least squares)
     masks = [y_valid[:, c] < _SATURATED for c in range(3)]
     targets = [y_valid[masks[c], c] for c in range(3)]
@@ -825,7 +829,6 @@ def _explain(student: Frame, reference: Frame, images: TermImages, threshold: fl
     reshaped = [idx[i] for i in selection.reshaped]
 
     # the residual over every covered pixel (NaN / Inf of the student: shown as 0 / 1, as on screen)
-    y_cov = np.clip(np.nan_to_num(s_rgb[covered].astype(np.float64), nan=0.0, posinf=1.0, neginf=0.0), 0.0, 1.0)
     fitted = np.clip(np.stack([on_covered[c][:, :m] @ selection.shares[:, c].astype(np.float32) for c in range(3)],
                               axis=1), 0.0, 1.0)
     r_cov = y_cov - fitted
@@ -905,11 +908,12 @@ def _largest_magnitude(rgb: np.ndarray) -> np.ndarray:
 
 
 def _undefined_area(s_rgb: np.ndarray, ref_rgb: np.ndarray, base: np.ndarray,
-                    negative: Mapping[int, np.ndarray], threshold: float) -> tuple[np.ndarray, dict[int, float]]:
+                    images: TermImages, threshold: float) -> tuple[np.ndarray, dict[int, float]]:
     """The student's black (or NaN) pixels that an unclamped pow() of a negative cosine explains, and per light
-    whose negative-cosine area (`negative`) they fill the fraction of it that is black. A light's area is judged
-    when it has MIN_SUPPORT fitted pixels: black on over UNDEFINED_HIT of them, and over UNDEFINED_INSIDE of the
-    student's black pixels (where the reference is not black) within UNDEFINED_REACH pixels of it."""
+    whose negative-cosine area (`images.undefined`) they fill the fraction of it that is black. A light's area is
+    judged when it has MIN_SUPPORT fitted pixels: black on over UNDEFINED_HIT of them, and over UNDEFINED_INSIDE of
+    the student's black pixels (where the reference is not black) within UNDEFINED_REACH pixels of it."""
+    negative = images.undefined
     hole = np.zeros(base.shape, bool)
     if not negative:
         return hole, {}
@@ -925,9 +929,12 @@ def _undefined_area(s_rgb: np.ndarray, ref_rgb: np.ndarray, base: np.ndarray,
         if n_inside < MIN_SUPPORT:
             continue
         hit = float(np.count_nonzero(inside & dark)) / n_inside
-        reach = ~area
-        for _ in range(UNDEFINED_REACH):
-            reach = erode(reach)
+        reach = images.beyond.get(light)
+        if reach is None:  # the scene's alone: kept with its images
+            reach = ~area
+            for _ in range(UNDEFINED_REACH):
+                reach = erode(reach)
+            images.beyond[light] = reach
         near = dark & ~reach
         if hit > UNDEFINED_HIT and np.count_nonzero(near) > UNDEFINED_INSIDE * n_dark:
             found[light] = hit

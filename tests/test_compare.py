@@ -695,6 +695,11 @@ def test_variation_is_the_largest_neighbour_difference_whole_and_in_windows(seed
     rgb = (rng.random((h, w, 3)) * rng.choice([1e-3, 1.0, 3.0])).astype(np.float32)
     rgb[rng.random((h, w)) < 0.05] = np.nan
     coverage = rng.random((h, w)) < 0.8
+    if seed % 2:  # covered in a block only, away from the edges or touching one (the whole map's shortcut)
+        top, left = int(rng.integers(0, h)), int(rng.integers(0, w))
+        coverage[:top] = False
+        coverage[:, :left] = False
+        coverage[top + int(rng.integers(1, 8)):] = False
     shown = np.nan_to_num(np.clip(rgb, 0, 1)) * coverage[..., None]
     padded = np.pad(shown, ((1, 1), (1, 1), (0, 0)), mode="edge")
     expected = np.zeros((h, w), np.float32)

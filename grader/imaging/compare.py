@@ -547,18 +547,19 @@ def block_mean_bounds(block: Block, student: PreparedImage, sums: BoundSums) -> 
         return max(low_sum / compared - ROUNDING_MARGIN, 0.0), plain_sum / compared + ROUNDING_MARGIN
 
 
-_VARIATIONS: weakref.WeakKeyDictionary[PreparedImage, dict] = weakref.WeakKeyDictionary()
+_VARIATIONS: weakref.WeakKeyDictionary[_Screen, dict] = weakref.WeakKeyDictionary()
+"""variation() per screen (an image prepared for two roles shares one when no pixel fails) and window."""
 
 
 def variation(image: PreparedImage, window: tuple[int, int, int, int] | None = None) -> np.ndarray:
     """(H, W) float32: max over the 3x3 neighbourhood q of err(X[p], X[q]) on the matching-ready image (or its
-    `window` (y0, y1, x0, x1): exactly the full map's values there). Memoised per prepared image and window;
+    `window` (y0, y1, x0, x1): exactly the full map's values there). Memoised per image (its screen) and window;
     read-only.
 
     Computed as ``max(max_q X[q] - X[p], X[p] - min_q X[q])`` per channel, the 3x3 max and min separable: the
     same float32 values as the maximum of ``|X[p] - X[q]|`` over the neighbours (rounding is monotone, so the
     largest rounded difference is the rounded difference of the extreme neighbour), in a third of the work."""
-    memo = _VARIATIONS.setdefault(image, {})
+    memo = _VARIATIONS.setdefault(image.screen, {})
     full = memo.get(None)
     if full is not None:
         if window is None:
@@ -570,9 +571,21 @@ def variation(image: PreparedImage, window: tuple[int, int, int, int] | None = N
     v = memo.get(key)
     if v is None:
         with stage("compare"):
-            v = _variation(image.screen.padded, (0, height, 0, width) if key is None else key)
+            v = _variation(image.screen.padded, key) if key is not None else _full_variation(image)
         v.flags.writeable = False
         memo[key] = v
+    return v
+
+
+def _full_variation(image: PreparedImage) -> np.ndarray:
+    """variation() of the whole image, computed over its covered box and a 1-pixel ring: elsewhere every pixel of
+    a 3x3 is background (0 on screen, edge padding included), so the variation there is 0."""
+    height, width = image.shape
+    box = image.covered_box
+    v = np.zeros((height, width), np.float32)
+    if box is not None:
+        y0, y1, x0, x1 = max(box[0] - 1, 0), min(box[1] + 1, height), max(box[2] - 1, 0), min(box[3] + 1, width)
+        v[y0:y1, x0:x1] = _variation(image.screen.padded, (y0, y1, x0, x1))
     return v
 
 

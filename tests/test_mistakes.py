@@ -479,6 +479,43 @@ def test_a_variants_kept_floor_is_the_floor_against_the_reference_asked_about(gl
     assert _variant_floor(key, block, ref) is _variant_floor(key, block, ref)
 
 
+def test_the_likely_mistakes_tried_first_change_nothing_but_the_work(gl, renderer, monkeypatch):
+    """diagnose(likely=...) tries those mistakes first (the pipeline passes the other scenes' diagnoses): the
+    same diagnosis whatever is named, ties included (reflect-wrong-sign and eye-vector-reversed render the same
+    image: the registry's first is named), and fewer variants compared in full once the best is known."""
+    import grader.grading.diagnosis as diagnosis_module
+
+    compared: list[int] = []
+    block_fit = diagnosis_module.block_fit
+
+    def counted(*args, **kwargs):
+        compared.append(1)
+        return block_fit(*args, **kwargs)
+
+    monkeypatch.setattr(diagnosis_module, "block_fit", counted)
+
+    def student_of(variant: Frame) -> Frame:
+        noise = np.random.default_rng(11).uniform(-1.5 / 255, 1.5 / 255, variant.colour.shape).astype(np.float32)
+        noise[..., 3] = 0
+        return Frame(variant.colour + noise * variant.coverage[..., None], variant.coverage)
+
+    def diagnosed(scene_name: str, mistake_id: str, likely: tuple[str, ...]):
+        ref, variant = frames(renderer, scene_name, mistake_id)
+        compared.clear()
+        found = diagnose(renderer, scene_named(scene_name), None, student_of(variant), threshold=THRESHOLD,
+                         reference_frame=ref, cache=_FRAMES, likely=likely)
+        return found, len(compared)
+
+    plain, _ = diagnosed("specular-spheres", "reflect-wrong-sign", ())
+    assert plain.mistake_id == "reflect-wrong-sign" and "eye-vector-reversed" in plain.alternatives
+    for likely in (("eye-vector-reversed",), ("eye-vector-reversed", "reflect-wrong-sign"), ("no-attenuation",)):
+        assert diagnosed("specular-spheres", "reflect-wrong-sign", likely)[0] == plain, likely
+    plain, work = diagnosed("normal-matrix", "eye-at-origin", ())
+    assert plain.mistake_id == "eye-at-origin"
+    found, fewer = diagnosed("normal-matrix", "eye-at-origin", ("eye-at-origin",))
+    assert found == plain and fewer < work
+
+
 def test_identical_variants_are_reported_as_alternatives(gl, renderer):
     """In Phong specular reflect(L, N) and V reversed both give -R.V: the first is named, the other listed."""
     ref, variant = frames(renderer, "specular-spheres", "reflect-wrong-sign")

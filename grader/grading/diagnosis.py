@@ -39,7 +39,9 @@ cannot explain the image and is not compared at all. Where the variant differs f
 first bound depend on the two images alone, and the rest of the rule reads the variant inside the box only: so
 the variant's block (its colours, coverage and 3x3 variation there; grader.imaging.compare.Block) is kept with
 the variant frames (`differences`: in the persistent render store too, next to the frames), and a fresh process
-diagnoses without reading a variant frame at all.
+diagnoses without reading a variant frame at all. Once a variant explains the image, the same bounds also rule
+out every variant that could be neither the best nor an alternative to it (a mean error over ALTERNATIVE_SLACK of
+the best so far); the pipeline names the mistakes of the student's other scenes as `likely`, tried first.
 """
 
 from __future__ import annotations
@@ -264,13 +266,16 @@ class DiagnosisStopped(Exception):
 def diagnose(renderer: Renderer, scene: Scene, model: LightingModel | None, student_frame: Frame, *,
              threshold: float, reference_frame: Frame | None = None, cache: FrameCache | None = None,
              mistakes: Iterable[Mistake] = MISTAKES, stop: Callable[[], bool] | None = None,
-             differences: DifferenceCache | None = None) -> Diagnosis | None:
+             differences: DifferenceCache | None = None, likely: Iterable[str] = ()) -> Diagnosis | None:
     """The known mistake that explains `student_frame` clearly better than the reference, or None.
 
     Renders every mistake of `mistakes` that applies to (scene, model) at the student image's size and
     applies the rule of this module's docstring. `reference_frame` (same size) saves a render. `stop` is asked
     before each variant; when it answers True, DiagnosisStopped is raised (a time bound: grader.grading.pipeline).
     `cache` keeps the variant frames, `differences` where they differ from the reference (module docstring).
+    `likely`: ids of mistakes to try first (the student's other scenes' diagnoses). Once a variant explains the
+    image, the others need only be compared as far as they could still be the best or an alternative to it, so
+    finding it early saves work; the answer is the same in any order (ties go to the registry's order).
     """
     model = model or scene.default_model
     size = _size(student_frame)
@@ -287,9 +292,14 @@ def diagnose(renderer: Renderer, scene: Scene, model: LightingModel | None, stud
         ref_over = (ref_tolerant > threshold) & ref_union
         ref_sum = float(np.sum(ref_tolerant[ref_union], dtype=np.float64))
         allowed = min(ERROR_RATIO * ref_fit.fraction_over_threshold, MAX_VARIANT_FRACTION)
+        # the largest mean error a variant may have and still matter: explain the image (the rule) and, once one
+        # does, be the best or within ALTERNATIVE_SLACK of the best so far (the best only gets better)
         allowed_error = ERROR_RATIO * ref_fit.tolerant_mean_error
-        explaining: list[tuple[Mistake, _Fit]] = []
-        for mistake in _applicable(scene, model, mistakes):
+        explaining: list[tuple[int, Mistake, _Fit]] = []  # (registry position, ...)
+        applicable = _applicable(scene, model, mistakes)
+        first = set(likely)
+        for position in sorted(range(len(applicable)), key=lambda i: applicable[i].id not in first):
+            mistake = applicable[position]
             if stop is not None and stop():
                 raise DiagnosisStopped(f"stopped before the variant of {mistake.id}")
             key = variant_key(scene, model, mistake, size, renderer.settings)
@@ -336,11 +346,13 @@ def diagnose(renderer: Renderer, scene: Scene, model: LightingModel | None, stud
             if (fit_.error <= ERROR_RATIO * ref_fit.tolerant_mean_error
                     and fit_.fraction <= ERROR_RATIO * ref_fit.fraction_over_threshold
                     and fit_.fraction <= MAX_VARIANT_FRACTION):
-                explaining.append((mistake, fit_))
+                explaining.append((position, mistake, fit_))
+                allowed_error = min(allowed_error, ALTERNATIVE_SLACK * fit_.error + 1e-9)
         if not explaining:
             return None
-        best, best_fit = min(explaining, key=lambda item: item[1].error)  # min keeps the first of equal errors
-        alternatives = tuple(m.id for m, f in explaining
+        ranked = [(m, f) for _, m, f in sorted(explaining, key=lambda item: item[0])]  # the registry's order
+        best, best_fit = min(ranked, key=lambda item: item[1].error)  # min keeps the first of equal errors
+        alternatives = tuple(m.id for m, f in ranked
                              if m is not best and f.error <= ALTERNATIVE_SLACK * best_fit.error + 1e-9)
         return Diagnosis(best.id, best.title, best.hint_for(scene, model),
                          error_vs_reference=ref_fit.tolerant_mean_error, error_vs_variant=best_fit.error,

@@ -572,7 +572,7 @@ def _grade_job(job: GradeJob, phases: _Phases) -> GradeResult:
                 visible = d.entry.visibility == "visible"
                 diagnosis = None
                 if job.options.diagnose and d.score < 100 and not phases.grader_over():
-                    diagnosis = _diagnose(cache, renderer, d, model, tol, phases)
+                    diagnosis = _diagnose(cache, renderer, d, model, tol, phases, likely=diagnosed)
                     if diagnosis:
                         diagnosed.append(diagnosis["mistake_id"])
                         if visible:
@@ -618,9 +618,11 @@ def _grade_job(job: GradeJob, phases: _Phases) -> GradeResult:
         result.duration_s = time.perf_counter() - started
 
 
-def _diagnose(cache, renderer: Renderer, d: _Drawn, model, tol, phases: _Phases) -> dict | None:
+def _diagnose(cache, renderer: Renderer, d: _Drawn, model, tol, phases: _Phases, *,
+              likely: list[str]) -> dict | None:
     """The scene's diagnosis (grader.grading.diagnosis) as result data; None when nothing explains it, or when
-    the grader's bound came first (diagnose stops between variants: `phases.grader_over`)."""
+    the grader's bound came first (diagnose stops between variants: `phases.grader_over`). `likely`: the
+    mistakes diagnosed so far (tried first: the same answer, found sooner)."""
     from grader.grading.diagnosis import DiagnosisStopped, diagnose
     if len(cache.variants) > 256:  # ~1 MB per frame: keep a long-lived worker's memory bounded
         cache.variants.clear()
@@ -628,7 +630,8 @@ def _diagnose(cache, renderer: Renderer, d: _Drawn, model, tol, phases: _Phases)
         cache.differences.clear()
     try:
         found = diagnose(renderer, d.scene, model, d.stu, threshold=tol.threshold, reference_frame=d.ref,
-                         cache=cache.variants, stop=phases.grader_over, differences=cache.differences)
+                         cache=cache.variants, stop=phases.grader_over, differences=cache.differences,
+                         likely=likely)
     except DiagnosisStopped:
         return None
     return found.to_dict() if found else None

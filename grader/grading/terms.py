@@ -662,25 +662,32 @@ def _select(problems: list[_Normal], start: np.ndarray, lower: np.ndarray, upper
     while len(order) < MAX_FREED and sse > floor:
         plain: tuple[list[int], int, np.ndarray, float] | None = None
         # the candidates by a lower bound of their error, best first: one whose bound is above the best error
-        # found so far cannot be the best, and is not fitted (the choice is the same as fitting every one)
+        # found so far cannot be the best, nor, with no reshape left to weigh against the best, one that cannot
+        # gain enough to be freed: neither is fitted (the choice is the same as fitting every one)
         bounds = {k: _lower_bound(problems, [*free, k], start) for k in range(start.size)
                   if k not in free and k not in shape_columns}
+        gainful = None if any(spec not in reshaped for spec in groups) else sse - max(GAIN * sse, floor)
         for k in sorted(bounds, key=lambda j: (bounds[j], j)):
             if plain is not None and bounds[k] > plain[3] + _BOUND_SLACK * scale:
+                break
+            if gainful is not None and bounds[k] > gainful + _BOUND_SLACK * scale:
                 break
             cand = _fit_subset(problems, [*free, k], [], start, lower, upper, shares, memo)
             if plain is None or cand[1] < plain[3] or (cand[1] == plain[3] and k < plain[1]):
                 plain = ([k], k, cand[0], cand[1])
         # a reshape must leave less than 1 - GAIN of the single term's error, by more than the errors' rounding
-        # (between the rounding noise of two exact fits the simpler change is the answer); one whose lower bound
-        # leaves more than that cannot, and is not fitted (nor can it be the best reshape when one is taken)
-        needed = None if plain is None else plain[3] - max(GAIN * plain[3], _BOUND_SLACK * scale)
+        # (between the rounding noise of two exact fits the simpler change is the answer), and gain enough to be
+        # taken at all (if it beats the single term, the single term gains less); one whose lower bound leaves
+        # more than that cannot, and is not fitted (nor can it be the best reshape when one is taken)
+        needed = sse - max(GAIN * sse, floor)
+        if plain is not None:
+            needed = min(needed, plain[3] - max(GAIN * plain[3], _BOUND_SLACK * scale))
         reshape: tuple[list[int], int, np.ndarray, float] | None = None
         for spec, shapes in groups.items():
             if spec in reshaped:
                 continue
             columns = [c for c in (spec, *shapes) if c not in free]
-            if needed is not None and _lower_bound(problems, [*free, *columns], start) > needed + _BOUND_SLACK * scale:
+            if _lower_bound(problems, [*free, *columns], start) > needed + _BOUND_SLACK * scale:
                 continue
             cand = _fit_subset(problems, [*free, *columns], [], start, lower, upper, shares, memo)
             if reshape is None or cand[1] < reshape[3]:

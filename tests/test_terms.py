@@ -344,28 +344,29 @@ def test_skipping_candidates_by_their_lower_bound_chooses_as_fitting_every_one(m
     scene_name, _ = ONE_TERM[mistake_id]
     scene, ref, stu = _frames(scene_name, mistake_id)
     images = render_terms(renderer(), scene, scene.default_model, (scene.image.width, scene.image.height))
-    fitted: list[tuple[list[int], float]] = []
-    bounds: dict[tuple[int, ...], float] = {}
+    fitted: list[tuple[tuple[tuple[int, ...], tuple[int, ...]], float]] = []
+    bounds: dict[tuple[tuple[int, ...], tuple[int, ...]], float] = {}
     fit_subset, lower_bound = terms._fit_subset, terms._lower_bound
 
     def counted_fit(problems, grey, colour, *args, **kwargs):
         out = fit_subset(problems, grey, colour, *args, **kwargs)
-        if not colour:
-            fitted.append((list(grey), out[1]))
+        fitted.append(((tuple(grey), tuple(colour)), out[1]))
         return out
 
-    def recorded_bound(problems, grey, start):
-        bounds[tuple(grey)] = value = lower_bound(problems, grey, start)
+    def recorded_bound(problems, grey, start, colour=()):
+        bounds[(tuple(grey), tuple(colour))] = value = lower_bound(problems, grey, start, colour)
         return value
 
     monkeypatch.setattr(terms, "_fit_subset", counted_fit)
     monkeypatch.setattr(terms, "_lower_bound", recorded_bound)
     pruned = explain(stu, ref, images, threshold=THRESHOLD)
     pruned_fits = len(fitted)
-    for grey, error in fitted:
-        if tuple(grey) in bounds:
-            assert bounds[tuple(grey)] <= error + 1e-9 * max(error, 1.0), (grey, bounds[tuple(grey)], error)
-    monkeypatch.setattr(terms, "_lower_bound", lambda problems, grey, start: -np.inf)  # rules nothing out
+    if mistake_id != "shininess-ignored":  # its selection ends before the per-channel step
+        assert any(colour for _, colour in bounds), "no per-channel candidate was bounded"
+    for key, error in fitted:
+        if key in bounds:
+            assert bounds[key] <= error + 1e-9 * max(error, 1.0), (key, bounds[key], error)
+    monkeypatch.setattr(terms, "_lower_bound", lambda problems, grey, start, colour=(): -np.inf)  # rules nothing out
     fitted.clear()
     every = explain(stu, ref, images, threshold=THRESHOLD)
     assert pruned_fits < len(fitted)  # the bounds did skip candidates

@@ -31,7 +31,7 @@ of fitted pixels where it exceeds the assignment's threshold, reported over UNEX
 
 from __future__ import annotations
 
-from collections.abc import Mapping, MutableMapping
+from collections.abc import Mapping, MutableMapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -612,11 +612,18 @@ def _fit_linear(problems: list[_Normal], grey: list[int], colour: list[int], sta
     return shares, sum(p.sse(shares[:, c]) for c, p in enumerate(problems))
 
 
-def _lower_bound(problems: list[_Normal], grey: list[int], start: np.ndarray) -> float:
-    """A lower bound of _fit_subset's error with the terms `grey` freed (one share for all channels, the others
-    at `start`): the least-squares error of the unsaturated pixels alone, without the box (dropping the
-    saturated pixels' hinge and the bounds can only lower the minimum). A term with nothing on those pixels does
-    not change that error, and is left out of it; -inf where the problem is singular otherwise."""
+def _lower_bound(problems: list[_Normal], grey: list[int], start: np.ndarray, colour: Sequence[int] = ()) -> float:
+    """A lower bound of _fit_subset's error with the terms `grey` freed (one share for all channels) and `colour`
+    (one per channel), the others at `start`: the least-squares error of the unsaturated pixels alone, without the
+    box (dropping the saturated pixels' hinge and the bounds can only lower the minimum). A term with nothing on
+    those pixels does not change that error, and is left out of it; -inf where the problem is singular otherwise."""
+    if colour:
+        held = start.copy()
+        held[[*grey, *colour]] = 0.0
+        rest = sum(p.sse(held) for p in problems)
+        _, gram, rhs = _reduced(problems, grey, list(colour), held)
+        keep = np.flatnonzero(np.diag(gram) > 0.0)  # an all-zero column: its row of the Gram form is 0
+        return rest if not keep.size else _minimum(rest, gram[np.ix_(keep, keep)], rhs[keep])
     total = _summed(problems)
     held = start.copy()
     held[grey] = 0.0
@@ -624,7 +631,11 @@ def _lower_bound(problems: list[_Normal], grey: list[int], start: np.ndarray) ->
     grey = [k for k in grey if total.gram[k, k] > 0.0]  # an all-zero column: its row of the Gram form is 0
     if not grey:
         return rest
-    gram, rhs = _grey_reduced(total, grey, held)
+    return _minimum(rest, *_grey_reduced(total, grey, held))
+
+
+def _minimum(rest: float, gram: np.ndarray, rhs: np.ndarray) -> float:
+    """min over x of rest - 2 x.rhs + x^T gram x (-inf where gram is singular)."""
     try:
         x = np.linalg.solve(gram, rhs)
     except np.linalg.LinAlgError:
@@ -711,6 +722,8 @@ def _select(problems: list[_Normal], start: np.ndarray, lower: np.ndarray, upper
         if k in reshaped:  # a reshaped highlight keeps one share per column
             continue
         rest = [j for j in free if j != k and j not in colour]
+        if _lower_bound(problems, rest, start, [*colour, k]) > sse - max(GAIN * sse, floor) + _BOUND_SLACK * scale:
+            continue  # cannot gain enough: not fitted
         cand_shares, cand_sse = _fit_subset(problems, rest, [*colour, k], start, lower, upper, shares, memo)
         if sse - cand_sse > max(GAIN * sse, floor):
             colour.append(k)

@@ -334,11 +334,13 @@ def test_the_active_set_minimum_is_coordinate_descents():
         assert np.allclose(box_least_squares(gram, rhs, lower, upper), a, atol=1e-7)
 
 
-@pytest.mark.parametrize("mistake_id", ["shininess-ignored", "first-light-only", "no-clamp-diffuse",
-                                        "specular-diffuse-colour"])
+@pytest.mark.parametrize("mistake_id", ["shininess-ignored", "first-light-only",
+                                        "no-clamp-diffuse", "specular-diffuse-colour"])
 def test_skipping_candidates_by_their_lower_bound_chooses_as_fitting_every_one(mistake_id: str, monkeypatch):
-    """The selection fits a candidate only when its lower bound (_lower_bound) does not rule it out: the report
-    is the one of fitting every candidate, share for share; and each bound is below the candidate's error."""
+    """The selection fits a candidate only when its lower bound (_lower_bound) does not rule it out (the single
+    terms first, or a reshape first when its bound is the lowest: then a single term only if it could stop it):
+    the report is the one of fitting every candidate, share for share; and each bound is below the candidate's
+    error."""
     from grader.grading import terms
 
     scene_name, _ = ONE_TERM[mistake_id]

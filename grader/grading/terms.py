@@ -31,8 +31,9 @@ of fitted pixels where it exceeds the assignment's threshold, reported over UNEX
 
 from __future__ import annotations
 
-from collections.abc import Mapping, MutableMapping, Sequence
+from collections.abc import Callable, Mapping, MutableMapping, Sequence
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -644,6 +645,52 @@ def _minimum(rest: float, gram: np.ndarray, rhs: np.ndarray) -> float:
     return value if np.isfinite(value) else -np.inf
 
 
+_Candidate = tuple[list[int], int, np.ndarray, float]
+"""A selection step's candidate: (the columns it frees, the term it counts as, its shares, its error)."""
+
+
+def _fit_freeing(problems: list[_Normal], free: list[int], start: np.ndarray, lower: np.ndarray,
+                 upper: np.ndarray, shares: np.ndarray, memo: dict[tuple[int, bytes], _Normal],
+                 columns: list[int]) -> tuple[np.ndarray, float]:
+    """_fit_subset with `columns` freed besides `free` (one share for all channels), from `shares`."""
+    return _fit_subset(problems, [*free, *columns], [], start, lower, upper, shares, memo)
+
+
+def _best_plain(fit: Callable[[list[int]], tuple[np.ndarray, float]], ranked: list[int], bounds: dict[int, float],
+                cap: float | None, slack: float) -> _Candidate | None:
+    """The best single term of `ranked` (by its lower bound in `bounds`, best first; ties: the lower index),
+    fitting each while its bound is within the best error so far and `cap` (None: no cap) plus `slack`."""
+    plain: _Candidate | None = None
+    for k in ranked:
+        cut = cap if plain is None else (plain[3] if cap is None else min(cap, plain[3]))
+        if cut is not None and bounds[k] > cut + slack:
+            break
+        cand = fit([k])
+        if plain is None or cand[1] < plain[3] or (cand[1] == plain[3] and k < plain[1]):
+            plain = ([k], k, cand[0], cand[1])
+    return plain
+
+
+def _best_reshape(fit: Callable[[list[int]], tuple[np.ndarray, float]], groups_left: dict[int, list[int]],
+                  group_bounds: dict[int, float], needed: float, slack: float) -> _Candidate | None:
+    """The best reshape of `groups_left` (specular term -> the columns it frees) among those whose lower bound
+    leaves less than `needed` plus `slack` (the first of equal errors)."""
+    reshape: _Candidate | None = None
+    for spec, columns in groups_left.items():
+        if group_bounds[spec] > needed + slack:
+            continue
+        cand = fit(columns)
+        if reshape is None or cand[1] < reshape[3]:
+            reshape = (columns, spec, cand[0], cand[1])
+    return reshape
+
+
+def _beats(reshape: _Candidate, plain: _Candidate | None, slack: float) -> bool:
+    """Whether the reshape is taken over the best single term: it leaves less than 1 - GAIN of that one's error,
+    by more than the errors' rounding."""
+    return plain is None or plain[3] - reshape[3] > max(GAIN * plain[3], slack)
+
+
 @dataclass
 class _Selection:
     """What the selection freed: `shares` (K, 3); `order` the freed terms in the order they were freed (a reshape
@@ -670,43 +717,40 @@ def _select(problems: list[_Normal], start: np.ndarray, lower: np.ndarray, upper
     reshaped: list[int] = []
     memo: dict[tuple[int, bytes], _Normal] = {}
     shares, sse = _fit_subset(problems, free, [], start, lower, upper, augmented=memo)
+    slack = _BOUND_SLACK * scale
     while len(order) < MAX_FREED and sse > floor:
-        plain: tuple[list[int], int, np.ndarray, float] | None = None
-        # the candidates by a lower bound of their error, best first: one whose bound is above the best error
-        # found so far cannot be the best, nor, with no reshape left to weigh against the best, one that cannot
-        # gain enough to be freed: neither is fitted (the choice is the same as fitting every one)
+        # Candidates are ruled out by a lower bound of their error where that cannot change the choice (the same
+        # as fitting every one). A step's choice: the best single term, or the best reshape when it leaves less
+        # than 1 - GAIN of the single term's error, by more than the errors' rounding (between the rounding noise
+        # of two exact fits the simpler change is the answer); and that choice must leave less than `gained`.
+        gained = sse - max(GAIN * sse, floor)
         bounds = {k: _lower_bound(problems, [*free, k], start) for k in range(start.size)
                   if k not in free and k not in shape_columns}
-        gainful = None if any(spec not in reshaped for spec in groups) else sse - max(GAIN * sse, floor)
-        for k in sorted(bounds, key=lambda j: (bounds[j], j)):
-            if plain is not None and bounds[k] > plain[3] + _BOUND_SLACK * scale:
-                break
-            if gainful is not None and bounds[k] > gainful + _BOUND_SLACK * scale:
-                break
-            cand = _fit_subset(problems, [*free, k], [], start, lower, upper, shares, memo)
-            if plain is None or cand[1] < plain[3] or (cand[1] == plain[3] and k < plain[1]):
-                plain = ([k], k, cand[0], cand[1])
-        # a reshape must leave less than 1 - GAIN of the single term's error, by more than the errors' rounding
-        # (between the rounding noise of two exact fits the simpler change is the answer), and gain enough to be
-        # taken at all (if it beats the single term, the single term gains less); one whose lower bound leaves
-        # more than that cannot, and is not fitted (nor can it be the best reshape when one is taken)
-        needed = sse - max(GAIN * sse, floor)
-        if plain is not None:
-            needed = min(needed, plain[3] - max(GAIN * plain[3], _BOUND_SLACK * scale))
-        reshape: tuple[list[int], int, np.ndarray, float] | None = None
-        for spec, shapes in groups.items():
-            if spec in reshaped:
-                continue
-            columns = [c for c in (spec, *shapes) if c not in free]
-            if _lower_bound(problems, [*free, *columns], start) > needed + _BOUND_SLACK * scale:
-                continue
-            cand = _fit_subset(problems, [*free, *columns], [], start, lower, upper, shares, memo)
-            if reshape is None or cand[1] < reshape[3]:
-                reshape = (columns, spec, cand[0], cand[1])
-        best = plain
-        if reshape is not None and (plain is None or plain[3] - reshape[3] > max(GAIN * plain[3],
-                                                                                 _BOUND_SLACK * scale)):
-            best = reshape
+        ranked = sorted(bounds, key=lambda j: (bounds[j], j))
+        groups_left = {spec: [c for c in (spec, *shapes) if c not in free] for spec, shapes in groups.items()
+                       if spec not in reshaped}
+        group_bounds = {spec: _lower_bound(problems, [*free, *columns], start) for spec, columns in groups_left.items()}
+
+        fit = partial(_fit_freeing, problems, free, start, lower, upper, shares, memo)
+        if groups_left and (not bounds or min(group_bounds.values()) < min(bounds.values())):
+            # the reshape first (it looks best): a single term matters only if it can stop it (leave at most
+            # `stops`), or, with no reshape to weigh, gain enough itself (a reshape that cannot gain enough cannot
+            # be taken: the single term it beats gains less)
+            reshape = _best_reshape(fit, groups_left, group_bounds, gained, slack)
+            if reshape is None:
+                best = _best_plain(fit, ranked, bounds, gained, slack)
+            else:
+                stops = max(reshape[3] / (1.0 - GAIN), reshape[3] + slack)  # a single term above it: beaten
+                plain = _best_plain(fit, ranked, bounds, stops + slack, slack)
+                # above `stops` (plus the rounding) the best single term, whichever it is, lets the reshape be taken
+                best = reshape if plain is None or plain[3] > stops + slack or _beats(reshape, plain, slack) \
+                    else plain
+        else:
+            # the single terms first; with no reshape left to weigh, one matters only if it can gain enough
+            plain = _best_plain(fit, ranked, bounds, None if groups_left else gained, slack)
+            needed = gained if plain is None else min(gained, plain[3] - max(GAIN * plain[3], slack))
+            reshape = _best_reshape(fit, groups_left, group_bounds, needed, slack)
+            best = reshape if reshape is not None and _beats(reshape, plain, slack) else plain
         if best is None or sse - best[3] <= max(GAIN * sse, floor):
             break
         free.extend(best[0])

@@ -58,6 +58,38 @@ def test_a_frame_read_back_is_bit_identical_in_both_encodings(tmp_path):
     assert sorted(p.suffix for p in tmp_path.iterdir()) == [".frame"] * 4  # no temporary file left
 
 
+def test_a_store_writing_behind_writes_on_its_thread_and_flush_waits_for_it(tmp_path, monkeypatch):
+    """write_behind: put() hands the entry to the writer thread (the file is written there, not in the caller),
+    flush() returns once everything handed over is on disk, and a bad frame or array is refused at once."""
+    import threading
+
+    store = FrameStore(tmp_path, environment=("env",), write_behind=True)
+    writers: list[str] = []
+    write = FrameStore._write
+
+    def recorded(self, *args):
+        writers.append(threading.current_thread().name)
+        return write(self, *args)
+
+    monkeypatch.setattr(FrameStore, "_write", recorded)
+    frames = [_frame(seed=k) for k in range(5)]
+    for k, frame in enumerate(frames):
+        store.put(("k", k), frame)
+    store.put_arrays(("a",), {"x": np.arange(7, dtype=np.int16)})
+    store.flush()
+    assert writers == ["render-cache-writer"] * 6
+    assert (store.stats.writes, len(list(tmp_path.glob("*.frame")))) == (6, 6)
+    fresh = FrameStore(tmp_path, environment=("env",))
+    assert all(_same(fresh.get(("k", k)), frame) for k, frame in enumerate(frames))
+    assert np.array_equal(fresh.get_arrays(("a",))["x"], np.arange(7, dtype=np.int16))
+    with pytest.raises(ValueError, match="colour must be"):
+        store.put(("bad",), Frame(np.zeros((4, 4, 3), np.float32), np.ones((4, 4), bool)))
+    with pytest.raises(ValueError, match="object"):
+        store.put_arrays(("bad",), {"x": np.array(["text"], dtype=object)})
+    store.flush()
+    assert len(list(tmp_path.glob("*.frame"))) == 6
+
+
 def test_changing_any_part_of_a_render_key_is_a_miss(tmp_path, monkeypatch, renderer):
     """Scene data, lighting model, extra defines, mistake, size, renderer settings, reference version, GL
     renderer and driver version strings, grader version: each changes the entry's name."""

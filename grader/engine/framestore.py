@@ -29,6 +29,12 @@ Guarantees:
 - never an error: a folder that cannot be created or written makes the store read-only (or empty) for the
   process, with one warning in the log.
 
+Writing behind (``write_behind=True``, what a grading worker's store does): :meth:`put` hands the entry to a
+writer thread and returns; the file is written while the caller goes on (encoding, CRC and file writes mostly
+run without the GIL, so on a second core), and :meth:`flush` waits for every entry handed over so far (a grade
+flushes before it reports its time; at exit the process flushes too). The process's own reads never need it:
+its caches keep what they wrote in memory.
+
 Settings (environment, read when a store is opened): ``GRADER_CACHE_DIR`` -- the folder, or ``off`` for no
 persistent store; unset, the caller's default (the service: ``<data>/render-cache``; the command line: the
 user's cache folder, ``$XDG_CACHE_HOME/grader`` or ``~/.cache/grader``). ``GRADER_CACHE_MAX_MB`` -- the bound,
@@ -37,16 +43,20 @@ MiB (default `DEFAULT_MAX_MB`).
 
 from __future__ import annotations
 
+import atexit
 import hashlib
 import json
 import logging
 import os
+import queue
 import tempfile
+import threading
 import time
 import zlib
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -68,6 +78,8 @@ RECOUNT_EVERY = 64
 """Writes after which a process re-counts the folder (other processes write to it too)."""
 STALE_TMP_S = 600.0
 """Temporary files older than this (a writer that died mid-write) are removed when the folder is counted."""
+WRITER_STACK_BYTES = 1 << 20
+"""Stack of the writer thread (write_behind): a sandbox worker's memory limit counts thread stacks."""
 _LOW_WATER = 0.8
 _OTHER_KIND = object()
 """FrameStore._decode of an entry that holds arrays where a frame was asked for, or the other way round."""
@@ -136,7 +148,8 @@ class StoreStats:
 class FrameStore:
     """Frames on disk by key: :meth:`get` (None on a miss) and :meth:`put`. See the module docstring."""
 
-    def __init__(self, directory: Path, *, environment: tuple, max_bytes: int | None = None) -> None:
+    def __init__(self, directory: Path, *, environment: tuple, max_bytes: int | None = None,
+                 write_behind: bool = False) -> None:
         self.directory = Path(directory)
         self.environment = tuple(environment)
         self.max_bytes = max_bytes_setting() if max_bytes is None else int(max_bytes)
@@ -144,6 +157,8 @@ class FrameStore:
         self._counted: int | None = None  # bytes in the folder at the last count, plus this process's writes since
         self._writes_since_count = 0
         self._writable = True
+        self.write_behind = write_behind
+        self._pending: queue.Queue | None = None  # (function, arguments) for the writer thread, once started
 
     # --- names -----------------------------------------------------------------------------------------------
 
@@ -214,9 +229,15 @@ class FrameStore:
     # --- writing ---------------------------------------------------------------------------------------------
 
     def put(self, key: tuple, frame: Frame) -> None:
-        """Store `frame` under `key` (replacing an entry of the same key); never raises for the file system."""
+        """Store `frame` under `key` (replacing an entry of the same key); never raises for the file system.
+        With write_behind the file is written by the writer thread (the frame must not change meanwhile: frames
+        never do)."""
         if not self._writable:
             return
+        _check_frame(frame)
+        self._submit(self._put_frame, key, frame)
+
+    def _put_frame(self, key: tuple, frame: Frame) -> None:
         encoding, payload = _pack(frame)
         self._write(key, {"shape": list(frame.coverage.shape), "encoding": encoding}, payload)
 
@@ -233,7 +254,38 @@ class FrameStore:
             a = a.astype(a.dtype.newbyteorder("<"), copy=False)
             layout.append({"name": name, "dtype": a.dtype.str, "shape": list(a.shape), "bytes": a.nbytes})
             parts.append(_bytes_of(a))
-        self._write(key, {"shape": [], "encoding": ARRAYS, "arrays": layout}, parts)
+        self._submit(self._write, key, {"shape": [], "encoding": ARRAYS, "arrays": layout}, parts)
+
+    def flush(self) -> None:
+        """Wait until every entry handed to the writer thread is written (at once without write_behind)."""
+        if self._pending is not None:
+            self._pending.join()
+
+    def _submit(self, write: Callable[..., None], *args: Any) -> None:
+        if not self.write_behind:
+            write(*args)
+            return
+        if self._pending is None:
+            self._pending = queue.Queue()
+            previous = threading.stack_size(WRITER_STACK_BYTES)
+            try:
+                threading.Thread(target=self._writer, args=(self._pending,), name="render-cache-writer",
+                                 daemon=True).start()
+            finally:
+                threading.stack_size(previous)
+            atexit.register(self.flush)
+        self._pending.put((write, args))
+
+    @staticmethod
+    def _writer(pending: queue.Queue) -> None:
+        while True:
+            write, args = pending.get()
+            try:
+                write(*args)
+            except Exception:  # a cache: one entry lost, never the thread (the file system's errors are handled)
+                log.exception("render cache: an entry could not be written")
+            finally:
+                pending.task_done()
 
     def _write(self, key: tuple, fields: dict, parts: list[memoryview]) -> None:
         """Write the entry: the header, then the payload's parts in order (written as they are, not joined)."""
@@ -318,15 +370,19 @@ class FrameStore:
         return removed
 
 
+def _check_frame(frame: Frame) -> None:
+    colour, coverage = np.shape(frame.colour), np.shape(frame.coverage)
+    if len(colour) != 3 or colour[2] != 4 or coverage != colour[:2]:
+        raise ValueError(f"a frame's colour must be (H, W, 4) with an (H, W) coverage, not {colour} and {coverage}")
+
+
 def _pack(frame: Frame) -> tuple[str, list[memoryview]]:
     """(encoding, payload parts in order) of a frame: the coverage mask packed to bits, then either ``sparse`` --
     one RGBA value every uncovered pixel has (bitwise) and the covered pixels' RGBA in row order -- or, when the
     uncovered pixels differ, ``dense``: every pixel's RGBA. float32 little-endian throughout, bit-exact."""
+    _check_frame(frame)
     colour = np.ascontiguousarray(frame.colour, dtype="<f4")
     coverage = np.asarray(frame.coverage, dtype=bool)
-    if colour.ndim != 3 or colour.shape[2] != 4 or coverage.shape != colour.shape[:2]:
-        raise ValueError(f"a frame's colour must be (H, W, 4) with an (H, W) coverage, not {colour.shape} and "
-                         f"{coverage.shape}")
     pixels = colour.reshape(-1).view(_PIXEL)  # a pixel's 16 bytes as one element: copied bit for bit, fast
     flat = coverage.ravel()
     mask = memoryview(np.packbits(flat).tobytes())

@@ -55,11 +55,11 @@ def render_environment(ctx: moderngl.Context) -> tuple:
 
 def open_store(ctx: moderngl.Context, default: Path | None = None) -> FrameStore | None:
     """The persistent store in the folder GRADER_CACHE_DIR names (None when it says ``off``), else in `default`
-    (the command line's: the user's cache folder; grader.engine.framestore)."""
+    (the command line's: the user's cache folder; grader.engine.framestore). It writes behind (WorkerCache.flush)."""
     directory = cache_dir_setting(user_cache_dir() if default is None else default)
     if directory is None:
         return None
-    return FrameStore(directory, environment=render_environment(ctx))
+    return FrameStore(directory, environment=render_environment(ctx), write_behind=True)
 
 
 class _StoreMap(MutableMapping[tuple, V]):
@@ -153,6 +153,11 @@ class WorkerCache:
         # grader.grading.matching's tells-apart answers (whether a scene tells two models apart: from their
         # references alone), stored too: a fresh process then reads no other model's reference to know them
         self.distinct = ArraysMap(store, "tells-apart")
+
+    def flush(self) -> None:
+        """Wait until the store has written every entry handed to it (it writes behind: FrameStore.flush)."""
+        if self.store is not None:
+            self.store.flush()
 
     def reference_key(self, scene: Scene, model: LightingModel, extra: tuple = ()) -> tuple:
         return (scene_digest(scene), str(model), extra, self.renderer.settings, reference_version())

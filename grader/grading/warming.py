@@ -94,6 +94,7 @@ def warm_job(job: tuple[Assignment, int, str]) -> tuple[int, int, int]:
     before = (stats.hits, stats.writes, stats.bytes_written)
     try:
         warm_scene(cache, assignment.loaded_scenes[index][1], assignment, LightingModel.parse(part))
+        cache.flush()
     finally:  # a long warm holds one job's frames at a time
         cache.frames.clear()
         cache.variants.clear()

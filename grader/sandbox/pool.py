@@ -234,6 +234,15 @@ class WorkerState:
             raise RuntimeError("checkpoint() is only available inside a job run by a grader.sandbox.WorkerPool")
         self._conn.send_bytes(pickle.dumps(("checkpoint", value), protocol=pickle.HIGHEST_PROTOCOL))
 
+    def flush_caches(self) -> None:
+        """Called after every job, before its reply, and before the worker exits: the values of `cache` that have
+        a flush() (a cache that writes behind: grader.grading.references.WorkerCache) are flushed, so nothing a
+        job stored is lost when the pool stops an idle worker."""
+        for value in list(self.cache.values()):
+            flush = getattr(value, "flush", None)
+            if callable(flush):
+                flush()
+
 
 _state: WorkerState | None = None
 
@@ -393,12 +402,14 @@ def _worker_main(conn, log_fd: int | None, config: _WorkerConfig) -> None:
         except (EOFError, OSError):
             break
         reply = _run_job(data, fallback)
+        _state.flush_caches()
         sys.stdout.flush()
         sys.stderr.flush()
         try:
             conn.send_bytes(reply)
         except OSError:
             break
+    _state.flush_caches()
     # Skip interpreter teardown: destroying a GL context at exit is slow and has nothing left to save.
     os._exit(0)
 

@@ -159,6 +159,7 @@ class FrameStore:
         self._writable = True
         self.write_behind = write_behind
         self._pending: queue.Queue | None = None  # (function, arguments) for the writer thread, once started
+        self._writer_pid = 0  # the process that started it (a fork's child has no writer thread: it starts one)
 
     # --- names -----------------------------------------------------------------------------------------------
 
@@ -258,15 +259,15 @@ class FrameStore:
 
     def flush(self) -> None:
         """Wait until every entry handed to the writer thread is written (at once without write_behind)."""
-        if self._pending is not None:
+        if self._pending is not None and self._writer_pid == os.getpid():
             self._pending.join()
 
     def _submit(self, write: Callable[..., None], *args: Any) -> None:
         if not self.write_behind:
             write(*args)
             return
-        if self._pending is None:
-            self._pending = queue.Queue()
+        if self._pending is None or self._writer_pid != os.getpid():
+            self._pending, self._writer_pid = queue.Queue(), os.getpid()
             previous = threading.stack_size(WRITER_STACK_BYTES)
             try:
                 threading.Thread(target=self._writer, args=(self._pending,), name="render-cache-writer",

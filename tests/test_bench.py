@@ -188,9 +188,12 @@ def test_the_stage_shares_add_up_and_the_extras_cover_the_corpus(quick_run):
     for label, v in stages.items():  # "other" is the rest of the total, never negative
         total, named = sum(v["stages_s"].values()), sum(t for k, t in v["stages_s"].items() if k != "other")
         assert total == pytest.approx(max(v["per_submission_s"], named)), label
-    for name in ("compile", "render", "readback", "compare", "diagnosis", "png"):
+    for name in ("compile", "render", "readback", "compare", "diagnosis"):
         assert name in stages["default"]["stages_s"], name
+    # the PNGs are encoded beside the grade (grader.core.background): counted apart, and only where asked for
+    assert stages["default"]["beside_s"]["png"] > 0 and "png" not in stages["scoring"]["beside_s"]
     assert "flip" not in stages["default"]["stages_s"] and "png" not in stages["scoring"]["stages_s"]
+    assert "Beside the grade" in (out / "bench.md").read_text()
     assert "flip" in stages["flip"]["stages_s"]
     table = _table((out / "bench.md").read_text(), "| stage |")[2:]
     assert {row[0] for row in table[:-1]} == {k for v in stages.values() for k in v["stages_s"]}

@@ -145,7 +145,8 @@ def stage_shares(sources: list[Source], assignments: dict, options: dict[str, Gr
             total = time.perf_counter() - started
         seconds = {name: s / n for name, s in timer.seconds.items()}
         seconds["other"] = max(total / n - sum(seconds.values()), 0.0)
-        out[label] = {"per_submission_s": total / n, "stages_s": seconds}
+        out[label] = {"per_submission_s": total / n, "stages_s": seconds,
+                      "beside_s": {name: s / n for name, s in timer.beside.items()}}
     return out
 
 

@@ -134,6 +134,12 @@ def report(data: dict, *, plot_name: str = "bench.png") -> str:
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     lines.append("| **total per submission** | " + " | ".join(f"{v['per_submission_s'] * 1e3:.1f} | 100%"
                                                            for v in stages.values()) + " |")
+    beside = sorted({k for v in stages.values() for k in v.get("beside_s", {})})
+    if beside:
+        parts = [f"{name} " + ", ".join(f"{label} {v.get('beside_s', {}).get(name, 0.0) * 1e3:.1f} ms"
+                                        for label, v in stages.items()) for name in beside]
+        lines += ["", "Beside the grade, on a thread of its own (grader.core.background), not in the total: "
+                  + "; ".join(parts) + " a submission."]
     if data.get("terms"):
         lines += ["", terms_text(data["terms"])]
     lines += ["", _floors_text(data), ""]

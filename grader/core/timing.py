@@ -20,6 +20,7 @@ grader.engine.framestore).
 
 from __future__ import annotations
 
+import threading
 import time
 from collections import defaultdict
 from contextlib import AbstractContextManager, nullcontext
@@ -49,18 +50,40 @@ class _Stage:
             stack[-1].inner += elapsed
 
 
+class _Beside:
+    """A stage on another thread than the timer's: its wall time goes to `beside`, outside the exclusive totals."""
+
+    __slots__ = ("timer", "name", "started")
+
+    def __init__(self, timer: StageTimer, name: str) -> None:
+        self.timer, self.name = timer, name
+
+    def __enter__(self) -> None:
+        self.started = time.perf_counter()
+
+    def __exit__(self, *exc) -> None:
+        elapsed = time.perf_counter() - self.started
+        with self.timer._lock:
+            self.timer.beside[self.name] += elapsed
+
+
 class StageTimer:
-    """Exclusive wall seconds per stage name, while active (a context manager; not re-entrant)."""
+    """Exclusive wall seconds per stage name, while active (a context manager; not re-entrant). Stages run on
+    other threads (grader.core.background: beside the timed thread's work) are added up in `beside`."""
 
     def __init__(self) -> None:
         self.seconds: defaultdict[str, float] = defaultdict(float)
+        self.beside: defaultdict[str, float] = defaultdict(float)
+        self._lock = threading.Lock()
         self.calls: defaultdict[str, int] = defaultdict(int)
         self._stack: list[_Stage] = []
         self._previous: StageTimer | None = None
+        self.thread = threading.get_ident()
 
     def __enter__(self) -> StageTimer:
         global _active
         self._previous, _active = _active, self
+        self.thread = threading.get_ident()
         return self
 
     def __exit__(self, *exc) -> None:
@@ -72,9 +95,12 @@ class StageTimer:
 
 
 def stage(name: str) -> AbstractContextManager:
-    """A context manager that times `name` when a StageTimer is active, else does nothing."""
+    """A context manager that times `name` when a StageTimer is active, else does nothing. On another thread than
+    the timer's (work handed to grader.core.background, beside the timed thread's) it counts in `beside`."""
     timer = _active
-    return _NULL if timer is None else _Stage(timer, name)
+    if timer is None:
+        return _NULL
+    return _Stage(timer, name) if timer.thread == threading.get_ident() else _Beside(timer, name)
 
 
 def active() -> bool:

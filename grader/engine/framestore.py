@@ -48,9 +48,7 @@ import hashlib
 import json
 import logging
 import os
-import queue
 import tempfile
-import threading
 import time
 import zlib
 from collections.abc import Callable, Mapping
@@ -60,6 +58,7 @@ from typing import Any
 
 import numpy as np
 
+from grader.core.background import Background
 from grader.core.errors import InputError
 from grader.engine.render import Frame
 
@@ -78,8 +77,6 @@ RECOUNT_EVERY = 64
 """Writes after which a process re-counts the folder (other processes write to it too)."""
 STALE_TMP_S = 600.0
 """Temporary files older than this (a writer that died mid-write) are removed when the folder is counted."""
-WRITER_STACK_BYTES = 1 << 20
-"""Stack of the writer thread (write_behind): a sandbox worker's memory limit counts thread stacks."""
 _LOW_WATER = 0.8
 _OTHER_KIND = object()
 """FrameStore._decode of an entry that holds arrays where a frame was asked for, or the other way round."""
@@ -158,8 +155,7 @@ class FrameStore:
         self._writes_since_count = 0
         self._writable = True
         self.write_behind = write_behind
-        self._pending: queue.Queue | None = None  # (function, arguments) for the writer thread, once started
-        self._writer_pid = 0  # the process that started it (a fork's child has no writer thread: it starts one)
+        self._writer: Background | None = None  # the writer thread, once started (write_behind)
 
     # --- names -----------------------------------------------------------------------------------------------
 
@@ -259,34 +255,17 @@ class FrameStore:
 
     def flush(self) -> None:
         """Wait until every entry handed to the writer thread is written (at once without write_behind)."""
-        if self._pending is not None and self._writer_pid == os.getpid():
-            self._pending.join()
+        if self._writer is not None:
+            self._writer.wait()
 
     def _submit(self, write: Callable[..., None], *args: Any) -> None:
         if not self.write_behind:
             write(*args)
             return
-        if self._pending is None or self._writer_pid != os.getpid():
-            self._pending, self._writer_pid = queue.Queue(), os.getpid()
-            previous = threading.stack_size(WRITER_STACK_BYTES)
-            try:
-                threading.Thread(target=self._writer, args=(self._pending,), name="render-cache-writer",
-                                 daemon=True).start()
-            finally:
-                threading.stack_size(previous)
+        if self._writer is None:
+            self._writer = Background("render-cache-writer")
             atexit.register(self.flush)
-        self._pending.put((write, args))
-
-    @staticmethod
-    def _writer(pending: queue.Queue) -> None:
-        while True:
-            write, args = pending.get()
-            try:
-                write(*args)
-            except Exception:  # a cache: one entry lost, never the thread (the file system's errors are handled)
-                log.exception("render cache: an entry could not be written")
-            finally:
-                pending.task_done()
+        self._writer.submit(_logged, write, *args)
 
     def _write(self, key: tuple, fields: dict, parts: list[memoryview]) -> None:
         """Write the entry: the header, then the payload's parts in order (written as they are, not joined)."""
@@ -369,6 +348,14 @@ class FrameStore:
         self._counted, self._writes_since_count = total, 0
         self.stats.evicted += removed
         return removed
+
+
+def _logged(write: Callable[..., None], *args: Any) -> None:
+    """write(*args), an error logged, not raised: a cache loses one entry (the file system's errors are handled)."""
+    try:
+        write(*args)
+    except Exception:
+        log.exception("render cache: an entry could not be written")
 
 
 def _check_frame(frame: Frame) -> None:

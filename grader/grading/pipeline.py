@@ -11,12 +11,14 @@ from __future__ import annotations
 import hashlib
 import time
 from collections.abc import Iterator
+from concurrent.futures import Future
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 from grader import __version__
+from grader.core.background import Background
 from grader.core.errors import InputError, ShaderError
 from grader.core.timing import stage
 from grader.engine.compiler import Diagnostic, check_source, compile_program
@@ -41,6 +43,7 @@ from grader.spec.assignments import Assignment, AssignmentScene
 from grader.spec.scene import Scene
 
 if TYPE_CHECKING:
+    from grader.grading.terms import TermsReport
     from grader.sandbox.pool import WorkerState
 
 IMAGE_KINDS = ("reference", "student", "diff", "flip", "residual")
@@ -346,13 +349,20 @@ def _notes(metrics) -> list[str]:
 
 
 def _scene_images(ref: Frame, stu: Frame, cmp: Comparison, threshold: float,
-                  reference_png: bytes | None = None) -> dict[str, bytes]:
+                  reference_png: bytes | None = None, terms: TermsReport | None = None) -> dict[str, bytes]:
+    """A scene's PNGs: reference, student, diff (and flip, and the terms' residual, when there)."""
     with stage("png"):
         images = {"reference": reference_png or png_bytes(to_uint8(ref.rgb)), "student": png_bytes(to_uint8(stu.rgb)),
                   "diff": error_heatmap_png(cmp.tolerant_error_map, max_error=diff_max_error(threshold))}
         if cmp.flip_map is not None:
             images["flip"] = _flip_png(cmp.flip_map)[0]
+        if terms is not None:
+            images["residual"] = terms.residual_png()
         return images
+
+
+_ENCODER = Background("png-encoder")
+"""Where a grade's PNGs are encoded (zlib and numpy, mostly without the GIL): beside the grade's other work."""
 
 
 def _flip_png(flip_map) -> tuple[bytes, float]:
@@ -537,8 +547,17 @@ def _grade_job(job: GradeJob, phases: _Phases) -> GradeResult:
                 return report_model(visible_matcher, cache, visible_scenes, visible_diagnosed, tol,
                                     conventions=model.conventions)
 
+        encoding: dict[str, Future[dict[str, bytes]]] = {}  # scene -> its PNGs, being encoded
+
+        def collect() -> None:
+            """The PNGs encoded so far into result.images, in the scenes' order."""
+            for name, pngs in encoding.items():
+                result.images[name] = pngs.result()
+            encoding.clear()
+
         def send(score: float, model_: tuple[str, str] | None, duration: float) -> None:
             """The grade so far, to the sandbox parent: what stands if the rest never ends."""
+            collect()
             shading, specular = model_ or (None, None)
             _checkpoint(GradeResult(
                 "graded", a.name, job.profile.name, score=round(score, 2), compile_ok=True,
@@ -585,13 +604,11 @@ def _grade_job(job: GradeJob, phases: _Phases) -> GradeResult:
                                          mistake, conventions=model.conventions)
                 wants_terms = job.options.terms == "all" or (d.score < 100 and (
                     job.options.terms == "failing" or (job.options.terms == "unexplained" and diagnosis is None)))
-                terms_png = _scene_terms(graded[d.index], cache, d.scene, model, d.stu, d.ref, tol.threshold,
-                                         job.options) if wants_terms and not phases.grader_over() else None
-                if job.options.images:
-                    result.images[d.scene.name] = _scene_images(d.ref, d.stu, d.cmp, tol.threshold,
-                                                                reference_png(cache, d.ref))
-                    if terms_png is not None:
-                        result.images[d.scene.name]["residual"] = terms_png
+                terms = _scene_terms(graded[d.index], cache, d.scene, model, d.stu, d.ref, tol.threshold) \
+                    if wants_terms and not phases.grader_over() else None
+                if job.options.images:  # encoded beside what follows; collected before the result goes out
+                    encoding[d.scene.name] = _ENCODER.submit(_scene_images, d.ref, d.stu, d.cmp, tol.threshold,
+                                                             reference_png(cache, d.ref), terms)
                 if visible:
                     visible_score += d.score * d.entry.weight / visible_weight
                     visible_done = time.perf_counter()
@@ -610,6 +627,7 @@ def _grade_job(job: GradeJob, phases: _Phases) -> GradeResult:
             result.visible_score = round(visible_score, 2)
             result.visible_model = visible_model
             result.visible_duration_s = visible_done - started
+        collect()
         return result
     finally:
         if binder is not None:
@@ -639,19 +657,16 @@ def _diagnose(cache, renderer: Renderer, d: _Drawn, model, tol, phases: _Phases,
 
 
 def _scene_terms(scene_result: dict, cache, scene: Scene, model, stu: Frame, ref: Frame,
-                 threshold: float, options: GradeOptions) -> bytes | None:
-    """The term decomposition of one graded scene into `scene_result["terms"]`; its residual PNG (None: not
-    asked for, or a scene without lighting terms)."""
+                 threshold: float) -> TermsReport | None:
+    """The term decomposition of one graded scene into `scene_result["terms"]`, and its report (None: a scene
+    without lighting terms)."""
     from grader.grading.terms import decompose, scene_terms
 
     if not scene_terms(scene):
         return None
     report = decompose(cache.renderer, scene, model, stu, ref, threshold=threshold, stored=cache.terms)
     scene_result["terms"] = report.to_dict()
-    if not options.images:
-        return None
-    with stage("png"):
-        return report.residual_png()
+    return report
 
 
 def _interface_error(result: GradeResult, err: InputError, renderer: Renderer, program, job: GradeJob) -> None:

@@ -61,6 +61,11 @@ class Frame:
         return memo[mode]
 
 
+    def prepared_if_made(self, mode: str = "reference"):
+        """prepared(mode) if it was made already, else None (nothing is computed)."""
+        return _PREPARED.get(self, {}).get(mode)
+
+
 _PREPARED: weakref.WeakKeyDictionary[Frame, dict] = weakref.WeakKeyDictionary()
 
 

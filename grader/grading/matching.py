@@ -24,6 +24,7 @@ from grader.imaging.compare import (
     block_mean_bounds,
     difference_box,
     fit,
+    known_fit,
     tolerant_map,
 )
 from grader.spec.conventions import LECTURE, Conventions
@@ -177,8 +178,14 @@ def add_model_errors(matcher: ModelMatch | ModelTee, cache: WorkerCache, scene: 
         elif cache.frames.peek(cache.reference_key(scene, m)) is ref and not tol.penalise_out_of_range:
             entry = matcher.add(str(m), exact=cmp.metrics.tolerant_mean_error)  # this very comparison gave the score
         else:
-            entry = add(m, block_against(("reference", cache.reference_key(scene, m)),
-                                         partial(cache.reference, scene, m), ref, cache.differences))
+            frame = cache.frames.peek(cache.reference_key(scene, m))
+            prepared = None if frame is None else frame.prepared_if_made(REFERENCE)
+            known = None if prepared is None else known_fit(prepared, student, threshold=tol.threshold)
+            if known is not None:  # compared in full already (closest_reference: the Gouraud reading not taken)
+                entry = matcher.add(str(m), exact=known.tolerant_mean_error)
+            else:
+                entry = add(m, block_against(("reference", cache.reference_key(scene, m)),
+                                             partial(cache.reference, scene, m), ref, cache.differences))
         _share_specular(matcher, scene, m, entry)
 
 

@@ -280,6 +280,14 @@ def error_maps(a: PreparedImage, b: PreparedImage,
     return _error_maps(a, b, window)
 
 
+def known_fit(a: PreparedImage, b: PreparedImage, *, threshold: float = DEFAULT_THRESHOLD) -> Fit | None:
+    """fit(a, b) when their full error maps are known already (error_maps memoises them), else None: no map is
+    computed."""
+    pairs = _MAPS.get(a.screen)
+    maps = None if pairs is None else pairs.get(b.screen)
+    return None if maps is None else fit(a, b, threshold=threshold, tolerant=maps[1])
+
+
 def error_maps_like(a: PreparedImage, b: PreparedImage, like: PreparedImage,
                     box: tuple[int, int, int, int]) -> tuple[np.ndarray, np.ndarray]:
     """error_maps(a, b), the same values, from error_maps(like, b) where `a` and `like` differ only inside `box`

@@ -78,7 +78,7 @@ class StageTimer:
         self.calls: defaultdict[str, int] = defaultdict(int)
         self._stack: list[_Stage] = []
         self._previous: StageTimer | None = None
-        self.thread = threading.get_ident()
+        self.thread = 0  # the thread that entered it
 
     def __enter__(self) -> StageTimer:
         global _active

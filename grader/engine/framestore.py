@@ -367,8 +367,8 @@ def _check_frame(frame: Frame) -> None:
 def _pack(frame: Frame) -> tuple[str, list[memoryview]]:
     """(encoding, payload parts in order) of a frame: the coverage mask packed to bits, then either ``sparse`` --
     one RGBA value every uncovered pixel has (bitwise) and the covered pixels' RGBA in row order -- or, when the
-    uncovered pixels differ, ``dense``: every pixel's RGBA. float32 little-endian throughout, bit-exact."""
-    _check_frame(frame)
+    uncovered pixels differ, ``dense``: every pixel's RGBA. float32 little-endian throughout, bit-exact (the frame
+    checked by put: _check_frame)."""
     colour = np.ascontiguousarray(frame.colour, dtype="<f4")
     coverage = np.asarray(frame.coverage, dtype=bool)
     pixels = colour.reshape(-1).view(_PIXEL)  # a pixel's 16 bytes as one element: copied bit for bit, fast

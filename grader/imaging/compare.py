@@ -507,14 +507,14 @@ _FLOORS: weakref.WeakKeyDictionary[PreparedImage, weakref.WeakKeyDictionary] = w
 
 def tolerant_mean_bounds(reference: PreparedImage, student: PreparedImage) -> tuple[float, float]:
     """Cheap (low, high) bounds on fit(reference, student).tolerant_mean_error (see tolerant_lower_bound)."""
-    low, plain = tolerant_lower_bound(reference, student)
-    return mean_bounds(low, plain, reference.coverage | student.coverage)
+    return BoundSums.of(reference, student).bounds()
 
 
-def mean_bounds(low: np.ndarray, plain: np.ndarray, union: np.ndarray) -> tuple[float, float]:
-    """tolerant_mean_bounds from the lower-bound and plain maps and the union of the coverages."""
-    with stage("compare"):
-        return max(_mean(low, union) - ROUNDING_MARGIN, 0.0), _mean(plain, union) + ROUNDING_MARGIN
+def _mean_bounds(low_sum: float, plain_sum: float, compared: int) -> tuple[float, float]:
+    """(low, high) mean error bounds from the sums of the lower-bound and plain maps over `compared` pixels."""
+    if not compared:
+        return 0.0, ROUNDING_MARGIN
+    return max(low_sum / compared - ROUNDING_MARGIN, 0.0), plain_sum / compared + ROUNDING_MARGIN
 
 
 @dataclass(frozen=True)
@@ -536,6 +536,10 @@ class BoundSums:
         with stage("compare"):
             return cls(low, plain, union, _sum(low, union), _sum(plain, union), int(np.count_nonzero(union)))
 
+    def bounds(self) -> tuple[float, float]:
+        """tolerant_mean_bounds of the pair itself."""
+        return _mean_bounds(self.low_sum, self.plain_sum, self.compared)
+
 
 def block_mean_bounds(block: Block, student: PreparedImage, sums: BoundSums) -> tuple[float, float]:
     """tolerant_mean_bounds of the block's image against `student`, where that image equals `sums`' reference
@@ -548,11 +552,9 @@ def block_mean_bounds(block: Block, student: PreparedImage, sums: BoundSums) -> 
         before = sums.union[y0:y1, x0:x1]
         after = block.coverage | student.coverage[y0:y1, x0:x1]
         compared = sums.compared - int(np.count_nonzero(before)) + int(np.count_nonzero(after))
-        if not compared:
-            return 0.0, ROUNDING_MARGIN
         low_sum = sums.low_sum - _sum(sums.low[y0:y1, x0:x1], before) + _sum(low, after)
         plain_sum = sums.plain_sum - _sum(sums.plain[y0:y1, x0:x1], before) + _sum(plain, after)
-        return max(low_sum / compared - ROUNDING_MARGIN, 0.0), plain_sum / compared + ROUNDING_MARGIN
+        return _mean_bounds(low_sum, plain_sum, compared)
 
 
 _VARIATIONS: weakref.WeakKeyDictionary[_Screen, dict] = weakref.WeakKeyDictionary()

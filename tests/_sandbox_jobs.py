@@ -9,6 +9,7 @@ import resource
 import signal
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -233,3 +234,36 @@ def grading_worker_facts(_=None) -> dict:
     return {"type": type(state).__qualname__, "context_made": state._ctx is not None,
             "imported": sorted(m for m in sys.modules if m.startswith("grader.grading.")),
             "lp_num_threads": os.environ.get("LP_NUM_THREADS")}
+
+
+def deferred_put(job: tuple[str, str]) -> dict:
+    """Store one frame named `job[1]` in a deferred store of folder `job[0]`, kept in the worker's cache (the
+    worker flushes it after its reply, as a grading worker's render cache): what the folder held when the job
+    returned."""
+    from grader.engine.framestore import FrameStore
+    from grader.engine.render import Frame
+
+    folder, name = job
+    state = worker_state()
+    store = state.cache.setdefault(("deferred store", folder), FrameStore(folder, environment=("env",),
+                                                                          deferred=True))
+    store.put((name,), Frame(np.zeros((8, 8, 4), np.float32), np.ones((8, 8), bool)))
+    return {"pending": store.pending, "on_disk": sorted(p.name for p in Path(folder).glob("*.frame"))}
+
+
+class _FlushWhenReplied:
+    """A cache whose flush() waits for the parent to say it has the reply (a file), then says it ran."""
+
+    def __init__(self, folder: Path) -> None:
+        self.folder = folder
+
+    def flush(self) -> None:
+        end = time.monotonic() + 30.0
+        while not (self.folder / "replied").exists() and time.monotonic() < end:
+            time.sleep(0.01)
+        (self.folder / "flushed").write_text("after the reply" if (self.folder / "replied").exists() else "before")
+
+
+def flush_waits_for_reply(folder: str) -> str:
+    worker_state().cache["flush when replied"] = _FlushWhenReplied(Path(folder))
+    return "done"

@@ -58,12 +58,13 @@ def test_a_frame_read_back_is_bit_identical_in_both_encodings(tmp_path):
     assert sorted(p.suffix for p in tmp_path.iterdir()) == [".frame"] * 4  # no temporary file left
 
 
-def test_a_store_writing_behind_writes_on_its_thread_and_flush_waits_for_it(tmp_path, monkeypatch):
-    """write_behind: put() hands the entry to the writer thread (the file is written there, not in the caller),
-    flush() returns once everything handed over is on disk, and a bad frame or array is refused at once."""
+def test_a_deferred_store_writes_at_flush_in_the_callers_thread(tmp_path, monkeypatch):
+    """deferred: put() keeps the entry and writes nothing; flush() writes every kept entry, in order, in the
+    caller's thread; a bad frame or array is refused at put(); past DEFERRED_MAX_BYTES the entries are written
+    at once."""
     import threading
 
-    store = FrameStore(tmp_path, environment=("env",), write_behind=True)
+    store = FrameStore(tmp_path, environment=("env",), deferred=True)
     writers: list[str] = []
     write = FrameStore._write
 
@@ -76,18 +77,54 @@ def test_a_store_writing_behind_writes_on_its_thread_and_flush_waits_for_it(tmp_
     for k, frame in enumerate(frames):
         store.put(("k", k), frame)
     store.put_arrays(("a",), {"x": np.arange(7, dtype=np.int16)})
-    store.flush()
-    assert writers == ["render-cache-writer"] * 6
-    assert (store.stats.writes, len(list(tmp_path.glob("*.frame")))) == (6, 6)
-    fresh = FrameStore(tmp_path, environment=("env",))
-    assert all(_same(fresh.get(("k", k)), frame) for k, frame in enumerate(frames))
-    assert np.array_equal(fresh.get_arrays(("a",))["x"], np.arange(7, dtype=np.int16))
+    assert (writers, store.pending, list(tmp_path.glob("*.frame"))) == ([], 6, [])
     with pytest.raises(ValueError, match="colour must be"):
         store.put(("bad",), Frame(np.zeros((4, 4, 3), np.float32), np.ones((4, 4), bool)))
     with pytest.raises(ValueError, match="object"):
         store.put_arrays(("bad",), {"x": np.array(["text"], dtype=object)})
     store.flush()
-    assert len(list(tmp_path.glob("*.frame"))) == 6
+    assert writers == [threading.current_thread().name] * 6 and store.pending == 0
+    assert (store.stats.writes, len(list(tmp_path.glob("*.frame")))) == (6, 6)
+    fresh = FrameStore(tmp_path, environment=("env",))
+    assert all(_same(fresh.get(("k", k)), frame) for k, frame in enumerate(frames))
+    assert np.array_equal(fresh.get_arrays(("a",))["x"], np.arange(7, dtype=np.int16))
+    store.flush()
+    assert store.stats.writes == 6  # nothing written twice
+
+    monkeypatch.setattr(framestore, "DEFERRED_MAX_BYTES", frames[0].colour.nbytes * 2 + 1)
+    bounded = FrameStore(tmp_path / "bounded", environment=("env",), deferred=True)
+    for k, frame in enumerate(frames[:3]):
+        bounded.put(("k", k), frame)
+    assert (bounded.pending, bounded.stats.writes) == (0, 3)  # the third passed the bound: all written
+
+
+_FORKED = """
+import os, sys, numpy as np
+from grader.engine.framestore import FrameStore
+from grader.engine.render import Frame
+store = FrameStore(sys.argv[1], environment=("env",), deferred=True)
+store.put(("parent",), Frame(np.zeros((4, 4, 4), np.float32), np.ones((4, 4), bool)))
+pid = os.fork()
+if pid == 0:
+    store.flush()  # the parent's entry is not the child's to write
+    store.put(("child",), Frame(np.ones((4, 4, 4), np.float32), np.ones((4, 4), bool)))
+    store.flush()
+    os._exit(0 if store.stats.writes == 1 else 1)
+_, status = os.waitpid(pid, 0)
+assert os.waitstatus_to_exitcode(status) == 0
+assert store.pending == 1
+# at exit, the parent writes its own entry
+"""
+
+
+def test_a_forked_child_writes_only_its_own_deferred_entries_and_the_parent_its_own_at_exit(tmp_path):
+    run = subprocess.run([sys.executable, "-c", _FORKED, str(tmp_path)], capture_output=True, text=True, timeout=60)
+    assert run.returncode == 0, run.stderr
+    fresh = FrameStore(tmp_path, environment=("env",))
+    parent, child = fresh.get(("parent",)), fresh.get(("child",))
+    assert parent is not None and float(parent.colour.max()) == 0.0
+    assert child is not None and float(child.colour.min()) == 1.0
+    assert fresh.count() == 2
 
 
 def test_changing_any_part_of_a_render_key_is_a_miss(tmp_path, monkeypatch, renderer):

@@ -261,6 +261,35 @@ def test_close_reaps_every_worker_and_refuses_new_jobs():
         p.run(jobs.echo, 1)
 
 
+def test_a_jobs_deferred_cache_writes_come_after_its_reply_and_survive_close(tmp_path):
+    """A job's reply does not wait for its cache's deferred writes: the worker writes them after it, before the
+    next job, and close() lets an idle worker finish them."""
+    from grader.engine.framestore import FrameStore
+
+    p = WorkerPool(workers=1, timeout_s=SLACK_S)
+    try:
+        first = p.run(jobs.deferred_put, (str(tmp_path), "first"))
+        assert first.status == "ok" and first.value == {"pending": 1, "on_disk": []}, first
+        second = p.run(jobs.deferred_put, (str(tmp_path), "second"))
+        assert second.status == "ok" and second.value["pending"] == 1 and len(second.value["on_disk"]) == 1
+    finally:
+        p.close()
+    store = FrameStore(tmp_path, environment=("env",))
+    assert store.get(("first",)) is not None and store.get(("second",)) is not None
+
+
+def test_a_worker_flushes_its_caches_after_the_reply(tmp_path):
+    p = WorkerPool(workers=1, timeout_s=SLACK_S, preload=())
+    try:
+        out = p.run(jobs.flush_waits_for_reply, str(tmp_path))
+        assert out.status == "ok" and not (tmp_path / "flushed").exists()
+        (tmp_path / "replied").write_text("")
+        assert p.run(jobs.echo, 1).value == 1  # the next job runs once the flush is done
+        assert (tmp_path / "flushed").read_text() == "after the reply"
+    finally:
+        p.close()
+
+
 def test_workers_die_with_the_pool_process(tmp_path):
     """A parent killed with SIGKILL cannot clean up: its workers go too, even one stuck in the driver."""
     script = textwrap.dedent(f"""

@@ -1,10 +1,10 @@
 """One background thread that runs calls in the order they are handed to it.
 
-For work whose heavy part runs without the GIL (zlib, file writes, numpy loops), so that it proceeds on another
-core while the caller goes on: the render cache's writes (grader.engine.framestore) and a grade's PNG encoding
-(grader.grading.pipeline). `submit` returns a Future; `wait` returns once everything submitted so far has run.
-The thread starts at the first submit, with a small stack (a sandbox worker's memory limit counts thread
-stacks), as a daemon; a fork's child starts its own (the parent's thread does not exist there).
+For work whose heavy part runs without the GIL (zlib, numpy loops), so that it proceeds on another core while the
+caller goes on: a grade's PNG encoding (grader.grading.pipeline). `submit` returns a Future; `wait` returns once
+everything submitted so far has run. The thread starts at the first submit, with a small stack (a sandbox
+worker's memory limit counts thread stacks), as a daemon; a fork's child starts its own (the parent's thread
+does not exist there).
 """
 
 from __future__ import annotations

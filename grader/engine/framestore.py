@@ -29,11 +29,13 @@ Guarantees:
 - never an error: a folder that cannot be created or written makes the store read-only (or empty) for the
   process, with one warning in the log.
 
-Writing behind (``write_behind=True``, what a grading worker's store does): :meth:`put` hands the entry to a
-writer thread and returns; the file is written while the caller goes on (encoding, CRC and file writes mostly
-run without the GIL, so on a second core), and :meth:`flush` waits for every entry handed over so far (a grade
-flushes before it reports its time; at exit the process flushes too). The process's own reads never need it:
-its caches keep what they wrote in memory.
+Deferred writing (``deferred=True``, what a grading worker's store does): :meth:`put` keeps the entry in memory
+and returns; :meth:`flush` writes every entry kept so far, in the caller's thread. A sandbox worker flushes after
+it has sent a job's reply and before it exits (grader.sandbox.pool), so a grade's result never waits for its
+cache writes, nor do its draws and numpy share the process with them (a writer thread beside the grade cost a
+cold `multiple-lights` grade ~5 %: it takes the GIL back at every write; the same entries written at once after
+it took 0.05 s). Kept entries are written at once when they pass `DEFERRED_MAX_BYTES`, and at exit. The
+process's own reads never need them: its caches keep what they stored in memory.
 
 Settings (environment, read when a store is opened): ``GRADER_CACHE_DIR`` -- the folder, or ``off`` for no
 persistent store; unset, the caller's default (the service: ``<data>/render-cache``; the command line: the
@@ -58,7 +60,6 @@ from typing import Any
 
 import numpy as np
 
-from grader.core.background import Background
 from grader.core.errors import InputError
 from grader.engine.render import Frame
 
@@ -77,6 +78,8 @@ RECOUNT_EVERY = 64
 """Writes after which a process re-counts the folder (other processes write to it too)."""
 STALE_TMP_S = 600.0
 """Temporary files older than this (a writer that died mid-write) are removed when the folder is counted."""
+DEFERRED_MAX_BYTES = 256 * 2**20
+"""Bytes of deferred entries (FrameStore(deferred=True)) past which they are written at once."""
 _LOW_WATER = 0.8
 _OTHER_KIND = object()
 """FrameStore._decode of an entry that holds arrays where a frame was asked for, or the other way round."""
@@ -146,7 +149,7 @@ class FrameStore:
     """Frames on disk by key: :meth:`get` (None on a miss) and :meth:`put`. See the module docstring."""
 
     def __init__(self, directory: Path, *, environment: tuple, max_bytes: int | None = None,
-                 write_behind: bool = False) -> None:
+                 deferred: bool = False) -> None:
         self.directory = Path(directory)
         self.environment = tuple(environment)
         self.max_bytes = max_bytes_setting() if max_bytes is None else int(max_bytes)
@@ -154,8 +157,11 @@ class FrameStore:
         self._counted: int | None = None  # bytes in the folder at the last count, plus this process's writes since
         self._writes_since_count = 0
         self._writable = True
-        self.write_behind = write_behind
-        self._writer: Background | None = None  # the writer thread, once started (write_behind)
+        self.deferred = deferred
+        self._pending: list[tuple[Callable[..., None], tuple]] = []  # deferred writes, in order
+        self._pending_bytes = 0
+        self._pending_pid = os.getpid()  # a fork's child does not write its parent's pending entries
+        self._at_exit = False
 
     # --- names -----------------------------------------------------------------------------------------------
 
@@ -227,17 +233,15 @@ class FrameStore:
 
     def put(self, key: tuple, frame: Frame) -> None:
         """Store `frame` under `key` (replacing an entry of the same key); never raises for the file system.
-        With write_behind the file is written by the writer thread (the frame must not change meanwhile: frames
-        never do)."""
+        Deferred, the file is written by the next flush() (the frame must not change meanwhile: frames never do)."""
         if not self._writable:
             return
         _check_frame(frame)
-        self._submit(self._put_frame, key, frame)
+        self._submit(self._put_frame, (key, frame), int(np.asarray(frame.colour).nbytes))
 
     def _put_frame(self, key: tuple, frame: Frame) -> None:
         encoding, payload = _pack(frame)
         self._write(key, {"shape": list(frame.coverage.shape), "encoding": encoding}, payload)
-
     def put_arrays(self, key: tuple, arrays: Mapping[str, np.ndarray]) -> None:
         """Store named numpy arrays (numeric or bool, any shape) under `key`, bit for bit, as :meth:`put` does a
         frame: data derived from renders (grader.grading.diagnosis's variant differences)."""
@@ -251,21 +255,37 @@ class FrameStore:
             a = a.astype(a.dtype.newbyteorder("<"), copy=False)
             layout.append({"name": name, "dtype": a.dtype.str, "shape": list(a.shape), "bytes": a.nbytes})
             parts.append(_bytes_of(a))
-        self._submit(self._write, key, {"shape": [], "encoding": ARRAYS, "arrays": layout}, parts)
+        self._submit(self._write, (key, {"shape": [], "encoding": ARRAYS, "arrays": layout}, parts),
+                     sum(len(p) for p in parts))
 
     def flush(self) -> None:
-        """Wait until every entry handed to the writer thread is written (at once without write_behind)."""
-        if self._writer is not None:
-            self._writer.wait()
+        """Write every deferred entry now, in this thread (nothing to do when not deferred). An entry that cannot
+        be written is logged and lost (a cache loses one entry); never raises for the file system."""
+        if os.getpid() != self._pending_pid:  # a fork's child: the entries are its parent's to write
+            self._pending, self._pending_bytes, self._pending_pid = [], 0, os.getpid()
+        while self._pending:
+            write, args = self._pending.pop(0)
+            _logged(write, *args)
+        self._pending_bytes = 0
 
-    def _submit(self, write: Callable[..., None], *args: Any) -> None:
-        if not self.write_behind:
+    @property
+    def pending(self) -> int:
+        """Deferred entries not yet written."""
+        return len(self._pending) if os.getpid() == self._pending_pid else 0
+
+    def _submit(self, write: Callable[..., None], args: tuple, size: int) -> None:
+        if not self.deferred:
             write(*args)
             return
-        if self._writer is None:
-            self._writer = Background("render-cache-writer")
+        if not self._at_exit:
             atexit.register(self.flush)
-        self._writer.submit(_logged, write, *args)
+            self._at_exit = True
+        if os.getpid() != self._pending_pid:
+            self._pending, self._pending_bytes, self._pending_pid = [], 0, os.getpid()
+        self._pending.append((write, args))
+        self._pending_bytes += size
+        if self._pending_bytes > DEFERRED_MAX_BYTES:
+            self.flush()
 
     def _write(self, key: tuple, fields: dict, parts: list[memoryview]) -> None:
         """Write the entry: the header, then the payload's parts in order (written as they are, not joined)."""

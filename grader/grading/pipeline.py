@@ -633,7 +633,6 @@ def _grade_job(job: GradeJob, phases: _Phases) -> GradeResult:
         if binder is not None:
             binder.release()
         program.release()
-        cache.flush()  # what this grade stored is on disk before it reports its time
         result.duration_s = time.perf_counter() - started
 
 

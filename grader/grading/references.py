@@ -55,11 +55,12 @@ def render_environment(ctx: moderngl.Context) -> tuple:
 
 def open_store(ctx: moderngl.Context, default: Path | None = None) -> FrameStore | None:
     """The persistent store in the folder GRADER_CACHE_DIR names (None when it says ``off``), else in `default`
-    (the command line's: the user's cache folder; grader.engine.framestore). It writes behind (WorkerCache.flush)."""
+    (the command line's: the user's cache folder; grader.engine.framestore). Its writes are deferred until
+    WorkerCache.flush()."""
     directory = cache_dir_setting(user_cache_dir() if default is None else default)
     if directory is None:
         return None
-    return FrameStore(directory, environment=render_environment(ctx), write_behind=True)
+    return FrameStore(directory, environment=render_environment(ctx), deferred=True)
 
 
 class _StoreMap(MutableMapping[tuple, V]):
@@ -155,7 +156,7 @@ class WorkerCache:
         self.distinct = ArraysMap(store, "tells-apart")
 
     def flush(self) -> None:
-        """Wait until the store has written every entry handed to it (it writes behind: FrameStore.flush)."""
+        """Write what this process stored and the store still holds (its writes are deferred: FrameStore.flush)."""
         if self.store is not None:
             self.store.flush()
 

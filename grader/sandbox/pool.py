@@ -77,7 +77,8 @@ such cap (a real hang, until the timeout or the driver's watchdog). Either way t
 
 Thread safety: `run` and `map` may be called from several threads (e.g. a web server's thread pool); each
 call checks out free workers for itself. `close()` kills every worker, including ones running jobs (a job in
-flight comes back ``crashed``, jobs of that call not yet started raise RuntimeError).
+flight comes back ``crashed``, jobs of that call not yet started raise RuntimeError); an idle one is first let
+write what its jobs left to its caches (up to FLUSH_GRACE_S).
 """
 
 from __future__ import annotations
@@ -118,6 +119,8 @@ PHASES: tuple[Phase, ...] = ("untrusted", "trusted")
 START_TIMEOUT_S = 60.0
 #: The default bound on a job's trusted phase (WorkerState.trusted): generous, it guards against a hang only.
 DEFAULT_TRUSTED_TIMEOUT_S = 300.0
+#: How long the pool lets an idle worker it stops finish its cache writes (WorkerState.flush_caches) and exit.
+FLUSH_GRACE_S = 5.0
 #: How much of a job's worker output `Outcome.stderr` keeps (its end).
 STDERR_TAIL_BYTES = 8192
 _OOM_MARKERS = ("out of memory", "cannot allocate memory", "std::bad_alloc", "memoryerror")
@@ -235,9 +238,9 @@ class WorkerState:
         self._conn.send_bytes(pickle.dumps(("checkpoint", value), protocol=pickle.HIGHEST_PROTOCOL))
 
     def flush_caches(self) -> None:
-        """Called after every job, before its reply, and before the worker exits: the values of `cache` that have
-        a flush() (a cache that writes behind: grader.grading.references.WorkerCache) are flushed, so nothing a
-        job stored is lost when the pool stops an idle worker."""
+        """Called after every job's reply is sent, and before the worker exits: the values of `cache` that have a
+        flush() (a cache whose writes are deferred: grader.grading.references.WorkerCache) are flushed. The pool
+        lets an idle worker finish this before it stops it (`FLUSH_GRACE_S`), so nothing a job stored is lost."""
         for value in list(self.cache.values()):
             flush = getattr(value, "flush", None)
             if callable(flush):
@@ -402,13 +405,13 @@ def _worker_main(conn, log_fd: int | None, config: _WorkerConfig) -> None:
         except (EOFError, OSError):
             break
         reply = _run_job(data, fallback)
-        _state.flush_caches()
         sys.stdout.flush()
         sys.stderr.flush()
         try:
             conn.send_bytes(reply)
         except OSError:
             break
+        _state.flush_caches()  # after the reply: the caller does not wait for the job's cache writes
     _state.flush_caches()
     # Skip interpreter teardown: destroying a GL context at exit is slow and has nothing left to save.
     os._exit(0)
@@ -490,7 +493,12 @@ class _Worker:
                     pass
 
     def stop(self) -> None:
-        """Kill the worker, reap it and release its pipe and output file; idempotent."""
+        """Kill the worker, reap it and release its pipe and output file; idempotent. An idle worker is first let
+        finish its cache writes (its pipe closed, it exits by itself) for up to FLUSH_GRACE_S."""
+        if self.state == self.IDLE and self.process is not None and self.conn is not None:
+            self.conn.close()
+            self.conn = None
+            self.process.join(FLUSH_GRACE_S)
         self.kill()
         process, self.process = self.process, None
         if process is not None:

@@ -80,6 +80,8 @@ STALE_TMP_S = 600.0
 """Temporary files older than this (a writer that died mid-write) are removed when the folder is counted."""
 DEFERRED_MAX_BYTES = 256 * 2**20
 """Bytes of deferred entries (FrameStore(deferred=True)) past which they are written at once."""
+_NAMES_KEPT = 4096
+"""Keys whose text and file name a store keeps (FrameStore._name)."""
 _LOW_WATER = 0.8
 _OTHER_KIND = object()
 """FrameStore._decode of an entry that holds arrays where a frame was asked for, or the other way round."""
@@ -162,15 +164,33 @@ class FrameStore:
         self._pending_bytes = 0
         self._pending_pid = os.getpid()  # a fork's child does not write its parent's pending entries
         self._at_exit = False
+        self._names: dict[tuple, tuple[str, Path]] = {}
 
     # --- names -----------------------------------------------------------------------------------------------
 
     def _text(self, key: tuple) -> str:
-        return repr((self.environment, tuple(key)))
+        return self._name(key)[0]
 
     def path(self, key: tuple) -> Path:
         """The file of `key`'s entry (it may not exist)."""
-        return self.directory / (hashlib.sha256(self._text(key).encode()).hexdigest() + SUFFIX)
+        return self._name(key)[1]
+
+    def _name(self, key: tuple) -> tuple[str, Path]:
+        """(the key as text, the entry's file): worked out once for a key read and then written (a miss)."""
+        key = tuple(key)
+        try:
+            name = self._names.get(key)
+            kept = True
+        except TypeError:  # an unhashable part: named, not kept
+            name, kept = None, False
+        if name is None:
+            text = repr((self.environment, key))
+            name = (text, self.directory / (hashlib.sha256(text.encode()).hexdigest() + SUFFIX))
+            if kept:
+                if len(self._names) >= _NAMES_KEPT:
+                    self._names.clear()
+                self._names[key] = name
+        return name
 
     # --- reading ---------------------------------------------------------------------------------------------
 
@@ -247,16 +267,20 @@ class FrameStore:
         frame: data derived from renders (grader.grading.diagnosis's variant differences)."""
         if not self._writable:
             return
+        arrays = {name: np.asarray(array) for name, array in arrays.items()}
+        for name, a in arrays.items():
+            if a.dtype.kind not in "biuf":
+                raise ValueError(f"array {name!r}: dtype {a.dtype} cannot be stored")
+        self._submit(self._put_arrays, (key, arrays), sum(a.nbytes for a in arrays.values()))
+
+    def _put_arrays(self, key: tuple, arrays: dict[str, np.ndarray]) -> None:
         layout, parts = [], []
         for name, array in arrays.items():
             a = np.ascontiguousarray(array)
-            if a.dtype.kind not in "biuf":
-                raise ValueError(f"array {name!r}: dtype {a.dtype} cannot be stored")
             a = a.astype(a.dtype.newbyteorder("<"), copy=False)
             layout.append({"name": name, "dtype": a.dtype.str, "shape": list(a.shape), "bytes": a.nbytes})
             parts.append(_bytes_of(a))
-        self._submit(self._write, (key, {"shape": [], "encoding": ARRAYS, "arrays": layout}, parts),
-                     sum(len(p) for p in parts))
+        self._write(key, {"shape": [], "encoding": ARRAYS, "arrays": layout}, parts)
 
     def flush(self) -> None:
         """Write every deferred entry now, in this thread (nothing to do when not deferred). An entry that cannot

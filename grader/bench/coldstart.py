@@ -53,6 +53,8 @@ STUDENT_TIME_FIELD = "timing.student_s"
 WRONG_OVER_CORRECT_FLOOR = 1.5
 WORKER_OVER_STUDENT_FLOOR = 3.0
 FLOOR_ASSIGNMENT = "multiple-lights"
+PAIR_REPS = 3
+"""Fresh-process grades of each case with the cache off and cold (alternating), the fastest of which count."""
 
 
 def _grade(folder: Path, assignment: str, profile: str, cache: str, reps: int = 1) -> dict:
@@ -106,14 +108,15 @@ def _warm(assignment: str, cache: Path) -> dict:
 def coldstart(corpus: Path, *, quick: bool = False, progress: Callable[[str], None] = lambda m: None,
               assignments: list[str] | None = None) -> dict:
     """Fresh-process grades of the corpus's coldstart cases under each cache condition (module docstring), of
-    `assignments` only when given; each the fastest of 2 (quick: 1)."""
+    `assignments` only when given; each the fastest of `PAIR_REPS` (off and cold: the cold / off floor compares
+    two nearly equal times) or of 2 (warm); quick: of 1."""
     spec = QUICK_COLDSTART_CORPUS if quick else COLDSTART_CORPUS
     if assignments:
         unknown = [a for a in assignments if a not in COLDSTART_CORPUS]
         if unknown:
             raise ValueError(f"no coldstart cases for {', '.join(unknown)} (known: {', '.join(COLDSTART_CORPUS)})")
         spec = {a: COLDSTART_CORPUS[a] for a in assignments}
-    reps = 1 if quick else 2
+    reps, pair_reps = (1, 1) if quick else (2, PAIR_REPS)
     check_corpus(corpus, spec)
     sources = load_sources(cases_of(corpus, spec))
     rows: list[dict] = []
@@ -126,7 +129,7 @@ def coldstart(corpus: Path, *, quick: bool = False, progress: Callable[[str], No
             for s in mine:
                 progress(f"fresh-process grades: {s.case.label} off, cold")
                 empty = root / f"{assignment}-{s.case.case}-cold"
-                off, cold = _off_and_cold(s.case.folder, assignment, s.profile.name, str(empty), reps)
+                off, cold = _off_and_cold(s.case.folder, assignment, s.profile.name, str(empty), pair_reps)
                 rows.append({"case": s.case.label, "assignment": assignment, "condition": "off", **off})
                 rows.append({"case": s.case.label, "assignment": assignment, "condition": "cold", **cold})
                 if quick:  # the cold grades' folders together: what they render, stored
@@ -143,7 +146,7 @@ def coldstart(corpus: Path, *, quick: bool = False, progress: Callable[[str], No
     finally:
         shutil.rmtree(root, ignore_errors=True)
     return {"rows": rows, "warm": warm_runs, "ratios": ratios(rows), "warm_source": "cold grades" if quick else
-            "grader warm", "student_time_field": STUDENT_TIME_FIELD, "reps": reps}
+            "grader warm", "student_time_field": STUDENT_TIME_FIELD, "reps": reps, "pair_reps": pair_reps}
 
 
 def ratios(rows: list[dict]) -> list[dict]:
@@ -188,9 +191,10 @@ def section(data: dict) -> list[str]:
              "how): `off` = `GRADER_CACHE_DIR=off` (every reference and mistake variant rendered in the "
              "process, as before the persistent cache), `cold` = an empty cache folder, `warm` = a folder filled by "
              f"{filled_by}. Worker = the result's `duration_s` (the sandboxed worker's grade); wall = the whole "
-             "process (interpreter, imports, GL context, worker start). Seconds; ratio = the worker time over the "
-             f"correct submission's in the same condition; each grade the fastest of {data.get('reps', 1)} (off and "
-             "cold alternating).", "",
+             "process (interpreter, imports, GL context, worker start, and the cache writes a cold grade makes "
+             "after its result). Seconds; ratio = the worker time over the correct submission's in the same "
+             f"condition; each grade the fastest of {data.get('pair_reps', data.get('reps', 1))} (off and cold, "
+             f"alternating) or of {data.get('reps', 1)} (warm).", "",
              "| submission | off: worker / wall | cold: worker / wall | warm: worker / wall | ratio off / cold / warm "
              f"| student program (warm; `{data['student_time_field']}`) |", "|---|---:|---:|---:|---:|---:|"]
     for case in cases:

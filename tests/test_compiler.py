@@ -117,6 +117,22 @@ def test_link_errors_come_back_with_stage_link(gl, fs, needle):
     assert "failed to link" in str(err.value)
 
 
+def test_a_program_that_links_is_linked_once(gl, monkeypatch):
+    """The stages are compiled for their logs, and moderngl links the program; the stages' own link runs only to
+    explain a failure (a second link of the same program cost ~2.5 ms a grade)."""
+    from grader.engine import compiler
+
+    links: list[int] = []
+    link = compiler._GL.link
+    monkeypatch.setattr(compiler._GL, "link", lambda self, shaders: links.append(1) or link(self, shaders))
+    program, diagnostics = compile_program(gl, VS, FS + f"// {uuid.uuid4()}\n")
+    program.release()
+    assert (links, diagnostics) == ([], [])
+    with pytest.raises(ShaderError, match="failed to link"):
+        compile_program(gl, VS, FS_LINK_MISSING)
+    assert links == [1]
+
+
 def test_failures_leak_no_gl_objects(gl):
     start = _marker(gl)
     for vs, fs in ((VS, FS_LINE5_SYNTAX), (VS.replace(";", "", 1), FS_UNDECLARED),

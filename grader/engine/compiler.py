@@ -348,6 +348,10 @@ class _GL:
         finally:
             self.DeleteProgram(program)  # also detaches the shaders
 
+    def program_log(self, program: int) -> str:
+        """The info log of a linked program object (what its link wrote)."""
+        return self._log(self.GetProgramiv, self.GetProgramInfoLog, program)
+
     def drain_errors(self) -> None:
         for _ in range(32):
             if self.GetError() == 0:
@@ -392,7 +396,9 @@ def compile_program(ctx: moderngl.Context, vertex_source: str, fragment_source: 
                     fragment_name: str = "fragment shader") -> tuple[moderngl.Program, list[Diagnostic]]:
     """Compile and link a vertex + fragment program; return it with the driver's warnings.
 
-    Both stages are always compiled, so errors in both files are reported together. Compile errors carry
+    Both stages are always compiled, so errors in both files are reported together; moderngl then builds the
+    program (one link: the link's warnings are its info log), and only when that fails are the stages linked
+    again for the driver's own account of the failure. Compile errors carry
     stage "vertex"/"fragment" and the line in the given source; link errors carry stage "link" (no line).
     On failure raises ``ShaderError(message, diagnostics)``; nothing is left allocated on the context and
     GL's error flag is clear afterwards (pending GL errors are drained, including ones from before).
@@ -419,6 +425,18 @@ def compile_program(ctx: moderngl.Context, vertex_source: str, fragment_source: 
         if failed:
             raise ShaderError(_summary(f"{' and '.join(failed)} failed to compile:", diagnostics, names),
                               diagnostics)
+        # moderngl links the program (from its own copies of the stages): its info log is the link's log. Only
+        # when that fails is the program linked from the stages above, for the driver's own log of the failure.
+        try:
+            program: moderngl.Program | None = ctx.program(vertex_shader=vertex_source,
+                                                           fragment_shader=fragment_source)
+            failure = None
+        except moderngl.Error as exc:
+            program, failure = None, exc
+        gl.drain_errors()
+        if program is not None:
+            diagnostics += parse_log(gl.program_log(program.glo), stage="link", source="")
+            return program, diagnostics
         linked, log = gl.link(shaders)
         link_diagnostics = parse_log(log, stage="link", source="")
         diagnostics += link_diagnostics
@@ -427,15 +445,10 @@ def compile_program(ctx: moderngl.Context, vertex_source: str, fragment_source: 
                 diagnostics.append(Diagnostic("link", None, None, "error", "linking failed (empty log)", None))
             raise ShaderError(_summary(f"{vertex_name} and {fragment_name} failed to link:", diagnostics, names),
                               diagnostics)
+        # the driver links the stages, but moderngl did not build the program: should not happen
+        found = parse_moderngl_error(str(failure), sources=sources)
+        raise ShaderError(_summary("moderngl failed to build the program:", found, names), found) from failure
     finally:
         for shader in shaders:
             gl.DeleteShader(shader)
         gl.drain_errors()
-    try:
-        program = ctx.program(vertex_shader=vertex_source, fragment_shader=fragment_source)
-    except moderngl.Error as exc:  # the driver accepted it above; should not happen
-        found = parse_moderngl_error(str(exc), sources=sources)
-        raise ShaderError(_summary("moderngl failed to build the program:", found, names), found) from exc
-    finally:
-        gl.drain_errors()
-    return program, diagnostics

@@ -754,3 +754,35 @@ def test_a_block_gives_what_the_whole_image_gives_in_its_window(seed: int):
         assert np.array_equal(block_tolerant_map(b, student), tolerant_map(variant, student, window))
     with pytest.raises(ValueError, match="reference role"):
         Block.of(student, window)
+
+
+@pytest.mark.parametrize("kind", ["in range", "out of range", "nan and inf"])
+def test_an_image_prepared_for_one_role_gives_every_other_role_bit_for_bit(kind):
+    """with_mode (what Frame.prepared uses for a second role): the same as preparing the colours again."""
+    from grader.imaging.compare import REFERENCE, STUDENT, STUDENT_PENALISED, prepare, with_mode
+
+    rng = np.random.default_rng(7)
+    rgb = rng.random((20, 24, 3), dtype=np.float32)
+    coverage = rng.random((20, 24)) < 0.7
+    if kind != "in range":
+        rgb[2, 3] = (1.5, -0.25, 0.5)
+        rgb[5, 6, 1] = 2.0
+    if kind == "nan and inf":
+        rgb[7, 8] = np.nan
+        rgb[0, 0, 2] = np.inf
+        rgb[19, 23, 0] = -np.inf
+        coverage[[7, 0, 19, 2], [8, 0, 23, 3]] = True
+    modes = (REFERENCE, STUDENT, STUDENT_PENALISED)
+    for first in modes:
+        start = prepare(rgb, coverage, first)
+        for mode in modes:
+            got, want = with_mode(start, mode), prepare(rgb, coverage, mode)
+            assert got.mode == mode
+            assert got.screen.padded.tobytes() == want.screen.padded.tobytes(), (first, mode)
+            for mask in ("coverage", "nan", "inf", "out_of_range"):
+                assert np.array_equal(getattr(got.screen, mask), getattr(want.screen, mask))
+            assert (got.failing is None) == (want.failing is None)
+            if want.failing is not None:
+                assert np.array_equal(got.failing, want.failing)
+                assert got.failing_colours.tobytes() == want.failing_colours.tobytes()
+        assert start.screen.padded.tobytes() == prepare(rgb, coverage, first).screen.padded.tobytes()  # untouched

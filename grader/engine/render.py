@@ -55,9 +55,8 @@ class Frame:
         from grader.imaging.compare import prepare, with_mode
 
         memo = _PREPARED.setdefault(self, {})
-        if mode not in memo:
-            shared = next((p for p in map(lambda q: with_mode(q, mode), memo.values()) if p is not None), None)
-            memo[mode] = shared or prepare(self.rgb, self.coverage, mode)
+        if mode not in memo:  # from another role's, when there is one: its buffers, or a copy
+            memo[mode] = with_mode(next(iter(memo.values())), mode) if memo else prepare(self.rgb, self.coverage, mode)
         return memo[mode]
 
 

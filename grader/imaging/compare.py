@@ -221,20 +221,31 @@ def _prepare(rgb: np.ndarray, coverage: np.ndarray, mode: str) -> PreparedImage:
         return PreparedImage(screen, mode, failing, colours)
 
 
-def with_mode(image: PreparedImage, mode: str) -> PreparedImage | None:
-    """`image` prepared for role `mode` without preparing it again -- the same buffers -- when no pixel of it
-    fails in either role (else None: prepare it for that mode)."""
+def with_mode(image: PreparedImage, mode: str) -> PreparedImage:
+    """`image` prepared for role `mode` without preparing it again: the same buffers when no pixel of it fails
+    in either role; else a copy of its screen made ready for `mode` (its pixels' classes are kept, not found
+    again) -- either way what prepare() of the image's colours gives for `mode`, bit for bit."""
     if mode not in _MODES:
         raise ValueError(f"unknown mode {mode!r}: expected one of {_MODES}")
-    if image.failing is not None:
-        return None
     if mode == image.mode:
         return image
     screen = image.screen
-    if mode != REFERENCE and (screen.nan.any() or screen.inf.any()
-                              or (mode == STUDENT_PENALISED and screen.out_of_range.any())):
-        return None
-    return dataclasses.replace(image, mode=mode)
+    failing = None
+    if mode != REFERENCE:
+        failing = screen.nan | screen.inf
+        if mode == STUDENT_PENALISED:
+            failing = failing | screen.out_of_range
+        if not failing.any():
+            failing = None
+    if image.failing is None and failing is None:
+        return dataclasses.replace(image, mode=mode)
+    with stage("compare"):
+        padded = screen.padded.copy()
+        if image.failing is not None:  # the colours on screen before they were made unmatchable
+            _interior(padded)[:, image.failing] = image.failing_colours
+        colours = _interior(padded)[:, failing] if failing is not None else None
+        _ready_for_matching(padded, failing)
+        return PreparedImage(dataclasses.replace(screen, padded=padded), mode, failing, colours)
 
 
 def compare_prepared(reference: PreparedImage, student: PreparedImage, *, threshold: float = DEFAULT_THRESHOLD,

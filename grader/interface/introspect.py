@@ -50,6 +50,7 @@ class ProgramInterface:
         self._iface, self._name, self._props = gl_functions(
             ctx, "glGetProgramInterfaceiv", "glGetProgramResourceName", "glGetProgramResourceiv")
         self.glo = program.glo
+        self._uniforms: list[tuple[str, list[int]]] | None = None  # every uniform's block_members properties
 
     def resources(self, interface: int, props: Sequence[int]) -> list[tuple[str, list[int]]]:
         count = ctypes.c_int(0)
@@ -70,10 +71,11 @@ class ProgramInterface:
 
     def block_members(self, block_index: int) -> dict[str, tuple[str, int, int, int, int, int]]:
         """name -> (type, array size, offset, array stride, matrix stride, row major) of a block's members."""
+        if self._uniforms is None:  # queried once for all the blocks (a program has many members, in few blocks)
+            self._uniforms = self.resources(_GL_UNIFORM, [_GL_TYPE, _GL_ARRAY_SIZE, _GL_OFFSET, _GL_BLOCK_INDEX,
+                                                          _GL_ARRAY_STRIDE, _GL_MATRIX_STRIDE, _GL_IS_ROW_MAJOR])
         out = {}
-        for n, (t, size, offset, block, astride, mstride, row_major) in self.resources(
-                _GL_UNIFORM, [_GL_TYPE, _GL_ARRAY_SIZE, _GL_OFFSET, _GL_BLOCK_INDEX, _GL_ARRAY_STRIDE,
-                              _GL_MATRIX_STRIDE, _GL_IS_ROW_MAJOR]):
+        for n, (t, size, offset, block, astride, mstride, row_major) in self._uniforms:
             if block == block_index:
                 out[n] = (glsl_type_name(t), size, offset, astride, mstride, row_major)
         return out

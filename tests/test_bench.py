@@ -333,3 +333,19 @@ def test_the_quick_run_grades_fresh_processes_with_the_cache_off_cold_and_warm(q
     assert all(scores[(case, c)] == scores[(case, "off")] for case in cases for c in CONDITIONS)
     assert cold["ratios"] == ratios(cold["rows"])
     assert "\n".join(section(cold)) in (out / "bench.md").read_text()
+
+
+def test_floor_two_counts_its_round_with_the_least_cpu_time():
+    """floor_throughput times `rounds` batches per option set and reports the one with the least CPU time per
+    submission, with every round's beside it."""
+    from grader.bench.floors import TEN_SCENES, floor_throughput, option_sets
+    from grader.spec.assignments import load_assignment
+
+    sources = load_sources(cases_of(REPO / "tests" / "students", THROUGHPUT_CORPUS)[:2])
+    out = floor_throughput(sources, load_assignment(TEN_SCENES), {"scoring": option_sets()["scoring"]}, batches=1,
+                           rounds=2)
+    tp = out["scoring"]
+    rounds = tp["rounds_cpu_per_submission_s"]
+    assert len(rounds) == 2 and all(c > 0 for c in rounds)
+    assert tp["cpu_per_submission_s"] == min(rounds) and tp["submissions"] == 2
+    assert tp["cpu_bound_per_s"] == pytest.approx(2 / min(rounds))

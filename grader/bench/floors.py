@@ -69,34 +69,46 @@ def floor_single(sources: list[Source], assignment, options: dict[str, GradeOpti
     return out
 
 
-def floor_throughput(sources: list[Source], assignment, options: dict[str, GradeOptions], batches: int) -> dict:
-    """Floor 2: submissions per second through a 2-worker pool (1 llvmpipe thread each, as grader batch sets it)."""
+def floor_throughput(sources: list[Source], assignment, options: dict[str, GradeOptions], batches: int,
+                     rounds: int = 3) -> dict:
+    """Floor 2: submissions per second through a 2-worker pool (1 llvmpipe thread each, as grader batch sets it):
+    `rounds` timed batches per option set, interleaved, the one with the least CPU time per submission counting
+    (noise from the machine's other work only ever adds time, as for floor 1)."""
     from grader.grading.pipeline import prepare
 
-    out = {}
     workers = 2
+    runs: dict[str, list[dict]] = {label: [] for label in options}
     with grading_pool(workers, timeout_s=120.0) as pool:
-        for label, opts in options.items():
-            def jobs(k, label=label, opts=opts):
-                return [prepare(_submission(s, f"{label} {k} {time.time_ns()}"), assignment, s.profile, opts)
-                        for s in sources]
+        def jobs(label: str, k) -> list:
+            return [prepare(_submission(s, f"{label} {k} {time.time_ns()}"), assignment, s.profile, options[label])
+                    for s in sources]
 
-            pool.map(timed_grade_job, jobs("warm a") + ([] if batches < 2 else jobs("warm b")))  # both warm
-            batch = [j for k in range(batches) for j in jobs(k)]
-            load = os.getloadavg()[0]
-            started, parent_cpu = time.perf_counter(), time.process_time()
-            outcomes = pool.map(timed_grade_job, batch)
-            wall, parent_cpu = time.perf_counter() - started, time.process_time() - parent_cpu
-            bad = [o.message for o in outcomes if not o.ok]
-            if bad:
-                raise RuntimeError(f"throughput jobs failed: {bad[:3]}")
-            # CPU seconds per submission: the workers' (their whole process, llvmpipe's threads included) and
-            # the parent's dispatching, shared out. 2 cores / that = the rate when nothing else runs.
-            cpu = (sum(o.value[1] for o in outcomes) + parent_cpu) / len(batch)
-            out[label] = {"submissions": len(batch), "wall_s": wall, "per_s": len(batch) / wall,
-                          "cpu_per_submission_s": cpu, "parent_cpu_s": parent_cpu,
-                          "cpu_bound_per_s": workers / cpu, "load_before": load}
+        for label in options:
+            pool.map(timed_grade_job, jobs(label, "warm a") + ([] if batches < 2 else jobs(label, "warm b")))
+        for r in range(rounds):
+            for label in options:
+                runs[label].append(_throughput_round(pool, [j for k in range(batches) for j in jobs(label, (r, k))],
+                                                     workers))
+    out = {}
+    for label, rs in runs.items():
+        best = min(rs, key=lambda run: run["cpu_per_submission_s"])
+        out[label] = {**best, "rounds_cpu_per_submission_s": [run["cpu_per_submission_s"] for run in rs]}
     return out
+
+
+def _throughput_round(pool, batch: list, workers: int) -> dict:
+    load = os.getloadavg()[0]
+    started, parent_cpu = time.perf_counter(), time.process_time()
+    outcomes = pool.map(timed_grade_job, batch)
+    wall, parent_cpu = time.perf_counter() - started, time.process_time() - parent_cpu
+    bad = [o.message for o in outcomes if not o.ok]
+    if bad:
+        raise RuntimeError(f"throughput jobs failed: {bad[:3]}")
+    # CPU seconds per submission: the workers' (their whole process, llvmpipe's threads included) and the parent's
+    # dispatching, shared out. 2 cores / that = the rate when nothing else runs.
+    cpu = (sum(o.value[1] for o in outcomes) + parent_cpu) / len(batch)
+    return {"submissions": len(batch), "wall_s": wall, "per_s": len(batch) / wall, "cpu_per_submission_s": cpu,
+            "parent_cpu_s": parent_cpu, "cpu_bound_per_s": workers / cpu, "load_before": load}
 
 
 def floor_comparator(ctx, reps: int) -> dict:
@@ -179,7 +191,7 @@ def floors(ctx, corpus: Path, *, quick: bool) -> dict:
     ten = load_assignment(TEN_SCENES)
     throughput_cases = cases_of(corpus, THROUGHPUT_CORPUS)
     throughput = floor_throughput(load_sources(throughput_cases[:2] if quick else throughput_cases), ten, options,
-                                  batches=1 if quick else 4)
+                                  batches=1 if quick else 4, rounds=1 if quick else 3)
     comparator = floor_comparator(ctx, reps=3 if quick else 9)
     return {"largest_assignment": largest.name, "single": single, "throughput_assignment": ten.name,
             "throughput": throughput, "comparator": comparator}

@@ -289,8 +289,11 @@ def _floors_text(data: dict) -> str:
         b = bf.get("throughput", {}).get(BASELINE_LABELS.get(label, label), {})
         t = tp[label]
         before = (f"{b['cpu_bound_per_s']:.1f} ({b['per_s']:.1f} wall)" if b else "")
+        rounds = t.get("rounds_cpu_per_submission_s", [])
+        of = (f", the least of {len(rounds)} rounds: " + " / ".join(f"{c * 1e3:.0f}" for c in rounds)) \
+            if len(rounds) > 1 else ""
         lines.append(f"| 2. submissions/s on 2 cores, `{f['throughput_assignment']}` (10 scenes), 2 workers: CPU time "
-                     f"{t['cpu_per_submission_s'] * 1e3:.0f} ms per submission (wall rate in parentheses, load "
+                     f"{t['cpu_per_submission_s'] * 1e3:.0f} ms per submission{of} (wall rate in parentheses, load "
                      f"{t['load_before']:.1f}) | {label} | {before} | "
                      f"{shown(t['cpu_bound_per_s'], at_most=False, digits=1)} ({t['per_s']:.1f} wall) "
                      f"| >= 5 | {verdict(t['cpu_bound_per_s'], 5.0, at_most=False)} |")
@@ -302,7 +305,10 @@ def _floors_text(data: dict) -> str:
                  f"<= 1 | {verdict(cmp['ratio'], 1.0, at_most=True)} |")
     lines += ["", "Floor 2 is judged on CPU time: 2 cores divided by the CPU seconds a submission takes (the workers' "
               "processes, llvmpipe's threads included, plus the parent's dispatching) is the rate when nothing "
-              "else runs; the wall rate of this run is shown next to it and drops with the machine's other load.",
+              "else runs; the wall rate of this run is shown next to it and drops with the machine's other load. "
+              "The option sets' timed batches are interleaved rounds, and each set's round with the least CPU time "
+              "counts (a batch's CPU time per submission varied from 325 to 430 ms between runs of the same code on "
+              "this machine).",
               "", "Floor 1 is judged on the fastest of each submission's interleaved runs, grade and raw render alike: "
               "noise from the machine's other work only ever adds time, and a median of a few runs still picks it up "
               "(in one run `scoring`, a subset of `default`'s work, came out slower than `default` on the medians). "

@@ -41,11 +41,12 @@ def _recorded_scores(assignment: str, case: str) -> list[float]:
 def test_a_wrong_submission_whose_grading_outlasts_the_limit_is_graded_not_timeout():
     # cold workers: the references and ~40 variants are compiled and drawn for the first time, while the student's
     # own compile and four draws take a fraction of that. A first grade measures both on this machine now; the
-    # second, in a new cold worker, gets a limit between the two (their geometric mean)
+    # second, in a new cold worker, gets a limit between the two: 2/3 of the grader's time, so at least twice the
+    # student's (the geometric mean left the student's draws too little room on a machine busy with other tests)
     with WorkerPool(1, timeout_s=60.0) as pool:
         probe = _grade(pool, *WRONG).to_dict()["timing"]
     assert probe["grader_s"] > 3 * probe["student_s"], probe
-    limit = (probe["student_s"] * probe["grader_s"]) ** 0.5
+    limit = probe["grader_s"] / 1.5
     with WorkerPool(1, timeout_s=limit) as pool:
         result = _grade(pool, *WRONG)
     data = result.to_dict()

@@ -285,12 +285,16 @@ class FrameStore:
     def flush(self) -> None:
         """Write every deferred entry now, in this thread (nothing to do when not deferred). An entry that cannot
         be written is logged and lost (a cache loses one entry); never raises for the file system."""
-        if os.getpid() != self._pending_pid:  # a fork's child: the entries are its parent's to write
-            self._pending, self._pending_bytes, self._pending_pid = [], 0, os.getpid()
+        self._forget_if_forked()
         while self._pending:
-            write, args = self._pending.pop(0)
-            _logged(write, *args)
-        self._pending_bytes = 0
+            pending, self._pending, self._pending_bytes = self._pending, [], 0
+            for write, args in pending:
+                _logged(write, *args)
+
+    def _forget_if_forked(self) -> None:
+        """In a fork's child, drop the deferred entries: they are its parent's to write."""
+        if os.getpid() != self._pending_pid:
+            self._pending, self._pending_bytes, self._pending_pid = [], 0, os.getpid()
 
     @property
     def pending(self) -> int:
@@ -304,8 +308,7 @@ class FrameStore:
         if not self._at_exit:
             atexit.register(self.flush)
             self._at_exit = True
-        if os.getpid() != self._pending_pid:
-            self._pending, self._pending_bytes, self._pending_pid = [], 0, os.getpid()
+        self._forget_if_forked()
         self._pending.append((write, args))
         self._pending_bytes += size
         if self._pending_bytes > DEFERRED_MAX_BYTES:

@@ -307,16 +307,71 @@ def test_fresh_process_ratios_and_floors_are_computed_from_the_rows():
             row("multiple-lights/directional-as-point", "cold", 7.0),
             row("multiple-lights/correct-pv227", "warm", 1.0), row("multiple-lights/directional-as-point", "warm", 1.6)]
     data = {"rows": rows, "ratios": ratios(rows), "warm": {}, "warm_source": "grader warm",
-            "student_time_field": "timing.student_s", "reps": 2}
+            "student_time_field": "timing.student_s", "reps": 2, "baseline": None}
     assert [(r["condition"], r["ratio"]) for r in data["ratios"]] == [("off", 4.0), ("cold", 7.0 / 2.2),
                                                                       ("warm", 1.6)]
     f = floors(data)
     assert f["warm_wrong_over_correct"] == (1.6, False)
-    assert f["cold_over_off"] == (9.2 / 10.0, True) and f["cold_over_off_worst"] == 1.1
+    assert f["cold_over_before"] is None
+    assert f["cold_over_off"] == 9.2 / 10.0 and f["cold_over_off_worst"] == 1.1
     markdown = "\n".join(section(data))
     assert ("| multiple-lights/directional-as-point | 8.00 / 9.00 | 7.00 / 8.00 | 1.60 / 2.60 | 4.00 / 3.18 / 1.60 "
             "| n/a |") in markdown
-    assert "| 1.60 | <= 1.5 | **missed** |" in markdown and "| 0.92 | <= 1 | met |" in markdown
+    assert "| 1.60 | <= 1.5 | **missed** |" in markdown
+    assert "| cold cache / before the cache | not measured (`grader bench --baseline ea63553`" in markdown
+    assert "worst submission 1.10) | 0.92 | | |" in markdown
+
+    # with the grader before the cache graded too: the floor is cold / before, over the worker times together
+    rows += [row("multiple-lights/correct-pv227", "before", 1.8), row("multiple-lights/directional-as-point", "before",
+                                                                     11.0)]
+    data = {**data, "rows": rows, "ratios": ratios(rows), "baseline": "ea63553"}
+    f = floors(data)
+    assert f["cold_over_before"] == (9.2 / 12.8, True) and f["cold_over_before_worst"] == pytest.approx(2.2 / 1.8)
+    assert f["cold_over_before_wall"] == pytest.approx(11.2 / 14.8)
+    markdown = "\n".join(section(data))
+    assert ("| multiple-lights/directional-as-point | 11.00 / 12.00 | 8.00 / 9.00 | 7.00 / 8.00 | 1.60 / 2.60 "
+            "| 6.11 / 4.00 / 3.18 / 1.60 | n/a |") in markdown
+    assert ("| cold cache / before the cache (`ea63553`): the worker times of all submissions together (worst "
+            "submission 1.22; wall times together 0.76) | 0.72 | <= 1 | met |") in markdown
+
+
+def test_a_baseline_grader_is_a_source_tree_or_a_git_revision(tmp_path, monkeypatch):
+    from grader.bench.coldstart import baseline_tree
+    from grader.core.errors import InputError
+
+    with pytest.raises(InputError, match=r"--baseline .*has no grader/__main__.py"):
+        with baseline_tree(tmp_path):
+            pass
+    with pytest.raises(InputError, match="neither a folder nor a git revision"):
+        with baseline_tree("no-such-revision-anywhere"):
+            pass
+    head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, cwd=REPO,
+                          check=True).stdout.strip()
+    monkeypatch.chdir(REPO)  # a revision is of the current folder's repository
+    with baseline_tree("HEAD") as (tree, name):
+        assert name == head and (tree / "grader" / "__main__.py").is_file()
+        assert (tree / "grader" / "data" / "assignments" / "diffuse.toml").is_file()
+    assert not tree.exists()
+    with baseline_tree(REPO) as (folder, _):
+        assert folder == REPO
+
+
+def test_a_baseline_grade_runs_the_baseline_trees_grader(tmp_path):
+    """The `before` condition's process imports `grader` from the baseline tree, not this package: a stand-in
+    tree whose `grader grade` prints a fixed result is what the bench reads."""
+    from grader.bench.coldstart import _grade_once
+
+    (tmp_path / "grader").mkdir()
+    (tmp_path / "grader" / "__init__.py").write_text("")
+    (tmp_path / "grader" / "__main__.py").write_text(
+        'import json\nprint(json.dumps({"duration_s": 0.125, "status": "graded", "score": 42.0, '
+        '"timing": {"student_s": 0.0625}}))\n')
+    folder = REPO / "tests" / "students" / "diffuse" / "correct-pv227"
+    run = _grade_once(folder, "diffuse", "pv227", "off", tree=tmp_path)
+    assert (run["worker_s"], run["score"], run["student_s"], run["status"]) == (0.125, 42.0, 0.0625, "graded")
+    (tmp_path / "grader" / "__main__.py").write_text("raise SystemExit('no grade here')\n")
+    with pytest.raises(RuntimeError, match=r"by the baseline .* failed \(exit 1\): no grade here"):
+        _grade_once(folder, "diffuse", "pv227", "off", tree=tmp_path)
 
 
 @pytest.mark.slow

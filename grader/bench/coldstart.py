@@ -8,28 +8,39 @@ all three see the same machine:
 - ``cold``: an empty cache folder per grade (rendered, and written);
 - ``warm``: a folder `grader warm --assignment A` filled beforehand (what a Docker image built with
   `grader warm --all` has). The quick run skips `grader warm` (tens of seconds an assignment) and uses the
-  folder its cold grades filled, which holds what those grades render.
+  folder its cold grades filled, which holds what those grades render;
+- ``before`` (only with a baseline: `grader bench --baseline REV|DIR`): the same grade by another grader's
+  source tree -- a folder, or a git revision of the current folder's repository (``git archive REV grader``) --
+  run by this interpreter with the tree first on ``PYTHONPATH``. Issue 12's cold floor is against the grader
+  as it was when the issue was filed (`ISSUE_12_BASELINE`), the grader before the persistent cache.
 
 Per grade: the worker's time (the result's ``duration_s``), the process's wall time, and the student's own
 program's time (compile, link, draws) when the result reports it (`STUDENT_TIME_FIELD`); per assignment and
 condition, the ratio wrong / correct of the worker times. The floors (issue 12): warm, a wrong
-`multiple-lights` submission's worker time <= 1.5x a correct one's; cold no slower than off.
+`multiple-lights` submission's worker time <= 1.5x a correct one's, and every one <= 3x its own program's
+time; cold no slower than before the cache (the worker times of all cases together, cold / before). Cold / off
+is shown beside it: what the cache's own bookkeeping costs a grade that finds nothing in it (no floor: the two
+do the same work until the result is sent, so it reads 1.00 within this machine's noise).
 """
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 import os
 import shutil
 import subprocess
 import sys
+import tarfile
 import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 from grader.bench.corpus import Spec, cases_of, check_corpus, load_sources
 from grader.bench.verdict import shown, word
+from grader.core.errors import InputError
 
 #: assignment -> (a correct submission, a wrong one) of the corpus; an assignment without a mistake case has the
 #: correct one only.
@@ -47,7 +58,10 @@ COLDSTART_CORPUS: Spec = {
     "spot-light": ("correct-pv227", "spot-inverted"),
 }
 QUICK_COLDSTART_CORPUS: Spec = {"diffuse": ("correct-pv227", "light-direction-reversed")}
-CONDITIONS = ("off", "cold", "warm")
+CONDITIONS = ("before", "off", "cold", "warm")
+ISSUE_12_BASELINE = "ea63553"
+"""The commit of main when issue 12 was filed: the grader before the persistent render cache ("today" in the
+issue's floor "Fresh process, cache cold: no slower than today"). `grader bench --baseline ea63553`."""
 #: The result field with the student's own program's time (compile, link, draws), seconds (docs/results.md).
 STUDENT_TIME_FIELD = "timing.student_s"
 WRONG_OVER_CORRECT_FLOOR = 1.5
@@ -57,41 +71,93 @@ PAIR_REPS = 3
 """Fresh-process grades of each case with the cache off and cold (alternating), the fastest of which count."""
 
 
-def _grade(folder: Path, assignment: str, profile: str, cache: str, reps: int = 1) -> dict:
+def _grade(folder: Path, assignment: str, profile: str, cache: str, reps: int = 1,
+           tree: Path | None = None) -> dict:
     """The fastest of `reps` fresh-process grades (noise from other work on the machine only adds time): {worker_s,
-    wall_s, student_s, status, score}; a `cold` cache folder is emptied before each."""
+    wall_s, student_s, status, score}; a `cold` cache folder is emptied before each; `tree`: another grader's
+    source tree grades instead of this package."""
     runs = []
     for _ in range(reps):
         if cache.endswith("-cold"):
             shutil.rmtree(cache, ignore_errors=True)
-        runs.append(_grade_once(folder, assignment, profile, cache))
+        runs.append(_grade_once(folder, assignment, profile, cache, tree))
     return min(runs, key=lambda r: r["worker_s"])
 
 
-def _off_and_cold(folder: Path, assignment: str, profile: str, cold: str, reps: int) -> tuple[dict, dict]:
-    """The fastest of `reps` grades with the cache off and of `reps` with an emptied `cold` folder, the two
-    alternating (off, cold, cold, off, ...) so that a drift of the machine's speed favours neither."""
-    runs: dict[str, list[dict]] = {"off": [], "cold": []}
+def _interleaved(folder: Path, assignment: str, profile: str, cold: str, reps: int,
+                 baseline: Path | None) -> dict[str, dict]:
+    """Condition -> the fastest of `reps` grades with the cache off, with an emptied `cold` folder and (with a
+    `baseline` tree) by the baseline, in an order that turns by one each rep (off, cold, before; cold, before,
+    off; ...) so that a drift of the machine's speed favours none of them."""
+    order = ["off", "cold"] + (["before"] if baseline is not None else [])
+    runs: dict[str, list[dict]] = {c: [] for c in order}
     for rep in range(reps):
-        for condition in (("off", "cold") if rep % 2 == 0 else ("cold", "off")):
-            runs[condition].append(_grade(folder, assignment, profile, "off" if condition == "off" else cold))
-    return min(runs["off"], key=lambda r: r["worker_s"]), min(runs["cold"], key=lambda r: r["worker_s"])
+        for condition in order[rep % len(order):] + order[:rep % len(order)]:
+            cache = cold if condition == "cold" else "off"
+            runs[condition].append(_grade(folder, assignment, profile, cache,
+                                          tree=baseline if condition == "before" else None))
+    return {c: min(r, key=lambda run: run["worker_s"]) for c, r in runs.items()}
 
 
-def _grade_once(folder: Path, assignment: str, profile: str, cache: str) -> dict:
+def _grade_once(folder: Path, assignment: str, profile: str, cache: str, tree: Path | None = None) -> dict:
     env = {**os.environ, "GRADER_CACHE_DIR": cache}
+    if tree is not None:
+        env["PYTHONPATH"] = os.pathsep.join([str(tree), *filter(None, [os.environ.get("PYTHONPATH")])])
     started = time.perf_counter()
-    run = subprocess.run([sys.executable, "-m", "grader", "grade", str(folder), "--assignment", assignment,
-                          "--profile", profile, "--json", "--timeout", "600"], capture_output=True, text=True,
-                         env=env, timeout=900)
+    run = subprocess.run([sys.executable, "-m", "grader", "grade", str(folder.resolve()), "--assignment",
+                          assignment, "--profile", profile, "--json", "--timeout", "600"], capture_output=True,
+                         text=True, env=env, timeout=900, cwd=tree)
     wall = time.perf_counter() - started
     try:
         result = json.loads(run.stdout)
     except json.JSONDecodeError:
-        raise RuntimeError(f"grader grade {folder} failed (exit {run.returncode}): {run.stderr[-2000:]}") from None
+        who = f" by the baseline {tree}" if tree is not None else ""
+        raise RuntimeError(f"grader grade {folder}{who} failed (exit {run.returncode}): "
+                           f"{run.stderr[-2000:]}") from None
     student = (result.get("timing") or {}).get("student_s")
     return {"worker_s": result["duration_s"], "wall_s": wall, "status": result["status"], "score": result["score"],
             "student_s": student if isinstance(student, (int, float)) else None}
+
+
+@contextlib.contextmanager
+def baseline_tree(baseline: str | Path | None) -> Iterator[tuple[Path, str] | None]:
+    """A grader source tree to run as the ``before`` condition, with what to call it (None for None):
+    `baseline` is a folder holding a ``grader`` package (a checkout or worktree), or a git revision of the
+    current folder's repository, whose ``grader`` folder is extracted into a temporary folder for as long as
+    the context lasts. InputError if it is neither."""
+    if baseline is None:
+        yield None
+        return
+    folder = Path(baseline)
+    if folder.is_dir():
+        if not (folder / "grader" / "__main__.py").is_file():
+            raise InputError(f"--baseline {baseline}: {folder} has no grader/__main__.py (give a source checkout of "
+                             f"the grader, or a git revision such as {ISSUE_12_BASELINE})")
+        yield folder.resolve(), _describe_tree(folder)
+        return
+    try:
+        run = subprocess.run(["git", "archive", "--format=tar", str(baseline), "grader"], capture_output=True,
+                             timeout=120)
+    except OSError as exc:
+        raise InputError(f"--baseline {baseline}: not a folder, and git cannot run here ({exc})") from None
+    if run.returncode != 0:
+        raise InputError(f"--baseline {baseline}: neither a folder nor a git revision with a grader folder here "
+                         f"({run.stderr.decode(errors='replace').strip()[:300]})")
+    described = subprocess.run(["git", "rev-parse", "--short", f"{baseline}^{{commit}}"], capture_output=True,
+                               text=True, timeout=60).stdout.strip() or str(baseline)
+    with tempfile.TemporaryDirectory(prefix="grader-baseline-") as tmp:
+        with tarfile.open(fileobj=io.BytesIO(run.stdout)) as archive:
+            archive.extractall(tmp, filter="data")
+        yield Path(tmp), described
+
+
+def _describe_tree(folder: Path) -> str:
+    try:
+        run = subprocess.run(["git", "-C", str(folder), "rev-parse", "--short", "HEAD"], capture_output=True,
+                             text=True, timeout=60)
+    except OSError:
+        return str(folder)
+    return run.stdout.strip() if run.returncode == 0 and run.stdout.strip() else str(folder)
 
 
 def _warm(assignment: str, cache: Path) -> dict:
@@ -106,10 +172,11 @@ def _warm(assignment: str, cache: Path) -> dict:
 
 
 def coldstart(corpus: Path, *, quick: bool = False, progress: Callable[[str], None] = lambda m: None,
-              assignments: list[str] | None = None) -> dict:
+              assignments: list[str] | None = None, baseline: tuple[Path, str] | None = None) -> dict:
     """Fresh-process grades of the corpus's coldstart cases under each cache condition (module docstring), of
-    `assignments` only when given; each the fastest of `PAIR_REPS` (off and cold: the cold / off floor compares
-    two nearly equal times) or of 2 (warm); quick: of 1."""
+    `assignments` only when given, and by the `baseline` grader (a tree and its name: `baseline_tree`) when
+    given; each the fastest of `PAIR_REPS` (off, cold and before: the floors compare nearly equal times) or of 2
+    (warm); quick: of 1."""
     spec = QUICK_COLDSTART_CORPUS if quick else COLDSTART_CORPUS
     if assignments:
         unknown = [a for a in assignments if a not in COLDSTART_CORPUS]
@@ -119,19 +186,26 @@ def coldstart(corpus: Path, *, quick: bool = False, progress: Callable[[str], No
     reps, pair_reps = (1, 1) if quick else (2, PAIR_REPS)
     check_corpus(corpus, spec)
     sources = load_sources(cases_of(corpus, spec))
+    tree, name = baseline if baseline is not None else (None, None)
+    return {**_coldstart(spec, sources, quick, reps, pair_reps, tree, progress), "baseline": name}
+
+
+def _coldstart(spec: Spec, sources: list, quick: bool, reps: int, pair_reps: int, tree: Path | None,
+               progress: Callable[[str], None]) -> dict:
     rows: list[dict] = []
     warm_runs: dict[str, dict] = {}
     root = Path(tempfile.mkdtemp(prefix="grader-coldstart-"))
+    paired = "off, cold" + (", before" if tree is not None else "")
     try:
         for assignment in spec:
             mine = [s for s in sources if s.case.assignment == assignment]
             filled = root / f"{assignment}-filled"
             for s in mine:
-                progress(f"fresh-process grades: {s.case.label} off, cold")
+                progress(f"fresh-process grades: {s.case.label} {paired}")
                 empty = root / f"{assignment}-{s.case.case}-cold"
-                off, cold = _off_and_cold(s.case.folder, assignment, s.profile.name, str(empty), pair_reps)
-                rows.append({"case": s.case.label, "assignment": assignment, "condition": "off", **off})
-                rows.append({"case": s.case.label, "assignment": assignment, "condition": "cold", **cold})
+                best = _interleaved(s.case.folder, assignment, s.profile.name, str(empty), pair_reps, tree)
+                rows += [{"case": s.case.label, "assignment": assignment, "condition": c, **best[c]}
+                         for c in CONDITIONS if c in best]
                 if quick:  # the cold grades' folders together: what they render, stored
                     for entry in empty.glob("*.frame"):
                         filled.mkdir(exist_ok=True)
@@ -162,47 +236,66 @@ def ratios(rows: list[dict]) -> list[dict]:
     return out
 
 
+def _over(by: dict, condition: str, base: str) -> tuple[float | None, float | None, float | None]:
+    """(worker times of all cases together, the worst case, wall times together): `condition` over `base`, over
+    the cases graded in both."""
+    cases = [c for c, k in by if k == base and (c, condition) in by and by[(c, base)]["worker_s"] > 0]
+    if not cases:
+        return None, None, None
+
+    def total(key: str) -> float:
+        return sum(by[(c, condition)][key] for c in cases) / sum(by[(c, base)][key] for c in cases)
+    worst = max(by[(c, condition)]["worker_s"] / by[(c, base)]["worker_s"] for c in cases)
+    return total("worker_s"), worst, total("wall_s")
+
+
 def floors(data: dict) -> dict:
-    """The two floors of issue 12 this section measures: (value, met) each; None where not measured."""
+    """Issue 12's floors this section measures: (value, met) each, None where not measured; and cold / off,
+    with no floor (the module docstring)."""
     warm = [r["ratio"] for r in data["ratios"] if r["assignment"] == FLOOR_ASSIGNMENT and r["condition"] == "warm"]
-    by = {(r["case"], r["condition"]): r["worker_s"] for r in data["rows"]}
-    slower = [by[(case, "cold")] / by[(case, "off")] for case, condition in by if condition == "off"
-              and (case, "cold") in by and by[(case, "off")] > 0]
-    pairs = [(by[(c, "cold")], by[(c, "off")]) for c, k in by if k == "off" and (c, "cold") in by]
-    total = sum(c for c, _ in pairs) / sum(o for _, o in pairs) if pairs and sum(o for _, o in pairs) > 0 else None
+    by = {(r["case"], r["condition"]): r for r in data["rows"]}
+    before, before_worst, before_wall = _over(by, "cold", "before")
+    off, off_worst, _ = _over(by, "cold", "off")
     own = [r["worker_s"] / r["student_s"] for r in data["rows"] if r["condition"] == "warm" and r.get("student_s")]
     return {"warm_wrong_over_correct": (max(warm), max(warm) <= WRONG_OVER_CORRECT_FLOOR) if warm else None,
             "warm_worker_over_student": (max(own), max(own) <= WORKER_OVER_STUDENT_FLOOR) if own else None,
-            "cold_over_off": (total, total <= 1.0) if total is not None else None,
-            "cold_over_off_worst": max(slower) if slower else None}
+            "cold_over_before": (before, before <= 1.0) if before is not None else None,
+            "cold_over_before_worst": before_worst, "cold_over_before_wall": before_wall,
+            "cold_over_off": off, "cold_over_off_worst": off_worst}
 
 
 def section(data: dict) -> list[str]:
     """bench.md's section (markdown lines)."""
     rows = data["rows"]
     cases = list(dict.fromkeys(r["case"] for r in rows))
+    shown_conditions = [c for c in CONDITIONS if any(r["condition"] == c for r in rows)]
     by = {(r["case"], r["condition"]): r for r in rows}
     ratio = {(r["case"], r["condition"]): r["ratio"] for r in data["ratios"]}
     f = floors(data)
     filled_by = "the cold grades (quick run)" if data["warm_source"] == "cold grades" else \
         "`grader warm --assignment A`"
+    baseline = data.get("baseline")
+    before = (f", `before` = the same grade by the grader at `{baseline}` (`grader bench --baseline "
+              f"{baseline}`: before the persistent cache)") if baseline else ""
+    paired = "off, cold and before" if baseline else "off and cold"
     lines = ["", "## Fresh-process grades: cold and warm render cache", "",
              "Each grade a new `grader grade CASE --assignment A --json` process (`grader/bench/coldstart.py` says "
              "how): `off` = `GRADER_CACHE_DIR=off` (every reference and mistake variant rendered in the "
              "process, as before the persistent cache), `cold` = an empty cache folder, `warm` = a folder filled by "
-             f"{filled_by}. Worker = the result's `duration_s` (the sandboxed worker's grade); wall = the whole "
-             "process (interpreter, imports, GL context, worker start, and the cache writes a cold grade makes "
-             "after its result). Seconds; ratio = the worker time over the correct submission's in the same "
-             f"condition; each grade the fastest of {data.get('pair_reps', data.get('reps', 1))} (off and cold, "
-             f"alternating) or of {data.get('reps', 1)} (warm).", "",
-             "| submission | off: worker / wall | cold: worker / wall | warm: worker / wall | ratio off / cold / warm "
-             f"| student program (warm; `{data['student_time_field']}`) |", "|---|---:|---:|---:|---:|---:|"]
+             f"{filled_by}{before}. Worker = the result's `duration_s` (the sandboxed worker's grade); wall = the "
+             "whole process (interpreter, imports, GL context, worker start, and the cache writes a cold grade "
+             "makes after its result). Seconds; ratio = the worker time over the correct submission's in the same "
+             f"condition; each grade the fastest of {data.get('pair_reps', data.get('reps', 1))} ({paired}, "
+             f"interleaved) or of {data.get('reps', 1)} (warm).", "",
+             "| submission | " + " | ".join(f"{c}: worker / wall" for c in shown_conditions)
+             + f" | ratio {' / '.join(shown_conditions)} | student program (warm; `{data['student_time_field']}`) |",
+             "|---|" + "---:|" * (len(shown_conditions) + 2)]
     for case in cases:
         cells = []
-        for c in CONDITIONS:
+        for c in shown_conditions:
             r = by.get((case, c))
             cells.append(f"{r['worker_s']:.2f} / {r['wall_s']:.2f}" if r else "")
-        rs = " / ".join(f"{ratio[(case, c)]:.2f}" if (case, c) in ratio else "-" for c in CONDITIONS)
+        rs = " / ".join(f"{ratio[(case, c)]:.2f}" if (case, c) in ratio else "-" for c in shown_conditions)
         warm = by.get((case, "warm"))
         student = warm.get("student_s") if warm else None
         lines.append(f"| {case} | " + " | ".join(cells) + f" | {rs} | "
@@ -210,7 +303,7 @@ def section(data: dict) -> list[str]:
     if data["warm"]:
         lines += ["", "`grader warm --assignment A` (entries, MiB, wall seconds): " + "; ".join(
             f"{a} {w['entries']}, {w['bytes'] / 2**20:.0f}, {w['wall_s']:.0f}" for a, w in data["warm"].items()) + "."]
-    ww, co = f["warm_wrong_over_correct"], f["cold_over_off"]
+    ww, cb = f["warm_wrong_over_correct"], f["cold_over_before"]
 
     def cell(pair: tuple[float, bool], target: float) -> str:  # "| now | target | verdict |"
         return f"{shown(pair[0], at_most=True, digits=2)} | <= {target:g} | {word(pair[1])} |"
@@ -223,16 +316,24 @@ def section(data: dict) -> list[str]:
     if wo is not None:
         lines.append("| warm cache: a submission's worker time / its own compile, link and draws (worst) | "
                      + cell(wo, WORKER_OVER_STUDENT_FLOOR))
-    if co is not None:
-        lines.append(f"| cold cache / off: the worker times of all submissions together (worst submission "
-                     f"{f['cold_over_off_worst']:.2f}) | " + cell(co, 1.0))
+    if cb is not None:
+        lines.append(f"| cold cache / before the cache (`{baseline}`): the worker times of all submissions together "
+                     f"(worst submission {f['cold_over_before_worst']:.2f}; wall times together "
+                     f"{f['cold_over_before_wall']:.2f}) | " + cell(cb, 1.0))
+    else:
+        lines.append("| cold cache / before the cache | not measured (`grader bench --baseline "
+                     f"{ISSUE_12_BASELINE}` from a source checkout) | <= 1 | |")
+    if f["cold_over_off"] is not None:
+        lines.append(f"| (no floor) cold cache / off: what the cache's bookkeeping costs a grade that finds nothing "
+                     f"(worst submission {f['cold_over_off_worst']:.2f}) | {f['cold_over_off']:.2f} | | |")
     return lines
 
 
 def run_coldstart_only(out: Path, *, corpus: Path, quick: bool = False, assignments: list[str] | None = None,
-                       progress: Callable[[str], None] = lambda m: None) -> dict:
+                       baseline: str | Path | None = None, progress: Callable[[str], None] = lambda m: None) -> dict:
     """Just this section, written to the JSON file `out` (`grader bench --coldstart-only FILE`)."""
-    data = coldstart(corpus, quick=quick, assignments=assignments, progress=progress)
+    with baseline_tree(baseline) as tree:
+        data = coldstart(corpus, quick=quick, assignments=assignments, baseline=tree, progress=progress)
     data["load"] = os.getloadavg()
     data["date"] = time.strftime("%Y-%m-%d %H:%M")
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -241,8 +342,8 @@ def run_coldstart_only(out: Path, *, corpus: Path, quick: bool = False, assignme
 
 
 def main(argv: list[str] | None = None) -> None:  # pragma: no cover - `python -m grader.bench.coldstart`
-    """`python -m grader.bench.coldstart [--quick] [--corpus DIR] [--assignment NAME ...] OUT.json`: this section
-    alone (bench.md's section is printed)."""
+    """`python -m grader.bench.coldstart [--quick] [--corpus DIR] [--assignment NAME ...] [--baseline REV|DIR]
+    OUT.json`: this section alone (bench.md's section is printed)."""
     import argparse
 
     parser = argparse.ArgumentParser(prog="python -m grader.bench.coldstart", description=main.__doc__)
@@ -250,8 +351,10 @@ def main(argv: list[str] | None = None) -> None:  # pragma: no cover - `python -
     parser.add_argument("--quick", action="store_true")
     parser.add_argument("--corpus", type=Path, default=Path("tests/students"))
     parser.add_argument("--assignment", action="append", help="only these assignments (repeatable)")
+    parser.add_argument("--baseline", help="also grade with this grader source tree or git revision")
     args = parser.parse_args(argv)
     data = run_coldstart_only(args.out, corpus=args.corpus, quick=args.quick, assignments=args.assignment,
+                              baseline=args.baseline,
                               progress=lambda m: print(f"coldstart: {m}", file=sys.stderr))
     print("\n".join(section(data)))
 

@@ -11,7 +11,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from grader.bench.coldstart import COLDSTART_CORPUS, QUICK_COLDSTART_CORPUS, coldstart
+from grader.bench.coldstart import COLDSTART_CORPUS, QUICK_COLDSTART_CORPUS, baseline_tree, coldstart
 from grader.bench.corpus import FULL_CORPUS, QUICK_CORPUS, cases_of, check_corpus, load_sources
 from grader.bench.extras import flip_on_demand, oracle_vs_gpu, specialised_vs_all_effects, stage_shares
 from grader.bench.floors import check_floor_corpus, floors, option_sets
@@ -31,21 +31,26 @@ TERMS_SCENES = ("diffuse-spheres", "specular-spheres", "per-pixel-pawns", "spot-
 
 
 def run(*, corpus: Path, quick: bool = False, out: Path | None = None,
-        progress: Callable[[str], None] = lambda m: None, class_sizes: Sequence[int] | None = None) -> dict:
+        progress: Callable[[str], None] = lambda m: None, class_sizes: Sequence[int] | None = None,
+        baseline: str | Path | None = None) -> dict:
     """Run the benchmark on the corpus folder `corpus` (laid out as tests/students); write bench.md, bench.png and
-    bench.json into `out` (if given); return the data. A corpus folder without the benchmark's submissions is an
-    InputError, raised before anything is measured."""
+    bench.json into `out` (if given); return the data. `baseline`: another grader's source tree or a git
+    revision, which the fresh-process grades also run (grader.bench.coldstart). A corpus folder without the
+    benchmark's submissions, or a baseline that is neither, is an InputError, raised before anything is
+    measured."""
     from grader.grading.references import worker_cache
 
     started = time.perf_counter()
     check_floor_corpus(corpus, QUICK_CORPUS if quick else FULL_CORPUS)  # before anything is measured
     check_corpus(corpus, QUICK_COLDSTART_CORPUS if quick else COLDSTART_CORPUS)
-    engine = worker_cache()  # the in-process engine cache: its context is the one GL context of this process
-    return _run(engine, corpus, quick=quick, out=out, progress=progress, started=started, class_sizes=class_sizes)
+    with baseline_tree(baseline) as tree:
+        engine = worker_cache()  # the in-process engine cache: its context is the one GL context of this process
+        return _run(engine, corpus, quick=quick, out=out, progress=progress, started=started,
+                    class_sizes=class_sizes, baseline=tree)
 
 
 def _run(engine, corpus: Path, *, quick: bool, out: Path | None, progress: Callable[[str], None],
-         started: float, class_sizes: Sequence[int] | None = None) -> dict:
+         started: float, class_sizes: Sequence[int] | None = None, baseline: tuple[Path, str] | None = None) -> dict:
     from grader.spec.assignments import resolve_assignment
 
     grid = QUICK_GRID if quick else FULL_GRID
@@ -110,7 +115,7 @@ def _run(engine, corpus: Path, *, quick: bool, out: Path | None, progress: Calla
     scaling_data = run_scaling(corpus, quick=quick, class_sizes=class_sizes, progress=progress)
     section("scaling")
     progress("fresh-process grades (render cache off, cold, warm)")
-    cold_data = coldstart(corpus, quick=quick, progress=progress)
+    cold_data = coldstart(corpus, quick=quick, progress=progress, baseline=baseline)
     section("fresh-process grades")
 
     data = {

@@ -300,6 +300,10 @@ def bench(
     coldstart_only: Annotated[Path | None, typer.Option(
         "--coldstart-only", metavar="FILE", help="measure only the fresh-process grades (render cache off, cold, "
                                                  "warm) into this JSON file and print their table")] = None,
+    baseline: Annotated[str | None, typer.Option(
+        "--baseline", metavar="REV|DIR", help="the fresh-process grades also by another grader: a source checkout, "
+                                              "or a git revision of this folder's repository (issue 12's cold "
+                                              "floor: ea63553, the grader before the render cache)")] = None,
 ) -> None:
     """Accuracy vs time: sweep the grading settings over a fixed corpus, time it, check the speed floors."""
     from grader.bench.run import run as run_bench
@@ -307,7 +311,7 @@ def bench(
 
     if coldstart_only is not None:
         from grader.bench.coldstart import run_coldstart_only, section
-        cold = run_coldstart_only(coldstart_only, corpus=corpus, quick=quick,
+        cold = run_coldstart_only(coldstart_only, corpus=corpus, quick=quick, baseline=baseline,
                                   progress=lambda m: err_console.print(f"bench: {m}", highlight=False))
         typer.echo("\n".join(section(cold)))
         return
@@ -322,7 +326,7 @@ def bench(
         run_floors_only(floors_only, corpus=corpus, quick=quick)
         console.print(str(floors_only), highlight=False)
         return
-    data = run_bench(corpus=corpus, quick=quick, out=out, class_sizes=sizes,
+    data = run_bench(corpus=corpus, quick=quick, out=out, class_sizes=sizes, baseline=baseline,
                      progress=lambda message: err_console.print(f"bench: {message}", highlight=False))
     console.print(f"{out / 'bench.md'}, {out / 'bench.png'} ({data['seconds']:.0f} s)", highlight=False)
 

@@ -18,7 +18,8 @@ Per grade: the worker's time (the result's ``duration_s``), the process's wall t
 program's time (compile, link, draws) when the result reports it (`STUDENT_TIME_FIELD`); per assignment and
 condition, the ratio wrong / correct of the worker times. The floors (issue 12): warm, a wrong
 `multiple-lights` submission's worker time <= 1.5x a correct one's, and every one <= 3x its own program's
-time; cold no slower than before the cache (the worker times of all cases together, cold / before). Cold / off
+time; cold no slower than before the cache (the worker times of all cases together, cold / before, and their
+wall times: what a worker counts moved between versions, the whole process did not). Cold / off
 is shown beside it: what the cache's own bookkeeping costs a grade that finds nothing in it (no floor: the two
 do the same work until the result is sent, so it reads 1.00 within this machine's noise).
 """
@@ -259,7 +260,8 @@ def floors(data: dict) -> dict:
     own = [r["worker_s"] / r["student_s"] for r in data["rows"] if r["condition"] == "warm" and r.get("student_s")]
     return {"warm_wrong_over_correct": (max(warm), max(warm) <= WRONG_OVER_CORRECT_FLOOR) if warm else None,
             "warm_worker_over_student": (max(own), max(own) <= WORKER_OVER_STUDENT_FLOOR) if own else None,
-            "cold_over_before": (before, before <= 1.0) if before is not None else None,
+            "cold_over_before": (before, before <= 1.0 and before_wall is not None and before_wall <= 1.0)
+            if before is not None else None,
             "cold_over_before_worst": before_worst, "cold_over_before_wall": before_wall,
             "cold_over_off": off, "cold_over_off_worst": off_worst}
 
@@ -317,9 +319,11 @@ def section(data: dict) -> list[str]:
         lines.append("| warm cache: a submission's worker time / its own compile, link and draws (worst) | "
                      + cell(wo, WORKER_OVER_STUDENT_FLOOR))
     if cb is not None:
-        lines.append(f"| cold cache / before the cache (`{baseline}`): the worker times of all submissions together "
-                     f"(worst submission {f['cold_over_before_worst']:.2f}; wall times together "
-                     f"{f['cold_over_before_wall']:.2f}) | " + cell(cb, 1.0))
+        worker_now = shown(cb[0], at_most=True, digits=2)
+        wall_now = shown(f["cold_over_before_wall"], at_most=True, digits=2)
+        lines.append(f"| cold cache / before the cache (`{baseline}`): the worker times of all submissions together, "
+                     f"and their wall times (worst submission's worker time {f['cold_over_before_worst']:.2f}) | "
+                     f"{worker_now}, wall {wall_now} | <= 1 | {word(cb[1])} |")
     else:
         lines.append("| cold cache / before the cache | not measured (`grader bench --baseline "
                      f"{ISSUE_12_BASELINE}` from a source checkout) | <= 1 | |")

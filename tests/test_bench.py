@@ -328,11 +328,12 @@ def test_fresh_process_ratios_and_floors_are_computed_from_the_rows():
     f = floors(data)
     assert f["cold_over_before"] == (9.2 / 12.8, True) and f["cold_over_before_worst"] == pytest.approx(2.2 / 1.8)
     assert f["cold_over_before_wall"] == pytest.approx(11.2 / 14.8)
+    assert f["cold_over_before_wall_worst"] == pytest.approx(3.2 / 2.8)
     markdown = "\n".join(section(data))
     assert ("| multiple-lights/directional-as-point | 11.00 / 12.00 | 8.00 / 9.00 | 7.00 / 8.00 | 1.60 / 2.60 "
             "| 6.11 / 4.00 / 3.18 / 1.60 | n/a |") in markdown
     assert ("| cold cache / before the cache (`ea63553`): the worker times of all submissions together, and their "
-            "wall times (worst submission's worker time 1.22) | 0.72, wall 0.76 | <= 1 | met |") in markdown
+            "wall times (worst submission 1.22, wall 1.14) | 0.72, wall 0.76 | <= 1 | met |") in markdown
     # no slower in worker time is not enough: the wall times together must not be slower either
     rows[-1] = {**rows[-1], "wall_s": 8.0}  # before: 10.8 s of wall time together, cold 11.2
     assert floors({**data, "rows": rows})["cold_over_before"] == (9.2 / 12.8, False)

@@ -237,17 +237,14 @@ def ratios(rows: list[dict]) -> list[dict]:
     return out
 
 
-def _over(by: dict, condition: str, base: str) -> tuple[float | None, float | None, float | None]:
-    """(worker times of all cases together, the worst case, wall times together): `condition` over `base`, over
-    the cases graded in both."""
-    cases = [c for c, k in by if k == base and (c, condition) in by and by[(c, base)]["worker_s"] > 0]
+def _over(by: dict, condition: str, base: str, key: str) -> tuple[float | None, float | None]:
+    """(`key` times of all cases together, of the worst case): `condition` over `base`, over the cases graded
+    in both."""
+    cases = [c for c, k in by if k == base and (c, condition) in by and by[(c, base)][key] > 0]
     if not cases:
-        return None, None, None
-
-    def total(key: str) -> float:
-        return sum(by[(c, condition)][key] for c in cases) / sum(by[(c, base)][key] for c in cases)
-    worst = max(by[(c, condition)]["worker_s"] / by[(c, base)]["worker_s"] for c in cases)
-    return total("worker_s"), worst, total("wall_s")
+        return None, None
+    return (sum(by[(c, condition)][key] for c in cases) / sum(by[(c, base)][key] for c in cases),
+            max(by[(c, condition)][key] / by[(c, base)][key] for c in cases))
 
 
 def floors(data: dict) -> dict:
@@ -255,14 +252,16 @@ def floors(data: dict) -> dict:
     with no floor (the module docstring)."""
     warm = [r["ratio"] for r in data["ratios"] if r["assignment"] == FLOOR_ASSIGNMENT and r["condition"] == "warm"]
     by = {(r["case"], r["condition"]): r for r in data["rows"]}
-    before, before_worst, before_wall = _over(by, "cold", "before")
-    off, off_worst, _ = _over(by, "cold", "off")
+    before, before_worst = _over(by, "cold", "before", "worker_s")
+    before_wall, before_wall_worst = _over(by, "cold", "before", "wall_s")
+    off, off_worst = _over(by, "cold", "off", "worker_s")
     own = [r["worker_s"] / r["student_s"] for r in data["rows"] if r["condition"] == "warm" and r.get("student_s")]
     return {"warm_wrong_over_correct": (max(warm), max(warm) <= WRONG_OVER_CORRECT_FLOOR) if warm else None,
             "warm_worker_over_student": (max(own), max(own) <= WORKER_OVER_STUDENT_FLOOR) if own else None,
             "cold_over_before": (before, before <= 1.0 and before_wall is not None and before_wall <= 1.0)
             if before is not None else None,
             "cold_over_before_worst": before_worst, "cold_over_before_wall": before_wall,
+            "cold_over_before_wall_worst": before_wall_worst,
             "cold_over_off": off, "cold_over_off_worst": off_worst}
 
 
@@ -322,7 +321,8 @@ def section(data: dict) -> list[str]:
         worker_now = shown(cb[0], at_most=True, digits=2)
         wall_now = shown(f["cold_over_before_wall"], at_most=True, digits=2)
         lines.append(f"| cold cache / before the cache (`{baseline}`): the worker times of all submissions together, "
-                     f"and their wall times (worst submission's worker time {f['cold_over_before_worst']:.2f}) | "
+                     f"and their wall times (worst submission {f['cold_over_before_worst']:.2f}, wall "
+                     f"{f['cold_over_before_wall_worst']:.2f}) | "
                      f"{worker_now}, wall {wall_now} | <= 1 | {word(cb[1])} |")
     else:
         lines.append("| cold cache / before the cache | not measured (`grader bench --baseline "

@@ -151,45 +151,49 @@ def grade(
     """
     import json
 
-    from grader.cli.exports import invalid_result, write_exports
-    from grader.core.errors import InputError
-    from grader.grading.pipeline import GradeOptions
-    from grader.grading.pipeline import grade as grade_submission
-    from grader.grading.submissions import load_submission
     from grader.grading.worker import grading_pool
-    from grader.interface.profiles import load_profile
-    from grader.spec.assignments import resolve_assignment
 
-    a = resolve_assignment(assignment)
-    prof = load_profile(profile)
-    exporting = gradescope is not None or prairielearn is not None
-    try:
-        submission = load_submission(path)
-    except InputError as err:
-        if not exporting:
-            raise
-        write_exports(invalid_result(err, a, prof.name), a, gradescope=gradescope, prairielearn=prairielearn)
-        err_console.print(f"[bold red]invalid:[/] {escape(str(err))}", highlight=False, soft_wrap=True)
-        raise typer.Exit(1) from None
+    # The worker starts first: its interpreter imports the grading code and makes its GL context on the other
+    # core while this process imports its own part and reads the inputs (a bad input kills it unused).
     with cache_setting(no_cache=no_cache), grading_pool(1, timeout_s=timeout,
                                                                   trusted_timeout_s=grader_timeout) as pool:
+        from grader.cli.exports import invalid_result, write_exports
+        from grader.core.errors import InputError
+        from grader.grading.pipeline import GradeOptions
+        from grader.grading.pipeline import grade as grade_submission
+        from grader.grading.submissions import load_submission
+        from grader.interface.profiles import load_profile
+        from grader.spec.assignments import resolve_assignment
+
+        a = resolve_assignment(assignment)
+        prof = load_profile(profile)
+        exporting = gradescope is not None or prairielearn is not None
+        try:
+            submission = load_submission(path)
+        except InputError as err:
+            if not exporting:
+                raise
+            write_exports(invalid_result(err, a, prof.name), a, gradescope=gradescope, prairielearn=prairielearn)
+            err_console.print(f"[bold red]invalid:[/] {escape(str(err))}", highlight=False, soft_wrap=True)
+            raise typer.Exit(1) from None
         result = grade_submission(submission, a, prof, pool=pool,
                                   options=GradeOptions(images=out is not None or exporting, flip=flip))
-    if exporting:
-        write_exports(result, a, gradescope=gradescope, prairielearn=prairielearn)
-    paths = {}
-    if out is not None:
-        out.mkdir(parents=True, exist_ok=True)
-        paths = result.write_images(out)
-        (out / "result.json").write_text(json.dumps(result.to_dict(paths), indent=2))
-        from grader.cli.result_view import write_out_guide
-        write_out_guide(out, a, flip)
-    if as_json:
-        typer.echo(json.dumps(result.to_dict(paths), indent=2))
-    else:
-        from grader.cli.result_view import print_result
-        print_result(result, console, assignment=a,
-                     names={"vertex": submission.vertex_name, "fragment": submission.fragment_name})
+        # the result goes out while the worker writes the render cache's new entries (the pool's close waits)
+        if exporting:
+            write_exports(result, a, gradescope=gradescope, prairielearn=prairielearn)
+        paths = {}
+        if out is not None:
+            out.mkdir(parents=True, exist_ok=True)
+            paths = result.write_images(out)
+            (out / "result.json").write_text(json.dumps(result.to_dict(paths), indent=2))
+            from grader.cli.result_view import write_out_guide
+            write_out_guide(out, a, flip)
+        if as_json:
+            typer.echo(json.dumps(result.to_dict(paths), indent=2))
+        else:
+            from grader.cli.result_view import print_result
+            print_result(result, console, assignment=a,
+                         names={"vertex": submission.vertex_name, "fragment": submission.fragment_name})
     raise typer.Exit(0 if result.status == "graded" else 1)
 
 

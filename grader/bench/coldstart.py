@@ -69,7 +69,8 @@ WRONG_OVER_CORRECT_FLOOR = 1.5
 WORKER_OVER_STUDENT_FLOOR = 3.0
 FLOOR_ASSIGNMENT = "multiple-lights"
 PAIR_REPS = 3
-"""Fresh-process grades of each case with the cache off and cold (alternating), the fastest of which count."""
+"""Fresh-process grades of each case and condition (before, off and cold interleaved; warm), the fastest of which
+count."""
 
 
 def _grade(folder: Path, assignment: str, profile: str, cache: str, reps: int = 1,
@@ -176,15 +177,15 @@ def coldstart(corpus: Path, *, quick: bool = False, progress: Callable[[str], No
               assignments: list[str] | None = None, baseline: tuple[Path, str] | None = None) -> dict:
     """Fresh-process grades of the corpus's coldstart cases under each cache condition (module docstring), of
     `assignments` only when given, and by the `baseline` grader (a tree and its name: `baseline_tree`) when
-    given; each the fastest of `PAIR_REPS` (off, cold and before: the floors compare nearly equal times) or of 2
-    (warm); quick: of 1."""
+    given; each the fastest of `PAIR_REPS` (a warm grade's 0.1-0.5 s moves by a third between runs); quick: of
+    1."""
     spec = QUICK_COLDSTART_CORPUS if quick else COLDSTART_CORPUS
     if assignments:
         unknown = [a for a in assignments if a not in COLDSTART_CORPUS]
         if unknown:
             raise ValueError(f"no coldstart cases for {', '.join(unknown)} (known: {', '.join(COLDSTART_CORPUS)})")
         spec = {a: COLDSTART_CORPUS[a] for a in assignments}
-    reps, pair_reps = (1, 1) if quick else (2, PAIR_REPS)
+    reps, pair_reps = (1, 1) if quick else (PAIR_REPS, PAIR_REPS)
     check_corpus(corpus, spec)
     sources = load_sources(cases_of(corpus, spec))
     tree, name = baseline if baseline is not None else (None, None)

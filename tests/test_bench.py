@@ -380,7 +380,7 @@ def test_a_baseline_grade_runs_the_baseline_trees_grader(tmp_path):
 
 @pytest.mark.slow
 def test_the_quick_run_grades_fresh_processes_with_the_cache_off_cold_and_warm(quick_run):
-    from grader.bench.coldstart import CONDITIONS, QUICK_COLDSTART_CORPUS, ratios, section
+    from grader.bench.coldstart import QUICK_COLDSTART_CORPUS, ratios, section
 
     out, data = quick_run
     cold = data["coldstart"]
@@ -389,7 +389,8 @@ def test_the_quick_run_grades_fresh_processes_with_the_cache_off_cold_and_warm(q
         (case, condition) for case in cases for condition in ("off", "cold")] + [(case, "warm") for case in cases]
     assert all(r["status"] == "graded" and r["wall_s"] > r["worker_s"] > 0 for r in cold["rows"])
     scores = {(r["case"], r["condition"]): r["score"] for r in cold["rows"]}
-    assert all(scores[(case, c)] == scores[(case, "off")] for case in cases for c in CONDITIONS)
+    assert all(scores[(case, c)] == scores[(case, "off")] for case in cases for c in ("cold", "warm"))
+    assert cold["baseline"] is None  # no --baseline: no `before` grades
     assert cold["ratios"] == ratios(cold["rows"])
     assert "\n".join(section(cold)) in (out / "bench.md").read_text()
 

@@ -68,9 +68,9 @@ STUDENT_TIME_FIELD = "timing.student_s"
 WRONG_OVER_CORRECT_FLOOR = 1.5
 WORKER_OVER_STUDENT_FLOOR = 3.0
 FLOOR_ASSIGNMENT = "multiple-lights"
-PAIR_REPS = 3
+REPS = 3
 """Fresh-process grades of each case and condition (before, off and cold interleaved; warm), the fastest of which
-count."""
+counts."""
 
 
 def _grade(folder: Path, assignment: str, profile: str, cache: str, reps: int = 1,
@@ -177,22 +177,21 @@ def coldstart(corpus: Path, *, quick: bool = False, progress: Callable[[str], No
               assignments: list[str] | None = None, baseline: tuple[Path, str] | None = None) -> dict:
     """Fresh-process grades of the corpus's coldstart cases under each cache condition (module docstring), of
     `assignments` only when given, and by the `baseline` grader (a tree and its name: `baseline_tree`) when
-    given; each the fastest of `PAIR_REPS` (a warm grade's 0.1-0.5 s moves by a third between runs); quick: of
-    1."""
+    given; each the fastest of `REPS` (a warm grade's 0.1-0.5 s moves by a third between runs); quick: of 1."""
     spec = QUICK_COLDSTART_CORPUS if quick else COLDSTART_CORPUS
     if assignments:
         unknown = [a for a in assignments if a not in COLDSTART_CORPUS]
         if unknown:
             raise ValueError(f"no coldstart cases for {', '.join(unknown)} (known: {', '.join(COLDSTART_CORPUS)})")
         spec = {a: COLDSTART_CORPUS[a] for a in assignments}
-    reps, pair_reps = (1, 1) if quick else (PAIR_REPS, PAIR_REPS)
+    reps = 1 if quick else REPS
     check_corpus(corpus, spec)
     sources = load_sources(cases_of(corpus, spec))
     tree, name = baseline if baseline is not None else (None, None)
-    return {**_coldstart(spec, sources, quick, reps, pair_reps, tree, progress), "baseline": name}
+    return {**_coldstart(spec, sources, quick, reps, tree, progress), "baseline": name}
 
 
-def _coldstart(spec: Spec, sources: list, quick: bool, reps: int, pair_reps: int, tree: Path | None,
+def _coldstart(spec: Spec, sources: list, quick: bool, reps: int, tree: Path | None,
                progress: Callable[[str], None]) -> dict:
     rows: list[dict] = []
     warm_runs: dict[str, dict] = {}
@@ -205,7 +204,7 @@ def _coldstart(spec: Spec, sources: list, quick: bool, reps: int, pair_reps: int
             for s in mine:
                 progress(f"fresh-process grades: {s.case.label} {paired}")
                 empty = root / f"{assignment}-{s.case.case}-cold"
-                best = _interleaved(s.case.folder, assignment, s.profile.name, str(empty), pair_reps, tree)
+                best = _interleaved(s.case.folder, assignment, s.profile.name, str(empty), reps, tree)
                 rows += [{"case": s.case.label, "assignment": assignment, "condition": c, **best[c]}
                          for c in CONDITIONS if c in best]
                 if quick:  # the cold grades' folders together: what they render, stored
@@ -222,7 +221,7 @@ def _coldstart(spec: Spec, sources: list, quick: bool, reps: int, pair_reps: int
     finally:
         shutil.rmtree(root, ignore_errors=True)
     return {"rows": rows, "warm": warm_runs, "ratios": ratios(rows), "warm_source": "cold grades" if quick else
-            "grader warm", "student_time_field": STUDENT_TIME_FIELD, "reps": reps, "pair_reps": pair_reps}
+            "grader warm", "student_time_field": STUDENT_TIME_FIELD, "reps": reps}
 
 
 def ratios(rows: list[dict]) -> list[dict]:
@@ -287,8 +286,7 @@ def section(data: dict) -> list[str]:
              f"{filled_by}{before}. Worker = the result's `duration_s` (the sandboxed worker's grade); wall = the "
              "whole process (interpreter, imports, GL context, worker start, and the cache writes a cold grade "
              "makes after its result). Seconds; ratio = the worker time over the correct submission's in the same "
-             f"condition; each grade the fastest of {data.get('pair_reps', data.get('reps', 1))} ({paired}, "
-             f"interleaved) or of {data.get('reps', 1)} (warm).", "",
+             f"condition; each grade the fastest of {data['reps']} ({paired} interleaved; warm after them).", "",
              "| submission | " + " | ".join(f"{c}: worker / wall" for c in shown_conditions)
              + f" | ratio {' / '.join(shown_conditions)} | student program (warm; `{data['student_time_field']}`) |",
              "|---|" + "---:|" * (len(shown_conditions) + 2)]

@@ -135,7 +135,7 @@ def baseline_tree(baseline: str | Path | None) -> Iterator[tuple[Path, str] | No
         if not (folder / "grader" / "__main__.py").is_file():
             raise InputError(f"--baseline {baseline}: {folder} has no grader/__main__.py (give a source checkout of "
                              f"the grader, or a git revision such as {ISSUE_12_BASELINE})")
-        yield folder.resolve(), _describe_tree(folder)
+        yield folder.resolve(), _short_commit("HEAD", folder) or str(folder)
         return
     try:
         run = subprocess.run(["git", "archive", "--format=tar", str(baseline), "grader"], capture_output=True,
@@ -145,21 +145,21 @@ def baseline_tree(baseline: str | Path | None) -> Iterator[tuple[Path, str] | No
     if run.returncode != 0:
         raise InputError(f"--baseline {baseline}: neither a folder nor a git revision with a grader folder here "
                          f"({run.stderr.decode(errors='replace').strip()[:300]})")
-    described = subprocess.run(["git", "rev-parse", "--short", f"{baseline}^{{commit}}"], capture_output=True,
-                               text=True, timeout=60).stdout.strip() or str(baseline)
+    described = _short_commit(str(baseline)) or str(baseline)
     with tempfile.TemporaryDirectory(prefix="grader-baseline-") as tmp:
         with tarfile.open(fileobj=io.BytesIO(run.stdout)) as archive:
             archive.extractall(tmp, filter="data")
         yield Path(tmp), described
 
 
-def _describe_tree(folder: Path) -> str:
+def _short_commit(revision: str, cwd: Path | None = None) -> str | None:
+    """The short hash git gives `revision` in the repository at `cwd` (the current folder), or None."""
     try:
-        run = subprocess.run(["git", "-C", str(folder), "rev-parse", "--short", "HEAD"], capture_output=True,
-                             text=True, timeout=60)
+        run = subprocess.run(["git", "rev-parse", "--short", f"{revision}^{{commit}}"], capture_output=True,
+                             text=True, timeout=60, cwd=cwd)
     except OSError:
-        return str(folder)
-    return run.stdout.strip() if run.returncode == 0 and run.stdout.strip() else str(folder)
+        return None
+    return (run.stdout.strip() or None) if run.returncode == 0 else None
 
 
 def _warm(assignment: str, cache: Path) -> dict:

@@ -307,7 +307,7 @@ def _floors_text(data: dict) -> str:
               "processes, llvmpipe's threads included, plus the parent's dispatching) is the rate when nothing "
               "else runs; the wall rate of this run is shown next to it and drops with the machine's other load. "
               "The option sets' timed batches are interleaved rounds, and each set's round with the least CPU time "
-              "counts (a batch's CPU time per submission varied from 325 to 430 ms between runs of the same code on "
+              "counts (a batch's CPU time per submission varied from 279 to 461 ms between runs of the same code on "
               "this machine).",
               "", "Floor 1 is judged on the fastest of each submission's interleaved runs, grade and raw render alike: "
               "noise from the machine's other work only ever adds time, and a median of a few runs still picks it up "

@@ -2,6 +2,11 @@
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+
+import numpy as np
 import pytest
 
 from grader.core.errors import GLUnavailableError
@@ -31,3 +36,43 @@ def test_renderers_share_the_process_context_and_releasing_one_keeps_it_usable(g
     buffer = gl.buffer(b"four")
     assert buffer.read() == b"four"
     buffer.release()
+
+
+# Scenes that between them use every lighting effect, texture, attenuation and a hard numeric case.
+_WIDTH_SCENES = ("specular-spheres", "spot-smooth-pawns", "multiple-lights", "textured-checker", "attenuation",
+                 "flat-pawns", "hard/shininess-10000")
+_RENDER_REFERENCES = """
+import sys
+import numpy as np
+from grader.engine.render import Renderer
+from grader.spec.scene import resolve_scene
+with Renderer() as r:
+    frames = {name.replace("/", "_"): r.render_reference(resolve_scene(name)).rgb for name in sys.argv[2:]}
+    print(r.ctx.info["GL_RENDERER"])
+np.savez(sys.argv[1], **frames)
+"""
+
+
+def _references_in_a_new_process(tmp_path, env: dict[str, str]) -> tuple[str, dict]:
+    """(GL_RENDERER, scene -> reference RGB) of _WIDTH_SCENES, rendered by a new process with `env`."""
+    out = tmp_path / f"frames-{len(list(tmp_path.iterdir()))}.npz"
+    done = subprocess.run([sys.executable, "-c", _RENDER_REFERENCES, str(out), *_WIDTH_SCENES], env=env,
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    with np.load(out) as frames:
+        return done.stdout.strip(), {k: frames[k] for k in frames.files}
+
+
+def test_llvmpipe_uses_128_bit_vectors_unless_told_otherwise_and_the_pixels_are_the_same(tmp_path, ctx):
+    from grader.engine.gl import LLVMPIPE_VECTOR_WIDTH
+
+    assert "llvmpipe" in describe(ctx)["GL_RENDERER"]  # these machines render with Mesa's llvmpipe
+    assert f"{os.environ['LP_NATIVE_VECTOR_WIDTH']} bits" in describe(ctx)["GL_RENDERER"]  # it reached the driver
+    env = {k: v for k, v in os.environ.items() if k != "LP_NATIVE_VECTOR_WIDTH"}
+    default, narrow = _references_in_a_new_process(tmp_path, env)
+    assert f"{LLVMPIPE_VECTOR_WIDTH} bits" in default
+    wide_name, wide = _references_in_a_new_process(tmp_path, {**env, "LP_NATIVE_VECTOR_WIDTH": "256"})
+    assert "256 bits" in wide_name  # the user's setting wins, and it names another renderer (cache key)
+    assert narrow.keys() == wide.keys() and len(narrow) == len(_WIDTH_SCENES)
+    for name, frame in narrow.items():
+        assert frame.shape == wide[name].shape and np.array_equal(frame, wide[name], equal_nan=True), name

@@ -13,6 +13,7 @@ import moderngl
 from grader.core.errors import GLUnavailableError
 
 REQUIRED_GL_VERSION = 430  # core profile; the pv227 interface needs GLSL 4.30
+LLVMPIPE_VECTOR_WIDTH = 128  # bits; LP_NATIVE_VECTOR_WIDTH unless set (create_context)
 
 _INSTALL_HINT = (
     "install Mesa's EGL and software rasteriser (Debian/Ubuntu: apt-get install libegl1 libegl-mesa0 "
@@ -29,6 +30,14 @@ def create_context(*, require: int = REQUIRED_GL_VERSION) -> moderngl.Context:
     # Mesa's on-disk shader cache skips compiling sources it has seen, and with it their warnings: a grader
     # must report the same diagnostics every time. Set MESA_SHADER_CACHE_DISABLE=false to opt back in.
     os.environ.setdefault("MESA_SHADER_CACHE_DISABLE", "true")
+    # llvmpipe JIT-compiles every new program (each student's, each reference and mistake variant) at its first
+    # draw, and on grading-sized images that compile costs more than the draws. 128-bit vectors (llvmpipe's
+    # default is the CPU's widest, 256 with AVX) make it cheaper: a cold `grader grade` of a wrong
+    # multiple-lights submission took 12.4-13.7 s instead of 17.7-19.3 s on a 2-core AMD EPYC, with the same
+    # result, and every built-in scene's reference renders bit-identical (tests/test_gl.py). The width is part
+    # of GL_RENDERER ("llvmpipe (LLVM 15.0.6, 128 bits)"), so of the render cache's key. Set
+    # LP_NATIVE_VECTOR_WIDTH (before the first context) to choose another.
+    os.environ.setdefault("LP_NATIVE_VECTOR_WIDTH", str(LLVMPIPE_VECTOR_WIDTH))
     try:
         # moderngl's stub types each **setting as a dict; glcontext takes the backend's name
         ctx = moderngl.create_standalone_context(backend=backend, require=require)  # type: ignore[arg-type]

@@ -13,6 +13,7 @@ import json
 import re
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 from pathlib import Path
 from types import UnionType
 from typing import Any, Union, get_args, get_origin
@@ -313,7 +314,7 @@ class BlockSpec:
     def size(self) -> int:
         return std140.block_size(self.end)
 
-    @property
+    @cached_property  # asked at every bind (per frame and object); the spec never changes
     def scope(self) -> str:
         per_object = any(refs is not None and any(r.quantity.scope == "object" for r in refs)
                          for b in self.leaves for refs in b.quantities)

@@ -4,6 +4,7 @@ folder that is not there. Never timings: every number is checked against the oth
 from __future__ import annotations
 
 import json
+import os
 import re
 import shutil
 import statistics
@@ -360,19 +361,22 @@ def test_a_baseline_grader_is_a_source_tree_or_a_git_revision(tmp_path, monkeypa
         assert folder == REPO
 
 
-def test_a_baseline_grade_runs_the_baseline_trees_grader(tmp_path):
+def test_a_baseline_grade_runs_the_baseline_trees_grader(tmp_path, ctx):
     """The `before` condition's process imports `grader` from the baseline tree, not this package: a stand-in
-    tree whose `grader grade` prints a fixed result is what the bench reads."""
+    tree whose `grader grade` prints a fixed result is what the bench reads. It is started with the user's
+    environment, without the driver settings this grader's create_context added (the ctx fixture made one)."""
     from grader.bench.coldstart import _grade_once
+    from grader.engine import gl
 
     (tmp_path / "grader").mkdir()
     (tmp_path / "grader" / "__init__.py").write_text("")
     (tmp_path / "grader" / "__main__.py").write_text(
-        'import json\nprint(json.dumps({"duration_s": 0.125, "status": "graded", "score": 42.0, '
-        '"timing": {"student_s": 0.0625}}))\n')
+        'import json, os\nprint(json.dumps({"duration_s": 0.125, "score": 42.0, "timing": {"student_s": 0.0625}, '
+        '"status": os.environ.get("LP_NATIVE_VECTOR_WIDTH", "unset")}))\n')
     folder = REPO / "tests" / "students" / "diffuse" / "correct-pv227"
     run = _grade_once(folder, "diffuse", "pv227", "off", tree=tmp_path)
-    assert (run["worker_s"], run["score"], run["student_s"], run["status"]) == (0.125, 42.0, 0.0625, "graded")
+    users = "unset" if "LP_NATIVE_VECTOR_WIDTH" in gl._defaulted else os.environ["LP_NATIVE_VECTOR_WIDTH"]
+    assert (run["worker_s"], run["score"], run["student_s"], run["status"]) == (0.125, 42.0, 0.0625, users)
     (tmp_path / "grader" / "__main__.py").write_text("raise SystemExit('no grade here')\n")
     with pytest.raises(RuntimeError, match=r"by the baseline .* failed \(exit 1\): no grade here"):
         _grade_once(folder, "diffuse", "pv227", "off", tree=tmp_path)

@@ -42,6 +42,7 @@ from pathlib import Path
 from grader.bench.corpus import Spec, cases_of, check_corpus, load_sources
 from grader.bench.verdict import shown, word
 from grader.core.errors import InputError
+from grader.engine.gl import user_environment
 
 #: assignment -> (a correct submission, a wrong one) of the corpus; an assignment without a mistake case has the
 #: correct one only.
@@ -102,7 +103,8 @@ def _interleaved(folder: Path, assignment: str, profile: str, cold: str, reps: i
 
 
 def _grade_once(folder: Path, assignment: str, profile: str, cache: str, tree: Path | None = None) -> dict:
-    env = {**os.environ, "GRADER_CACHE_DIR": cache}
+    # the baseline gets the environment the user started the bench with, not this grader's driver settings
+    env = {**(os.environ if tree is None else user_environment()), "GRADER_CACHE_DIR": cache}
     if tree is not None:
         env["PYTHONPATH"] = os.pathsep.join([str(tree), *filter(None, [os.environ.get("PYTHONPATH")])])
     started = time.perf_counter()

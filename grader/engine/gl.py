@@ -29,7 +29,7 @@ def create_context(*, require: int = REQUIRED_GL_VERSION) -> moderngl.Context:
     backend = os.environ.get("GRADER_GL_BACKEND", "egl")
     # Mesa's on-disk shader cache skips compiling sources it has seen, and with it their warnings: a grader
     # must report the same diagnostics every time. Set MESA_SHADER_CACHE_DISABLE=false to opt back in.
-    os.environ.setdefault("MESA_SHADER_CACHE_DISABLE", "true")
+    _default_env("MESA_SHADER_CACHE_DISABLE", "true")
     # llvmpipe JIT-compiles every new program (each student's, each reference and mistake variant) at its first
     # draw, and on grading-sized images that compile costs more than the draws. 128-bit vectors (llvmpipe's
     # default is the CPU's widest, 256 with AVX) make it cheaper: a cold `grader grade` of a wrong
@@ -37,7 +37,7 @@ def create_context(*, require: int = REQUIRED_GL_VERSION) -> moderngl.Context:
     # result, and every built-in scene's reference renders bit-identical (tests/test_gl.py). The width is part
     # of GL_RENDERER ("llvmpipe (LLVM 15.0.6, 128 bits)"), so of the render cache's key. Set
     # LP_NATIVE_VECTOR_WIDTH (before the first context) to choose another.
-    os.environ.setdefault("LP_NATIVE_VECTOR_WIDTH", str(LLVMPIPE_VECTOR_WIDTH))
+    _default_env("LP_NATIVE_VECTOR_WIDTH", str(LLVMPIPE_VECTOR_WIDTH))
     try:
         # moderngl's stub types each **setting as a dict; glcontext takes the backend's name
         ctx = moderngl.create_standalone_context(backend=backend, require=require)  # type: ignore[arg-type]
@@ -47,6 +47,22 @@ def create_context(*, require: int = REQUIRED_GL_VERSION) -> moderngl.Context:
             f"'{backend}' backend ({exc}); {_INSTALL_HINT}"
         ) from exc
     return ctx
+
+
+_defaulted: set[str] = set()
+
+
+def _default_env(name: str, value: str) -> None:
+    """Set the driver variable `name` to `value` unless the user has (the process's children inherit it)."""
+    if name not in os.environ:
+        os.environ[name] = value
+        _defaulted.add(name)
+
+
+def user_environment() -> dict[str, str]:
+    """The process's environment without the driver variables create_context set: what another program (an
+    older grader run by `grader bench --baseline`) would have been started with."""
+    return {k: v for k, v in os.environ.items() if k not in _defaulted}
 
 
 _shared: moderngl.Context | None = None

@@ -31,11 +31,9 @@ def create_context(*, require: int = REQUIRED_GL_VERSION) -> moderngl.Context:
     # must report the same diagnostics every time. Set MESA_SHADER_CACHE_DISABLE=false to opt back in.
     _default_env("MESA_SHADER_CACHE_DISABLE", "true")
     # llvmpipe JIT-compiles every new program (each student's, each reference and mistake variant) at its first
-    # draw, and on grading-sized images that compile costs more than the draws. 128-bit vectors (llvmpipe's
-    # default is the CPU's widest, 256 with AVX) make it cheaper: a cold `grader grade` of a wrong
-    # multiple-lights submission took 12.4-13.7 s instead of 17.7-19.3 s on a 2-core AMD EPYC, with the same
-    # result, and every built-in scene's reference renders bit-identical (tests/test_gl.py). The width is part
-    # of GL_RENDERER ("llvmpipe (LLVM 15.0.6, 128 bits)"), so of the render cache's key. Set
+    # draw, and on grading-sized images that compile costs more than the draws: 128-bit vectors (llvmpipe's
+    # default is the CPU's widest) make it cheaper, with the same pixels (tests/test_gl.py; CHANGELOG has the
+    # measurements). The width is part of GL_RENDERER, so of the render cache's key. Set
     # LP_NATIVE_VECTOR_WIDTH (before the first context) to choose another.
     _default_env("LP_NATIVE_VECTOR_WIDTH", str(LLVMPIPE_VECTOR_WIDTH))
     try:

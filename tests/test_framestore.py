@@ -169,6 +169,10 @@ def test_changing_any_part_of_a_render_key_is_a_miss(tmp_path, monkeypatch, rend
     monkeypatch.setattr(references, "__version__", "99.0")
     environments["grader version"] = render_environment(renderer.ctx)
     monkeypatch.undo()
+    for name in ("GALLIVM_PERF", "LP_NATIVE_VECTOR_WIDTH", "LP_PERF"):  # how llvmpipe compiles
+        monkeypatch.setenv(name, "other")
+        environments[name] = render_environment(renderer.ctx)
+        monkeypatch.undo()
     assert render_environment(renderer.ctx) == cache.store.environment
     for part, environment in environments.items():
         other = FrameStore(tmp_path, environment=environment)

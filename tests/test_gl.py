@@ -73,6 +73,31 @@ def test_llvmpipe_uses_128_bit_vectors_unless_told_otherwise_and_the_pixels_are_
     assert f"{LLVMPIPE_VECTOR_WIDTH} bits" in default
     wide_name, wide = _references_in_a_new_process(tmp_path, {**env, "LP_NATIVE_VECTOR_WIDTH": "256"})
     assert "256 bits" in wide_name  # the user's setting wins, and it names another renderer (cache key)
-    assert narrow.keys() == wide.keys() and len(narrow) == len(_WIDTH_SCENES)
-    for name, frame in narrow.items():
-        assert frame.shape == wide[name].shape and np.array_equal(frame, wide[name], equal_nan=True), name
+    _assert_same_pixels(narrow, wide)
+
+
+def _assert_same_pixels(a: dict, b: dict) -> None:
+    assert a.keys() == b.keys() and len(a) == len(_WIDTH_SCENES)
+    for name, frame in a.items():
+        assert frame.shape == b[name].shape and np.array_equal(frame, b[name], equal_nan=True), name
+
+
+_OPTIMISE_CHECK = """
+import os, sys
+from grader.engine.gl import driver_settings, shared_context
+shared_context()
+print(os.environ["GALLIVM_PERF"], dict(driver_settings())["GALLIVM_PERF"])
+"""
+
+
+def test_llvmpipe_compiles_without_llvm_passes_unless_told_otherwise_and_the_pixels_are_the_same(tmp_path):
+    from grader.engine.gl import GALLIVM_PERF
+
+    env = {k: v for k, v in os.environ.items() if k != "GALLIVM_PERF"}
+    told = subprocess.run([sys.executable, "-c", _OPTIMISE_CHECK], env=env, capture_output=True, text=True,
+                          timeout=60)
+    assert told.returncode == 0, told.stderr
+    assert told.stdout.split() == [GALLIVM_PERF, GALLIVM_PERF]  # set for the driver, and in the cache's key
+    _, unoptimised = _references_in_a_new_process(tmp_path, env)
+    _, optimised = _references_in_a_new_process(tmp_path, {**env, "GALLIVM_PERF": ""})  # the user's "" wins
+    _assert_same_pixels(unoptimised, optimised)

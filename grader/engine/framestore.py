@@ -3,9 +3,9 @@ process that grades on this machine: `grader grade`, `grader batch`, the service
 
 An entry's name is the SHA-256 of the render's key (what the in-process caches key it by: scene digest,
 lighting model, extra defines or mistake id, size, renderer settings, reference version) together with the
-store's *environment* (the GL vendor, renderer and version strings of the context, the grader's version and a
-digest of the code that draws, the numpy and moderngl versions): a change to any of them is a different name,
-so a different driver or grader never reads another's images.
+store's *environment* (the GL vendor, renderer and version strings of the context, the driver's settings, the
+grader's version and a digest of the code that draws, the numpy and moderngl versions): a change to any of them
+is a different name, so a different driver or grader never reads another's images.
 
 File format (one file an entry, ``<sha256>.frame``): a magic line, a JSON header (the key and environment as
 text, the image's shape, the encoding, the payload's length and CRC-32) and the payload: the coverage mask

@@ -14,6 +14,9 @@ from grader.core.errors import GLUnavailableError
 
 REQUIRED_GL_VERSION = 430  # core profile; the pv227 interface needs GLSL 4.30
 LLVMPIPE_VECTOR_WIDTH = 128  # bits; LP_NATIVE_VECTOR_WIDTH unless set (create_context)
+GALLIVM_PERF = "nopt"  # llvmpipe's LLVM without its optimisation passes; GALLIVM_PERF unless set (create_context)
+DRIVER_VARIABLES = ("LP_NATIVE_VECTOR_WIDTH", "GALLIVM_PERF", "LP_PERF")
+"""The environment variables that change how llvmpipe compiles a program (driver_settings)."""
 
 _INSTALL_HINT = (
     "install Mesa's EGL and software rasteriser (Debian/Ubuntu: apt-get install libegl1 libegl-mesa0 "
@@ -36,6 +39,11 @@ def create_context(*, require: int = REQUIRED_GL_VERSION) -> moderngl.Context:
     # measurements). The width is part of GL_RENDERER, so of the render cache's key. Set
     # LP_NATIVE_VECTOR_WIDTH (before the first context) to choose another.
     _default_env("LP_NATIVE_VECTOR_WIDTH", str(LLVMPIPE_VECTOR_WIDTH))
+    # For the same reason, without LLVM's optimisation passes ("nopt"): each compile takes about half the time,
+    # the draws of these small images a little longer, and the pixels are the same (tests/test_gl.py). It is
+    # not in GL_RENDERER: driver_settings() puts it in the render cache's key. Set GALLIVM_PERF ("" for
+    # llvmpipe's default) to choose otherwise.
+    _default_env("GALLIVM_PERF", GALLIVM_PERF)
     try:
         # moderngl's stub types each **setting as a dict; glcontext takes the backend's name
         ctx = moderngl.create_standalone_context(backend=backend, require=require)  # type: ignore[arg-type]
@@ -61,6 +69,12 @@ def user_environment() -> dict[str, str]:
     """The process's environment without the driver variables create_context set: what another program (an
     older grader run by `grader bench --baseline`) would have been started with."""
     return {k: v for k, v in os.environ.items() if k not in _defaulted}
+
+
+def driver_settings() -> tuple[tuple[str, str], ...]:
+    """(name, value) of each of DRIVER_VARIABLES ("" when unset): what, besides the GL strings, decides the code
+    llvmpipe runs (the render cache's key has it)."""
+    return tuple((name, os.environ.get(name, "")) for name in DRIVER_VARIABLES)
 
 
 _shared: moderngl.Context | None = None

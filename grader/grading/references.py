@@ -15,7 +15,7 @@ import numpy as np
 from grader import __version__
 from grader.core.timing import stage
 from grader.engine.framestore import FrameStore, cache_dir_setting, source_digest, user_cache_dir
-from grader.engine.gl import describe
+from grader.engine.gl import describe, driver_settings
 from grader.engine.render import Frame, Renderer
 from grader.engine.shaders import reference_version
 from grader.grading.mistakes import scene_digest
@@ -41,15 +41,16 @@ _PACKAGE = Path(__file__).resolve().parents[1]
 
 def render_environment(ctx: moderngl.Context) -> tuple:
     """What besides a render's key decides its pixels, for the persistent store's names: the GL vendor, renderer
-    and version strings of `ctx`, the grader's version with a digest of the code that draws (grader.engine,
-    grader.spec, the mistakes' definitions and the variants drawn with the reference's program, the
-    quantities' definitions) and the reference shaders, numpy's and moderngl's versions."""
+    and version strings of `ctx`, the driver's settings (grader.engine.gl.driver_settings), the grader's version
+    with a digest of the code that draws (grader.engine, grader.spec, the mistakes' definitions and the variants
+    drawn with the reference's program, the quantities' definitions) and the reference shaders, numpy's and
+    moderngl's versions."""
     gl = describe(ctx)
     code = source_digest(_PACKAGE / "engine", _PACKAGE / "spec", _PACKAGE / "grading" / "mistakes.py",
                          _PACKAGE / "grading" / "uniform_variants.py", _PACKAGE / "interface" / "vocabulary.py",
                          Path(__file__))
-    return (("gl", gl["GL_VENDOR"], gl["GL_RENDERER"], gl["GL_VERSION"]), ("grader", __version__, code),
-            ("reference", reference_version()), ("numpy", np.__version__),
+    return (("gl", gl["GL_VENDOR"], gl["GL_RENDERER"], gl["GL_VERSION"]), ("driver", *driver_settings()),
+            ("grader", __version__, code), ("reference", reference_version()), ("numpy", np.__version__),
             ("moderngl", getattr(moderngl, "__version__", "")))
 
 

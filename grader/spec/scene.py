@@ -19,7 +19,7 @@ from __future__ import annotations
 import hashlib
 import math
 from enum import Enum
-from functools import cached_property
+from functools import cached_property, lru_cache
 from pathlib import Path
 from typing import Annotated, Literal
 
@@ -107,8 +107,14 @@ class LightingModel(_Strict):
         return f"{self.shading.value}/{self.specular.value}"
 
     def __str__(self) -> str:
-        changed = self.conventions.describe()
-        return f"{self.name}, {changed}" if changed else self.name
+        return _model_text(self.shading, self.specular, self.conventions)  # the caches' keys: asked often
+
+
+@lru_cache(maxsize=256)
+def _model_text(shading: Shading, specular: SpecularModel, conventions: Conventions) -> str:
+    name = f"{shading.value}/{specular.value}"
+    changed = conventions.describe()
+    return f"{name}, {changed}" if changed else name
 
 
 def all_models(effects: frozenset[Effect], conventions: Conventions = LECTURE) -> list[LightingModel]:

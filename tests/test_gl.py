@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -83,21 +84,27 @@ def _assert_same_pixels(a: dict, b: dict) -> None:
 
 
 _OPTIMISE_CHECK = """
-import os, sys
+import json, os
 from grader.engine.gl import driver_settings, shared_context
 shared_context()
-print(os.environ["GALLIVM_PERF"], dict(driver_settings())["GALLIVM_PERF"])
+print(json.dumps([os.environ["GALLIVM_PERF"], dict(driver_settings())["GALLIVM_PERF"]]))
 """
+
+
+def _gallivm_perf_in_a_new_process(env: dict[str, str]) -> list[str]:
+    """[GALLIVM_PERF once the process has its context, the value the render cache's key holds]."""
+    told = subprocess.run([sys.executable, "-c", _OPTIMISE_CHECK], env=env, capture_output=True, text=True,
+                          timeout=60)
+    assert told.returncode == 0, told.stderr
+    return json.loads(told.stdout)
 
 
 def test_llvmpipe_compiles_without_llvm_passes_unless_told_otherwise_and_the_pixels_are_the_same(tmp_path):
     from grader.engine.gl import GALLIVM_PERF
 
     env = {k: v for k, v in os.environ.items() if k != "GALLIVM_PERF"}
-    told = subprocess.run([sys.executable, "-c", _OPTIMISE_CHECK], env=env, capture_output=True, text=True,
-                          timeout=60)
-    assert told.returncode == 0, told.stderr
-    assert told.stdout.split() == [GALLIVM_PERF, GALLIVM_PERF]  # set for the driver, and in the cache's key
+    assert _gallivm_perf_in_a_new_process(env) == [GALLIVM_PERF, GALLIVM_PERF]  # for the driver and the cache key
+    assert _gallivm_perf_in_a_new_process({**env, "GALLIVM_PERF": ""}) == ["", ""]  # the user's setting wins
     _, unoptimised = _references_in_a_new_process(tmp_path, env)
-    _, optimised = _references_in_a_new_process(tmp_path, {**env, "GALLIVM_PERF": ""})  # the user's "" wins
+    _, optimised = _references_in_a_new_process(tmp_path, {**env, "GALLIVM_PERF": ""})
     _assert_same_pixels(unoptimised, optimised)

@@ -35,7 +35,7 @@ def report(data: dict, *, plot_name: str = "bench.png") -> str:
         f"{data['scene_gradings']} scene gradings per run. "
         f"Times are per submission, the median of {default['runs']} runs on a warm renderer (references and "
         "mistake variants cached, as in a long-lived worker; every run compiles fresh sources, so each submission "
-        "pays llvmpipe's JIT of its program, about 60-70 ms).",
+        f"pays llvmpipe's JIT of its program{_jit_text(data)}).",
         "",
         f"Ground truth `GT-mesh`: {gtm['size_px']} px, {gtm['samples']} samples per pixel, the scenes' own meshes, "
         f"float32, edge-tolerant comparator. `GT` (the smooth limit): {gt['size_px']} px, {gt['samples']} samples, "
@@ -147,6 +147,16 @@ def report(data: dict, *, plot_name: str = "bench.png") -> str:
         from grader.bench.scaling import report_lines
         lines += [*report_lines(data["scaling"]), ""]
     return "\n".join(lines) + "\n"
+
+
+def _jit_text(data: dict) -> str:
+    """What llvmpipe's JIT of a new program costs, as floor 1's raw renders measured it (first pass - second)."""
+    rows = (((data.get("floors") or {}).get("single") or {}).get("default") or {}).get("rows") or []
+    extra = sorted(r["raw_ms"] - r["raw_warm_ms"] for r in rows)
+    if not extra:
+        return ""
+    return (f": floor 1's raw renders took {extra[0]:.0f}-{extra[-1]:.0f} ms longer with a new program than again "
+            "with the same one")
 
 
 def terms_text(rows: list[dict]) -> str:

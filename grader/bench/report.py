@@ -215,8 +215,7 @@ def _defaults_text(data: dict) -> str:
     cheaper = [r for r in rows if r is not default and r["relative_time"] < 1.0 and r["axis"] != "tessellation"]
     dearer = [r for r in rows if r is not default and r["relative_time"] >= 1.0 and r["axis"] != "tessellation"]
     if cheaper:
-        text.append("- Cheaper settings save little, because a submission's time is mostly its program's JIT and "
-                    "fixed per-draw cost, not pixels: " + "; ".join(cost(r) for r in cheaper) + ".")
+        text.append("- Cheaper settings: " + "; ".join(cost(r) for r in cheaper) + ".")
     if dearer:
         text.append("- Dearer settings: " + "; ".join(cost(r) for r in dearer) + ". The worst error at the "
                     f"defaults ({e['worst']}) is a partial credit: the fraction of pixels over the tolerance moves "

@@ -40,7 +40,7 @@ def test_renderers_share_the_process_context_and_releasing_one_keeps_it_usable(g
 
 
 # Scenes that between them use every lighting effect, texture, attenuation and a hard numeric case.
-_WIDTH_SCENES = ("specular-spheres", "spot-smooth-pawns", "multiple-lights", "textured-checker", "attenuation",
+_DRIVER_SCENES = ("specular-spheres", "spot-smooth-pawns", "multiple-lights", "textured-checker", "attenuation",
                  "flat-pawns", "hard/shininess-10000")
 _RENDER_REFERENCES = """
 import sys
@@ -55,9 +55,9 @@ np.savez(sys.argv[1], **frames)
 
 
 def _references_in_a_new_process(tmp_path, env: dict[str, str]) -> tuple[str, dict]:
-    """(GL_RENDERER, scene -> reference RGB) of _WIDTH_SCENES, rendered by a new process with `env`."""
+    """(GL_RENDERER, scene -> reference RGB) of _DRIVER_SCENES, rendered by a new process with `env`."""
     out = tmp_path / f"frames-{len(list(tmp_path.iterdir()))}.npz"
-    done = subprocess.run([sys.executable, "-c", _RENDER_REFERENCES, str(out), *_WIDTH_SCENES], env=env,
+    done = subprocess.run([sys.executable, "-c", _RENDER_REFERENCES, str(out), *_DRIVER_SCENES], env=env,
                           capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     with np.load(out) as frames:
@@ -78,7 +78,7 @@ def test_llvmpipe_uses_128_bit_vectors_unless_told_otherwise_and_the_pixels_are_
 
 
 def _assert_same_pixels(a: dict, b: dict) -> None:
-    assert a.keys() == b.keys() and len(a) == len(_WIDTH_SCENES)
+    assert a.keys() == b.keys() and len(a) == len(_DRIVER_SCENES)
     for name, frame in a.items():
         assert frame.shape == b[name].shape and np.array_equal(frame, b[name], equal_nan=True), name
 

@@ -40,9 +40,9 @@ def create_context(*, require: int = REQUIRED_GL_VERSION) -> moderngl.Context:
     # LP_NATIVE_VECTOR_WIDTH (before the first context) to choose another.
     _default_env("LP_NATIVE_VECTOR_WIDTH", str(LLVMPIPE_VECTOR_WIDTH))
     # For the same reason, without LLVM's optimisation passes ("nopt"): each compile takes about half the time,
-    # the draws of these small images a little longer, and the pixels are the same (tests/test_gl.py). It is
-    # not in GL_RENDERER: driver_settings() puts it in the render cache's key. Set GALLIVM_PERF ("" for
-    # llvmpipe's default) to choose otherwise.
+    # the draws longer (up to about twice with the heaviest student shaders), the pixels the same
+    # (tests/test_gl.py). It is not in GL_RENDERER: driver_settings() puts it in the render cache's key. Set
+    # GALLIVM_PERF ("" for llvmpipe's default) to choose otherwise.
     _default_env("GALLIVM_PERF", GALLIVM_PERF)
     try:
         # moderngl's stub types each **setting as a dict; glcontext takes the backend's name

@@ -107,12 +107,11 @@ class LightingModel(_Strict):
         return f"{self.shading.value}/{self.specular.value}"
 
     def __str__(self) -> str:
-        return _model_text(self.shading, self.specular, self.conventions)  # the caches' keys: asked often
+        return _model_text(self.name, self.conventions)  # the caches' keys: asked often
 
 
 @lru_cache(maxsize=256)
-def _model_text(shading: Shading, specular: SpecularModel, conventions: Conventions) -> str:
-    name = f"{shading.value}/{specular.value}"
+def _model_text(name: str, conventions: Conventions) -> str:
     changed = conventions.describe()
     return f"{name}, {changed}" if changed else name
 

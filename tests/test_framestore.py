@@ -451,13 +451,18 @@ def test_a_fresh_process_diagnoses_from_stored_variant_blocks_without_reading_a_
                          differences=differences)
         return (found.to_dict() if found else None), frames, differences
 
+    def heads(differences: ArraysMap) -> int:
+        return sum(1 for key in differences if key[-1] == "head")
+
     first, frames, differences = run(ref)
     applicable = len(_applicable(scene, model, MISTAKES))
     assert first is not None and first["mistake_id"] == "global-ambient-missing"
-    assert len(frames) == len(differences) == applicable
+    assert len(frames) == heads(differences) == applicable
     second, frames, differences = run(ref)
     assert second == first
-    assert len(differences) == applicable and len(frames) == 0  # the variants' blocks, no variant frame
+    # the variants' differences, no variant frame; a block only where the floor did not rule its variant out
+    assert heads(differences) == applicable and len(frames) == 0
+    assert 0 < len(differences) - applicable < applicable
     moved = Frame(ref.colour.copy(), ref.coverage)
     moved.colour[ref.coverage.nonzero()[0][0], ref.coverage.nonzero()[1][0], 0] += 0.5
     third, frames, differences = run(moved)

@@ -457,10 +457,12 @@ def test_diagnosis_shortcuts_give_the_rule_exactly(gl, renderer, scene_name, mis
         assert got == want
 
 
-def test_a_variants_kept_floor_is_the_floor_against_the_reference_asked_about(gl, renderer):
-    """The diagnosis keeps a variant's floor (block_floor: it needs no student) per variant and reference: asked
-    against another reference frame, it is that frame's floor, not the first one's."""
-    from grader.grading.diagnosis import _variant_floor
+def test_a_stored_difference_is_the_one_against_the_reference_asked_about(gl, renderer):
+    """block_against keeps a variant's difference (window, coverage, the floor: block_floor needs no student; and
+    its Block, read only when asked for) per variant and reference: asked against another reference frame, it is
+    that frame's, not the first one's; read back from the store, the same arrays; with its block lost from the
+    store, the block is made again from the frame."""
+    from grader.grading.diagnosis import block_against
     from grader.grading.mistakes import variant_key
     from grader.imaging.compare import Block, block_floor, difference_box
 
@@ -469,14 +471,33 @@ def test_a_variants_kept_floor_is_the_floor_against_the_reference_asked_about(gl
     other = ref.colour.copy()
     other[..., :3] *= 0.8
     other_ref = Frame(other, ref.coverage)
-    box = difference_box(variant.prepared(), ref.prepared())
-    block = Block.of(variant.prepared(), box)
     key = variant_key(scene, scene.default_model, get_mistake("reflect-wrong-sign"), (ref.colour.shape[1],
                                                                                    ref.colour.shape[0]),
                       renderer.settings)
+    store: dict = {}
+    renders = []
+
+    def frame() -> Frame:
+        renders.append(1)
+        return variant
+
     for reference in (ref, other_ref, ref):
-        np.testing.assert_array_equal(_variant_floor(key, block, reference), block_floor(block, reference.prepared()))
-    assert _variant_floor(key, block, ref) is _variant_floor(key, block, ref)
+        box = difference_box(variant.prepared(), reference.prepared())
+        want = Block.of(variant.prepared(), box)
+        got = block_against(key, frame, reference, store)
+        assert got is not None and got.window == box
+        np.testing.assert_array_equal(got.floor, block_floor(want, reference.prepared()))
+        np.testing.assert_array_equal(got.coverage, want.coverage)
+        for name, array in want.arrays().items():
+            np.testing.assert_array_equal(got.block.arrays()[name], array)
+    assert len(renders) == 2  # once per reference: the third call read the store
+    for k in [k for k in store if k[-1] == "block"]:
+        del store[k]
+    again = block_against(key, frame, ref, store)
+    assert again is not None and len(renders) == 2  # the head is enough until the block is asked for
+    np.testing.assert_array_equal(again.block.padded, Block.of(variant.prepared(), again.window).padded)
+    assert len(renders) == 3 and any(k[-1] == "block" for k in store)
+    assert block_against(key, lambda: ref, ref, {}) is None  # no difference at all
 
 
 def test_the_likely_mistakes_tried_first_change_nothing_but_the_work(gl, renderer, monkeypatch):

@@ -417,3 +417,59 @@ def test_stored_term_images_are_the_rendered_ones_and_a_new_process_draws_none(t
     redrawn = render_terms(renderer(), scene, model, size, ArraysMap(FrameStore(tmp_path, environment=environment),
                                                                      "term-images"))
     assert np.array_equal(redrawn.stack, first.stack)
+
+
+def test_a_stored_layout_is_all_a_new_process_reads_and_the_fit_is_the_same(tmp_path, monkeypatch):
+    """render_terms with the reference a student is fitted against also stores the images' layout for it (by the
+    frame's digest) and their head: a new process reads those two, neither the stack nor a drawing, and explains
+    a wrong image exactly as from the drawn images. A layout that does not fit the reference (another frame's,
+    or damaged) is not used: the stack is read and laid out again."""
+    from grader.engine.framestore import FrameStore
+    from grader.grading import terms
+    from grader.grading.references import ArraysMap, render_environment
+
+    scene = resolve_scene("backlit-spheres")  # with an undefined-pow mask per light
+    model, size = scene.default_model, (scene.image.width, scene.image.height)
+    environment = render_environment(renderer().ctx)
+    ref = renderer().render_reference(scene, model)
+    student = render_mistake(renderer(), scene, model, get_mistake("shininess-ignored"))
+    monkeypatch.setattr(terms, "_CACHE", {})
+    drawn = render_terms(renderer(), scene, model, size)
+    want = explain(student, ref, drawn, threshold=THRESHOLD)
+    monkeypatch.setattr(terms, "_CACHE", {})
+    render_terms(renderer(), scene, model, size, ArraysMap(FrameStore(tmp_path, environment=environment),
+                                                           "term-images"), ref)
+    monkeypatch.setattr(terms, "_CACHE", {})  # a new process: nothing in memory
+    store = FrameStore(tmp_path, environment=environment)
+    read: list[str] = []
+    original = FrameStore.get_arrays
+
+    def recorded(self, key):
+        read.append("layout" if "layout" in key[1] else "head" if key[1][-1] == "head" else "stack")
+        return original(self, key)
+
+    def no_drawing(*args, **kwargs):
+        raise AssertionError("drew a term image the cache holds")
+
+    with monkeypatch.context() as m:
+        m.setattr(renderer(), "draw_objects", no_drawing)
+        m.setattr(FrameStore, "get_arrays", recorded)
+        lazy = render_terms(renderer(), scene, model, size, ArraysMap(store, "term-images"), ref)
+    assert sorted(read) == ["head", "layout"] and lazy.stack is None
+    got = explain(student, ref, lazy, threshold=THRESHOLD)
+    assert got.to_dict() == want.to_dict() and np.array_equal(got.residual_map, want.residual_map)
+    assert sorted(lazy.undefined) == sorted(drawn.undefined)
+    with pytest.raises(RuntimeError, match="stack was not read"):
+        lazy.image(lazy.terms[0].id)
+
+    moved = Frame(ref.colour.copy(), ref.coverage.copy())
+    moved.coverage[ref.coverage.nonzero()[0][0], ref.coverage.nonzero()[1][0]] = False  # one pixel fewer
+    layouts = ArraysMap(FrameStore(tmp_path, environment=environment), "term-images")
+    full_key = ((terms.scene_digest(scene), str(model), tuple(size), renderer().settings,
+                 terms.reference_version()), terms._TERMS_CODE)
+    layouts[(*full_key, "layout", moved.digest())] = layouts[(*full_key, "layout", ref.digest())]  # N too many
+    monkeypatch.setattr(terms, "_CACHE", {})
+    again = render_terms(renderer(), scene, model, size, layouts, moved)
+    assert again.stack is not None  # the stack, laid out for `moved` itself
+    assert explain(student, moved, again, threshold=THRESHOLD).to_dict() == \
+        explain(student, moved, drawn, threshold=THRESHOLD).to_dict()

@@ -7,6 +7,7 @@ it does not depend on the alpha a shader writes. 8-bit only happens when a PNG i
 
 from __future__ import annotations
 
+import hashlib
 import weakref
 from collections import OrderedDict
 from collections.abc import Callable, Iterator, Mapping, Sequence
@@ -64,8 +65,19 @@ class Frame:
         """prepared(mode) if it was made already, else None (nothing is computed)."""
         return _PREPARED.get(self, {}).get(mode)
 
+    def digest(self) -> str:
+        """A digest of the pixels and coverage (what data derived from this frame is stored under), memoised."""
+        found = _DIGESTS.get(self)
+        if found is None:
+            h = hashlib.blake2b(digest_size=16)
+            h.update(np.ascontiguousarray(self.colour).tobytes())
+            h.update(np.packbits(self.coverage).tobytes())
+            found = _DIGESTS[self] = h.hexdigest()
+        return found
+
 
 _PREPARED: weakref.WeakKeyDictionary[Frame, dict] = weakref.WeakKeyDictionary()
+_DIGESTS: weakref.WeakKeyDictionary[Frame, str] = weakref.WeakKeyDictionary()
 
 
 def scene_matrices(scene: Scene, size: tuple[int, int] | None = None) -> dict[str, np.ndarray]:

@@ -37,17 +37,16 @@ whose err(V, R) part is kept per variant and reference, then grader.imaging.comp
 already exceed what the rule allows the variant (or that bound already makes its mean error too large), it
 cannot explain the image and is not compared at all. Where the variant differs from the reference and that
 first bound depend on the two images alone, and the rest of the rule reads the variant inside the box only: so
-the variant's block (its colours, coverage and 3x3 variation there; grader.imaging.compare.Block) is kept with
-the variant frames (`differences`: in the persistent render store too, next to the frames), and a fresh process
-diagnoses without reading a variant frame at all. Once a variant explains the image, the same bounds also rule
+where it differs (`Difference`: the box, the variant's coverage there and that first bound's err(V, R) part) is
+kept with the variant frames (`differences`: in the persistent render store too, next to the frames), its block
+(colours and 3x3 variation there; grader.imaging.compare.Block) beside it, read only for a variant the first
+bound does not rule out -- and a fresh process diagnoses without reading a variant frame at all. Once a variant explains the image, the same bounds also rule
 out every variant that could be neither the best nor an alternative to it (a mean error over ALTERNATIVE_SLACK of
 the best so far); the pipeline names the mistakes of the student's other scenes as `likely`, tried first.
 """
 
 from __future__ import annotations
 
-import hashlib
-import weakref
 from collections.abc import Callable, Iterable, MutableMapping, Sequence
 from dataclasses import asdict, dataclass
 from functools import partial
@@ -176,58 +175,92 @@ def _render_variant(renderer: Renderer, scene: Scene, model: LightingModel, mist
 
 _DIFFERENCE_CODE = source_digest(Path(_compare.__file__), Path(__file__))
 """The code a stored difference comes from (the comparison's and this module's): another version never reads it."""
-_REFERENCE_DIGESTS: weakref.WeakKeyDictionary[Frame, str] = weakref.WeakKeyDictionary()
+class Difference:
+    """Where an image differs from a reference (difference_box: outside `window` the two are the same on screen
+    and in coverage): the window, the image's coverage there and its floor against the reference
+    (grader.imaging.compare.block_floor: it needs no student) -- and the image's Block there, read or made only
+    when first asked for (most variants are ruled out by the floor alone, and a block is three times its size)."""
+
+    __slots__ = ("window", "coverage", "floor", "_block", "_load")
+
+    def __init__(self, window: tuple[int, int, int, int], coverage: np.ndarray, floor: np.ndarray, *,
+                 block: Block | None = None, load: Callable[[], Block] | None = None) -> None:
+        if (block is None) == (load is None):
+            raise ValueError("a Difference needs its block or a way to load it")
+        self.window, self.coverage, self.floor = window, coverage, floor
+        self._block, self._load = block, load
+
+    @property
+    def block(self) -> Block:
+        """The image's Block in the window (grader.imaging.compare.Block)."""
+        if self._block is None:
+            assert self._load is not None
+            self._block = self._load()
+        return self._block
 
 
-def _reference_digest(frame: Frame) -> str:
-    """A digest of a reference frame's pixels and coverage (the reference a variant's difference is taken to)."""
-    digest = _REFERENCE_DIGESTS.get(frame)
-    if digest is None:
-        h = hashlib.blake2b(digest_size=16)
-        h.update(np.ascontiguousarray(frame.colour).tobytes())
-        h.update(np.packbits(frame.coverage).tobytes())
-        digest = _REFERENCE_DIGESTS[frame] = h.hexdigest()
-    return digest
+_NOWHERE = {"window": np.zeros(0, np.int64)}
+"""A stored difference of an image that equals its reference."""
 
 
-@dataclass(frozen=True)
-class _Difference:
-    """Where a variant differs from the reference: None (nowhere), or the variant's Block of that window
-    (difference_box: outside it the two are the same on screen and in coverage)."""
-
-    block: Block | None
-
-    def arrays(self) -> dict[str, np.ndarray]:
-        return {"window": np.zeros(0, np.int64)} if self.block is None else self.block.arrays()
-
-    @classmethod
-    def of_arrays(cls, arrays: dict[str, np.ndarray], shape: tuple[int, int]) -> _Difference | None:
-        """The stored difference, or None when it does not fit an image of `shape` (H, W)."""
-        window = arrays.get("window")
-        if window is not None and window.size == 0:
-            return cls(None)
-        block = Block.of_arrays(arrays, shape)
-        return None if block is None else cls(block)
+def _head_of(arrays: dict[str, np.ndarray], shape: tuple[int, int]) -> tuple | None:
+    """(window, coverage, floor) of a stored difference's head, () for an image equal to its reference, or None
+    when the arrays do not describe one of an image of `shape` (H, W)."""
+    window, coverage, floor = arrays.get("window"), arrays.get("coverage"), arrays.get("floor")
+    if window is not None and window.size == 0:
+        return ()
+    if window is None or coverage is None or floor is None or window.shape != (4,):
+        return None
+    y0, y1, x0, x1 = (int(v) for v in window)
+    h, w = y1 - y0, x1 - x0
+    if not (0 <= y0 < y1 <= shape[0] and 0 <= x0 < x1 <= shape[1]) or coverage.shape != (h, w) or \
+            coverage.dtype != bool or floor.shape != (h, w) or floor.dtype != np.float32:
+        return None
+    return (y0, y1, x0, x1), coverage, floor
 
 
 def block_against(key: tuple, frame: Callable[[], Frame], reference: Frame,
-                  differences: DifferenceCache | None) -> Block | None:
+                  differences: DifferenceCache | None) -> Difference | None:
     """Where the image that `frame()` renders differs from `reference`, through `differences` (module docstring):
-    its Block there, or None where it does not differ at all. `key` names what determines the image (a variant
-    or reference key); the frame is asked for only when `differences` does not know it."""
+    its Difference, or None where it does not differ at all. `key` names what determines the image (a variant
+    or reference key); the frame is asked for only when `differences` does not know it. Stored in two entries:
+    the head (window, coverage, floor) that every diagnosis reads, and the block, read when first asked for."""
     ref = reference.prepared()
-    full_key = (key, _reference_digest(reference), _DIFFERENCE_CODE)
-    stored = differences.get(full_key) if differences is not None else None
-    if stored is not None:
-        found = _Difference.of_arrays(stored, ref.shape)
-        if found is not None:
-            return found.block
+    base = (key, reference.digest(), _DIFFERENCE_CODE)
+    stored = differences.get((*base, "head")) if differences is not None else None
+    head = None if stored is None else _head_of(stored, ref.shape)
+    if head == ():
+        return None
+    if head is not None and differences is not None:
+        window, coverage, floor = head
+        return Difference(window, coverage, floor, load=partial(_block, base, window, ref.shape, frame, differences))
     image = frame().prepared()
     box = difference_box(image, ref)
-    found = _Difference(None if box is None else Block.of(image, box))
+    if box is None:
+        if differences is not None:
+            differences[(*base, "head")] = dict(_NOWHERE)
+        return None
+    block = Block.of(image, box)
+    floor = block_floor(block, ref)
+    floor.flags.writeable = False
     if differences is not None:
-        differences[full_key] = found.arrays()
-    return found.block
+        differences[(*base, "block")] = block.arrays()
+        differences[(*base, "head")] = {"window": np.array(box, np.int64), "coverage": block.coverage,
+                                        "floor": floor}
+    return Difference(box, block.coverage, floor, block=block)
+
+
+def _block(base: tuple, window: tuple[int, int, int, int], shape: tuple[int, int], frame: Callable[[], Frame],
+           differences: DifferenceCache) -> Block:
+    """The Block of a stored difference whose head says `window` (of an image of `shape`): read, or made again
+    from `frame()` when the store no longer has it (and stored again)."""
+    stored = differences.get((*base, "block"))
+    found = None if stored is None else Block.of_arrays(stored, shape)
+    if found is not None and found.window == window:
+        return found
+    block = Block.of(frame().prepared(), window)
+    differences[(*base, "block")] = block.arrays()
+    return block
 
 
 def variant_difference(renderer: Renderer, scene: Scene, model: LightingModel, mistake: Mistake,
@@ -238,24 +271,6 @@ def variant_difference(renderer: Renderer, scene: Scene, model: LightingModel, m
     size = _size(reference)
     block_against(variant_key(scene, model, mistake, size, renderer.settings),
                   lambda: variant_frame(renderer, scene, model, mistake, size, cache), reference, differences)
-
-
-_FLOORS: dict[tuple, np.ndarray] = {}
-"""block_floor of a variant's block against its reference, by (variant key, reference digest): it needs no student."""
-_FLOORS_BYTES = 64 << 20
-"""What _FLOORS may hold before it is emptied (a floor is at most a frame's area of float32)."""
-
-
-def _variant_floor(key: tuple, block: Block, reference: Frame) -> np.ndarray:
-    """block_floor(block, reference.prepared()) for the variant `key` names, memoised (read-only)."""
-    memo_key = (key, _reference_digest(reference))
-    floor = _FLOORS.get(memo_key)
-    if floor is None:
-        if sum(f.nbytes for f in _FLOORS.values()) > _FLOORS_BYTES:
-            _FLOORS.clear()
-        floor = _FLOORS[memo_key] = block_floor(block, reference.prepared())
-        floor.flags.writeable = False
-    return floor
 
 
 class DiagnosisStopped(Exception):
@@ -303,15 +318,15 @@ def diagnose(renderer: Renderer, scene: Scene, model: LightingModel | None, stud
             if stop is not None and stop():
                 raise DiagnosisStopped(f"stopped before the variant of {mistake.id}")
             key = variant_key(scene, model, mistake, size, renderer.settings)
-            block = block_against(key, partial(variant_frame, renderer, scene, model, mistake, size, cache), reference,
-                                  differences)
-            if block is None:  # the variant looks exactly like the reference
+            difference = block_against(key, partial(variant_frame, renderer, scene, model, mistake, size, cache),
+                                       reference, differences)
+            if difference is None:  # the variant looks exactly like the reference
                 fit_ = _Fit(ref_fit.tolerant_mean_error, ref_fit.fraction_over_threshold)
             else:
-                y0, y1, x0, x1 = block.window
+                y0, y1, x0, x1 = difference.window
                 # Outside the box the student fails against the variant where it fails against the reference:
                 # a lower bound on the variant's failing fraction, exact enough to reject it (see the rule).
-                union_box = block.coverage | student.coverage[y0:y1, x0:x1]
+                union_box = difference.coverage | student.coverage[y0:y1, x0:x1]
                 compared = ref_fit.pixels_compared - int(np.count_nonzero(ref_union[y0:y1, x0:x1])) \
                     + int(np.count_nonzero(union_box))
                 over_outside = ref_fit.pixels_over_threshold - int(np.count_nonzero(ref_over[y0:y1, x0:x1]))
@@ -336,9 +351,10 @@ def diagnose(renderer: Renderer, scene: Scene, model: LightingModel | None, stud
                 # Inside it, two lower bounds of the tolerant error: the cheaper one uses only what is known
                 # already (err(V, S) >= err(V, R) - err(R, S)); the other compares the student once
                 # (grader.imaging.compare.tolerant_lower_bound). Both, and the tolerant map, need only the
-                # variant's block.
-                if ruled_out(_variant_floor(key, block, reference) - ref_plain[y0:y1, x0:x1]):
+                # variant's block (the first only its head: Difference).
+                if ruled_out(difference.floor - ref_plain[y0:y1, x0:x1]):
                     continue
+                block = difference.block
                 if ruled_out(block_lower_bound(block, student)[0]):
                     continue
                 f = block_fit(block, student, ref_tolerant, ref_union, threshold=threshold)
@@ -384,7 +400,7 @@ def match_model(renderer: Renderer, scene: Scene, student_frame: Frame,
     return best, errors
 
 
-__all__ = ["Diagnosis", "DiagnosisStopped", "diagnose", "match_model", "variant_frame", "variant_difference",
-           "block_against",
+__all__ = ["Diagnosis", "DiagnosisStopped", "Difference", "diagnose", "match_model", "variant_frame",
+           "variant_difference", "block_against",
            "PASS_FRACTION", "ERROR_RATIO",
            "MAX_VARIANT_FRACTION", "ALTERNATIVE_SLACK"]

@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 from functools import partial
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -17,7 +18,6 @@ from grader.imaging import compare as _compare
 from grader.imaging.compare import (
     REFERENCE,
     STUDENT,
-    Block,
     BoundSums,
     Comparison,
     block_fit,
@@ -29,6 +29,9 @@ from grader.imaging.compare import (
 )
 from grader.spec.conventions import LECTURE, Conventions
 from grader.spec.scene import Effect, LightingModel, Scene, Shading, SpecularModel, all_models
+
+if TYPE_CHECKING:
+    from grader.grading.diagnosis import Difference
 
 _TELLS_APART_CODE = source_digest(Path(_compare.__file__), Path(__file__))
 """The code a stored tells-apart answer comes from: another version never reads it."""
@@ -149,23 +152,23 @@ def add_model_errors(matcher: ModelMatch | ModelTee, cache: WorkerCache, scene: 
     base: np.ndarray | None = None  # the student's tolerant map against the graded reference, when first needed
     sums: BoundSums | None = None  # its lower bound and plain maps and their sums, when first needed
 
-    def windowed(block: Block) -> float:
-        """The error against the image whose block (where it differs from the graded reference) is `block`."""
+    def windowed(difference: Difference) -> float:
+        """The error against the image that differs from the graded reference as `difference` says."""
         nonlocal base
         if base is None:
             base = tolerant_map(graded, student)
-        return block_fit(block, student, base, union, threshold=tol.threshold).tolerant_mean_error
+        return block_fit(difference.block, student, base, union, threshold=tol.threshold).tolerant_mean_error
 
-    def bounds(block: Block) -> tuple[float, float]:
+    def bounds(difference: Difference) -> tuple[float, float]:
         """block_mean_bounds of that image, from the window alone."""
         nonlocal sums
         if sums is None:
             sums = BoundSums.of(graded, student)
-        return block_mean_bounds(block, student, sums)
+        return block_mean_bounds(difference.block, student, sums)
 
-    def add(m: LightingModel, block: Block | None) -> list:
-        """The error against the image whose block is `block` (None: the graded reference itself); its bounds,
-        then the error, computed only when ModelMatch needs them."""
+    def add(m: LightingModel, block: Difference | None) -> list:
+        """The error against the image that differs from the graded reference as `block` says (None: the graded
+        reference itself); its bounds, then the error, computed only when ModelMatch needs them."""
         if block is None:  # looks exactly like the graded reference
             return matcher.add(str(m), exact=fit(graded, student, threshold=tol.threshold).tolerant_mean_error)
         return matcher.add(str(m), bound=partial(bounds, block), compute=partial(windowed, block))

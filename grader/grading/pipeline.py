@@ -644,7 +644,7 @@ def _diagnose(cache, renderer: Renderer, d: _Drawn, model, tol, phases: _Phases,
     from grader.grading.diagnosis import DiagnosisStopped, diagnose
     if len(cache.variants) > 256:  # ~1 MB per frame: keep a long-lived worker's memory bounded
         cache.variants.clear()
-    if len(cache.differences) > 256:  # up to a frame's area of float32 each
+    if len(cache.differences) > 512:  # a head and a block per difference, up to a frame's area of float32 each
         cache.differences.clear()
     try:
         found = diagnose(renderer, d.scene, model, d.stu, threshold=tol.threshold, reference_frame=d.ref,

@@ -146,10 +146,11 @@ class WorkerCache:
         # (`differences`, stored) and never its frame once the block is known; a cold grade writes less
         self.variants = FrameMap(None, "variant")
         # grader.grading.terms's term images of a scene, stacked for the fit (TermImages.arrays), keyed by
-        # render_terms: one entry read per decomposed scene
+        # render_terms, with their layout per graded reference: a decomposed scene reads its layout and head
         self.terms = ArraysMap(store, "term-images")
         # grader.grading.diagnosis's variant differences (where a variant differs from the reference it is judged
-        # against, and by how much at least): keyed by the variant's key and the reference's digest
+        # against, and by how much at least; its block there apart): keyed by the variant's key and the
+        # reference's digest
         self.differences = ArraysMap(store, "variant-difference")
         self.reference_pngs: weakref.WeakKeyDictionary[Frame, bytes] = weakref.WeakKeyDictionary()
         # grader.grading.matching's tells-apart answers (whether a scene tells two models apart: from their

@@ -165,12 +165,16 @@ class TermImages:
     pow() is undefined); the shape columns in `stack` are clamped at 0."""
 
     terms: tuple[Term, ...]
-    stack: np.ndarray
-    finite: np.ndarray
-    total: np.ndarray
+    stack: np.ndarray | None
+    """None in images read for a grade whose reference's layout the render cache holds (render_terms with a
+    `reference`): the fit reads the layout only, so the stack is not read at all."""
+    finite: np.ndarray | None
+    total: np.ndarray | None
     undefined: dict[int, np.ndarray] = field(default_factory=dict)
     layouts: dict[int, _Layout] = field(default_factory=dict, compare=False, repr=False)
     """The fit's layout of these images against a reference frame (_layout), by the frame's id."""
+    stored_layouts: set[str] = field(default_factory=set, compare=False, repr=False)
+    """The digests of the reference frames whose layouts the render cache has (read from it, or written)."""
     beyond: dict[int, np.ndarray] = field(default_factory=dict, compare=False, repr=False)
     """Per light of `undefined`: the pixels over UNDEFINED_REACH pixels from its area (_undefined_area), once asked."""
 
@@ -194,16 +198,37 @@ class TermImages:
         return cls(terms, stack, finite, total, undefined)
 
     def image(self, term_id: str) -> np.ndarray:
-        return self.stack[[t.id for t in self.terms].index(term_id)]
+        return self._full()[0][[t.id for t in self.terms].index(term_id)]
 
-    def arrays(self) -> dict[str, np.ndarray]:
-        """The named arrays of this (of_arrays inverts it): what the render cache stores, ready for the fit."""
+    def _full(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        if self.stack is None or self.finite is None or self.total is None:
+            raise RuntimeError("these term images were read for one reference's layout only (render_terms with "
+                               "a reference): their stack was not read")
+        return self.stack, self.finite, self.total
+
+    def head(self) -> dict[str, np.ndarray]:
+        """The arrays a fit reads besides its layout (the undefined-pow masks): the render cache's head entry."""
         lights = sorted(self.undefined)
-        out = {"stack": self.stack, "finite": self.finite, "total": self.total,
-               "undefined_lights": np.asarray(lights, np.int64)}
+        out = {"undefined_lights": np.asarray(lights, np.int64)}
         if lights:
             out["undefined"] = np.stack([self.undefined[light] for light in lights])
         return out
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The named arrays of this (of_arrays inverts it): what the render cache stores, ready for the fit."""
+        stack, finite, total = self._full()
+        return {"stack": stack, "finite": finite, "total": total, **self.head()}
+
+    @staticmethod
+    def undefined_of(arrays: Mapping[str, np.ndarray], shape: tuple[int, int]) -> dict[int, np.ndarray] | None:
+        """The undefined-pow masks of `head()` (or `arrays()`) for images of `shape` (H, W), or None when they do
+        not fit."""
+        lights, masks = arrays.get("undefined_lights"), arrays.get("undefined")
+        if lights is None or lights.ndim != 1 or \
+                (lights.size and (masks is None or masks.shape != (lights.size, *shape))):
+            return None
+        return {int(light): masks[i].astype(bool, copy=False) for i, light in enumerate(lights)} \
+            if masks is not None and lights.size else {}
 
     @classmethod
     def of_arrays(cls, arrays: Mapping[str, np.ndarray], terms: list[Term] | tuple[Term, ...]) -> TermImages | None:
@@ -216,12 +241,10 @@ class TermImages:
             return None
         if finite.shape != stack.shape[1:3] or total.shape != stack.shape[1:]:
             return None
-        masks = arrays.get("undefined")
-        if lights.size and (masks is None or masks.shape != (lights.size, *finite.shape)):
+        undefined = cls.undefined_of(arrays, finite.shape)
+        if undefined is None:
             return None
-        return cls(terms, stack, finite.astype(bool, copy=False), total,
-                   {int(light): masks[i].astype(bool, copy=False) for i, light in enumerate(lights)}
-                   if masks is not None else {})
+        return cls(terms, stack, finite.astype(bool, copy=False), total, undefined)
 
 
 _CACHE: dict[tuple, TermImages] = {}
@@ -231,23 +254,43 @@ _CACHE_LIMIT = 64
 
 
 def render_terms(renderer: Renderer, scene: Scene, model: LightingModel, size: tuple[int, int],
-                 stored: MutableMapping[tuple, dict[str, np.ndarray]] | None = None) -> TermImages:
+                 stored: MutableMapping[tuple, dict[str, np.ndarray]] | None = None,
+                 reference: Frame | None = None) -> TermImages:
     """Every term of `scene` (scene_terms) as an (H, W, 3) float32 image, unclamped, drawn like the reference
     (same meshes, camera, samples), always into float32, stacked for the fit (TermImages). Reference code:
     memoised per process by (scene digest, model, size, renderer settings, reference version), and in `stored`
     when given (a worker cache's `terms`: the persistent render cache, so that a new process neither draws nor
-    stacks them again)."""
+    stacks them again).
+
+    With `reference` (the frame a student is fitted against) the images come with their layout for it
+    (_layout), and `stored` keeps that layout too, by the frame's digest: a new process that finds it and the
+    images' head (TermImages.head) neither reads the stack nor lays it out again (the stack is then None)."""
     key = (scene_digest(scene), str(model), tuple(size), renderer.settings, reference_version())
-    cached = _CACHE.get(key)
-    if cached is not None:
-        return cached
     terms = scene_terms(scene)
     stored_key = (key, _TERMS_CODE)
+    images = _CACHE.get(key)
+    if images is not None and (images.stack is not None or reference is not None and _known_layout(images, reference)):
+        if reference is not None and stored is not None:
+            _store_layout(images, reference, stored, stored_key)
+        return images
+    if reference is not None and stored is not None:
+        lazy = images or _head_images(stored, stored_key, terms, size)
+        if lazy is not None and _stored_layout(lazy, reference, stored, stored_key):
+            return _remember(key, lazy)
+    images = _full_images(renderer, scene, model, size, terms, stored, stored_key)
+    if reference is not None and stored is not None:
+        _store_layout(images, reference, stored, stored_key)
+    return _remember(key, images)
+
+
+def _full_images(renderer: Renderer, scene: Scene, model: LightingModel, size: tuple[int, int], terms: list[Term],
+                 stored: MutableMapping[tuple, dict[str, np.ndarray]] | None, stored_key: tuple) -> TermImages:
+    """The term images with their stack: read from `stored`, else drawn (and stored, with their head)."""
     found = None if stored is None else stored.get(stored_key)
     if found is not None:
         images_of = TermImages.of_arrays(found, terms)
         if images_of is not None:
-            return _remember(key, images_of)
+            return images_of
     images: dict[str, np.ndarray] = {}
     # one program draws every term (chosen by two uniforms): one compile per scene, one draw per term
     program = renderer.programs.get(REFERENCE_DIR / "reference.vert", REFERENCE_DIR / "reference.frag",
@@ -264,7 +307,51 @@ def render_terms(renderer: Renderer, scene: Scene, model: LightingModel, size: t
     result = TermImages.of(images, terms)
     if stored is not None:
         stored[stored_key] = result.arrays()
-    return _remember(key, result)
+        stored[(*stored_key, "head")] = result.head()
+    return result
+
+
+def _head_images(stored: MutableMapping[tuple, dict[str, np.ndarray]], stored_key: tuple, terms: list[Term],
+                 size: tuple[int, int]) -> TermImages | None:
+    """Term images without their stack, from the stored head (None: not stored, or not of these terms' size)."""
+    head = stored.get((*stored_key, "head"))
+    undefined = None if head is None else TermImages.undefined_of(head, (size[1], size[0]))
+    if undefined is None:
+        return None
+    return TermImages(tuple(terms), None, None, None, undefined)
+
+
+def _layout_key(stored_key: tuple, reference: Frame) -> tuple:
+    return (*stored_key, "layout", reference.digest())
+
+
+def _known_layout(images: TermImages, reference: Frame) -> bool:
+    found = images.layouts.get(id(reference))
+    return found is not None and found.reference is reference
+
+
+def _stored_layout(images: TermImages, reference: Frame, stored: MutableMapping[tuple, dict[str, np.ndarray]],
+                   stored_key: tuple) -> bool:
+    """Whether `images` have their layout for `reference`: known, or read from `stored` (then kept with them)."""
+    if _known_layout(images, reference):
+        return True
+    found = stored.get(_layout_key(stored_key, reference))
+    layout = None if found is None else _Layout.of_arrays(found, reference, images.terms)
+    if layout is None:
+        return False
+    _keep_layout(images, layout)
+    images.stored_layouts.add(reference.digest())
+    return True
+
+
+def _store_layout(images: TermImages, reference: Frame, stored: MutableMapping[tuple, dict[str, np.ndarray]],
+                  stored_key: tuple) -> None:
+    """Lay `images` out for `reference` (_layout) and store the layout, unless it was read from or written to the
+    store already."""
+    layout = _layout(images, reference)
+    if reference.digest() not in images.stored_layouts:  # (Gouraud's two readings may be the same image)
+        stored[_layout_key(stored_key, reference)] = layout.arrays()
+        images.stored_layouts.add(reference.digest())
 
 
 def _remember(key: tuple, images: TermImages) -> TermImages:
@@ -789,25 +876,49 @@ class _Layout:
     channels: list[np.ndarray]
     usable: np.ndarray
 
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {"order": np.asarray(self.order, np.int64), "shapes": np.asarray([self.shapes], np.int64),
+                "channels": np.stack(self.channels), "usable": self.usable}
+
+    @classmethod
+    def of_arrays(cls, arrays: Mapping[str, np.ndarray], reference: Frame, terms: tuple[Term, ...]) -> _Layout | None:
+        """The layout `arrays()` gave, for `reference` and `terms`, or None when it does not fit them."""
+        order, shapes, channels, usable = (arrays.get(n) for n in ("order", "shapes", "channels", "usable"))
+        if order is None or shapes is None or channels is None or usable is None:
+            return None
+        plain = [k for k, t in enumerate(terms) if not t.shape]
+        want = plain + [k for k, t in enumerate(terms) if t.shape]
+        n = int(np.count_nonzero(reference.coverage))
+        if order.tolist() != want or shapes.tolist() != [len(want) - len(plain)] or \
+                channels.shape != (3, n, len(terms)) or channels.dtype != np.float32 or \
+                usable.shape != reference.coverage.shape or usable.dtype != bool:
+            return None
+        return cls(reference, want, len(want) - len(plain), [channels[c] for c in range(3)], usable)
+
+
+def _keep_layout(images: TermImages, layout: _Layout) -> _Layout:
+    """Keep `layout` with `images` (for the last two references it was made for)."""
+    if len(images.layouts) >= 2:  # a scene's reference, and the other one closest_reference may pick
+        images.layouts.pop(next(iter(images.layouts)))
+    images.layouts[id(layout.reference)] = layout
+    return layout
+
 
 def _layout(images: TermImages, reference: Frame) -> _Layout:
-    """images' _Layout for `reference`, memoised on `images` (for the last two references it was made for)."""
+    """images' _Layout for `reference`, memoised on `images` (_keep_layout)."""
     found = images.layouts.get(id(reference))
     if found is not None and found.reference is reference:
         return found
     terms = images.terms
+    stack, finite, total = images._full()
     plain = [k for k, t in enumerate(terms) if not t.shape]
     shapes = [k for k, t in enumerate(terms) if t.shape]
     order = plain + shapes
     at = np.flatnonzero(reference.coverage)
-    pixels = images.stack.reshape(len(terms), -1, 3)[order][:, at]  # (K, N, 3)
+    pixels = stack.reshape(len(terms), -1, 3)[order][:, at]  # (K, N, 3)
     channels = [np.ascontiguousarray(pixels[:, :, c].T) for c in range(3)]
-    consistent = _channel_max(np.abs(images.total - reference.rgb)) <= CONSISTENT
-    made = _Layout(reference, order, len(shapes), channels, images.finite & consistent)
-    if len(images.layouts) >= 2:  # a scene's reference, and the other one closest_reference may pick
-        images.layouts.pop(next(iter(images.layouts)))
-    images.layouts[id(reference)] = made
-    return made
+    consistent = _channel_max(np.abs(total - reference.rgb)) <= CONSISTENT
+    return _keep_layout(images, _Layout(reference, order, len(shapes), channels, finite & consistent))
 
 
 def explain(student: Frame, reference: Frame, images: TermImages, *, threshold: float) -> TermsReport:
@@ -1111,7 +1222,7 @@ def decompose(renderer: Renderer, scene: Scene, model: LightingModel, student: F
     explain the student's image."""
     h, w = student.colour.shape[:2]
     with stage("terms"):
-        images = render_terms(renderer, scene, model, (w, h), stored)
+        images = render_terms(renderer, scene, model, (w, h), stored, reference)
     return explain(student, reference, images, threshold=threshold)
 
 
@@ -1145,7 +1256,7 @@ def measure(scene_names: list[str] | None = None, repeats: int = 5) -> list[dict
             t2 = time.process_time()
             shares = np.array([1.0 if t.reference else 0.0 for t in images.terms], np.float32)
             shares[max(k for k, t in enumerate(images.terms) if t.reference)] = 0.5
-            wrong_rgb = np.clip(np.tensordot(shares, images.stack, axes=1), 0.0, 1.0)
+            wrong_rgb = np.clip(np.tensordot(shares, images._full()[0], axes=1), 0.0, 1.0)
             wrong = Frame(np.concatenate([wrong_rgb, np.ones((*wrong_rgb.shape[:2], 1), np.float32)], axis=2),
                           ref.coverage)
             fits: dict[str, list[float]] = {"fit_s": [], "fit_wrong_s": []}

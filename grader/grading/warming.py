@@ -69,8 +69,9 @@ def warm_scene(cache: WorkerCache, scene: Scene, assignment: Assignment, part: L
         for other in models:  # the model report: whether the scene tells m's reference from the others'
             tells_apart(cache, scene, m, other, assignment.tolerances)
         if m == model:
-            if scene_terms(scene):  # the lighting-term decomposition of a failing scene
-                render_terms(cache.renderer, scene, model, size, cache.terms)
+            if scene_terms(scene):  # the lighting-term decomposition of a failing scene, laid out for each
+                for reference in graded:
+                    render_terms(cache.renderer, scene, model, size, cache.terms, reference)
             for mistake in applicable:  # the variants, and where they differ from either reference
                 for reference in graded:
                     variant_difference(cache.renderer, scene, model, mistake, reference, variants,

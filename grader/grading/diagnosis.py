@@ -40,9 +40,10 @@ first bound depend on the two images alone, and the rest of the rule reads the v
 where it differs (`Difference`: the box, the variant's coverage there and that first bound's err(V, R) part) is
 kept with the variant frames (`differences`: in the persistent render store too, next to the frames), its block
 (colours and 3x3 variation there; grader.imaging.compare.Block) beside it, read only for a variant the first
-bound does not rule out -- and a fresh process diagnoses without reading a variant frame at all. Once a variant explains the image, the same bounds also rule
-out every variant that could be neither the best nor an alternative to it (a mean error over ALTERNATIVE_SLACK of
-the best so far); the pipeline names the mistakes of the student's other scenes as `likely`, tried first.
+bound does not rule out -- and a fresh process diagnoses without reading a variant frame at all. Once a variant
+explains the image, the same bounds also rule out every variant that could be neither the best nor an
+alternative to it (a mean error over ALTERNATIVE_SLACK of the best so far); the pipeline names the mistakes of the
+student's other scenes as `likely`, tried first.
 """
 
 from __future__ import annotations

@@ -143,13 +143,24 @@ def test_two_workers_one_sigkilled_mid_grade_every_submission_graded_once_and_se
             ids = [submit(api.client(tokens[i % 5]), "ambient", "correct-pv227") for i in range(50)]
             db = Database(pg_url)
             victim = workers[0]
+            assert victim.process is not None
             deadline = time.monotonic() + 60
-            while True:  # SIGKILL the first worker while it grades one
+
+            def victims_running() -> int | None:
                 with db.session() as s:
-                    running = s.scalar(select(Submission.id).where(
+                    return s.scalar(select(Submission.id).where(
                         Submission.status == "running", Submission.claimed_by.startswith(victim.claim_prefix)))
-                if running is not None:
-                    break
+
+            while True:  # SIGKILL the first worker while it grades one
+                if victims_running() is not None:
+                    # stopped first, so that it cannot finish that grade between the look and the kill (a warm
+                    # worker grades this one in tens of ms); a commit already sent lands meanwhile
+                    victim.process.send_signal(signal.SIGSTOP)
+                    time.sleep(0.3)
+                    running = victims_running()
+                    if running is not None:
+                        break
+                    victim.process.send_signal(signal.SIGCONT)  # between two grades: again
                 assert time.monotonic() < deadline, "the first worker never took a submission"
                 time.sleep(0.01)
             victim.kill()

@@ -83,10 +83,13 @@ class ModelMatch:
             running = [m for m in entries if low[m] <= best_high]
             if len(running) == 1:
                 return running[0]
-            open_ = [(e[1] - e[0], e) for m in running for e in entries[m] if e[2] is not None]
-            if not open_:
+            # best first: the widest open entry of the running model with the smallest lower bound (it is the
+            # answer, or its bound rises above another's)
+            contenders = [m for m in running if any(e[2] is not None for e in entries[m])]
+            if not contenders:
                 break
-            _, widest = max(open_, key=lambda item: item[0])
+            first = min(contenders, key=lambda m: low[m])
+            _, widest = max(((e[1] - e[0], e) for e in entries[first] if e[2] is not None), key=lambda item: item[0])
             widest[0], widest[1], widest[2] = widest[2]()
         totals: dict[str, float] = {}
         for m in running:  # all exact: summed in scene order, as the plain sum would be

@@ -19,7 +19,7 @@ from grader.engine.render import Frame, Renderer
 from grader.grading import references
 from grader.grading.mistakes import MISTAKES, get_mistake, variant_key
 from grader.grading.references import CLAMP_AFTER_INTERPOLATION, WorkerCache, open_store, render_environment
-from grader.spec.scene import LightingModel, resolve_scene
+from grader.spec.scene import LightingModel, all_models, resolve_scene
 
 STUDENTS = Path(__file__).resolve().parent / "students"
 REPO = Path(__file__).resolve().parents[1]
@@ -427,6 +427,24 @@ def test_named_arrays_read_back_bit_identical_and_a_damaged_or_other_kind_of_ent
     data[-3] ^= 0xFF
     path.write_bytes(bytes(data))
     assert store.get_arrays(("a", 1)) is None and not path.exists()  # the CRC catches it; the entry is removed
+
+
+def test_a_reference_is_known_by_its_key_in_every_process_rendered_or_read(tmp_path, renderer):
+    """WorkerCache.reference names its frames by their key (the key determines the pixels): the digest that the
+    data derived from a reference is stored under is the same in a process that rendered it and in one that read
+    it, without hashing a pixel; another key, another digest; a frame made elsewhere is digested by its pixels."""
+    scene = resolve_scene("specular-spheres")
+    environment = render_environment(renderer.ctx)
+    first = WorkerCache(renderer, FrameStore(tmp_path, environment=environment))
+    rendered = first.reference(scene, scene.default_model)
+    first.flush()
+    again = WorkerCache(renderer, FrameStore(tmp_path, environment=environment)).reference(scene, scene.default_model)
+    assert again is not rendered and np.array_equal(again.colour, rendered.colour)
+    assert again.digest() == rendered.digest() and rendered.digest().startswith("named ")
+    other = [m for m in all_models(scene.effects) if m != scene.default_model][0]
+    assert first.reference(scene, other).digest() != rendered.digest()
+    copy = Frame(rendered.colour.copy(), rendered.coverage.copy())
+    assert not copy.digest().startswith("named ") and copy.digest() == Frame(copy.colour, copy.coverage).digest()
 
 
 def test_a_fresh_process_diagnoses_from_stored_variant_blocks_without_reading_a_variant_frame(

@@ -481,12 +481,17 @@ def test_a_stored_difference_is_the_one_against_the_reference_asked_about(gl, re
         renders.append(1)
         return variant
 
-    for reference in (ref, other_ref, ref):
+    for k, reference in enumerate((ref, other_ref, ref)):
         box = difference_box(variant.prepared(), reference.prepared())
         want = Block.of(variant.prepared(), box)
         got = block_against(key, frame, reference, store)
         assert got is not None and got.window == box
-        np.testing.assert_array_equal(got.floor, block_floor(want, reference.prepared()))
+        floor = block_floor(want, reference.prepared())
+        if k < 2:  # made here: the floor itself
+            np.testing.assert_array_equal(got.floor, floor)
+        else:  # read back: at least 0, in float16 rounded down (still a lower bound), within its rounding
+            floor = np.maximum(floor, 0.0)
+            assert np.all(got.floor <= floor) and np.max(floor - got.floor) <= 1e-3 and got.floor.min() >= 0.0
         np.testing.assert_array_equal(got.coverage, want.coverage)
         for name, array in want.arrays().items():
             np.testing.assert_array_equal(got.block.arrays()[name], array)

@@ -66,7 +66,8 @@ class Frame:
         return _PREPARED.get(self, {}).get(mode)
 
     def digest(self) -> str:
-        """A digest of the pixels and coverage (what data derived from this frame is stored under), memoised."""
+        """A digest of what the frame is (what data derived from it is stored under), memoised: of the name it was
+        given (`name`), else of its pixels and coverage."""
         found = _DIGESTS.get(self)
         if found is None:
             h = hashlib.blake2b(digest_size=16)
@@ -74,6 +75,13 @@ class Frame:
             h.update(np.packbits(self.coverage).tobytes())
             found = _DIGESTS[self] = h.hexdigest()
         return found
+
+    def name(self, text: str) -> Frame:
+        """Give the frame a name that determines its pixels (a render cache key): its digest is then the name's,
+        without reading a pixel, in every process that names it so. A frame digested already keeps its digest."""
+        if self not in _DIGESTS:
+            _DIGESTS[self] = "named " + hashlib.blake2b(text.encode(), digest_size=16).hexdigest()
+        return self
 
 
 _PREPARED: weakref.WeakKeyDictionary[Frame, dict] = weakref.WeakKeyDictionary()

@@ -204,20 +204,32 @@ _NOWHERE = {"window": np.zeros(0, np.int64)}
 """A stored difference of an image that equals its reference."""
 
 
+def _head(window: tuple[int, int, int, int], coverage: np.ndarray, floor: np.ndarray) -> dict[str, np.ndarray]:
+    """A difference's head as stored: the coverage as bits, the floor at least 0 (below, floor - plain error
+    rules out nothing either) in float16 rounded down (a lower bound still: it only rules out fewer variants,
+    which are then compared exactly), less than half the bytes."""
+    floor = np.maximum(floor, 0.0)
+    low = floor.astype(np.float16)
+    above = low.astype(np.float32) > floor
+    low[above] = np.nextafter(low[above], np.float16(-np.inf))
+    return {"window": np.array(window, np.int64), "coverage": np.packbits(coverage), "floor": low}
+
+
 def _head_of(arrays: dict[str, np.ndarray], shape: tuple[int, int]) -> tuple | None:
-    """(window, coverage, floor) of a stored difference's head, () for an image equal to its reference, or None
-    when the arrays do not describe one of an image of `shape` (H, W)."""
-    window, coverage, floor = arrays.get("window"), arrays.get("coverage"), arrays.get("floor")
+    """(window, coverage, floor) of a stored difference's head (_head), () for an image equal to its reference,
+    or None when the arrays do not describe one of an image of `shape` (H, W)."""
+    window, bits, low = arrays.get("window"), arrays.get("coverage"), arrays.get("floor")
     if window is not None and window.size == 0:
         return ()
-    if window is None or coverage is None or floor is None or window.shape != (4,):
+    if window is None or bits is None or low is None or window.shape != (4,):
         return None
     y0, y1, x0, x1 = (int(v) for v in window)
     h, w = y1 - y0, x1 - x0
-    if not (0 <= y0 < y1 <= shape[0] and 0 <= x0 < x1 <= shape[1]) or coverage.shape != (h, w) or \
-            coverage.dtype != bool or floor.shape != (h, w) or floor.dtype != np.float32:
+    if not (0 <= y0 < y1 <= shape[0] and 0 <= x0 < x1 <= shape[1]) or bits.shape != ((h * w + 7) // 8,) or \
+            bits.dtype != np.uint8 or low.shape != (h, w) or low.dtype != np.float16:
         return None
-    return (y0, y1, x0, x1), coverage, floor
+    coverage = np.unpackbits(bits, count=h * w).reshape(h, w).view(bool)
+    return (y0, y1, x0, x1), coverage, low.astype(np.float32)
 
 
 def block_against(key: tuple, frame: Callable[[], Frame], reference: Frame,
@@ -246,8 +258,7 @@ def block_against(key: tuple, frame: Callable[[], Frame], reference: Frame,
     floor.flags.writeable = False
     if differences is not None:
         differences[(*base, "block")] = block.arrays()
-        differences[(*base, "head")] = {"window": np.array(box, np.int64), "coverage": block.coverage,
-                                        "floor": floor}
+        differences[(*base, "head")] = _head(box, block.coverage, floor)
     return Difference(box, block.coverage, floor, block=block)
 
 

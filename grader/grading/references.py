@@ -174,7 +174,7 @@ class WorkerCache:
             frame = self.renderer.render_reference(scene, model, extra_defines=extra) if extra else \
                 self.renderer.render_reference(scene, model)
             self.frames[key] = frame
-        return frame
+        return frame.name(repr(("reference", key)))  # the key determines the pixels (what the store relies on)
 
 
 _local_cache: WorkerCache | None = None

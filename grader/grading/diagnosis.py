@@ -180,7 +180,7 @@ class Difference:
     """Where an image differs from a reference (difference_box: outside `window` the two are the same on screen
     and in coverage): the window, the image's coverage there and its floor against the reference
     (grader.imaging.compare.block_floor: it needs no student) -- and the image's Block there, read or made only
-    when first asked for (most variants are ruled out by the floor alone, and a block is three times its size)."""
+    when first asked for (most variants are ruled out by the floor alone, and a block is several times its size)."""
 
     __slots__ = ("window", "coverage", "floor", "_block", "_load")
 

@@ -505,6 +505,45 @@ def test_a_stored_difference_is_the_one_against_the_reference_asked_about(gl, re
     assert block_against(key, lambda: ref, ref, {}) is None  # no difference at all
 
 
+def test_a_workers_differences_are_made_once_and_read_from_the_store_by_a_new_one(gl, renderer, tmp_path):
+    """Through a worker's ArraysMap, block_against unpacks a head and reads a block once per process (its
+    `made`): asked again, the same Difference, the store not read; after clear() (the pipeline's bound) and in a
+    new map over the same folder (a fresh process), read from the store again, with the same window, coverage
+    and floor."""
+    from grader.engine.framestore import FrameStore
+    from grader.grading.diagnosis import block_against
+    from grader.grading.mistakes import variant_key
+    from grader.grading.references import ArraysMap
+
+    scene = scene_named("specular-spheres")
+    ref, variant = frames(renderer, "specular-spheres", "reflect-wrong-sign")
+    key = variant_key(scene, scene.default_model, get_mistake("reflect-wrong-sign"),
+                      (ref.colour.shape[1], ref.colour.shape[0]), renderer.settings)
+    renders = []
+
+    def frame() -> Frame:
+        renders.append(1)
+        return variant
+
+    made = block_against(key, frame, ref, ArraysMap(FrameStore(tmp_path, environment=("env",)), "d"))
+    assert made is not None and renders == [1]
+    store = FrameStore(tmp_path, environment=("env",))
+    differences = ArraysMap(store, "d")
+    first = block_against(key, frame, ref, differences)
+    assert first is not None and renders == [1]
+    _ = first.block
+    reads = store.stats.hits
+    assert block_against(key, frame, ref, differences) is first and store.stats.hits == reads
+    differences.clear()
+    again = block_against(key, frame, ref, differences)
+    assert again is not None and again is not first and store.stats.hits > reads and renders == [1]
+    for got in (first, again):
+        assert got.window == made.window
+        np.testing.assert_array_equal(got.coverage, made.coverage)
+        assert np.all(got.floor <= np.maximum(made.floor, 0.0)) and not got.floor.flags.writeable
+        np.testing.assert_array_equal(got.block.padded, made.block.padded)
+
+
 def test_the_likely_mistakes_tried_first_change_nothing_but_the_work(gl, renderer, monkeypatch):
     """diagnose(likely=...) tries those mistakes first (the pipeline passes the other scenes' diagnoses): the
     same diagnosis whatever is named, ties included (reflect-wrong-sign and eye-vector-reversed render the same

@@ -64,6 +64,7 @@ from grader.imaging import compare as _compare
 from grader.imaging.compare import (
     DEFAULT_THRESHOLD,
     Block,
+    PreparedImage,
     block_fit,
     block_floor,
     block_lower_bound,
@@ -229,7 +230,9 @@ def _head_of(arrays: dict[str, np.ndarray], shape: tuple[int, int]) -> tuple | N
             bits.dtype != np.uint8 or low.shape != (h, w) or low.dtype != np.float16:
         return None
     coverage = np.unpackbits(bits, count=h * w).reshape(h, w).view(bool)
-    return (y0, y1, x0, x1), coverage, low.astype(np.float32)
+    floor = low.astype(np.float32)
+    coverage.flags.writeable = floor.flags.writeable = False  # kept (block_against's `made`), shared by grades
+    return (y0, y1, x0, x1), coverage, floor
 
 
 def block_against(key: tuple, frame: Callable[[], Frame], reference: Frame,
@@ -240,6 +243,20 @@ def block_against(key: tuple, frame: Callable[[], Frame], reference: Frame,
     the head (window, coverage, floor) that every diagnosis reads, and the block, read when first asked for."""
     ref = reference.prepared()
     base = (key, reference.digest(), _DIFFERENCE_CODE)
+    # the Differences made from `differences` so far (its `made`, when it keeps them: a worker's ArraysMap), so
+    # that a warm worker unpacks a head and reads a block once
+    made: dict | None = getattr(differences, "made", None)
+    if made is not None and base in made:
+        return made[base]
+    difference = _difference(base, frame, ref, differences)
+    if made is not None:
+        made[base] = difference
+    return difference
+
+
+def _difference(base: tuple, frame: Callable[[], Frame], ref: PreparedImage,
+                differences: DifferenceCache | None) -> Difference | None:
+    """block_against's answer, from `differences` or made (and stored there)."""
     stored = differences.get((*base, "head")) if differences is not None else None
     head = None if stored is None else _head_of(stored, ref.shape)
     if head == ():

@@ -67,11 +67,14 @@ def open_store(ctx: moderngl.Context, default: Path | None = None) -> FrameStore
 class _StoreMap(MutableMapping[tuple, V]):
     """Values by key in memory, read through from and written through to a persistent `FrameStore` (if any)
     under `namespace`. ``clear()`` and ``del`` drop the memory copies only: the stored entries stay right (the
-    store has its own bound). ``len`` and iteration are over the memory copies."""
+    store has its own bound). ``len`` and iteration are over the memory copies. `made` holds what callers make
+    from the values (by their own keys, in memory only: grader.grading.diagnosis's Difference objects) and is
+    cleared with them."""
 
     def __init__(self, store: FrameStore | None, namespace: str) -> None:
         self.store, self.namespace = store, namespace
         self._memory: dict[tuple, V] = {}
+        self.made: dict[tuple, object] = {}
 
     def _load(self, store: FrameStore, key: tuple) -> V | None:
         raise NotImplementedError
@@ -111,6 +114,7 @@ class _StoreMap(MutableMapping[tuple, V]):
 
     def clear(self) -> None:
         self._memory.clear()
+        self.made.clear()
 
 
 class FrameMap(_StoreMap[Frame]):

@@ -177,6 +177,8 @@ def _render_variant(renderer: Renderer, scene: Scene, model: LightingModel, mist
 
 _DIFFERENCE_CODE = source_digest(Path(_compare.__file__), Path(__file__))
 """The code a stored difference comes from (the comparison's and this module's): another version never reads it."""
+
+
 class Difference:
     """Where an image differs from a reference (difference_box: outside `window` the two are the same on screen
     and in coverage): the window, the image's coverage there and its floor against the reference

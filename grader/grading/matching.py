@@ -169,12 +169,12 @@ def add_model_errors(matcher: ModelMatch | ModelTee, cache: WorkerCache, scene: 
             sums = BoundSums.of(graded, student)
         return block_mean_bounds(difference.block, student, sums)
 
-    def add(m: LightingModel, block: Difference | None) -> list:
-        """The error against the image that differs from the graded reference as `block` says (None: the graded
-        reference itself); its bounds, then the error, computed only when ModelMatch needs them."""
-        if block is None:  # looks exactly like the graded reference
+    def add(m: LightingModel, difference: Difference | None) -> list:
+        """The error against the image that differs from the graded reference as `difference` says (None: the
+        graded reference itself); its bounds, then the error, computed only when ModelMatch needs them."""
+        if difference is None:  # looks exactly like the graded reference
             return matcher.add(str(m), exact=fit(graded, student, threshold=tol.threshold).tolerant_mean_error)
-        return matcher.add(str(m), bound=partial(bounds, block), compute=partial(windowed, block))
+        return matcher.add(str(m), bound=partial(bounds, difference), compute=partial(windowed, difference))
 
     for m in all_models(scene.effects, conventions):
         if mistake is not None and mistake.defines and mistake.applies(scene, m):

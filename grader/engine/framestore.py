@@ -49,6 +49,7 @@ import atexit
 import hashlib
 import json
 import logging
+import math
 import os
 import tempfile
 import time
@@ -466,7 +467,7 @@ def _unpack_arrays(payload: memoryview, header: dict) -> dict[str, np.ndarray] |
     offset = 0
     for item in header["arrays"]:
         dtype, shape, size = np.dtype(item["dtype"]), tuple(int(v) for v in item["shape"]), int(item["bytes"])
-        if dtype.kind not in "biuf" or size != dtype.itemsize * int(np.prod(shape, dtype=np.int64)) or \
+        if dtype.kind not in "biuf" or size != dtype.itemsize * math.prod(shape) or \
                 offset + size > len(payload):
             return None
         out[str(item["name"])] = np.frombuffer(payload[offset:offset + size], dtype=dtype).reshape(shape)

@@ -325,9 +325,14 @@ def _layout_key(stored_key: tuple, reference: Frame) -> tuple:
     return (*stored_key, "layout", reference.digest())
 
 
-def _known_layout(images: TermImages, reference: Frame) -> bool:
+def _kept_layout(images: TermImages, reference: Frame) -> _Layout | None:
+    """The layout kept with `images` for `reference` (_keep_layout), or None."""
     found = images.layouts.get(id(reference))
-    return found is not None and found.reference is reference
+    return found if found is not None and found.reference is reference else None
+
+
+def _known_layout(images: TermImages, reference: Frame) -> bool:
+    return _kept_layout(images, reference) is not None
 
 
 def _stored_layout(images: TermImages, reference: Frame, stored: MutableMapping[tuple, dict[str, np.ndarray]],
@@ -906,8 +911,8 @@ def _keep_layout(images: TermImages, layout: _Layout) -> _Layout:
 
 def _layout(images: TermImages, reference: Frame) -> _Layout:
     """images' _Layout for `reference`, memoised on `images` (_keep_layout)."""
-    found = images.layouts.get(id(reference))
-    if found is not None and found.reference is reference:
+    found = _kept_layout(images, reference)
+    if found is not None:
         return found
     terms = images.terms
     stack, finite, total = images._full()

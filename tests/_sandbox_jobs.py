@@ -230,10 +230,12 @@ def grading_worker_facts(_=None) -> dict:
     """What a grading worker had ready before its first job (grader.grading.worker)."""
     import sys
 
+    from grader.engine.gl import driver_settings
+
     state = gl_worker_state()
     return {"type": type(state).__qualname__, "context_made": state._ctx is not None,
             "imported": sorted(m for m in sys.modules if m.startswith("grader.grading.")),
-            "lp_num_threads": os.environ.get("LP_NUM_THREADS")}
+            "lp_num_threads": os.environ.get("LP_NUM_THREADS"), "driver": dict(driver_settings())}
 
 
 def deferred_put(job: tuple[str, str]) -> dict:

@@ -20,6 +20,7 @@ from grader.bench.report import report
 from grader.bench.settings import DEFAULT, FULL_GRID, QUICK_GRID, Settings, scene_at
 from grader.bench.sweep import PointResult, errors, pareto_front
 from grader.bench.verdict import shown, verdict
+from grader.engine.gl import GALLIVM_PERF
 from grader.grading.submissions import find_shaders
 from grader.spec.assignments import resolve_assignment
 from grader.spec.scene import resolve_scene
@@ -172,14 +173,35 @@ def test_the_floors_and_their_verdicts_follow_from_their_runs(quick_run):
     cmp = floors["comparator"]
     assert cmp["pairs"] == 3 and cmp["ratio"] == pytest.approx(cmp["tolerant_ms"] / cmp["naive_ms"])
     assert cmp["compare_ratio"] == pytest.approx(cmp["compare_ms"] / cmp["naive_ms"])
-    table = _table((out / "bench.md").read_text(), "| floor | options |")[2:]
-    for row in table:  # | floor | options | before | now | target | verdict |
+    # floor 1 again at llvmpipe's own JIT setting, beside this run's (the grader's "nopt" unless set): not judged
+    setting = os.environ.get("GALLIVM_PERF", GALLIVM_PERF)
+    assert floors["jit_setting"] == setting
+    llvm = floors["single_llvm_default"]
+    if not setting:
+        assert llvm is None
+    else:
+        assert [(r["case"], r["status"]) for r in llvm["rows"]] == [("specular-phong/shininess-ignored", "graded")]
+        assert llvm["max_ratio"] == max(r["ratio_min"] for r in llvm["rows"])
+    markdown = (out / "bench.md").read_text()
+    table = _table(markdown, "| floor | options |")[2:]
+    judged = [row for row in table if row[4]]
+    for row in judged:  # | floor | options | before | now | target | verdict |
         now, target = float(row[3].split()[0]), row[4]  # throughput: "CPU rate (wall rate)"
         met = now <= float(target[3:]) if target.startswith("<=") else now >= float(target[3:])
         assert row[5] == ("met" if met else "**missed**"), row
-    assert [row[1] for row in table] == ["default", "scoring", "flip"] * 2 + [""]
-    assert [float(row[3]) for row in table[:3]] == pytest.approx(
+    assert [row[1] for row in judged] == ["default", "scoring", "flip"] * 2 + [""]
+    assert [float(row[3]) for row in judged[:3]] == pytest.approx(
         [floors["single"][label]["max_ratio"] for label in ("default", "scoring", "flip")], abs=0.0101)
+    beside = [row for row in table if not row[4]]
+    if setting:
+        assert len(beside) == 1 and beside[0][5] == "" and "not judged" in beside[0][0]
+        assert float(beside[0][3]) == pytest.approx(llvm["max_ratio"], abs=0.0051)
+        per = _table(markdown, "| submission | options |")[2:]
+        assert [row[1] for row in per][-1] == 'default, `GALLIVM_PERF=""`'
+        assert f"its worst ratio is {floors['single']['default']['max_ratio']:.2f} with `{setting}` and " \
+            f"{llvm['max_ratio']:.2f} with llvmpipe's setting" in markdown
+    else:
+        assert not beside
 
 
 @pytest.mark.slow

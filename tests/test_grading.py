@@ -623,3 +623,21 @@ def test_a_grading_worker_has_its_context_and_the_grading_code_ready_before_its_
         assert {"grader.grading.pipeline", "grader.grading.diagnosis", "grader.grading.terms"} <= \
             set(outcome.value["imported"])
         assert outcome.value["lp_num_threads"] == str(max(1, (os.cpu_count() or 1) // 2))
+
+
+def test_a_grading_pools_environment_is_set_in_its_workers_before_their_gl_context():
+    """`environment` reaches the workers before their context is made: llvmpipe's compile settings are the given
+    ones, not the grader's defaults (`grader bench` measures floor 1 at llvmpipe's own JIT setting this way)."""
+    from _sandbox_jobs import grading_worker_facts
+
+    from grader.engine.gl import GALLIVM_PERF
+    from grader.grading.worker import grading_pool
+
+    inherited = os.environ.get("GALLIVM_PERF", GALLIVM_PERF)
+    other = "" if inherited else GALLIVM_PERF
+    with grading_pool(1, timeout_s=60.0) as plain, \
+            grading_pool(1, timeout_s=60.0, environment={"GALLIVM_PERF": other}) as changed:
+        before, after = plain.run(grading_worker_facts).value, changed.run(grading_worker_facts).value
+    assert before["driver"]["GALLIVM_PERF"] == inherited and after["driver"]["GALLIVM_PERF"] == other
+    assert after["context_made"] and {k: v for k, v in after["driver"].items() if k != "GALLIVM_PERF"} == \
+        {k: v for k, v in before["driver"].items() if k != "GALLIVM_PERF"}

@@ -325,6 +325,8 @@ def test_jobs_must_be_importable_functions_with_picklable_arguments(pool):
 
 @pytest.mark.parametrize("kwargs", [{"workers": 0}, {"timeout_s": 0}, {"timeout_s": float("inf")},
                                     {"memory_limit_bytes": 0}, {"lp_num_threads": -1},
+                                    {"environment": {"A=B": "1"}}, {"environment": {"": "1"}},
+                                    {"environment": {"GALLIVM_PERF": 1}}, {"environment": {"X": "a\0b"}},
                                     {"state": "grader.engine.worker.GLWorkerState"}, {"state": "a:"},
                                     {"state": 3}, {"state": lambda: None}])
 def test_bad_pool_settings_are_rejected(kwargs):

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import os
 import statistics
+import tempfile
 import time
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -32,12 +33,15 @@ def _submission(source: Source, tag: str):
     return Submission(vs, fs)
 
 
-def floor_single(sources: list[Source], assignment, options: dict[str, GradeOptions], reps: int) -> dict:
-    """Floor 1: one submission of `assignment` on a warm worker <= 2x the raw render + readback of its scenes."""
+def floor_single(sources: list[Source], assignment, options: dict[str, GradeOptions], reps: int,
+                 environment: dict[str, str] | None = None) -> dict:
+    """Floor 1: one submission of `assignment` on a warm worker <= 2x the raw render + readback of its scenes.
+    `environment`: set in the worker (WorkerPool), e.g. another llvmpipe JIT setting."""
     from grader.grading.pipeline import grade
 
     out = {}
-    with grading_pool(1, timeout_s=120.0) as pool:
+    # environment only when given: this code also runs against engines whose pools take none
+    with grading_pool(1, timeout_s=120.0, **({"environment": environment} if environment else {})) as pool:
         for s in sources:  # warm the worker: references, variants, programs
             for opts in options.values():
                 grade(_submission(s, f"warm {time.time_ns()}"), assignment, s.profile, pool=pool, options=opts)
@@ -67,6 +71,18 @@ def floor_single(sources: list[Source], assignment, options: dict[str, GradeOpti
                           "max_ratio": max(r["ratio_min"] for r in rows),
                           "max_ratio_of_medians": max(r["ratio"] for r in rows)}
     return out
+
+
+def floor_llvm_default(sources: list[Source], assignment, options: GradeOptions, reps: int) -> dict | None:
+    """Floor 1's `default` runs again with llvmpipe's own JIT setting (GALLIVM_PERF="": LLVM's optimisation passes
+    on, as before the grader set "nopt"), in a worker of its own with a render cache of its own (a temporary
+    folder: its renders are not this machine's settings'); None when this run's setting is llvmpipe's already.
+    Not a floor: what the JIT setting does to the grade and to the raw render, measured beside them."""
+    if not os.environ.get("GALLIVM_PERF", ""):
+        return None
+    with tempfile.TemporaryDirectory(prefix="grader-bench-jit-") as cache:
+        return floor_single(sources, assignment, {"default": options}, reps,
+                            environment={"GALLIVM_PERF": "", "GRADER_CACHE_DIR": cache})["default"]
 
 
 def floor_throughput(sources: list[Source], assignment, options: dict[str, GradeOptions], batches: int,
@@ -188,10 +204,12 @@ def floors(ctx, corpus: Path, *, quick: bool) -> dict:
     if quick:
         cases = [c for c in cases if c.case == "shininess-ignored"] or cases[:1]
     single = floor_single(load_sources(cases), largest, options, reps=1 if quick else 9)
+    llvm_default = floor_llvm_default(load_sources(cases), largest, options["default"], reps=1 if quick else 9)
     ten = load_assignment(TEN_SCENES)
     throughput_cases = cases_of(corpus, THROUGHPUT_CORPUS)
     throughput = floor_throughput(load_sources(throughput_cases[:2] if quick else throughput_cases), ten, options,
                                   batches=1 if quick else 4, rounds=1 if quick else 3)
     comparator = floor_comparator(ctx, reps=3 if quick else 9)
-    return {"largest_assignment": largest.name, "single": single, "throughput_assignment": ten.name,
+    return {"largest_assignment": largest.name, "single": single, "single_llvm_default": llvm_default,
+            "jit_setting": os.environ.get("GALLIVM_PERF", ""), "throughput_assignment": ten.name,
             "throughput": throughput, "comparator": comparator}

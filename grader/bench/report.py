@@ -159,6 +159,23 @@ def _jit_text(data: dict) -> str:
             "with the same one")
 
 
+def jit_text(graded: dict, llvm: dict, setting: str) -> str:
+    """What the grader's JIT setting does to floor 1, from its `default` runs at `setting` (`graded`) and at
+    llvmpipe's own (`llvm`), fastest runs per submission."""
+    theirs = {r["case"]: r for r in llvm["rows"]}
+    pairs = [(r, theirs[r["case"]]) for r in graded["rows"] if r["case"] in theirs]
+    if not pairs:
+        return ""
+    grade = sorted(1.0 - a["grade_min_ms"] / b["grade_min_ms"] for a, b in pairs)
+    raw = sorted(1.0 - a["raw_min_ms"] / b["raw_min_ms"] for a, b in pairs)
+    return (f"The JIT setting and floor 1 (`default`, fastest runs): with `GALLIVM_PERF={setting}` a grade takes "
+            f"{100 * grade[0]:.0f} to {100 * grade[-1]:.0f} % less time than with llvmpipe's own setting, and the raw "
+            f"render {100 * raw[0]:.0f} to {100 * raw[-1]:.0f} % less (its first draws are mostly the JIT of the "
+            f"student's program; the grader's own work is numpy, which the setting does not change). Floor 1 "
+            f"divides the one by the other, so its worst ratio is {graded['max_ratio']:.2f} with `{setting}` and "
+            f"{llvm['max_ratio']:.2f} with llvmpipe's setting, although every grade is faster with `{setting}`.")
+
+
 def terms_text(rows: list[dict]) -> str:
     """The section on what the lighting-term decomposition (docs/terms.md) costs per scene."""
     lines = ["## Lighting terms", "",
@@ -294,6 +311,11 @@ def _floors_text(data: dict) -> str:
                      f" worst ratio of medians {single[label]['max_ratio_of_medians']:.2f}) | {label} | "
                      f"{'' if before is None else f'{before:.2f}'} | {shown(now, at_most=True, digits=2)} | <= 2 | "
                      f"{verdict(now, 2.0, at_most=True)} |")
+    llvm = f.get("single_llvm_default")
+    if llvm:
+        lines.append(f"| 1, beside it (not judged): the same at llvmpipe's own JIT setting (`GALLIVM_PERF=\"\"`, "
+                     f"LLVM's optimisation passes on; this run: `{f.get('jit_setting', '')}`), worst submission "
+                     f"(median submission {llvm['median_ratio']:.2f}) | default | | {llvm['max_ratio']:.2f} | | |")
     for label in tp:
         b = bf.get("throughput", {}).get(BASELINE_LABELS.get(label, label), {})
         t = tp[label]
@@ -325,11 +347,14 @@ def _floors_text(data: dict) -> str:
               "Floor 1 per submission (ms; medians, fastest in parentheses):", "",
               "| submission | options | grade | raw: first draws | raw: again | ratio: fastest (medians) |",
               "|---|---|---:|---:|---:|---:|"]
-    for label, v in single.items():
+    runs = list(single.items()) + ([("default, `GALLIVM_PERF=\"\"`", llvm)] if llvm else [])
+    for label, v in runs:
         for r in v["rows"]:
             lines.append(f"| {r['case']} | {label} | {r['grade_ms']:.0f} ({r['grade_min_ms']:.0f}) | "
                          f"{r['raw_ms']:.0f} ({r['raw_min_ms']:.0f}) | {r['raw_warm_ms']:.0f} | "
                          f"{r['ratio_min']:.2f} ({r['ratio']:.2f}) |")
+    if llvm and "default" in single:
+        lines += ["", jit_text(single["default"], llvm, f.get("jit_setting", ""))]
     flip = data["stages"].get("flip", {}).get("stages_s", {})
     od = data.get("flip_on_demand") or {}
     lines += ["", "The raw render is what grading cannot avoid: the student's program, freshly compiled, drawn on "

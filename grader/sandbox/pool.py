@@ -66,6 +66,9 @@ memory").
 Threads: llvmpipe starts one rasteriser thread per CPU in every worker by default; ``lp_num_threads``
 sets ``LP_NUM_THREADS`` in the workers (0 = render on the calling thread; None = leave the environment as it
 is). With several workers on a small machine, ``lp_num_threads = cpus // workers`` avoids oversubscription.
+``environment`` sets other variables in the workers, before their preload and state, so before the GL context
+of a state that makes one (e.g. ``GALLIVM_PERF``, which `grader bench` varies; a main module that makes a context
+when a spawned worker imports it would make it before: another reason for the ``__main__`` guard).
 ``OPENBLAS_NUM_THREADS`` and ``OMP_NUM_THREADS`` default to 1 in workers (unless set): each OpenBLAS thread
 reserves ~40 MiB of buffers that RLIMIT_DATA counts, one per CPU, for matrix products jobs do not need.
 
@@ -101,7 +104,7 @@ import time
 import traceback as traceback_module
 import weakref
 from collections import deque
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from multiprocessing import reduction
 from typing import Any, Literal
@@ -263,8 +266,21 @@ class _WorkerConfig:
     parent_pid: int
     memory_limit_bytes: int | None
     lp_num_threads: int | None
+    environment: tuple[tuple[str, str], ...]
     preload: tuple[str, ...]
     state: str | Callable[[], WorkerState]
+
+
+def _check_environment(environment: Mapping[str, str] | None) -> tuple[tuple[str, str], ...]:
+    """`environment` as (name, value) pairs, if every name and value is a string a process environment can hold
+    (a name non-empty, without "=" or NUL; a value without NUL), else ValueError."""
+    pairs = tuple((environment or {}).items())
+    for name, value in pairs:
+        if not (isinstance(name, str) and name and "=" not in name and "\0" not in name):
+            raise ValueError(f"environment: {name!r} is not a variable name")
+        if not isinstance(value, str) or "\0" in value:
+            raise ValueError(f"environment: the value of {name} must be a string without NUL, not {value!r}")
+    return pairs
 
 
 def _check_state_factory(state: Any) -> str | Callable[[], WorkerState]:
@@ -357,6 +373,7 @@ def _worker_setup(log_fd: int | None, config: _WorkerConfig) -> None:
         resource.setrlimit(resource.RLIMIT_DATA, (limit, limit))
     if config.lp_num_threads is not None:
         os.environ["LP_NUM_THREADS"] = str(config.lp_num_threads)
+    os.environ.update(config.environment)
     for name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS"):
         os.environ.setdefault(name, "1")
 
@@ -617,18 +634,20 @@ class WorkerPool:
     `workers` processes start at construction (in the background; the first job waits for its worker to be
     ready). `timeout_s` is the default limit of a job's untrusted time (all of it, unless the job marks trusted
     work: see "Phases"), `trusted_timeout_s` that of its trusted time; `memory_limit_bytes` the RLIMIT_DATA of each
-    worker (None: no limit); `lp_num_threads` sets LP_NUM_THREADS in the workers (None: inherit). `preload`
-    names modules every worker imports before it reports ready, so that no job's timeout pays for them (the
-    default, grader.engine.render, brings numpy, moderngl and the scene model: ~0.15 s on an idle machine, seconds on
-    a loaded one). `state` is the factory of each worker's `WorkerState` (see the module docstring); with the
-    default the GL context itself is made by the first job that asks `worker_state()` for it (~40 ms).
+    worker (None: no limit); `lp_num_threads` sets LP_NUM_THREADS in the workers (None: inherit), `environment`
+    other variables (see "Threads"). `preload` names modules every worker imports before it reports ready, so that
+    no job's timeout pays for them (the default, grader.engine.render, brings numpy, moderngl and the scene model:
+    ~0.15 s on an idle machine, seconds on a loaded one). `state` is the factory of each worker's `WorkerState`
+    (see the module docstring); with the default the GL context itself is made by the first job that asks
+    `worker_state()` for it (~40 ms).
     """
 
     def __init__(self, workers: int = 1, *, timeout_s: float = 20.0,
                  memory_limit_bytes: int | None = 4 * 2**30, lp_num_threads: int | None = None,
                  preload: tuple[str, ...] = DEFAULT_PRELOAD,
                  state: str | Callable[[], WorkerState] = DEFAULT_STATE,
-                 trusted_timeout_s: float = DEFAULT_TRUSTED_TIMEOUT_S) -> None:
+                 trusted_timeout_s: float = DEFAULT_TRUSTED_TIMEOUT_S,
+                 environment: Mapping[str, str] | None = None) -> None:
         if not isinstance(workers, int) or workers < 1:
             raise ValueError(f"workers must be an integer >= 1, not {workers!r}")
         self.timeout_s = self._check_timeout(timeout_s)
@@ -640,7 +659,8 @@ class WorkerPool:
         self.memory_limit_bytes = memory_limit_bytes
         self.lp_num_threads = lp_num_threads
         config = _WorkerConfig(parent_pid=os.getpid(), memory_limit_bytes=memory_limit_bytes,
-                               lp_num_threads=lp_num_threads, preload=tuple(preload),
+                               lp_num_threads=lp_num_threads, environment=_check_environment(environment),
+                               preload=tuple(preload),
                                state=_check_state_factory(state))
         self._spawner = concurrent.futures.ThreadPoolExecutor(max_workers=1,
                                                               thread_name_prefix="grader-sandbox-spawner")

@@ -209,6 +209,7 @@ class TaggedState(WorkerState):
     def __init__(self) -> None:
         super().__init__()
         self.tag = f"tagged in {os.getpid()}"
+        self.seen = os.environ.get("GRADER_TEST_VARIABLE")  # what a state (and a context it makes) starts with
 
 
 def tagged_state_facts(_=None) -> dict:
@@ -219,7 +220,7 @@ def tagged_state_facts(_=None) -> dict:
     except TypeError as exc:
         gl = str(exc)
     return {"type": type(state).__qualname__, "tag": state.tag, "calls": state.cache["calls"],
-            "jobs_run": state.jobs_run, "pid": os.getpid(), "gl_worker_state": gl}
+            "jobs_run": state.jobs_run, "pid": os.getpid(), "gl_worker_state": gl, "seen": state.seen}
 
 
 def not_a_state() -> dict:

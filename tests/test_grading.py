@@ -625,9 +625,10 @@ def test_a_grading_worker_has_its_context_and_the_grading_code_ready_before_its_
         assert outcome.value["lp_num_threads"] == str(max(1, (os.cpu_count() or 1) // 2))
 
 
-def test_a_grading_pools_environment_is_set_in_its_workers_before_their_gl_context():
-    """`environment` reaches the workers before their context is made: llvmpipe's compile settings are the given
-    ones, not the grader's defaults (`grader bench` measures floor 1 at llvmpipe's own JIT setting this way)."""
+def test_a_grading_pools_environment_sets_its_workers_driver_settings():
+    """A grading worker's llvmpipe settings (driver_settings: part of the render cache's key) are the pool's
+    `environment`, not the grader's defaults, and the others stay (`grader bench` measures floor 1 at llvmpipe's
+    own JIT setting this way; test_sandbox: the environment is set before the worker's state makes its context)."""
     from _sandbox_jobs import grading_worker_facts
 
     from grader.engine.gl import GALLIVM_PERF

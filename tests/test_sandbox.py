@@ -388,6 +388,14 @@ def test_a_pool_made_with_another_state_factory(state):
     assert "not a GLWorkerState" in first.value["gl_worker_state"]
 
 
+def test_a_pools_environment_is_set_before_its_workers_state_is_made():
+    with WorkerPool(timeout_s=SLACK_S, preload=(), state=jobs.TaggedState,
+                    environment={"GRADER_TEST_VARIABLE": "given"}) as given, \
+            WorkerPool(timeout_s=SLACK_S, preload=(), state=jobs.TaggedState) as plain:
+        assert given.run(jobs.tagged_state_facts).value["seen"] == "given"
+        assert plain.run(jobs.tagged_state_facts).value["seen"] is None
+
+
 def test_a_state_factory_that_returns_something_else_stops_the_worker():
     with WorkerPool(preload=(), state="_sandbox_jobs:not_a_state") as broken:
         with pytest.raises(WorkerStartError, match="returned dict, not a grader.sandbox.pool.WorkerState"):

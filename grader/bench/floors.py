@@ -203,8 +203,9 @@ def floors(ctx, corpus: Path, *, quick: bool) -> dict:
     cases = list(assignment_cases(corpus, largest.name))
     if quick:
         cases = [c for c in cases if c.case == "shininess-ignored"] or cases[:1]
-    single = floor_single(load_sources(cases), largest, options, reps=1 if quick else 9)
-    llvm_default = floor_llvm_default(load_sources(cases), largest, options["default"], reps=1 if quick else 9)
+    sources = load_sources(cases)
+    single = floor_single(sources, largest, options, reps=1 if quick else 9)
+    llvm_default = floor_llvm_default(sources, largest, options["default"], reps=1 if quick else 9)
     ten = load_assignment(TEN_SCENES)
     throughput_cases = cases_of(corpus, THROUGHPUT_CORPUS)
     throughput = floor_throughput(load_sources(throughput_cases[:2] if quick else throughput_cases), ten, options,

@@ -159,7 +159,7 @@ def _jit_text(data: dict) -> str:
             "with the same one")
 
 
-def jit_text(graded: dict, llvm: dict, setting: str) -> str:
+def jit_setting_text(graded: dict, llvm: dict, setting: str) -> str:
     """What the grader's JIT setting does to floor 1, from its `default` runs at `setting` (`graded`) and at
     llvmpipe's own (`llvm`), fastest runs per submission."""
     theirs = {r["case"]: r for r in llvm["rows"]}
@@ -354,7 +354,7 @@ def _floors_text(data: dict) -> str:
                          f"{r['raw_ms']:.0f} ({r['raw_min_ms']:.0f}) | {r['raw_warm_ms']:.0f} | "
                          f"{r['ratio_min']:.2f} ({r['ratio']:.2f}) |")
     if llvm and "default" in single:
-        lines += ["", jit_text(single["default"], llvm, f.get("jit_setting", ""))]
+        lines += ["", jit_setting_text(single["default"], llvm, f.get("jit_setting", ""))]
     flip = data["stages"].get("flip", {}).get("stages_s", {})
     od = data.get("flip_on_demand") or {}
     lines += ["", "The raw render is what grading cannot avoid: the student's program, freshly compiled, drawn on "
